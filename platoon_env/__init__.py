@@ -1,0 +1,33 @@
+"""platoon_env: leader-follower platooning of differential-drive robots with laser-based SLAM.
+
+Quick start::
+
+    import platoon_env
+    env = platoon_env.parallel_env(scenario="paper", localization="ground_truth")
+    obs, infos = env.reset(seed=0)
+
+See :class:`platoon_env.envs.platoon.PlatoonParallelEnv` for the full manual.
+
+The API layer (``parallel_env``, ``env``, ``PlatoonParallelEnv``) is imported lazily, so the
+physics and SLAM layers (``platoon_env.sim``, ``platoon_env.slam``, ``platoon_env.maps``) can be
+used without importing Gymnasium or PettingZoo.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+__all__ = ["EnvConfig", "PlatoonParallelEnv", "parallel_env", "env", "__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("parallel_env", "env", "PlatoonParallelEnv"):
+        from platoon_env import envs
+
+        return getattr(envs, name)
+    if name == "EnvConfig":
+        from platoon_env.config import EnvConfig
+
+        return EnvConfig
+    raise AttributeError(f"module 'platoon_env' has no attribute {name!r}")

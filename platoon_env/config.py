@@ -1,0 +1,269 @@
+"""Frozen, validated specifications of every part of the system.
+
+Each dataclass checks its fields in ``__post_init__`` and raises
+:class:`platoon_env._validate.ConfigError` (a ``ValueError``) naming the field and the value.
+Units are SI and are carried in the field names (``_m``, ``_s``, ``_mps``, ``_rad``...).
+Change a field with :func:`dataclasses.replace`::
+
+    cfg = EnvConfig(localization="slam", laser=replace(LaserSpec(), range_noise_std_m=0.02))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from platoon_env import _validate as v
+from platoon_env._validate import ConfigError
+from platoon_env.slam.config import SlamConfig
+
+__all__ = [
+    "ConfigError",
+    "RobotSpec",
+    "LaserSpec",
+    "OdometryNoise",
+    "CommsSpec",
+    "ControllerGains",
+    "PathConfig",
+    "RewardConfig",
+    "ObservationConfig",
+    "EnvConfig",
+    "SlamConfig",
+    "LOCALIZATION_MODES",
+    "replace",
+]
+
+LOCALIZATION_MODES = ("ground_truth", "odometry", "slam")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A differential-drive robot with two independently driven wheels.
+
+    The footprint is a disc of ``radius_m``; the same disc is used for collisions and is what
+    other robots' laser beams hit.
+    """
+
+    radius_m: float = 0.25  # [m] footprint (collision and laser occlusion)
+    track_width_m: float = 0.40  # [m] distance between the two wheel contact points
+    wheel_radius_m: float = 0.075  # [m]
+    max_speed_mps: float = 0.5  # [m/s] |v| limit of the body
+    max_yaw_rate_radps: float = 1.5  # [rad/s] |omega| limit of the body
+    max_wheel_speed_mps: float = 0.6  # [m/s] rim speed limit of each wheel
+    max_accel_mps2: float = 0.5  # [m/s^2] |dv/dt| limit
+    max_yaw_accel_radps2: float = 3.0  # [rad/s^2] |domega/dt| limit
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v.positive("RobotSpec", f.name, getattr(self, f.name))
+        if self.track_width_m > 2.0 * self.radius_m:
+            raise ConfigError(
+                f"RobotSpec.track_width_m must fit in the footprint (<= 2*radius_m = {2 * self.radius_m}),"
+                f" got {self.track_width_m!r}")
+
+
+@dataclass(frozen=True)
+class LaserSpec:
+    """Forward-looking 2-D laser range sensor (LRS), as in the paper: 270 deg field of view.
+
+    Beam ``k`` points at ``-fov/2 + k * fov/(n_beams-1)`` in the sensor frame (0 = straight ahead,
+    counter-clockwise positive). A beam that hits nothing within ``max_range_m`` reads exactly
+    ``max_range_m`` (a no-return).
+    """
+
+    fov_rad: float = math.radians(270.0)  # [rad]
+    n_beams: int = 1081  # 0.25 deg spacing over 270 deg
+    max_range_m: float = 30.0  # [m]
+    min_range_m: float = 0.02  # [m] returns closer than this are dropped (read as no-return)
+    range_noise_std_m: float = 0.01  # [m] Gaussian range noise on returns
+    mount_x_m: float = 0.12  # [m] sensor ahead of the robot centre, on the heading axis
+
+    def __post_init__(self) -> None:
+        v.in_range("LaserSpec", "fov_rad", self.fov_rad, 0.0, 2 * math.pi, lo_open=True)
+        v.positive_int("LaserSpec", "n_beams", self.n_beams, minimum=2)
+        v.positive("LaserSpec", "max_range_m", self.max_range_m)
+        v.non_negative("LaserSpec", "min_range_m", self.min_range_m)
+        if self.min_range_m >= self.max_range_m:
+            raise ConfigError(f"LaserSpec.min_range_m must be < max_range_m, got {self.min_range_m!r}")
+        v.non_negative("LaserSpec", "range_noise_std_m", self.range_noise_std_m)
+        v.finite("LaserSpec", "mount_x_m", self.mount_x_m)
+
+    @property
+    def beam_angles_rad(self) -> np.ndarray:
+        """Beam directions in the sensor frame [rad], shape ``(n_beams,)``, float64."""
+        return np.linspace(-self.fov_rad / 2.0, self.fov_rad / 2.0, self.n_beams)
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Wheel-encoder odometry errors.
+
+    Over a wheel travel ``ds`` the encoder reports ``(1 + scale_error) * ds + e`` with
+    ``e ~ N(0, wheel_noise_var_per_m * |ds|)``: the variance of the random part grows linearly with
+    the distance the wheel rolled (independent of how the motion is sliced into sub-steps). The
+    ``*_scale_error`` fractions model a systematic wheel-radius error (e.g. 0.004 = the wheel is
+    0.4 % larger than the odometry assumes), which makes dead reckoning drift without bound.
+    """
+
+    wheel_noise_var_per_m: float = 1.0e-4  # [m^2/m] => std 1 cm after 1 m of wheel travel
+    left_scale_error: float = 0.004  # [-] systematic wheel-radius error, left wheel
+    right_scale_error: float = -0.002  # [-] systematic wheel-radius error, right wheel
+
+    def __post_init__(self) -> None:
+        v.non_negative("OdometryNoise", "wheel_noise_var_per_m", self.wheel_noise_var_per_m)
+        v.in_range("OdometryNoise", "left_scale_error", self.left_scale_error, -0.5, 0.5)
+        v.in_range("OdometryNoise", "right_scale_error", self.right_scale_error, -0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class CommsSpec:
+    """The leader's wireless broadcast channel (scan + odometry + velocity every scan period)."""
+
+    loss_probability: float = 0.0  # [-] each message is dropped independently with this probability
+    latency_scans: int = 0  # [scan periods] delivery delay
+
+    def __post_init__(self) -> None:
+        v.in_range("CommsSpec", "loss_probability", self.loss_probability, 0.0, 1.0, hi_open=True)
+        if isinstance(self.latency_scans, bool) or not isinstance(self.latency_scans, int) \
+                or self.latency_scans < 0:
+            raise ConfigError(f"CommsSpec.latency_scans must be an integer >= 0, got {self.latency_scans!r}")
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of the paper's tracking law, eq. (8), and gap law, eq. (9).
+
+    In arc length ``s`` the linearised lateral error obeys ``y'' + K2 y' + K1 y = 0``, so
+    ``sqrt(K1)`` is a spatial natural frequency [1/m] and ``K2 / (2 sqrt(K1))`` the damping ratio.
+    The gap error ``e`` obeys ``e'' + K3 e' + K4 e = 0`` in time.
+    """
+
+    k1_per_m2: float = 4.0  # [1/m^2] lateral error gain (spatial natural frequency 2 /m)
+    k2_per_m: float = 3.2  # [1/m] heading error gain (damping ratio 0.8)
+    k3_per_s: float = 1.2  # [1/s] gap proportional gain
+    k4_per_s2: float = 0.3  # [1/s^2] gap integral gain (damping ratio 1.1)
+    integral_limit_m_s: float = 2.0  # [m*s] anti-windup clamp on the gap-error integral
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v.non_negative("ControllerGains", f.name, getattr(self, f.name))
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """Target-path generation from the leader's track (paper §4.1)."""
+
+    knot_spacing_m: float = 0.4  # [m] arc length between selected knots
+    smoothing_std_m: float = 0.02  # [m] expected knot noise; spline smoothing s = n_knots * std^2
+    sample_spacing_m: float = 0.05  # [m] resolution of the sampled target path
+    behind_m: float = 1.5  # [m] track kept behind the follower's projection when selecting knots
+    max_curvature_per_m: float = 5.0  # [1/m] curvature clamp of the sampled target path
+
+    def __post_init__(self) -> None:
+        v.positive("PathConfig", "knot_spacing_m", self.knot_spacing_m)
+        v.non_negative("PathConfig", "smoothing_std_m", self.smoothing_std_m)
+        v.positive("PathConfig", "sample_spacing_m", self.sample_spacing_m)
+        v.positive("PathConfig", "behind_m", self.behind_m)
+        v.positive("PathConfig", "max_curvature_per_m", self.max_curvature_per_m)
+        if self.sample_spacing_m > self.knot_spacing_m:
+            raise ConfigError(
+                f"PathConfig.sample_spacing_m must be <= knot_spacing_m ({self.knot_spacing_m}),"
+                f" got {self.sample_spacing_m!r}")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Per-step reward of each follower, computed from its *true* errors::
+
+        r = alive_bonus - tracking_weight * e_track^2 - gap_weight * e_gap^2
+            - effort_weight * a_omega^2 - rate_weight * |a - a_prev|^2
+            - collision_penalty * collided
+
+    with errors in metres clipped at ``error_clip_m`` and ``a`` the normalised action in [-1, 1].
+    """
+
+    alive_bonus: float = 0.0
+    tracking_weight_per_m2: float = 10.0  # [1/m^2]
+    gap_weight_per_m2: float = 10.0  # [1/m^2]
+    effort_weight: float = 0.01
+    rate_weight: float = 0.05
+    collision_penalty: float = 100.0
+    error_clip_m: float = 2.0  # [m]
+
+    def __post_init__(self) -> None:
+        v.finite("RewardConfig", "alive_bonus", self.alive_bonus)
+        for name in ("tracking_weight_per_m2", "gap_weight_per_m2", "effort_weight", "rate_weight",
+                     "collision_penalty"):
+            v.non_negative("RewardConfig", name, getattr(self, name))
+        v.positive("RewardConfig", "error_clip_m", self.error_clip_m)
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """What each follower's observation vector holds (see the env docstring for the table)."""
+
+    lookahead_points: int = 5  # target-path points ahead of the follower, in its own frame
+    lookahead_spacing_m: float = 0.5  # [m] arc length between them
+    include_scan: bool = False  # append the follower's own (decimated, normalised) laser scan
+    scan_sectors: int = 54  # the scan is reduced to this many sectors (min range per sector)
+
+    def __post_init__(self) -> None:
+        v.positive_int("ObservationConfig", "lookahead_points", self.lookahead_points, minimum=0)
+        v.positive("ObservationConfig", "lookahead_spacing_m", self.lookahead_spacing_m)
+        v.boolean("ObservationConfig", "include_scan", self.include_scan)
+        v.positive_int("ObservationConfig", "scan_sectors", self.scan_sectors)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything the environment needs. Keyword arguments of ``platoon_env.parallel_env`` are its
+    fields; nested specs are passed as objects (``robot=RobotSpec(radius_m=0.3)``)."""
+
+    scenario: str = "paper"  # name from platoon_env.scenarios.SCENARIOS
+    n_followers: int | None = None  # None: the scenario's default (2 in the paper)
+    localization: str = "ground_truth"  # "ground_truth" | "odometry" | "slam"
+    control_period_s: float = 0.1  # [s] one env step
+    scan_period_s: float = 0.3  # [s] laser scan and leader broadcast period (paper: 0.3 s)
+    physics_substeps: int = 5  # integration sub-steps per control period
+    max_cycles: int | None = None  # None: until the end of the scenario
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    laser: LaserSpec = field(default_factory=LaserSpec)
+    odometry: OdometryNoise = field(default_factory=OdometryNoise)
+    comms: CommsSpec = field(default_factory=CommsSpec)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    path: PathConfig = field(default_factory=PathConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+
+    def __post_init__(self) -> None:
+        from platoon_env.scenarios import SCENARIOS  # local: scenarios imports config
+
+        if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
+            raise ConfigError(f"EnvConfig.scenario must be one of {tuple(SCENARIOS)}, got {self.scenario!r}")
+        if self.n_followers is not None:
+            v.positive_int("EnvConfig", "n_followers", self.n_followers)
+            if self.n_followers > 8:
+                raise ConfigError(f"EnvConfig.n_followers must be <= 8, got {self.n_followers!r}")
+        v.one_of("EnvConfig", "localization", self.localization, LOCALIZATION_MODES)
+        v.positive("EnvConfig", "control_period_s", self.control_period_s)
+        v.positive("EnvConfig", "scan_period_s", self.scan_period_s)
+        ratio = self.scan_period_s / self.control_period_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(
+                "EnvConfig.scan_period_s must be a whole multiple of control_period_s "
+                f"({self.control_period_s}), got {self.scan_period_s!r}")
+        v.positive_int("EnvConfig", "physics_substeps", self.physics_substeps)
+        if self.max_cycles is not None:
+            v.positive_int("EnvConfig", "max_cycles", self.max_cycles)
+        for name, cls in (("robot", RobotSpec), ("laser", LaserSpec), ("odometry", OdometryNoise),
+                          ("comms", CommsSpec), ("gains", ControllerGains), ("path", PathConfig),
+                          ("reward", RewardConfig), ("observation", ObservationConfig),
+                          ("slam", SlamConfig)):
+            v.instance("EnvConfig", name, getattr(self, name), cls)
+
+    @property
+    def steps_per_scan(self) -> int:
+        return int(round(self.scan_period_s / self.control_period_s))
