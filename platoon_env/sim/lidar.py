@@ -1,0 +1,199 @@
+"""2-D laser range sensor: compiled ray casting against the occupancy grid and the robots' bodies.
+
+The kernel marches each beam with long, provably safe jumps through free space (the Euclidean
+distance transform of the grid tells how far the nearest obstacle cell can be) and, near
+obstacles, steps exactly from cell boundary to cell boundary, so the returned range is the exact
+distance to the first blocked cell *edge* the beam enters (no sampling error). Robot bodies are
+discs (the same footprint the collision check uses) and are intersected in closed form.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from platoon_env.config import LaserSpec
+from platoon_env.maps.grid import OccupancyMap
+
+__all__ = ["Lidar", "cast_rays", "cast_scans", "distance_field", "NO_ROBOT"]
+
+NO_ROBOT = -1  # hit id of a beam that hit a wall or nothing
+_SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
+_JUMP_MIN_EDT_CELLS = 2.5  # below this distance transform value, walk cell by cell
+_DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
+
+
+@njit(cache=True)
+def cast_rays(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
+              skip_circle, out_ranges, out_hit_ids):
+    """Cast rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
+
+    ``dist`` is the grid's distance field in whole cells (uint8, 0 on blocked cells, see
+    :func:`distance_field`). ``circles`` is ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle
+    ``skip_circle`` (the sensor's own body, or -1) is ignored. Writes the range [m]
+    (``max_range_m`` for no return) and the index of the circle hit (or -1) per ray.
+    """
+    h, w = dist.shape
+    gx = (sx - origin_x_m) / resolution_m
+    gy = (sy - origin_y_m) / resolution_m
+    max_t = max_range_m / resolution_m
+    n_circles = circles.shape[0]
+    for k in range(cos_a.shape[0]):
+        c = cos_a[k]
+        s = sin_a[k]
+        # ---- grid: sphere tracing far from walls, exact incremental DDA near them
+        inv_c = 1.0 / c if c != 0.0 else 1e30
+        inv_s = 1.0 / s if s != 0.0 else 1e30
+        step_j = 1 if c > 0.0 else -1
+        step_i = 1 if s > 0.0 else -1
+        t_dx = abs(inv_c)
+        t_dy = abs(inv_s)
+        t = 0.0
+        t_hit = max_t
+        done = False
+        while not done and t < max_t:
+            px = gx + t * c
+            py = gy + t * s
+            if px < 0.0 or py < 0.0:
+                break  # left the map: no return
+            j = int(px)
+            i = int(py)
+            if i >= h or j >= w:
+                break
+            d = dist[i, j]
+            if d == 0:
+                t_hit = t
+                break
+            if d > _JUMP_MIN_EDT_CELLS:
+                t += d - _SAFE_MARGIN_CELLS
+                continue
+            # Amanatides-Woo traversal from the current point, cell boundary to cell boundary
+            if c > 0.0:
+                t_mx = t + (j + 1.0 - px) * inv_c
+            elif c < 0.0:
+                t_mx = t + (j - px) * inv_c
+            else:
+                t_mx = 1e30
+            if s > 0.0:
+                t_my = t + (i + 1.0 - py) * inv_s
+            elif s < 0.0:
+                t_my = t + (i - py) * inv_s
+            else:
+                t_my = 1e30
+            while True:
+                if t_mx < t_my:
+                    t = t_mx
+                    t_mx += t_dx
+                    j += step_j
+                else:
+                    t = t_my
+                    t_my += t_dy
+                    i += step_i
+                if t >= max_t or i < 0 or i >= h or j < 0 or j >= w:
+                    done = True
+                    break
+                d = dist[i, j]
+                if d == 0:
+                    t_hit = t
+                    done = True
+                    break
+                if d > _DDA_EXIT_EDT_CELLS:
+                    t += 1e-9  # strictly inside the new cell; resume long jumps
+                    break
+        r = min(t_hit, max_t) * resolution_m
+        hit_id = -1
+        # ---- robot bodies: closed-form ray/disc intersection
+        for m in range(n_circles):
+            if m == skip_circle:
+                continue
+            dx = circles[m, 0] - sx
+            dy = circles[m, 1] - sy
+            rad = circles[m, 2]
+            b = dx * c + dy * s
+            cc = dx * dx + dy * dy - rad * rad
+            if cc <= 0.0:
+                continue  # sensor inside that disc: cannot see it
+            disc = b * b - cc
+            if disc < 0.0 or b <= 0.0:
+                continue
+            tc = b - math.sqrt(disc)
+            if tc < r:
+                r = tc
+                hit_id = m
+        out_ranges[k] = min(r, max_range_m)
+        out_hit_ids[k] = hit_id
+
+
+@njit(cache=True)
+def cast_scans(dist, resolution_m, origin_x_m, origin_y_m, sensors, cos_b, sin_b, max_range_m, circles,
+               out_ranges, out_hit_ids):
+    """One scan per sensor pose ``sensors[n] = (x, y, theta)`` with beam directions given by
+    ``cos_b, sin_b`` in the sensor frame; sensor ``n`` ignores circle ``n`` (its own body)."""
+    nb = cos_b.shape[0]
+    cos_a = np.empty(nb)
+    sin_a = np.empty(nb)
+    for n in range(sensors.shape[0]):
+        ct = math.cos(sensors[n, 2])
+        st = math.sin(sensors[n, 2])
+        for k in range(nb):
+            cos_a[k] = ct * cos_b[k] - st * sin_b[k]
+            sin_a[k] = st * cos_b[k] + ct * sin_b[k]
+        cast_rays(dist, resolution_m, origin_x_m, origin_y_m, sensors[n, 0], sensors[n, 1], cos_a, sin_a,
+                  max_range_m, circles, n, out_ranges[n], out_hit_ids[n])
+
+
+def distance_field(occ_map: OccupancyMap) -> np.ndarray:
+    """The ray caster's view of a map: uint8 distance [whole cells, rounded down, capped at 255]
+    from each cell centre to the nearest blocked cell centre; 0 exactly on blocked cells."""
+    d = np.floor(np.minimum(occ_map.free_distance_cells, 255.0)).astype(np.uint8)
+    d[occ_map.blocked] = 0
+    d[~occ_map.blocked & (d == 0)] = 1
+    return np.ascontiguousarray(d)
+
+
+class Lidar:
+    """The laser range sensors of all robots in one world (thin wrapper around the kernel).
+
+    Args:
+        occ_map: the static map.
+        spec: beam geometry, range and noise.
+    """
+
+    def __init__(self, occ_map: OccupancyMap, spec: LaserSpec) -> None:
+        self.spec = spec
+        self.map = occ_map
+        self.beam_angles_rad = spec.beam_angles_rad
+        self._dist = distance_field(occ_map)
+        self._cos_b = np.cos(self.beam_angles_rad)
+        self._sin_b = np.sin(self.beam_angles_rad)
+
+    def sensor_poses(self, robot_poses: np.ndarray) -> np.ndarray:
+        """Sensor poses ``(n, 3)`` of robots at ``robot_poses`` ``(n, 3)`` (mounted ``mount_x_m`` ahead)."""
+        p = np.array(robot_poses, dtype=float, copy=True)
+        p[:, 0] += self.spec.mount_x_m * np.cos(p[:, 2])
+        p[:, 1] += self.spec.mount_x_m * np.sin(p[:, 2])
+        return p
+
+    def scan_true(self, robot_poses: np.ndarray, radii_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Noise-free ranges ``(n, n_beams)`` [m] and the robot index each beam hit (-1: none)."""
+        poses = np.asarray(robot_poses, dtype=float)
+        n = poses.shape[0]
+        circles = np.column_stack([poses[:, 0], poses[:, 1], np.broadcast_to(radii_m, (n,))])
+        ranges = np.empty((n, self.spec.n_beams))
+        hits = np.empty((n, self.spec.n_beams), dtype=np.int64)
+        ox, oy = self.map.origin_xy_m
+        cast_scans(self._dist, self.map.resolution_m, ox, oy, self.sensor_poses(poses), self._cos_b, self._sin_b,
+                   self.spec.max_range_m, np.ascontiguousarray(circles), ranges, hits)
+        return ranges, hits
+
+    def add_noise(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Gaussian range noise on returns; no-returns and too-short returns read ``max_range_m``."""
+        spec = self.spec
+        noisy = ranges + rng.normal(0.0, spec.range_noise_std_m, size=ranges.shape) \
+            if spec.range_noise_std_m > 0 else ranges.copy()
+        no_return = (ranges >= spec.max_range_m) | (noisy < spec.min_range_m)
+        np.clip(noisy, 0.0, np.nextafter(spec.max_range_m, 0.0), out=noisy)
+        noisy[no_return] = spec.max_range_m
+        return noisy

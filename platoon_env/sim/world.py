@@ -1,0 +1,179 @@
+"""The true world: robots moving on a static map, their odometry, their laser scans, collisions.
+
+This is the physics layer: numpy and numba only, no Gymnasium or PettingZoo. Robot 0 is the
+leader, robots ``1..n`` the followers. All randomness comes from the ``np.random.Generator``
+passed into :meth:`World.step` and :meth:`World.scan`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from platoon_env.config import LaserSpec, OdometryNoise, RobotSpec
+from platoon_env.maps.grid import OccupancyMap
+from platoon_env.sim.collision import disc_hits_discs, disc_hits_grid
+from platoon_env.sim.kinematics import arc_step, limit_velocity, odometry_step
+from platoon_env.sim.lidar import Lidar
+
+__all__ = ["World", "ScanRecord"]
+
+
+@njit(cache=True)
+def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, scale_l, scale_r, track,
+             max_speed, max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, blocked, res, ox, oy,
+             radii):
+    """Integrate all robots over ``noise.shape[0]`` sub-steps of ``dt`` [s] (in place)."""
+    n = poses.shape[0]
+    prev = np.empty((n, 3))
+    hit = np.zeros(n, dtype=np.bool_)
+    half = 0.5 * track
+    for sub in range(noise.shape[0]):
+        prev[:, :] = poses
+        for k in range(n):
+            if not moving[k]:
+                continue
+            v, w = limit_velocity(vels[k, 0], vels[k, 1], cmds[k, 0], cmds[k, 1], dt, max_speed,
+                                  max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, half)
+            vels[k, 0] = v
+            vels[k, 1] = w
+            x, y, th = arc_step(poses[k, 0], poses[k, 1], poses[k, 2], v, w, dt)
+            poses[k, 0] = x
+            poses[k, 1] = y
+            poses[k, 2] = th
+        # collisions: revert the offenders to their pose before this sub-step and stop them
+        for _ in range(n):
+            any_new = False
+            for k in range(n):
+                if hit[k] or not moving[k]:
+                    continue
+                if disc_hits_grid(blocked, res, ox, oy, poses[k, 0], poses[k, 1], radii[k]) \
+                        or disc_hits_discs(poses, radii, k) >= 0:
+                    hit[k] = True
+                    any_new = True
+                    poses[k, :] = prev[k, :]
+                    vels[k, :] = 0.0
+            if not any_new:
+                break
+        for k in range(n):
+            if not moving[k]:
+                continue
+            if hit[k]:
+                moving[k] = False
+                collided[k] = True
+                continue
+            ds_l = (vels[k, 0] - vels[k, 1] * half) * dt
+            ds_r = (vels[k, 0] + vels[k, 1] * half) * dt
+            m_l = (1.0 + scale_l) * ds_l + math.sqrt(var_per_m * abs(ds_l)) * noise[sub, k, 0]
+            m_r = (1.0 + scale_r) * ds_r + math.sqrt(var_per_m * abs(ds_r)) * noise[sub, k, 1]
+            a, b, c = odometry_step(odom[k, 0], odom[k, 1], odom[k, 2], m_l, m_r, track)
+            odom[k, 0] = a
+            odom[k, 1] = b
+            odom[k, 2] = c
+
+
+@dataclass(frozen=True)
+class ScanRecord:
+    """The latest scan of every robot: noisy ranges ``(n, n_beams)`` [m], the robot index each beam
+    hit (-1 for a wall or no return), the time it was taken [s] and the true robot poses then."""
+
+    ranges_m: np.ndarray
+    hit_robot: np.ndarray
+    time_s: float
+    poses: np.ndarray
+
+
+class World:
+    """Robots (discs) on an :class:`OccupancyMap` with odometry and lasers.
+
+    Public, documented state (read it; change it only through the methods):
+
+    - ``poses``: ``(n, 3)`` true poses ``(x, y, theta)`` [m, m, rad]; row 0 is the leader.
+    - ``velocities``: ``(n, 2)`` true body velocities ``(v [m/s], omega [rad/s])``.
+    - ``odometry``: ``(n, 3)`` each robot's dead-reckoning pose, started at its true initial pose.
+    - ``collided``: ``(n,)`` bool, sticky: a robot that collided has stopped for good.
+    - ``last_scan``: :class:`ScanRecord` of the latest scans, ``None`` before the first one.
+    - ``beam_angles_rad``: ``(n_beams,)`` beam directions in the sensor frame.
+    - ``time_s``: simulated time.
+    """
+
+    def __init__(self, occ_map: OccupancyMap, n_robots: int, robot: RobotSpec | None = None,
+                 laser: LaserSpec | None = None, odometry: OdometryNoise | None = None) -> None:
+        if n_robots < 1:
+            raise ValueError(f"World.n_robots must be >= 1, got {n_robots!r}")
+        self.map = occ_map
+        self.n_robots = int(n_robots)
+        self.robot = robot or RobotSpec()
+        self.laser = laser or LaserSpec()
+        self.odometry_noise = odometry or OdometryNoise()
+        self.lidar = Lidar(occ_map, self.laser)
+        self.beam_angles_rad = self.lidar.beam_angles_rad
+        self.radii_m = np.full(self.n_robots, self.robot.radius_m)
+        self._blocked = np.ascontiguousarray(occ_map.blocked, dtype=np.uint8)
+        self.poses = np.zeros((self.n_robots, 3))
+        self.velocities = np.zeros((self.n_robots, 2))
+        self.odometry = np.zeros((self.n_robots, 3))
+        self.collided = np.zeros(self.n_robots, dtype=bool)
+        self.last_scan: ScanRecord | None = None
+        self.time_s = 0.0
+
+    # ------------------------------------------------------------------ state
+    def reset(self, poses: np.ndarray, velocities: np.ndarray | None = None) -> None:
+        """Place the robots (true pose = odometry pose), at rest unless ``velocities`` given."""
+        poses = np.array(poses, dtype=float)
+        if poses.shape != (self.n_robots, 3) or not np.all(np.isfinite(poses)):
+            raise ValueError(f"World.reset poses must be a finite ({self.n_robots}, 3) array, got {poses!r}")
+        self.poses = poses
+        self.odometry = poses.copy()
+        self.velocities = np.zeros((self.n_robots, 2)) if velocities is None \
+            else np.array(velocities, dtype=float).reshape(self.n_robots, 2)
+        self.collided = np.zeros(self.n_robots, dtype=bool)
+        self.last_scan = None
+        self.time_s = 0.0
+        for k in range(self.n_robots):
+            if self.footprint_blocked(k):
+                raise ValueError(f"World.reset: robot {k} at {poses[k].tolist()} overlaps a wall or robot")
+
+    def footprint_blocked(self, k: int) -> bool:
+        """True if robot ``k``'s disc overlaps a blocked cell, leaves the map or overlaps another robot."""
+        ox, oy = self.map.origin_xy_m
+        x, y = self.poses[k, 0], self.poses[k, 1]
+        return bool(disc_hits_grid(self._blocked, self.map.resolution_m, ox, oy, x, y, self.radii_m[k])
+                    or disc_hits_discs(self.poses, self.radii_m, k) >= 0)
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, commands: np.ndarray, duration_s: float, substeps: int, rng: np.random.Generator) -> np.ndarray:
+        """Advance ``duration_s`` in ``substeps`` exact arc sub-steps with body-velocity commands
+        ``(n, 2)`` ``(v [m/s], omega [rad/s])``. Returns the mask of robots that collided now."""
+        cmds = np.asarray(commands, dtype=float)
+        if cmds.shape != (self.n_robots, 2) or not np.all(np.isfinite(cmds)):
+            raise ValueError(f"World.step commands must be a finite ({self.n_robots}, 2) array, got {cmds!r}")
+        r, o = self.robot, self.odometry_noise
+        noise = rng.standard_normal((substeps, self.n_robots, 2))
+        before = self.collided.copy()
+        moving = ~self.collided
+        ox, oy = self.map.origin_xy_m
+        _advance(self.poses, self.velocities, self.odometry, np.ascontiguousarray(cmds), moving,
+                 self.collided, duration_s / substeps, noise, o.wheel_noise_var_per_m, o.left_scale_error,
+                 o.right_scale_error, r.track_width_m, r.max_speed_mps, r.max_yaw_rate_radps, r.max_accel_mps2,
+                 r.max_yaw_accel_radps2, r.max_wheel_speed_mps, self._blocked, self.map.resolution_m, ox, oy,
+                 self.radii_m)
+        self.time_s += duration_s
+        return self.collided & ~before
+
+    # ------------------------------------------------------------------ sensing
+    def scan(self, rng: np.random.Generator) -> ScanRecord:
+        """Every robot takes a scan now (noisy); stored in ``last_scan`` and returned."""
+        true_ranges, hits = self.lidar.scan_true(self.poses, self.radii_m)
+        ranges = self.lidar.add_noise(true_ranges, rng)
+        self.last_scan = ScanRecord(ranges, hits, self.time_s, self.poses.copy())
+        return self.last_scan
+
+    def sees(self, observer: int, target: int) -> bool:
+        """Whether robot ``observer``'s latest scan has a beam on robot ``target``'s body."""
+        if self.last_scan is None:
+            return False
+        return bool(np.any(self.last_scan.hit_robot[observer] == target))
