@@ -1,0 +1,6 @@
+"""Scripted policies that act on the env's observations only (no privileged state)."""
+
+from baselines.paper_controller import PaperController
+from baselines.simple import RandomPolicy, ZeroPolicy
+
+__all__ = ["PaperController", "RandomPolicy", "ZeroPolicy"]

@@ -1,0 +1,305 @@
+"""Paths as densely sampled curves, projection onto them, and the paper's path generation (§4.1).
+
+A :class:`PathSamples` is an open polyline with, at every sample, the arc length ``s`` [m], the
+heading [rad] and the signed curvature ``kappa`` [1/m] (positive = turning left). The paper's
+target path is built by :func:`generate_target_path`: knots selected from the leader's track,
+offset sideways by ``d1`` (positive = left of the leader's heading), and a smoothing cubic
+spline through them (``scipy.interpolate.splprep``), which gives a curve with continuous
+curvature.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy import interpolate
+
+from platoon_env.geometry import wrap_angle
+
+__all__ = [
+    "PathSamples",
+    "Projection",
+    "project_polyline",
+    "fillet_polyline",
+    "select_knots",
+    "offset_knots",
+    "fit_smoothing_spline",
+    "generate_target_path",
+]
+
+
+@njit(cache=True)
+def project_polyline(xs, ys, px, py, i0, i1):
+    """Closest point to ``(px, py)`` on segments ``i0 .. i1-1`` of the polyline ``(xs, ys)``.
+
+    Returns ``(segment index, fraction t in [0, 1] along it, squared distance)``.
+    """
+    best_i = i0
+    best_t = 0.0
+    best_d2 = 1e300
+    for i in range(i0, i1):
+        ax = xs[i]
+        ay = ys[i]
+        dx = xs[i + 1] - ax
+        dy = ys[i + 1] - ay
+        ll = dx * dx + dy * dy
+        t = 0.0
+        if ll > 0.0:
+            t = ((px - ax) * dx + (py - ay) * dy) / ll
+            if t < 0.0:
+                t = 0.0
+            elif t > 1.0:
+                t = 1.0
+        ex = ax + t * dx - px
+        ey = ay + t * dy - py
+        d2 = ex * ex + ey * ey
+        if d2 < best_d2:
+            best_d2 = d2
+            best_i = i
+            best_t = t
+    return best_i, best_t, best_d2
+
+
+@dataclass(frozen=True)
+class Projection:
+    """A pose projected on a path.
+
+    ``lateral_m`` is positive when the point is left of the path; ``heading_error_rad`` is the
+    pose heading minus the path heading, wrapped to (-pi, pi].
+    """
+
+    index: int  # segment index of the foot point
+    s_m: float  # arc length of the foot point
+    lateral_m: float
+    heading_error_rad: float
+    curvature_per_m: float
+    path_heading_rad: float
+
+
+class PathSamples:
+    """An open, densely sampled planar path (at least two distinct samples)."""
+
+    __slots__ = ("x", "y", "heading", "curvature", "s")
+
+    def __init__(self, x, y, heading=None, curvature=None) -> None:
+        x = np.ascontiguousarray(x, dtype=float)
+        y = np.ascontiguousarray(y, dtype=float)
+        if x.ndim != 1 or x.shape != y.shape or x.size < 2:
+            raise ValueError(f"PathSamples needs matching 1-D x and y with >= 2 samples, got {x.shape}, {y.shape}")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            raise ValueError("PathSamples x and y must be finite")
+        seg = np.hypot(np.diff(x), np.diff(y))
+        self.x, self.y = x, y
+        self.s = np.concatenate([[0.0], np.cumsum(seg)])
+        if heading is None:
+            h = np.arctan2(np.diff(y), np.diff(x))
+            heading = np.concatenate([h, h[-1:]])
+        self.heading = np.ascontiguousarray(heading, dtype=float)
+        if curvature is None:
+            curvature = np.zeros_like(x)
+            if x.size >= 3:
+                dh = wrap_angle(np.diff(self.heading[:-1]))
+                ds = 0.5 * (seg[1:] + seg[:-1])
+                curvature[1:-1] = np.where(ds > 0, dh / np.maximum(ds, 1e-12), 0.0)
+        self.curvature = np.ascontiguousarray(curvature, dtype=float)
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    def __len__(self) -> int:
+        return int(self.x.size)
+
+    def project(self, x: float, y: float, theta: float = 0.0, hint: int | None = None,
+                window: int | None = None) -> Projection:
+        """Project the pose ``(x, y, theta)``. With ``hint`` (a previous segment index) only the
+        segments within ``window`` samples of it are searched (needed on self-crossing loops)."""
+        n_seg = self.x.size - 1
+        if hint is None or window is None:
+            i0, i1 = 0, n_seg
+        else:
+            i0 = max(0, min(hint, n_seg - 1) - window)
+            i1 = min(n_seg, hint + window + 1)
+        i, t, _ = project_polyline(self.x, self.y, float(x), float(y), i0, i1)
+        return self._projection_at(int(i), float(t), x, y, theta)
+
+    def _projection_at(self, i: int, t: float, x: float, y: float, theta: float) -> Projection:
+        x0, x1 = float(self.x[i]), float(self.x[i + 1])
+        y0, y1 = float(self.y[i]), float(self.y[i + 1])
+        s0, s1 = float(self.s[i]), float(self.s[i + 1])
+        fx = x0 + t * (x1 - x0)
+        fy = y0 + t * (y1 - y0)
+        hd = math.atan2(y1 - y0, x1 - x0) if s1 > s0 else float(self.heading[i])
+        lateral = -math.sin(hd) * (x - fx) + math.cos(hd) * (y - fy)
+        s = s0 + t * (s1 - s0)
+        k0 = float(self.curvature[i])
+        kappa = k0 + t * (float(self.curvature[i + 1]) - k0)
+        return Projection(i, float(s), float(lateral), wrap_angle(float(theta - hd)), float(kappa), hd)
+
+    def point_at(self, s) -> np.ndarray:
+        """Points ``(..., 2)`` at arc lengths ``s`` (clamped to the path)."""
+        s = np.asarray(s, dtype=float)
+        return np.stack([np.interp(s, self.s, self.x), np.interp(s, self.s, self.y)], axis=-1)
+
+    def heading_at(self, s) -> np.ndarray:
+        idx = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, self.x.size - 2)
+        return np.arctan2(self.y[idx + 1] - self.y[idx], self.x[idx + 1] - self.x[idx])
+
+    def curvature_at(self, s) -> np.ndarray:
+        return np.interp(np.asarray(s, dtype=float), self.s, self.curvature)
+
+
+# ---------------------------------------------------------------------------- routes
+def _corner(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius_m: float):
+    """Fillet of the corner ``a -> b -> c``: (tangent-in, tangent-out, centre, r, start angle,
+    turn angle) or ``None`` for a straight-through corner. The radius shrinks so the arc's
+    tangent points stay within half of each adjacent segment."""
+    la, lc = float(np.hypot(*(b - a))), float(np.hypot(*(c - b)))
+    u0 = (b - a) / max(la, 1e-12)
+    u1 = (c - b) / max(lc, 1e-12)
+    turn = math.atan2(u0[0] * u1[1] - u0[1] * u1[0], float(u0 @ u1))
+    if abs(turn) < 1e-9:
+        return None
+    half_tan = math.tan(abs(turn) / 2.0)
+    r = min(radius_m, 0.5 * min(la, lc) / half_tan)
+    d = r * half_tan
+    t_in, t_out = b - u0 * d, b + u1 * d
+    sign = 1.0 if turn > 0 else -1.0
+    centre = t_in + np.array([-u0[1], u0[0]]) * sign * r
+    a0 = math.atan2(t_in[1] - centre[1], t_in[0] - centre[0])
+    return t_in, t_out, centre, r, a0, turn
+
+
+def fillet_polyline(waypoints: np.ndarray, radius_m: float, spacing_m: float, closed: bool,
+                    laps: int = 1) -> PathSamples:
+    """Round the corners of a polyline with circular arcs of ``radius_m`` (smaller where the
+    adjacent segments are too short) and sample it about every ``spacing_m``.
+
+    An open route runs from the first to the last waypoint. A closed route (the last waypoint
+    connects back to the first) starts where the arc of corner 0 ends, on the straight from
+    waypoint 0 to waypoint 1, and goes round ``laps`` times back to that point.
+    """
+    p = np.asarray(waypoints, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 2 or not np.all(np.isfinite(p)):
+        raise ValueError(f"route waypoints must be a finite (N>=2, 2) array, got shape {p.shape}")
+    if closed and p.shape[0] < 3:
+        raise ValueError("a closed route needs at least 3 waypoints")
+    if closed:
+        q = np.vstack([p[-1:], np.tile(p, (laps, 1)), p[:2]])
+        corners = range(2, q.shape[0] - 1)  # corner 0 of the first lap is where we start
+        first = _corner(q[0], q[1], q[2], radius_m)
+        cur = first[1] if first is not None else q[1]
+    else:
+        q = p
+        corners = range(1, q.shape[0] - 1)
+        cur = q[0]
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    ks: list[np.ndarray] = []
+
+    def line(a: np.ndarray, b: np.ndarray) -> None:
+        m = max(int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)), 1)
+        t = np.arange(m) / m
+        xs.append(a[0] + t * (b[0] - a[0]))
+        ys.append(a[1] + t * (b[1] - a[1]))
+        ks.append(np.zeros(m))
+
+    for i in corners:
+        g = _corner(q[i - 1], q[i], q[i + 1], radius_m)
+        if g is None:
+            line(cur, q[i])
+            cur = q[i]
+            continue
+        t_in, t_out, centre, r, a0, turn = g
+        line(cur, t_in)
+        m = max(int(math.ceil(r * abs(turn) / spacing_m)), 1)
+        ang = a0 + np.arange(m) / m * turn
+        xs.append(centre[0] + r * np.cos(ang))
+        ys.append(centre[1] + r * np.sin(ang))
+        ks.append(np.full(m, math.copysign(1.0 / r, turn)))
+        cur = t_out
+    if not closed:
+        line(cur, q[-1])
+        cur = q[-1]
+    x = np.concatenate(xs + [np.array([cur[0]])])
+    y = np.concatenate(ys + [np.array([cur[1]])])
+    k = np.concatenate(ks + [np.zeros(1)])
+    keep = np.concatenate([[True], np.hypot(np.diff(x), np.diff(y)) > 1e-9])
+    x, y, k = x[keep], y[keep], k[keep]
+    return PathSamples(x, y, np.arctan2(np.gradient(y), np.gradient(x)), k)
+
+
+# ---------------------------------------------------------------------------- paper §4.1
+def select_knots(track_s: np.ndarray, s_from: float, spacing_m: float) -> np.ndarray:
+    """Indices of the track poses used as knots: the newest pose, then one every ``spacing_m`` of
+    arc length going back until arc length ``s_from`` is covered. Returned oldest first."""
+    s_last = float(track_s[-1])
+    n_back = max(int(math.ceil((s_last - s_from) / spacing_m - 1e-9)), 1)
+    targets = s_last - spacing_m * np.arange(n_back + 1)[::-1]
+    idx = np.searchsorted(track_s, targets, side="left")
+    idx = np.clip(idx, 0, track_s.size - 1)
+    idx = np.unique(idx)
+    if idx[-1] != track_s.size - 1:
+        idx = np.append(idx, track_s.size - 1)
+    return idx
+
+
+def offset_knots(poses: np.ndarray, d1_m: float) -> np.ndarray:
+    """Knot positions ``(m, 2)`` moved ``d1_m`` to the left of each pose's heading."""
+    poses = np.asarray(poses, dtype=float)
+    if d1_m == 0.0:
+        return poses[:, :2].copy()
+    return np.column_stack([poses[:, 0] - d1_m * np.sin(poses[:, 2]),
+                            poses[:, 1] + d1_m * np.cos(poses[:, 2])])
+
+
+def fit_smoothing_spline(knots: np.ndarray, smoothing_std_m: float, sample_spacing_m: float,
+                         max_curvature_per_m: float) -> PathSamples:
+    """Smoothing cubic spline through ``knots`` ``(m, 2)`` sampled every ``sample_spacing_m``.
+
+    FITPACK's ``splprep`` with the chord-length parameter and smoothing ``s = m * std^2`` (the
+    expected sum of squared knot residuals). Curvature comes from the spline's analytic
+    derivatives, so it is continuous along the path. With fewer than 4 distinct knots the degree
+    drops (to a straight segment for 2 knots).
+    """
+    k = np.asarray(knots, dtype=float)
+    keep = np.concatenate([[True], np.hypot(np.diff(k[:, 0]), np.diff(k[:, 1])) > 1e-6])
+    k = k[keep]
+    if k.shape[0] < 2:
+        raise ValueError("fit_smoothing_spline needs at least 2 distinct knots")
+    chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(k[:, 0]), np.diff(k[:, 1])))])
+    total = chord[-1]
+    n_samples = max(int(math.ceil(total / sample_spacing_m)) + 1, 2)
+    degree = min(3, k.shape[0] - 1)
+    if degree == 1:
+        t = np.linspace(0.0, 1.0, n_samples)
+        x = k[0, 0] + t * (k[-1, 0] - k[0, 0])
+        y = k[0, 1] + t * (k[-1, 1] - k[0, 1])
+        hd = math.atan2(k[-1, 1] - k[0, 1], k[-1, 0] - k[0, 0])
+        return PathSamples(x, y, np.full(n_samples, hd), np.zeros(n_samples))
+    s_param = k.shape[0] * smoothing_std_m ** 2
+    tck, _ = interpolate.splprep([k[:, 0], k[:, 1]], u=chord, k=degree, s=s_param, quiet=2)
+    u = np.linspace(0.0, total, n_samples)
+    x, y = interpolate.splev(u, tck)
+    dx, dy = interpolate.splev(u, tck, der=1)
+    if degree >= 2:
+        ddx, ddy = interpolate.splev(u, tck, der=2)
+        speed2 = dx * dx + dy * dy
+        kappa = (dx * ddy - dy * ddx) / np.maximum(speed2, 1e-12) ** 1.5
+    else:
+        kappa = np.zeros_like(u)
+    np.clip(kappa, -max_curvature_per_m, max_curvature_per_m, out=kappa)
+    return PathSamples(np.asarray(x), np.asarray(y), np.arctan2(dy, dx), kappa)
+
+
+def generate_target_path(track_poses: np.ndarray, track_s: np.ndarray, s_from: float, d1_m: float,
+                         knot_spacing_m: float, smoothing_std_m: float, sample_spacing_m: float,
+                         max_curvature_per_m: float) -> tuple[PathSamples, np.ndarray]:
+    """The paper's target path: knots from the leader's track (from arc length ``s_from`` to the
+    newest pose), offset by ``d1_m``, smoothed cubic spline. Returns the path and the knots."""
+    idx = select_knots(track_s, s_from, knot_spacing_m)
+    knots = offset_knots(track_poses[idx], d1_m)
+    return fit_smoothing_spline(knots, smoothing_std_m, sample_spacing_m, max_curvature_per_m), knots
