@@ -1,0 +1,123 @@
+"""``platoon demo``: the paper's three-robot experiment with the paper's controller.
+
+Runs the ``"paper"`` scenario (722 s, Table 1) with :class:`baselines.PaperController`, prints
+a table per follower next to the paper's reported maxima (0.24 m path tracking, 0.16 m gap) and
+writes ``summary.json`` to the output folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+__all__ = ["run_demo", "register_cli", "PAPER_MAX_TRACKING_M", "PAPER_MAX_GAP_M"]
+
+PAPER_MAX_TRACKING_M = 0.24  # [m] maximum path-tracking error reported in §5
+PAPER_MAX_GAP_M = 0.16  # [m] maximum gap error reported in §5
+
+
+def _config_dict(config) -> dict[str, Any]:
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items() if not k.startswith("_")}
+        if isinstance(v, float) and not math.isfinite(v):
+            return str(v)
+        return v
+    return clean(asdict(config))
+
+
+def run_demo(localization: str = "ground_truth", seed: int = 0, out_dir: str | Path = "runs/demo",
+             progress: bool = True, scenario: str = "paper") -> dict[str, Any]:
+    """Run the experiment; returns (and writes to ``out_dir/summary.json``) the summary."""
+    import platoon_env
+    from baselines import PaperController
+    from platoon_env.experiment import follower_summary, run_episode
+
+    env = platoon_env.parallel_env(scenario=scenario, localization=localization)
+    policy = PaperController.for_env(env)
+    log = run_episode(env, policy, seed=seed, progress=progress)
+    followers = {a: follower_summary(log, a) for a in log.agents}
+    summary = {
+        "scenario": scenario,
+        "localization": localization,
+        "seed": seed,
+        "sim_time_s": log.sim_time_s,
+        "wall_time_s": log.wall_time_s,
+        "real_time_factor": log.sim_time_s / max(log.wall_time_s, 1e-9),
+        "paper": {"max_tracking_error_m": PAPER_MAX_TRACKING_M, "max_gap_error_m": PAPER_MAX_GAP_M},
+        "followers": followers,
+        "config": _config_dict(env.config),
+        "machine": {"python": platform.python_version(), "platform": platform.platform()},
+    }
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    summary["_log"] = log
+    return summary
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """The per-follower table printed at the end of the demo."""
+    rows = [("", *summary["followers"].keys(), "paper (max)")]
+    f = summary["followers"]
+
+    def row(label, get, paper=""):
+        rows.append((label, *(get(v) for v in f.values()), paper))
+
+    mm = "{:.3f}".format
+    row("tracking max / RMS [m]", lambda v: f"{mm(v['tracking_error_m']['overall']['max'])} / "
+        f"{mm(v['tracking_error_m']['overall']['rms'])}", f"{PAPER_MAX_TRACKING_M:.2f}")
+    row("  steady state [m]", lambda v: f"{mm(v['tracking_error_m']['steady_state']['max'])} / "
+        f"{mm(v['tracking_error_m']['steady_state']['rms'])}", f"{PAPER_MAX_TRACKING_M:.2f}")
+    row("gap max / RMS [m]", lambda v: f"{mm(v['gap_error_m']['overall']['max'])} / "
+        f"{mm(v['gap_error_m']['overall']['rms'])}", f"{PAPER_MAX_GAP_M:.2f}")
+    row("  steady state [m]", lambda v: f"{mm(v['gap_error_m']['steady_state']['max'])} / "
+        f"{mm(v['gap_error_m']['steady_state']['rms'])}", f"{PAPER_MAX_GAP_M:.2f}")
+    row("own pose max / RMS [m]", lambda v: f"{mm(v['pose_error_m']['max'])} / {mm(v['pose_error_m']['rms'])}")
+    row("leader pose max / RMS [m]", lambda v: f"{mm(v['leader_pose_error_m']['max'])} / "
+        f"{mm(v['leader_pose_error_m']['rms'])}")
+    row("leader hidden [% of time]", lambda v: f"{100 * v['leader_hidden_fraction']:.1f}")
+    row("collisions", lambda v: "yes" if v["collided"] else "none")
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    summary = run_demo(args.localization, args.seed, args.out, progress=not args.quiet)
+    print(f"\n{summary['scenario']} scenario, localization={summary['localization']}, seed={summary['seed']}: "
+          f"{summary['sim_time_s']:.0f} s simulated in {summary['wall_time_s']:.1f} s "
+          f"({summary['real_time_factor']:.0f}x real time)")
+    print("steady state: 20 s after the start and after each set-point change left out\n")
+    print(format_table(summary))
+    print(f"\nwrote {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}")
+    return value
+
+
+def register_cli(sub) -> None:
+    from platoon_env.config import LOCALIZATION_MODES
+
+    p = sub.add_parser("demo", help="run the paper's three-robot experiment with the paper's controller",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--localization", choices=LOCALIZATION_MODES, default="ground_truth",
+                   help="how followers localise themselves and the leader (default: %(default)s)")
+    p.add_argument("--seed", type=_seed, default=0, help="episode seed (default: %(default)s)")
+    p.add_argument("--out", default="runs/demo", help="output folder (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd)

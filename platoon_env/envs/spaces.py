@@ -1,0 +1,92 @@
+"""Observation layout and action scaling, shared by the env and every policy.
+
+Policies (the paper's controller in ``baselines`` included) read observation entries by name
+through :class:`ObservationLayout`, so they never depend on hard-coded indices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+
+from platoon_env.config import ObservationConfig, RobotSpec
+
+__all__ = ["ObservationLayout", "ActionScaler", "BASE_FIELDS"]
+
+#: (name, low, high, unit, description) of the fixed part of the observation
+BASE_FIELDS: tuple[tuple[str, float, float, str, str], ...] = (
+    ("own_speed", -1.0, 1.0, "m/s", "own linear speed from wheel odometry"),
+    ("own_yaw_rate", -3.0, 3.0, "rad/s", "own yaw rate from wheel odometry"),
+    ("leader_speed", -1.0, 1.0, "m/s", "leader speed v_t from its latest broadcast"),
+    ("offset_setpoint", -3.0, 3.0, "m", "formation offset d1 (positive = left of the leader's track)"),
+    ("gap_setpoint", 0.0, 10.0, "m", "formation gap d2"),
+    ("lateral_error", -3.0, 3.0, "m", "y_d: lateral error from the target path (positive = left)"),
+    ("heading_error", -np.pi, np.pi, "rad", "theta_d: own heading minus target-path heading"),
+    ("path_curvature", -5.0, 5.0, "1/m", "target-path curvature at the projection (1/rho_d)"),
+    ("gap_error", -10.0, 10.0, "m", "l_t - d2: gap along the leader's track minus the set-point"),
+)
+LOOKAHEAD_BOUND_M = 10.0  # [m] bound of the lookahead point coordinates
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Names, bounds and slices of the observation vector for one configuration."""
+
+    config: ObservationConfig
+
+    @property
+    def index(self) -> dict[str, int]:
+        return {name: i for i, (name, *_rest) in enumerate(BASE_FIELDS)}
+
+    @property
+    def lookahead_slice(self) -> slice:
+        n = len(BASE_FIELDS)
+        return slice(n, n + 2 * self.config.lookahead_points)
+
+    @property
+    def scan_slice(self) -> slice:
+        start = self.lookahead_slice.stop
+        return slice(start, start + (self.config.scan_sectors if self.config.include_scan else 0))
+
+    @property
+    def size(self) -> int:
+        return self.scan_slice.stop
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        low = np.empty(self.size, dtype=np.float32)
+        high = np.empty(self.size, dtype=np.float32)
+        for i, (_, lo, hi, *_r) in enumerate(BASE_FIELDS):
+            low[i], high[i] = lo, hi
+        low[self.lookahead_slice], high[self.lookahead_slice] = -LOOKAHEAD_BOUND_M, LOOKAHEAD_BOUND_M
+        low[self.scan_slice], high[self.scan_slice] = 0.0, 1.0
+        return low, high
+
+    def space(self) -> spaces.Box:
+        low, high = self.bounds()
+        return spaces.Box(low, high, dtype=np.float32)
+
+    def get(self, obs: np.ndarray, name: str) -> float:
+        """The named entry of an observation vector."""
+        return float(obs[self.index[name]])
+
+
+@dataclass(frozen=True)
+class ActionScaler:
+    """Maps the normalised action ``a`` in [-1, 1]^2 to the body-velocity command and back:
+    ``v = a[0] * max_speed_mps``, ``omega = a[1] * max_yaw_rate_radps``."""
+
+    robot: RobotSpec
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    def to_command(self, action: np.ndarray) -> tuple[float, float]:
+        a0, a1 = min(max(float(action[0]), -1.0), 1.0), min(max(float(action[1]), -1.0), 1.0)
+        return a0 * self.robot.max_speed_mps, a1 * self.robot.max_yaw_rate_radps
+
+    def to_action(self, v_mps: float, omega_radps: float) -> np.ndarray:
+        a0 = min(max(v_mps / self.robot.max_speed_mps, -1.0), 1.0)
+        a1 = min(max(omega_radps / self.robot.max_yaw_rate_radps, -1.0), 1.0)
+        return np.array([a0, a1], dtype=np.float32)

@@ -1,0 +1,127 @@
+"""Run an episode with a policy and record what happened (for the demo, evaluation and tests)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from platoon_env.metrics import STEADY_STATE_EXCLUDE_S, ErrorSummary, steady_state_mask
+
+__all__ = ["Policy", "EpisodeLog", "run_episode", "follower_summary", "INFO_KEYS"]
+
+#: per-step info entries recorded for every follower
+INFO_KEYS = ("time_s", "tracking_error_m", "lateral_offset_m", "gap_error_m", "gap_m", "pose_error_m",
+             "heading_error_rad", "leader_pose_error_m", "leader_visible", "collided", "d1_m", "d2_m",
+             "new_scan")
+
+
+class Policy(Protocol):
+    def reset(self) -> None: ...
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]: ...
+
+
+@dataclass
+class EpisodeLog:
+    """Per-step record of one episode. ``infos[agent][key]`` is an array over the agent's steps."""
+
+    agents: list[str]
+    infos: dict[str, dict[str, np.ndarray]]
+    returns: dict[str, float]
+    true_poses: np.ndarray  # (T + 1, 1 + n, 3) true poses of all robots, reset included
+    est_poses: dict[str, np.ndarray]  # (T + 1, 3) each follower's own-pose estimate
+    leader_tracks: dict[str, np.ndarray]  # each follower's final estimated leader track (m, 3)
+    change_times_s: tuple[float, ...]
+    sim_time_s: float
+    wall_time_s: float
+    frames: list[np.ndarray] = field(default_factory=list)
+
+    def steady_mask(self, agent: str) -> np.ndarray:
+        return steady_state_mask(self.infos[agent]["time_s"], self.change_times_s)
+
+
+def run_episode(env: Any, policy: Policy, seed: int | None = None, *, progress: bool = False,
+                frame_every: int | None = None, on_step: Callable[[int], None] | None = None) -> EpisodeLog:
+    """Run ``policy`` on the parallel ``env`` from ``reset(seed)`` to the end of the episode."""
+    obs, infos = env.reset(seed=seed)
+    policy.reset()
+    agents = list(env.possible_agents)
+    rec: dict[str, dict[str, list]] = {a: {k: [] for k in INFO_KEYS} for a in agents}
+    returns = {a: 0.0 for a in agents}
+    poses = [env.world.poses.copy()]
+    est = {a: [env.localizers[a].own_pose(env.world.odometry[k + 1], env.world.poses[k + 1])]
+           for k, a in enumerate(agents)}
+    frames: list[np.ndarray] = []
+    if frame_every and env.render_mode == "rgb_array":
+        frames.append(env.render())
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=env.max_steps, unit="step", desc=f"{env.config.scenario} ({env.config.localization})",
+                   mininterval=0.5)
+    t0 = time.perf_counter()
+    step = 0
+    while env.agents:
+        obs, rewards, terms, truncs, infos = env.step(policy.act(obs))
+        step += 1
+        for a, info in infos.items():
+            r = rec[a]
+            for k in INFO_KEYS:
+                r[k].append(info[k])
+            returns[a] += rewards[a]
+        poses.append(env.world.poses.copy())
+        for k, a in enumerate(agents):
+            est[a].append(env.localizers[a].own_pose(env.world.odometry[k + 1], env.world.poses[k + 1]))
+        if frame_every and step % frame_every == 0 and env.render_mode == "rgb_array":
+            frames.append(env.render())
+        if bar is not None:
+            bar.update(1)
+        if on_step is not None:
+            on_step(step)
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    return EpisodeLog(
+        agents=agents,
+        infos={a: {k: np.asarray(v) for k, v in rec[a].items()} for a in agents},
+        returns=returns,
+        true_poses=np.asarray(poses),
+        est_poses={a: np.asarray(v) for a, v in est.items()},
+        leader_tracks={a: env.localizers[a].track.poses.copy() for a in agents},
+        change_times_s=tuple(env.scenario.schedule.change_times_s),
+        sim_time_s=float(env.time_s),
+        wall_time_s=wall,
+        frames=frames,
+    )
+
+
+def follower_summary(log: EpisodeLog, agent: str) -> dict[str, Any]:
+    """Max/RMS figures of one follower: overall and steady state (``STEADY_STATE_EXCLUDE_S`` after
+    the start and after every set-point change left out)."""
+    inf = log.infos[agent]
+    steady = log.steady_mask(agent)
+
+    def both(key: str) -> dict[str, dict[str, float]]:
+        v = inf[key]
+        finite = np.isfinite(v)
+        return {"overall": ErrorSummary.of(v[finite]).as_dict(),
+                "steady_state": ErrorSummary.of(v[finite & steady]).as_dict()}
+
+    visible = inf["leader_visible"].astype(bool)
+    lead = inf["leader_pose_error_m"]
+    return {
+        "tracking_error_m": both("tracking_error_m"),
+        "gap_error_m": both("gap_error_m"),
+        "pose_error_m": ErrorSummary.of(inf["pose_error_m"]).as_dict(),
+        "leader_pose_error_m": ErrorSummary.of(lead[np.isfinite(lead)]).as_dict(),
+        "leader_hidden_fraction": float(1.0 - visible.mean()) if visible.size else float("nan"),
+        "collided": bool(inf["collided"].any()),
+        "return": float(log.returns[agent]),
+        "steps": int(inf["time_s"].size),
+        "steady_state_exclude_s": STEADY_STATE_EXCLUDE_S,
+    }
