@@ -161,7 +161,7 @@ def _corner(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius_m: float):
     u0 = (b - a) / max(la, 1e-12)
     u1 = (c - b) / max(lc, 1e-12)
     turn = math.atan2(u0[0] * u1[1] - u0[1] * u1[0], float(u0 @ u1))
-    if abs(turn) < 1e-9:
+    if abs(turn) < 1e-9 or radius_m <= 0.0:
         return None
     half_tan = math.tan(abs(turn) / 2.0)
     r = min(radius_m, 0.5 * min(la, lc) / half_tan)

@@ -256,60 +256,19 @@ def polyline_length(points, closed: bool) -> float:
     return float(np.hypot(*(b - a).T).sum())
 
 
-def _sample_segment(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
-    length = float(np.hypot(*(b - a)))
-    n = max(1, int(math.ceil(length / step_m)))
-    t = np.arange(n) / n
-    return a + t[:, None] * (b - a)
-
-
 def sample_route(points, closed: bool, radius_m: float = 0.0, step_m: float = 0.05) -> np.ndarray:
-    """Dense samples ``(M, 2)`` [m], at most ``step_m`` apart, of the route with every corner replaced
-    by a tangent circular arc of ``radius_m`` [m] (reduced where two corners would overlap: the
-    tangent length is at most half of each adjacent edge). ``radius_m = 0`` samples the plain polyline.
-    Open routes keep their end points; closed routes are filleted at every vertex."""
+    """Dense samples ``(M, 2)`` [m], at most about ``step_m`` apart, of the route with every corner
+    replaced by a tangent circular arc of ``radius_m`` [m] (reduced where two corners would overlap:
+    the tangent length is at most half of each adjacent edge). ``radius_m = 0`` samples the plain
+    polyline. The geometry is the leader's: :func:`platoon_env.control.path.fillet_polyline`."""
+    from platoon_env.control.path import fillet_polyline
+
     p = _route_array(points)
     positive("sample_route", "step_m", step_m)
     if radius_m < 0 or not math.isfinite(radius_m):
         raise ConfigError(f"sample_route.radius_m must be a finite number >= 0, got {radius_m!r}")
-    n = len(p)
-    a, b = route_edges(p, closed)
-    lengths = np.hypot(*(b - a).T)
-    dirs = (b - a) / np.maximum(lengths, _EPS)[:, None]
-    # Per vertex: tangent length (0 where not filleted).
-    vertices = range(n) if closed else range(1, n - 1)
-    tangent = np.zeros(n)
-    arcs: dict[int, np.ndarray] = {}
-    for v in vertices:
-        e_in, e_out = (v - 1) % len(a), v % len(a)
-        d_in, d_out = dirs[e_in], dirs[e_out]
-        cross = d_in[0] * d_out[1] - d_in[1] * d_out[0]
-        turn = math.atan2(cross, float(d_in @ d_out))  # signed turning angle
-        if radius_m <= 0 or abs(turn) < 1e-6:
-            continue
-        t_max = 0.5 * min(lengths[e_in], lengths[e_out])
-        tan_half = math.tan(abs(turn) / 2.0)
-        r = min(radius_m, t_max / tan_half) if tan_half > _EPS else radius_m
-        t_len = r * tan_half
-        tangent[v] = t_len
-        p1 = p[v] - d_in * t_len
-        normal = np.array([-d_in[1], d_in[0]]) * (1.0 if turn > 0 else -1.0)
-        centre = p1 + normal * r
-        phi0 = math.atan2(p1[1] - centre[1], p1[0] - centre[0])
-        m = max(2, int(math.ceil(abs(turn) * r / step_m)))
-        phi = phi0 + turn * np.arange(m) / m
-        arcs[v] = centre + r * np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    pieces = []
-    for e in range(len(a)):
-        start_v, end_v = e, (e + 1) % n
-        if start_v in arcs:
-            pieces.append(arcs[start_v])
-        s0 = a[e] + dirs[e] * tangent[start_v]
-        s1 = b[e] - dirs[e] * tangent[end_v]
-        pieces.append(_sample_segment(s0, s1, step_m))
-    if not closed:
-        pieces.append(p[-1:])
-    return np.concatenate(pieces, axis=0)
+    path = fillet_polyline(p, radius_m, step_m, closed)
+    return np.column_stack([path.x, path.y])
 
 
 def route_clearance_m(occ_map: OccupancyMap, points, closed: bool, *, fillet_radius_m: float = 0.0,
