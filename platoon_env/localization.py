@@ -165,11 +165,12 @@ class SlamLocalizer(Localizer):
         geometry = ScanGeometry(angles_rad=config.laser.beam_angles_rad, max_range_m=config.laser.max_range_m,
                                 min_range_m=config.laser.min_range_m, mount_xy_m=(config.laser.mount_x_m, 0.0))
         self.slam = FollowerSLAM(config.slam, geometry, rng=rng)
+        self._rng = rng
         self.last_result = None
 
     def reset(self, own_pose0, leader_pose0, prehistory_m) -> None:
         super().reset(own_pose0, leader_pose0, prehistory_m)
-        self.slam.reset(np.asarray(own_pose0, dtype=float), np.asarray(leader_pose0, dtype=float))
+        self.slam.reset(np.asarray(own_pose0, dtype=float), np.asarray(leader_pose0, dtype=float), rng=self._rng)
         self.last_result = None
 
     def _estimate(self, msg, own_ranges, own_odom, true_own, true_leader):
@@ -179,6 +180,15 @@ class SlamLocalizer(Localizer):
         res = self.slam.update(msg.ranges_m, msg.odom_pose, own_ranges, own_odom)
         self.last_result = res
         return res.own_pose, res.leader_pose
+
+    def environment_map(self) -> tuple[np.ndarray, tuple[float, float, float, float], float] | None:
+        """The follower's environmental map: occupancy probability (row 0 at the bottom), its extent
+        ``(xmin, xmax, ymin, ymax)`` [m] in the EM grid frame, and that frame's yaw [rad] relative to
+        the common frame (the estimator aligns its grid with the walls it first sees)."""
+        em = self.slam.env_map
+        if em.is_empty:
+            return None
+        return em.probability, em.extent_m, float(self.slam.grid_frame.yaw_rad)
 
 
 def make_localizer(config: EnvConfig, rng: np.random.Generator) -> Localizer:

@@ -1,25 +1,43 @@
 """Parameters of the paper's SLAM pose estimator (§3), as a frozen, validated dataclass.
 
-Defaults are the paper's values where the paper gives one (cell 0.2 m, N = 100 x 100 cells,
-p_add = 0.05, p_min = 0.0001, b_E threshold 0.9, 50 random candidates); everything the paper leaves
-open (candidate spread, clamping, the cap of eq. (1)) is documented per field.
+The paper's values are the defaults where the paper gives one: 0.2 m cells, N = 100 x 100 cells,
+p_add = 0.05, p_min = 0.0001, b_M threshold 0.5, b_E threshold 0.9, 50 random candidates, one round.
+Everything the paper leaves open is documented here and per field.
 
-Candidate spread. Candidate 0 is always the dead-reckoning prediction; the others are drawn from a
-Gaussian centred on it, in the robot frame of the prediction, with standard deviations that grow
-with the odometry increment ``(dx, dy, dtheta)`` since the previous scan (``d = hypot(dx, dy)``)::
+**Candidate spread.** Candidate 0 is always the dead-reckoning prediction; the other
+``n_candidates - 1`` are drawn from a Gaussian centred on it whose standard deviations grow with the
+odometry increment ``(dx, dy, dθ)`` since the previous scan (``d = hypot(dx, dy)``)::
 
-    sigma_xy    = spread_xy_base_m + spread_xy_per_m * d + spread_xy_per_rad * |dtheta|
-    sigma_theta = spread_theta_base_rad + spread_theta_per_rad * |dtheta| + spread_theta_per_m * d
+    σ_xy = spread_xy_base_m + spread_xy_per_m · d + spread_xy_per_rad · |dθ|
+    σ_θ  = spread_theta_base_rad + spread_theta_per_rad · |dθ| + spread_theta_per_m · d
 
-(odometry error grows with the distance rolled and the angle turned).
+(odometry error grows with the distance rolled and the angle turned: for a robot creeping 4.5 cm
+per scan σ_xy ≈ 2 cm and σ_θ ≈ 0.5°; for a logged robot moving 1 m per scan σ_xy ≈ 14 cm and
+σ_θ ≈ 6° plus 0.12 of the turn). With
+``rounds > 1`` the search is coarse-to-fine: round ``r`` draws ``n_candidates`` new poses around
+the best pose so far with the spread times ``round_shrink ** r``.
 
-Scanner resolution. ``p_add`` is the paper's value for its 270° LRS with 0.25° beams
-(``p_add_beam_spacing_rad``). A scanner with beams ``Δφ`` apart puts ``0.25°/Δφ`` times fewer
-returns on a cell, so eq. (1) uses ``p_add · Δφ / p_add_beam_spacing_rad`` for it (capped at 0.5):
-the same evidence per cell whatever the angular resolution (p_add = 0.05 exactly for the paper's
-sensor; 0.2 for a 1° scanner). Set ``p_add_beam_spacing_rad = 0`` to use ``p_add`` as is. With ``rounds > 1`` the
-search is coarse-to-fine: round ``r`` draws ``n_candidates`` new poses around the best pose so far
-with the spread multiplied by ``round_shrink ** r`` (the best so far is kept as candidate 0).
+**Scanner and grid resolution.** ``p_add`` is meant for the paper's LRS (0.25° beams) on 0.2 m
+cells. A surface puts ``∝ cell / Δφ`` returns on a cell, so eq. (1) uses
+``p_add · (Δφ / p_add_beam_spacing_rad) · (p_add_cell_size_m / cell_size_m)`` (at most 0.5): the
+same evidence per cell for any scanner and grid. It is exactly 0.05 for the paper's sensor and
+grid, 0.2 for a 1° scanner. Setting a reference to 0 disables its factor.
+
+**Cap of eq. (1).** ``0.5 + p_add·n`` is capped at ``p_hit_max`` (< 1), by default ``1 - p_min``,
+so a densely hit cell carries as much evidence as a traversed one.
+
+**Free space.** Cells a beam passed through get p_min. Near grazing incidence the last
+``cell / sin(α)`` metres of a beam run inside the cells of the very surface it hits; the free part
+of each return's ray therefore stops ``free_margin_m + free_surface_cells · cell / sin(α)`` short
+of the return, with the incidence angle α estimated from the neighbouring returns. Without this,
+p_min (a log-odds of -9.2 per pass) erases walls seen at grazing angles.
+
+**Grid orientation** (``align_grid``, off by default). Binary correlation rewards walls that run
+along a row of cells, which slowly rotates a map built on a grid oblique to the walls towards the
+grid axes. With ``align_grid`` the EM grid is oriented along the dominant wall direction of the
+first scan; poses in and out stay in the caller's frame. Off by default: in the simulator the
+common frame is the (axis-aligned) map frame already, and on the real logs a single cluttered first
+scan gives an unreliable direction (measured: worse on aces/csail/fhw).
 """
 
 from __future__ import annotations
@@ -46,37 +64,39 @@ class SlamConfig:
 
     # --- grids (paper §3.1, §3.3)
     cell_size_m: float = 0.2  # [m] edge of a grid cell (EM and measurement maps share the grid)
-    window_cells: int = 100  # [cells] the measurement map is window_cells x window_cells (N = 10,000)
+    window_cells: int = 100  # [cells] measurement map is window_cells x window_cells (N = 10,000)
     # --- eq. (1) measurement map
     p_add: float = 0.05  # [-] probability added per laser return in a cell
     p_add_beam_spacing_rad: float = math.radians(0.25)  # [rad] beam spacing p_add is meant for; 0: off
+    p_add_cell_size_m: float = 0.2  # [m] cell size p_add is meant for; 0: off
     p_min: float = 0.0001  # [-] probability of a cell a beam passed through (free)
-    p_hit_max: float = 0.9999  # [-] cap of 0.5 + p_add*n (must stay < 1); 1 - p_min by default
-    free_on_no_return: bool = True  # no-return beams mark free cells up to max range / window edge
-    free_margin_m: float = 0.0  # [m] a return's free-space ray stops this far short of the return
-    free_surface_cells: float = 1.0  # [cells] ... and short by this many cells / sin(incidence angle)
+    p_hit_max: float = 0.9999  # [-] cap of 0.5 + p_add*n (< 1)
+    free_on_no_return: bool = True  # no-return beams mark free cells up to max range (window edge)
+    free_margin_m: float = 0.0  # [m] a return's free ray stops this far short of the return ...
+    free_surface_cells: float = 2.0  # [cells] ... plus this many cells / sin(incidence angle)
     # --- eqs. (3), (4) binarisation
     measurement_threshold: float = 0.5  # [-] b_M = [p_M > this]
     occupied_threshold: float = 0.9  # [-] b_E = [p_E > this]
     # --- candidate generation (§3.3, Fig. 4)
-    n_candidates: int = 50  # [-] poses scored per round, the prediction included
+    n_candidates: int = 50  # [-] poses scored per round, the current best included
     rounds: int = 1  # [-] coarse-to-fine rounds (1 in the paper)
     round_shrink: float = 0.4  # [-] spread factor applied per extra round
-    spread_xy_base_m: float = 0.03  # [m] std of the x/y offsets with no motion
+    spread_xy_base_m: float = 0.015  # [m] std of the x/y offsets with no motion
     spread_xy_per_m: float = 0.12  # [m/m] extra x/y std per metre travelled
     spread_xy_per_rad: float = 0.05  # [m/rad] extra x/y std per radian turned
-    spread_theta_base_rad: float = math.radians(0.5)  # [rad] heading std with no motion
+    spread_theta_base_rad: float = math.radians(0.25)  # [rad] heading std with no motion
     spread_theta_per_rad: float = 0.12  # [rad/rad] extra heading std per radian turned
-    spread_theta_per_m: float = math.radians(3.0)  # [rad/m] extra heading std per metre travelled
-    scan_disc: bool = False  # score only returns inside the disc inscribed in the window
-    shared_window: bool = False  # one window (around candidate 0) for all candidates of a round
-    match_known_only: bool = False  # score only returns that land on observed EM cells at the prediction
-    # --- acceptance
-    min_valid_points: int = 10  # [-] fewer in-window returns than this: the match is ignored
+    spread_theta_per_m: float = 0.1  # [rad/m] extra heading std per metre travelled (5.7°/m)
+    # --- point selection and acceptance
+    match_range_m: float = 0.0  # [m] score only returns within this range of the robot; 0: all
+    match_known_only: bool = False  # score only returns landing on decided EM cells at the prediction
+    known_free_logodds: float = 0.1  # [-] with match_known_only: a cell is decided free if l < -this
+    min_valid_points: int = 10  # [-] fewer returns than this: the match is not accepted
+    align_grid: bool = False  # orient the EM grid along the first scan's dominant wall direction
     # --- eqs. (6), (7) EM storage
     logodds_min: float = -6.9  # [-] clamp of the EM log-odds (p ~ 0.001)
     logodds_max: float = 6.9  # [-] clamp of the EM log-odds (p ~ 0.999)
-    em_margin_cells: int = 100  # [cells] extra room added on each side when the EM grows
+    em_margin_cells: int = 100  # [cells] extra room added on a side when the EM grows
 
     def __post_init__(self) -> None:
         o = "SlamConfig"
@@ -84,6 +104,7 @@ class SlamConfig:
         v.positive_int(o, "window_cells", self.window_cells, minimum=2)
         v.in_range(o, "p_add", self.p_add, 0.0, 0.5, lo_open=True)
         v.non_negative(o, "p_add_beam_spacing_rad", self.p_add_beam_spacing_rad)
+        v.non_negative(o, "p_add_cell_size_m", self.p_add_cell_size_m)
         v.in_range(o, "p_min", self.p_min, 0.0, 0.5, lo_open=True, hi_open=True)
         v.in_range(o, "p_hit_max", self.p_hit_max, 0.5, 1.0, lo_open=True, hi_open=True)
         v.boolean(o, "free_on_no_return", self.free_on_no_return)
@@ -98,10 +119,11 @@ class SlamConfig:
         for name in ("spread_xy_base_m", "spread_xy_per_m", "spread_xy_per_rad", "spread_theta_base_rad",
                      "spread_theta_per_rad", "spread_theta_per_m"):
             v.non_negative(o, name, getattr(self, name))
-        v.positive_int(o, "min_valid_points", self.min_valid_points, minimum=0)
+        v.non_negative(o, "match_range_m", self.match_range_m)
         v.boolean(o, "match_known_only", self.match_known_only)
-        v.boolean(o, "shared_window", self.shared_window)
-        v.boolean(o, "scan_disc", self.scan_disc)
+        v.non_negative(o, "known_free_logodds", self.known_free_logodds)
+        v.positive_int(o, "min_valid_points", self.min_valid_points, minimum=0)
+        v.boolean(o, "align_grid", self.align_grid)
         lo = v.finite(o, "logodds_min", self.logodds_min)
         hi = v.finite(o, "logodds_max", self.logodds_max)
         if lo >= 0.0:
@@ -129,7 +151,8 @@ class SlamConfig:
         return logit(self.occupied_threshold)
 
     def with_cell_size(self, cell_size_m: float) -> SlamConfig:
-        """Same configuration on a grid of ``cell_size_m`` cells, keeping the window's size in metres."""
+        """Same configuration on a grid of ``cell_size_m`` cells, keeping the window's size in metres
+        (and, through ``p_add_cell_size_m``, the evidence per cell)."""
         v.positive("SlamConfig", "cell_size_m", cell_size_m)
         cells = max(2, int(round(self.window_m / float(cell_size_m))))
         return replace(self, cell_size_m=float(cell_size_m), window_cells=cells)
@@ -137,14 +160,22 @@ class SlamConfig:
     # ------------------------------------------------------------------ presets
     @classmethod
     def paper(cls) -> SlamConfig:
-        """The paper's settings (= ``SlamConfig()``): 0.2 m cells, 100 x 100 window, 50 candidates."""
+        """The paper's settings (= ``SlamConfig()``): 0.2 m cells, 100 x 100 window, p_add 0.05,
+        p_min 0.0001, one round of 50 random candidates."""
         return cls()
 
     @classmethod
     def improved(cls) -> SlamConfig:
-        """Beyond the paper: 0.1 m cells over the same 20 m window and a 3-round coarse-to-fine
-        search of 50 candidates per round (150 scored poses), which gives sub-cell accuracy."""
-        return replace(cls(), rounds=3).with_cell_size(0.1)
+        """Beyond the paper, chosen by measurement (simulator and real logs):
+
+        * 0.1 m cells (λ is flat over about half a cell, so finer cells mean finer poses);
+        * a 40 m window (400 x 400 cells): far walls and corridor ends constrain the along-track
+          position;
+        * 3 coarse-to-fine rounds of 50 candidates (150 scored poses, spread x0.4 per round);
+        * stronger hits and weaker free space (p_add 0.1 per 0.25° beam on 0.2 m cells, p_min 0.3),
+          so one scan cannot erase what earlier scans saw: the EM keeps a memory.
+        """
+        return replace(cls(), rounds=3, window_cells=200, p_add=0.1, p_min=0.3).with_cell_size(0.1)
 
 
 def preset(name: str) -> SlamConfig:
@@ -154,4 +185,3 @@ def preset(name: str) -> SlamConfig:
     if name == "improved":
         return SlamConfig.improved()
     raise ConfigError(f"unknown SLAM preset {name!r}; choose one of {PRESETS}")
-

@@ -1,0 +1,116 @@
+"""The environmental map (EM): an unbounded, cell-aligned, Bayes-filtered occupancy grid (eqs. 6-7)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.kernels import merge_window
+from platoon_env.slam.measurement import MeasurementMap
+
+__all__ = ["EnvironmentalMap"]
+
+
+class EnvironmentalMap:
+    """Occupancy probabilities stored as clamped float32 log-odds ``l = log(p/(1-p))``.
+
+    The array covers the global cells ``[row0, row0 + H) x [col0, col0 + W)`` (see
+    :mod:`platoon_env.slam.kernels` for the grid convention); it grows automatically, in whole
+    cells, whenever a measurement map reaches past its edge, so no world size is needed. Cells never
+    observed have l = 0 (p = 0.5).
+    """
+
+    def __init__(self, config: SlamConfig) -> None:
+        self.config = config
+        self._logodds = np.zeros((0, 0), dtype=np.float32)
+        self._row0 = 0
+        self._col0 = 0
+
+    # ------------------------------------------------------------------ state
+    @property
+    def is_empty(self) -> bool:
+        return self._logodds.size == 0
+
+    @property
+    def logodds(self) -> np.ndarray:
+        """``(H, W)`` float32 log-odds (row 0 = smallest y). A live view: do not modify."""
+        return self._logodds
+
+    @property
+    def row0(self) -> int:
+        return self._row0
+
+    @property
+    def col0(self) -> int:
+        return self._col0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self._logodds.shape
+
+    @property
+    def origin_xy_m(self) -> tuple[float, float]:
+        """World position [m] of the lower-left corner of array cell ``(0, 0)``."""
+        r = self.config.cell_size_m
+        return (self._col0 * r, self._row0 * r)
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """``(xmin, xmax, ymin, ymax)`` [m] of the stored array (for ``imshow(origin="lower")``)."""
+        r = self.config.cell_size_m
+        h, w = self._logodds.shape
+        return (self._col0 * r, (self._col0 + w) * r, self._row0 * r, (self._row0 + h) * r)
+
+    def probability(self) -> np.ndarray:
+        """``(H, W)`` float64 occupancy probability p_E (0.5 = unknown)."""
+        return 1.0 / (1.0 + np.exp(-self._logodds.astype(np.float64)))
+
+    def binary(self) -> np.ndarray:
+        """Eq. (4): ``b_E = [p_E > occupied_threshold]`` over the stored array."""
+        return self._logodds > np.float32(self.config.logodds_occupied)
+
+    def window_probability(self, row0: int, col0: int, size: int) -> np.ndarray:
+        """p_E on the ``size x size`` global cells from ``(row0, col0)`` (0.5 outside the array)."""
+        out = np.zeros((size, size), dtype=np.float32)
+        h, w = self._logodds.shape
+        i0, i1 = max(row0, self._row0), min(row0 + size, self._row0 + h)
+        j0, j1 = max(col0, self._col0), min(col0 + size, self._col0 + w)
+        if i0 < i1 and j0 < j1:
+            out[i0 - row0:i1 - row0, j0 - col0:j1 - col0] = \
+                self._logodds[i0 - self._row0:i1 - self._row0, j0 - self._col0:j1 - self._col0]
+        return 1.0 / (1.0 + np.exp(-out.astype(np.float64)))
+
+    # ------------------------------------------------------------------ update
+    def ensure(self, row0: int, col0: int, height: int, width: int) -> None:
+        """Grow the array (keeping cell alignment) so it covers the given global cell rectangle."""
+        h, w = self._logodds.shape
+        if not self.is_empty and row0 >= self._row0 and col0 >= self._col0 \
+                and row0 + height <= self._row0 + h and col0 + width <= self._col0 + w:
+            return
+        m = self.config.em_margin_cells
+        if self.is_empty:
+            new_r0, new_c0 = row0 - m, col0 - m
+            new_r1, new_c1 = row0 + height + m, col0 + width + m
+        else:
+            new_r0 = min(self._row0, row0 - m) if row0 < self._row0 else self._row0
+            new_c0 = min(self._col0, col0 - m) if col0 < self._col0 else self._col0
+            new_r1 = max(self._row0 + h, row0 + height + m) if row0 + height > self._row0 + h \
+                else self._row0 + h
+            new_c1 = max(self._col0 + w, col0 + width + m) if col0 + width > self._col0 + w \
+                else self._col0 + w
+        grown = np.zeros((new_r1 - new_r0, new_c1 - new_c0), dtype=np.float32)
+        if not self.is_empty:
+            oi, oj = self._row0 - new_r0, self._col0 - new_c0
+            grown[oi:oi + h, oj:oj + w] = self._logodds
+        self._logodds = grown
+        self._row0, self._col0 = new_r0, new_c0
+
+    def merge(self, mm: MeasurementMap) -> None:
+        """EM ← EM ⊕ measurement map by the binary Bayes filter, eqs. (6)-(7), on the overlapping
+        cells only, in clamped log-odds (``logit(p_new) = logit(p_M) + logit(p_E)``)."""
+        size_i, size_j = mm.hits.shape
+        self.ensure(mm.row0, mm.col0, size_i, size_j)
+        cfg = self.config
+        merge_window(self._logodds, self._row0, self._col0, mm.row0, mm.col0, mm.hits, mm.free,
+                     mm.p_add, cfg.p_hit_max, cfg.p_min, np.float32(cfg.logodds_min),
+                     np.float32(cfg.logodds_max))

@@ -1,0 +1,311 @@
+"""Run the SLAM estimator over a real CARMEN laser log and compare it with the reference trajectory.
+
+``run_log`` drives :class:`~platoon_env.slam.estimators.ScanMatcherSLAM` (the same code path the
+environment uses) over every FLASER scan, with the scan's wheel-odometry pose as dead reckoning,
+and writes into ``out_dir``:
+
+* ``trajectory.tsv`` — one row per scan: ``index x y theta`` (tab-separated, one header line), in the
+  map frame of ``map.yaml``;
+* ``map.yaml`` + ``map.pgm`` — the EM as a ROS map_server map (``maps.ros.save_probability_map``);
+* ``map.png`` — the map with the trajectory (and the aligned reference, if any) drawn;
+* ``summary.yaml`` — preset, configuration, frame and the error summary.
+
+Map frame: the odometry frame (the log's first pose is the origin). With ``SlamConfig.align_grid``
+the EM grid is rotated by ``map_frame_yaw_rad``; ROS maps cannot be rotated, so the trajectory is
+always written in the map's frame (it then starts at ``(0, 0, -yaw)``).
+
+The command-line entry is ``platoon slam-log LOG --out DIR [--preset paper|improved] [--cell M]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from platoon_env._validate import ConfigError
+from platoon_env.geometry import relative, wrap_angle
+from platoon_env.slam.carmen import read_carmen_log, read_reference_poses
+from platoon_env.slam.config import PRESETS, SlamConfig, preset
+from platoon_env.slam.estimators import ScanMatcherSLAM
+
+__all__ = ["TrajectoryErrors", "LogRunResult", "compare_trajectories", "reference_path_for", "run_log",
+           "write_trajectory_tsv", "read_trajectory_tsv", "register_cli"]
+
+
+@dataclass(frozen=True)
+class TrajectoryErrors:
+    """Position [m] and heading [rad] errors of a trajectory against a reference, both expressed
+    relative to their own first pose."""
+
+    mean_position_m: float
+    max_position_m: float
+    mean_heading_rad: float
+    max_heading_rad: float
+    n_poses: int
+
+    def line(self) -> str:
+        mean_h, max_h = math.degrees(self.mean_heading_rad), math.degrees(self.max_heading_rad)
+        return (f"position mean {self.mean_position_m:7.3f} m  max {self.max_position_m:7.3f} m | heading "
+                f"mean {mean_h:6.2f} deg  max {max_h:6.2f} deg")
+
+
+def compare_trajectories(estimate, reference) -> TrajectoryErrors:
+    """Errors of ``estimate`` against ``reference`` (``(n, 3)`` each, same scans): both are first
+    expressed relative to their own first pose (i.e. aligned on the first reference pose)."""
+    est = np.asarray(estimate, dtype=np.float64).reshape(-1, 3)
+    ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+    if est.shape != ref.shape or est.shape[0] == 0:
+        raise ValueError(f"estimate and reference must have the same non-empty (n, 3) shape, got "
+                         f"{est.shape} and {ref.shape}")
+    a = relative(est[0], est)
+    b = relative(ref[0], ref)
+    pos = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1])
+    head = np.abs(np.asarray(wrap_angle(a[:, 2] - b[:, 2]), dtype=np.float64))
+    return TrajectoryErrors(float(pos.mean()), float(pos.max()), float(head.mean()), float(head.max()),
+                            int(est.shape[0]))
+
+
+def reference_path_for(log_path) -> Path | None:
+    """``NAME.gt.tsv`` beside ``NAME.log`` / ``NAME.log.gz`` (or ``NAME.gz``), if it exists."""
+    p = Path(log_path)
+    name = p.name
+    for suffix in (".log.gz", ".gz", ".log"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    cand = p.with_name(f"{name}.gt.tsv")
+    return cand if cand.is_file() else None
+
+
+def write_trajectory_tsv(path, poses) -> Path:
+    """Write ``(n, 3)`` poses as ``index x y theta`` rows with a header line."""
+    path = Path(path)
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    with open(path, "w", encoding="ascii") as fh:
+        fh.write("index\tx\ty\ttheta\n")
+        for k, (x, y, th) in enumerate(poses):
+            fh.write(f"{k}\t{x:.6f}\t{y:.6f}\t{th:.6f}\n")
+    return path
+
+
+def read_trajectory_tsv(path) -> np.ndarray:
+    """``(n, 3)`` poses of a file written by :func:`write_trajectory_tsv` (header line skipped)."""
+    path = Path(path)
+    rows = []
+    with open(path, encoding="ascii") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            tok = line.split()
+            if not tok or tok[0] in ("index", "#") or tok[0].startswith("#"):
+                continue
+            if len(tok) < 4:
+                raise ValueError(f"{path}:{lineno}: expected 'index x y theta', got {len(tok)} fields")
+            try:
+                rows.append([float(t) for t in tok[1:4]])
+            except ValueError:
+                raise ValueError(f"{path}:{lineno}: non-numeric pose {tok[1:4]}") from None
+    return np.array(rows, dtype=np.float64).reshape(-1, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class LogRunResult:
+    """What :func:`run_log` computed and wrote."""
+
+    log_path: Path
+    out_dir: Path
+    preset: str
+    config: SlamConfig
+    trajectory: np.ndarray  # (n, 3) estimate, map frame
+    odometry: np.ndarray  # (n, 3) dead reckoning, odometry frame
+    map_frame_yaw_rad: float
+    accepted_fraction: float
+    runtime_s: float
+    reference: np.ndarray | None = None
+    slam_errors: TrajectoryErrors | None = None
+    odometry_errors: TrajectoryErrors | None = None
+    files: dict[str, Path] = field(default_factory=dict)
+
+    def summary_lines(self) -> list[str]:
+        lines = [f"{self.log_path.name}: {self.trajectory.shape[0]} scans, preset {self.preset}, "
+                 f"{self.runtime_s:.1f} s, {100 * self.accepted_fraction:.0f}% matches accepted"]
+        if self.slam_errors is not None and self.odometry_errors is not None:
+            lines.append(f"  SLAM           {self.slam_errors.line()}")
+            lines.append(f"  dead reckoning {self.odometry_errors.line()}")
+            ratio = self.slam_errors.max_position_m / max(self.odometry_errors.max_position_m, 1e-12)
+            lines.append(f"  max position error SLAM / dead reckoning = {ratio:.3f}")
+        return lines
+
+
+def _check_preset(name) -> SlamConfig:
+    if not isinstance(name, str):
+        raise ConfigError(f"preset must be one of {PRESETS}, got {name!r}")
+    return preset(name)
+
+
+def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = None, *, seed: int = 0,
+            reference_path="auto", write_png: bool = True) -> LogRunResult:
+    """Run :class:`ScanMatcherSLAM` over a CARMEN log and write the outputs (see the module docstring).
+
+    Args:
+        log_path: ``.log`` or ``.log.gz`` CARMEN file.
+        out_dir: output folder (created).
+        preset: ``"paper"`` or ``"improved"``.
+        cell_m: override the cell size [m] (the window keeps its size in metres).
+        seed: seed of the candidate generator.
+        reference_path: ``"auto"`` (``NAME.gt.tsv`` beside the log), a path, or None.
+        write_png: also draw ``map.png``.
+    """
+    cfg = _check_preset(preset)
+    if cell_m is not None:
+        if isinstance(cell_m, bool) or not isinstance(cell_m, (int, float)) or not math.isfinite(cell_m) \
+                or cell_m <= 0:
+            raise ConfigError(f"cell_m must be a positive number of metres, got {cell_m!r}")
+        cfg = cfg.with_cell_size(float(cell_m))
+    log_path = Path(log_path)
+    log = read_carmen_log(log_path)
+    ref_path = reference_path_for(log_path) if reference_path == "auto" else reference_path
+    reference = None
+    if ref_path is not None:
+        reference = read_reference_poses(ref_path)
+        if reference.shape[0] != log.n_scans:
+            raise ValueError(f"{ref_path}: {reference.shape[0]} reference poses for {log.n_scans} scans in "
+                             f"{log_path}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    slam = ScanMatcherSLAM(cfg, log.scan_geometry(), rng=np.random.default_rng(seed))
+    slam.reset(log.odom_poses[0])
+    traj = np.empty((log.n_scans, 3))
+    accepted = 0
+    t0 = time.perf_counter()
+    for k in range(log.n_scans):
+        step = slam.update(log.ranges_m[k], log.odom_poses[k])
+        traj[k] = slam.grid_frame.to_grid(step.pose)
+        accepted += step.accepted
+    runtime = time.perf_counter() - t0
+
+    files = {"trajectory": write_trajectory_tsv(out / "trajectory.tsv", traj)}
+    from platoon_env.maps.ros import save_probability_map
+
+    em = slam.env_map
+    files["map_yaml"] = Path(save_probability_map(em.probability(), cfg.cell_size_m, em.origin_xy_m,
+                                                  out / "map.yaml"))
+    files["map_pgm"] = out / "map.pgm"
+    slam_err = odo_err = None
+    if reference is not None:
+        slam_err = compare_trajectories(traj, reference)
+        odo_err = compare_trajectories(log.odom_poses, reference)
+    result = LogRunResult(log_path, out, preset, cfg, traj, log.odom_poses.copy(), slam.grid_frame.yaw_rad,
+                          accepted / max(1, log.n_scans - 1), runtime, reference, slam_err, odo_err, files)
+    if write_png:
+        files["map_png"] = _save_png(out / "map.png", result, em)
+    files["summary"] = _save_summary(out / "summary.yaml", result)
+    return result
+
+
+def _save_png(path: Path, result: LogRunResult, em) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 9))
+    try:
+        ax.imshow(em.probability(), origin="lower", extent=em.extent_m, cmap="gray_r", vmin=0.0, vmax=1.0,
+                  interpolation="nearest")
+        tr = result.trajectory
+        if result.reference is not None:  # reference aligned on the first estimated pose
+            from platoon_env.geometry import compose
+
+            ref = compose(tr[0], relative(result.reference[0], result.reference))
+            ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:green", lw=1.0, label="reference")
+        ax.plot(tr[:, 0], tr[:, 1], "-", color="tab:red", lw=1.0, label=f"SLAM ({result.preset})")
+        ax.plot(tr[0, 0], tr[0, 1], "o", color="tab:blue", label="start")
+        title = f"{result.log_path.name} — preset {result.preset}"
+        if result.slam_errors is not None:
+            title += (f"\nmax position error {result.slam_errors.max_position_m:.2f} m "
+                      f"(dead reckoning {result.odometry_errors.max_position_m:.1f} m)")
+        ax.set_title(title)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_aspect("equal")
+        ax.legend(loc="best")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _save_summary(path: Path, result: LogRunResult) -> Path:
+    import yaml
+
+    data = {
+        "log": str(result.log_path), "preset": result.preset, "scans": int(result.trajectory.shape[0]),
+        "runtime_s": round(result.runtime_s, 3), "accepted_fraction": round(result.accepted_fraction, 4),
+        "map_frame_yaw_rad": result.map_frame_yaw_rad,
+        "config": {k: (float(v) if isinstance(v, float) else v) for k, v in asdict(result.config).items()},
+    }
+    if result.slam_errors is not None:
+        data["slam_errors"] = asdict(result.slam_errors)
+        data["dead_reckoning_errors"] = asdict(result.odometry_errors)
+    with open(path, "w", encoding="utf-8") as fh:
+        yaml.safe_dump(data, fh, sort_keys=False)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def register_cli(subparsers) -> argparse.ArgumentParser:
+    """Add ``slam-log LOG --out DIR [--preset paper|improved] [--cell M] [--seed N]`` to an argparse
+    subparsers object; the handler (``args.func``) returns the exit code."""
+    p = subparsers.add_parser(
+        "slam-log", help="run the paper's SLAM on a CARMEN laser log (writes trajectory, ROS map, PNG)",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", metavar="LOG", help="CARMEN log (.log or .log.gz)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--preset", default="paper", metavar="NAME",
+                   help=f"SLAM preset, one of {', '.join(PRESETS)} (default: %(default)s)")
+    p.add_argument("--cell", default=None, metavar="M", help="cell size [m] (default: the preset's)")
+    p.add_argument("--seed", default="0", metavar="N", help="candidate generator seed (default: 0)")
+    p.set_defaults(func=_cmd_slam_log)
+    return p
+
+
+def _fail(message: str) -> int:
+    import sys
+
+    print(f"platoon slam-log: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _cmd_slam_log(args) -> int:
+    if args.preset not in PRESETS:
+        return _fail(f"--preset must be one of {', '.join(PRESETS)}, got {args.preset!r}")
+    cell = None
+    if args.cell is not None:
+        try:
+            cell = float(args.cell)
+        except ValueError:
+            cell = float("nan")
+        if not (math.isfinite(cell) and cell > 0):
+            return _fail(f"--cell must be a positive number of metres, got {args.cell!r}")
+    try:
+        seed = int(args.seed)
+        if seed < 0:
+            raise ValueError
+    except ValueError:
+        return _fail(f"--seed must be a non-negative integer, got {args.seed!r}")
+    if not Path(args.log).is_file():
+        return _fail(f"no such log file: {args.log}")
+    try:
+        result = run_log(args.log, args.out, preset=args.preset, cell_m=cell, seed=seed)
+    except (ValueError, OSError) as exc:
+        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    for line in result.summary_lines():
+        print(line)
+    print(f"  wrote {', '.join(str(v) for v in result.files.values())}")
+    return 0

@@ -1,0 +1,228 @@
+"""ScanMatcherSLAM and FollowerSLAM: the five steps, degenerate scans, validation, determinism."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from platoon_env.geometry import compose, relative
+from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.envmap import EnvironmentalMap
+from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
+from platoon_env.slam.measurement import build_measurement_map
+from platoon_env.slam.scan import ScanGeometry, scan_points
+from platoon_env.slam.synthetic import (
+    box_world,
+    cast_scan,
+    corridor_loop_world,
+    loop_trajectory,
+    noisy_odometry,
+    sim_geometry,
+)
+
+GEOM = sim_geometry()
+ROOM = box_world(10.0, 7.0) + np.array([0.37, 0.23, 0.37, 0.23])
+
+
+def _rng(seed=0):
+    return np.random.default_rng(seed)
+
+
+def _room_scan(pose, noise=0.0, seed=0):
+    return cast_scan(ROOM, pose, GEOM, np.random.default_rng(seed), noise)
+
+
+# ---------------------------------------------------------------- degenerate input
+def _degenerate_scans():
+    n = GEOM.n_beams
+    nan_neg = _room_scan((5.0, 3.5, 0.0))
+    nan_neg[::3] = np.nan
+    nan_neg[1::7] = -2.0
+    nan_neg[2::11] = 0.0
+    return {
+        "all_max_range": np.full(n, GEOM.max_range_m),
+        "all_inf": np.full(n, np.inf),
+        "empty_all_nan": np.full(n, np.nan),
+        "negative": np.full(n, -1.0),
+        "nan_and_negative_mixed": nan_neg,
+    }
+
+
+@pytest.mark.parametrize("name", list(_degenerate_scans()))
+def test_degenerate_scans_keep_the_prediction(name):
+    scan = _degenerate_scans()[name]
+    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    start = np.array([5.0, 3.5, 0.1])
+    slam.reset(start)
+    odom = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.01], [0.1, 0.01, 0.02], [0.15, 0.01, 0.02]])
+    for o in odom:
+        step = slam.update(scan, o)
+        assert np.all(np.isfinite(step.pose)) and np.all(np.isfinite(slam.env_map.logodds))
+        expected = compose(start, relative(odom[0], o))
+        if name != "nan_and_negative_mixed":
+            assert not step.accepted
+            np.testing.assert_allclose(step.pose, expected, atol=1e-12)
+
+
+def test_featureless_room_keeps_the_prediction():
+    # a room too large to see: every reading is a no-return, the EM only holds free space
+    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    big = box_world(200.0, 200.0) - 100.0
+    pose = np.zeros(3)
+    odom = np.zeros(3)
+    for _ in range(5):
+        step = slam.update(cast_scan(big, pose, GEOM), odom)
+        assert not step.accepted and np.allclose(step.pose, compose(np.zeros(3), odom))
+        assert np.isfinite(step.lam)
+        odom = odom + np.array([0.05, 0.0, 0.0])
+        pose = pose + np.array([0.05, 0.0, 0.0])
+    assert not slam.env_map.binary().any()
+
+
+def test_a_single_straight_wall_does_not_make_the_estimate_jump():
+    # Only the lateral offset and the heading are observable. The estimate must stay finite, keep
+    # heading and lateral position and never jump. (Along the wall it creeps backwards by up to the
+    # candidate spread per scan -- the map-frontier bias of eq. (2), a known limitation.)
+    wall = np.array([[-50.0, 1.37, 50.0, 1.37]])
+    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    prev = None
+    for k in range(30):
+        truth = np.array([0.045 * k, 0.0, 0.0])
+        step = slam.update(cast_scan(wall, truth, GEOM), truth)
+        assert np.all(np.isfinite(step.pose))
+        assert abs(step.pose[1]) < 0.2 and abs(step.pose[2]) < math.radians(2.0)
+        if prev is not None:
+            assert np.hypot(*(step.pose[:2] - prev[:2] - [0.045, 0.0])) < 0.1
+        prev = step.pose
+
+
+# ---------------------------------------------------------------- single robot
+def test_scan_matcher_corrects_biased_odometry_in_a_room():
+    rng = _rng(3)
+    truth = np.array([[2.0 + 0.045 * k, 3.5 + 0.3 * math.sin(0.05 * k), 0.3 * math.cos(0.05 * k)]
+                      for k in range(120)])
+    odom = noisy_odometry(truth, rng, 0.01, 0.02, 0.005, scale_bias=0.01, rot_bias_per_m_rad=-0.05)
+    slam = ScanMatcherSLAM(SlamConfig.improved(), GEOM, rng=_rng(4))
+    slam.reset(truth[0])
+    est = np.array([slam.update(_room_scan(p, 0.01, k), o).pose for k, (p, o) in enumerate(zip(truth, odom))])
+    err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
+    dr = np.hypot(*(compose(truth[0], relative(odom[0], odom))[:, :2] - truth[:, :2]).T)
+    assert err.max() < 0.25 and err.max() < 0.5 * dr.max(), (err.max(), dr.max())
+
+
+def test_scan_matcher_is_deterministic_for_a_seed():
+    scans = [_room_scan((3.0 + 0.05 * k, 3.0, 0.0)) for k in range(15)]
+    odom = np.array([[0.05 * k, 0.002 * k, 0.001 * k] for k in range(15)])
+
+    def run(seed):
+        s = ScanMatcherSLAM(None, GEOM, rng=_rng(seed))
+        s.reset((3.0, 3.0, 0.0))
+        return np.array([s.update(r, o).pose for r, o in zip(scans, odom)])
+
+    assert np.array_equal(run(5), run(5))
+
+
+def test_first_scan_initialises_the_em_at_the_initial_pose():
+    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    start = np.array([4.0, 2.0, 0.5])
+    slam.reset(start)
+    scan = _room_scan(start)
+    step = slam.update(scan, (10.0, -3.0, 2.0))  # odometry frame is arbitrary
+    assert step.match is None and np.array_equal(step.pose, start)
+    em = EnvironmentalMap(slam.config)
+    em.merge(build_measurement_map(scan_points(scan, GEOM, slam.config), start, slam.config))
+    assert np.array_equal(em.logodds, slam.env_map.logodds)
+
+
+# ---------------------------------------------------------------- follower
+def _follower_run(n=120, cfg=None, seed=0):
+    world = corridor_loop_world()
+    rng = _rng(seed)
+    path = loop_trajectory(0.045, 0.15)
+    gap = int(round(1.5 / 0.045))
+    lead, fol = path[gap:gap + n], path[:n]
+    lodo = noisy_odometry(lead, rng, 0.01, 0.02, 0.005, 0.001, -0.015)
+    fodo = noisy_odometry(fol, rng, 0.01, 0.02, 0.005, -0.001, 0.01)
+    f = FollowerSLAM(cfg, GEOM, rng=_rng(seed + 1))
+    f.reset(fol[0], lead[0])
+    out = [f.update(cast_scan(world, a, GEOM, rng, 0.01), b, cast_scan(world, c, GEOM, rng, 0.01), d)
+           for a, b, c, d in zip(lead, lodo, fol, fodo)]
+    return f, out, lead, fol
+
+
+def test_follower_first_update_returns_the_known_poses():
+    f = FollowerSLAM(None, GEOM, rng=_rng())
+    own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
+    f.reset(own0, lead0)
+    res = f.update(_room_scan(lead0), (1.0, 2.0, 3.0), _room_scan(own0), (0.0, 0.0, 0.0))
+    assert np.array_equal(res.leader_pose, lead0) and np.array_equal(res.own_pose, own0)
+    assert res.leader_match is None and res.own_match is None
+    assert not res.leader_accepted and not res.own_accepted and res.leader_lambda == 0.0
+
+
+def test_follower_merges_only_the_leader_scan():
+    f = FollowerSLAM(None, GEOM, rng=_rng())
+    own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
+    f.reset(own0, lead0)
+    lscan = _room_scan(lead0)
+    fscan = np.full(GEOM.n_beams, 1.0)  # the follower sees a ring of phantom returns at 1 m
+    f.update(lscan, (0, 0, 0), fscan, (0, 0, 0))
+    f.update(lscan, (0, 0, 0), fscan, (0, 0, 0))
+    ref = EnvironmentalMap(f.config)
+    lmm = build_measurement_map(scan_points(lscan, GEOM, f.config), lead0, f.config)
+    ref.merge(lmm)
+    ref.merge(lmm)
+    assert np.array_equal(ref.logodds, f.env_map.logodds)
+
+
+def test_follower_tracks_leader_and_itself_in_a_corridor():
+    f, out, lead, fol = _follower_run()
+    el = np.hypot(*(np.array([r.leader_pose for r in out])[:, :2] - lead[:, :2]).T)
+    ef = np.hypot(*(np.array([r.own_pose for r in out])[:, :2] - fol[:, :2]).T)
+    assert el.max() < 0.3 and ef.max() < 0.3
+    assert all(r.leader_accepted and r.own_accepted for r in out[1:])
+    assert all(0.0 < r.leader_lambda <= 1.0 and 0.0 < r.own_lambda <= 1.0 for r in out[1:])
+    assert f.leader_track.shape == (len(out), 3)
+
+
+def test_follower_survives_a_lost_leader_message():
+    f = FollowerSLAM(None, GEOM, rng=_rng())
+    own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
+    f.reset(own0, lead0)
+    f.update(_room_scan(lead0), (0, 0, 0), _room_scan(own0), (0, 0, 0))
+    res = f.update(None, None, _room_scan(own0 + [0.05, 0, 0]), (0.05, 0.0, 0.0))
+    assert res.leader_match is None and np.array_equal(res.leader_pose, lead0)
+    assert res.own_match is not None and np.all(np.isfinite(res.own_pose))
+    own = f.update_own(_room_scan(own0 + [0.1, 0, 0]), (0.1, 0.0, 0.0))
+    assert own.shape == (3,) and np.array_equal(own, f.last_update.own_pose)
+    assert f.leader_track.shape == (1, 3)
+    with pytest.raises(ValueError, match="together"):
+        f.update(_room_scan(lead0), None, _room_scan(own0), (0, 0, 0))
+
+
+def test_separate_follower_geometry():
+    narrow = ScanGeometry.uniform(181, math.radians(180.0), 20.0)
+    f = FollowerSLAM(None, GEOM, rng=_rng(), own_geometry=narrow)
+    f.reset((3.0, 3.5, 0.0), (4.5, 3.5, 0.0))
+    f.update(_room_scan((4.5, 3.5, 0.0)), (0, 0, 0), cast_scan(ROOM, (3.0, 3.5, 0.0), narrow), (0, 0, 0))
+    with pytest.raises(ValueError, match=r"shape \(181,\)"):
+        f.update(_room_scan((4.5, 3.5, 0.0)), (0, 0, 0), _room_scan((3.0, 3.5, 0.0)), (0, 0, 0))
+
+
+# ---------------------------------------------------------------- validation
+def test_inputs_are_validated():
+    with pytest.raises(TypeError, match="Generator"):
+        ScanMatcherSLAM(None, GEOM, rng=np.random.RandomState(0))  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="ScanGeometry"):
+        FollowerSLAM(GEOM, SlamConfig(), rng=_rng())  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="SlamConfig"):
+        ScanMatcherSLAM({"cell_size_m": 0.1}, GEOM, rng=_rng())  # type: ignore[arg-type]
+    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    with pytest.raises(ValueError, match="odometry pose"):
+        slam.update(_room_scan((5, 3, 0)), (0.0, np.nan, 0.0))
+    with pytest.raises(ValueError, match="initial_pose"):
+        slam.reset((0.0, 0.0))
+    with pytest.raises(ValueError, match="shape"):
+        slam.update(np.ones(10), (0.0, 0.0, 0.0))
