@@ -1,8 +1,20 @@
 """``platoon demo``: the paper's three-robot experiment with the paper's controller.
 
-Runs the ``"paper"`` scenario (722 s, Table 1) with :class:`baselines.PaperController`, prints
-a table per follower next to the paper's reported maxima (0.24 m path tracking, 0.16 m gap) and
-writes ``summary.json`` to the output folder.
+Runs the ``"paper"`` scenario (lab loop, leader at 0.15 m/s for 722 s, two followers with the
+formation of Table 1) with the spline + PI controller (:class:`baselines.PaperController`), shows
+a progress bar, prints a table per follower next to the paper's reported maxima (0.24 m path
+tracking, 0.16 m gap) and writes to the output folder:
+
+  summary.json   every figure of the table, the config, the seed, sim and wall time
+  tracks.png     a follower's final environmental map with the true tracks of the three robots
+                 (leader red, follower_1 green, follower_2 blue, as in the paper's Fig. 8) and
+                 the estimated tracks dashed
+  errors.png     tracking and gap errors of both followers against time, phases shaded
+  demo.gif       an animation of the run from the env's rgb_array frames
+
+Set-point changes: when a phase of Table 1 begins, d1 and d2 move to the new values at 0.1 m/s
+(a rate-limited ramp, see platoon_env.formation). Steady state leaves out 20 s after the start
+and after each change.
 """
 
 from __future__ import annotations
@@ -31,16 +43,23 @@ def _config_dict(config) -> dict[str, Any]:
     return clean(asdict(config))
 
 
-def run_demo(localization: str = "ground_truth", seed: int = 0, out_dir: str | Path = "runs/demo",
-             progress: bool = True, scenario: str = "paper") -> dict[str, Any]:
-    """Run the experiment; returns (and writes to ``out_dir/summary.json``) the summary."""
+GIF_FRAMES = 120  # frames in demo.gif (the run is sub-sampled to this many)
+GIF_FPS = 12
+
+
+def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "runs/demo",
+             progress: bool = True, scenario: str = "paper", figures: bool = True) -> dict[str, Any]:
+    """Run the experiment; returns (and writes to ``out_dir/summary.json``) the summary. With
+    ``figures`` it also writes ``tracks.png``, ``errors.png`` and ``demo.gif``."""
     import platoon_env
     from baselines import PaperController
     from platoon_env.experiment import follower_summary, run_episode
 
-    env = platoon_env.parallel_env(scenario=scenario, localization=localization)
+    env = platoon_env.parallel_env(scenario=scenario, localization=localization,
+                                   render_mode="rgb_array" if figures else None)
     policy = PaperController.for_env(env)
-    log = run_episode(env, policy, seed=seed, progress=progress)
+    frame_every = max(int(round(env.scenario.duration_s / env.config.control_period_s / GIF_FRAMES)), 1)
+    log = run_episode(env, policy, seed=seed, progress=progress, frame_every=frame_every if figures else None)
     followers = {a: follower_summary(log, a) for a in log.agents}
     summary = {
         "scenario": scenario,
@@ -56,9 +75,38 @@ def run_demo(localization: str = "ground_truth", seed: int = 0, out_dir: str | P
     }
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if figures:
+        summary["files"], summary["figures_wall_time_s"] = _figures(env, log, out)
+    summary["total_wall_time_s"] = log.wall_time_s + summary.get("figures_wall_time_s", 0.0)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     summary["_log"] = log
     return summary
+
+
+def _figures(env, log, out: Path) -> tuple[dict[str, str], float]:
+    import time
+
+    from platoon_env import plots
+
+    t0 = time.perf_counter()
+    agent = env.possible_agents[0]
+    em = getattr(env.localizers[agent], "environment_map", None)
+    grid = em() if callable(em) else None
+    title = f"{env.config.scenario} scenario, localization={env.config.localization}"
+    if grid is not None:
+        prob, extent, yaw = grid
+        tracks = plots.plot_tracks(log, out / "tracks.png", prob, extent,
+                                   f"{title}: environmental map of {agent}", grid_is_probability=True,
+                                   grid_yaw_rad=yaw)
+    else:
+        m = env.world.map
+        tracks = plots.plot_tracks(log, out / "tracks.png", m.blocked, m.extent_m, f"{title}: true map",
+                                   grid_is_probability=False)
+    errors = plots.plot_errors(log, out / "errors.png", env.scenario.schedule.change_times_s,
+                               (PAPER_MAX_TRACKING_M, PAPER_MAX_GAP_M), title)
+    gif = plots.write_animation(log.frames, out / "demo.gif", fps=GIF_FPS)
+    files = {"tracks": str(tracks), "errors": str(errors), "animation": str(gif)}
+    return files, time.perf_counter() - t0
 
 
 def format_table(summary: dict[str, Any]) -> str:
@@ -90,13 +138,14 @@ def format_table(summary: dict[str, Any]) -> str:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    summary = run_demo(args.localization, args.seed, args.out, progress=not args.quiet)
+    summary = run_demo(args.localization, args.seed, args.out, progress=not args.quiet, figures=not args.no_figures)
     print(f"\n{summary['scenario']} scenario, localization={summary['localization']}, seed={summary['seed']}: "
           f"{summary['sim_time_s']:.0f} s simulated in {summary['wall_time_s']:.1f} s "
           f"({summary['real_time_factor']:.0f}x real time)")
     print("steady state: 20 s after the start and after each set-point change left out\n")
     print(format_table(summary))
-    print(f"\nwrote {Path(args.out) / 'summary.json'}")
+    written = ["summary.json"] + ([] if args.no_figures else ["tracks.png", "errors.png", "demo.gif"])
+    print(f"\nwrote {', '.join(str(Path(args.out) / f) for f in written)}")
     return 0
 
 
@@ -115,9 +164,10 @@ def register_cli(sub) -> None:
 
     p = sub.add_parser("demo", help="run the paper's three-robot experiment with the paper's controller",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--localization", choices=LOCALIZATION_MODES, default="ground_truth",
+    p.add_argument("--localization", choices=LOCALIZATION_MODES, default="slam",
                    help="how followers localise themselves and the leader (default: %(default)s)")
     p.add_argument("--seed", type=_seed, default=0, help="episode seed (default: %(default)s)")
     p.add_argument("--out", default="runs/demo", help="output folder (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true", help="write summary.json only (no PNGs, no GIF)")
     p.set_defaults(func=_cmd)

@@ -188,7 +188,7 @@ class SlamLocalizer(Localizer):
         em = self.slam.env_map
         if em.is_empty:
             return None
-        return em.probability, em.extent_m, float(self.slam.grid_frame.yaw_rad)
+        return em.probability(), em.extent_m, float(self.slam.grid_frame.yaw_rad)
 
 
 def make_localizer(config: EnvConfig, rng: np.random.Generator) -> Localizer:

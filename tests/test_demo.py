@@ -1,0 +1,79 @@
+"""`platoon demo`: the paper's experiment end to end, its files and its summary."""
+
+import json
+
+import numpy as np
+import pytest
+
+from platoon_env.cli import main
+from platoon_env.demo import run_demo
+from platoon_env.formation import PAPER_TABLE_1
+from platoon_env.metrics import steady_state_mask
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    summary = run_demo(localization="slam", seed=0, out_dir=out, progress=False)
+    return out, summary
+
+
+def test_files_are_written_and_not_empty(demo):
+    out, _ = demo
+    for name in ("summary.json", "tracks.png", "errors.png", "demo.gif"):
+        assert (out / name).stat().st_size > 1000, name
+    assert (out / "tracks.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "demo.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_summary_json_agrees_with_the_per_step_infos(demo):
+    out, summary = demo
+    saved = json.loads((out / "summary.json").read_text())
+    log = summary["_log"]
+    assert saved["seed"] == 0 and saved["localization"] == "slam"
+    assert saved["sim_time_s"] == pytest.approx(722.0)
+    assert saved["config"]["localization"] == "slam"
+    for agent in ("follower_1", "follower_2"):
+        inf = log.infos[agent]
+        f = saved["followers"][agent]
+        steady = steady_state_mask(inf["time_s"], log.change_times_s)
+        assert f["tracking_error_m"]["overall"]["max"] == pytest.approx(inf["tracking_error_m"].max())
+        assert f["tracking_error_m"]["steady_state"]["max"] == pytest.approx(inf["tracking_error_m"][steady].max())
+        assert f["gap_error_m"]["steady_state"]["rms"] == pytest.approx(
+            np.sqrt(np.mean(inf["gap_error_m"][steady] ** 2)))
+        assert f["pose_error_m"]["max"] == pytest.approx(inf["pose_error_m"].max())
+        assert f["leader_hidden_fraction"] == pytest.approx(1.0 - inf["leader_visible"].mean())
+        assert f["collided"] == bool(inf["collided"].any())
+
+
+def test_schedule_is_applied_gaps_settle_at_each_phase(demo):
+    _, summary = demo
+    log = summary["_log"]
+    ends = [row[0] for row in PAPER_TABLE_1[1:]] + [722.0]
+    for k, agent in enumerate(log.agents):
+        inf = log.infos[agent]
+        t = inf["time_s"]
+        for (start, d1, d2), end in zip(PAPER_TABLE_1, ends):
+            settled = (t > start + 20.0) & (t < end)
+            # set-points of neighbouring phases differ by >= 0.5 m; accuracy is checked elsewhere
+            assert abs(np.median(inf["gap_m"][settled]) - d2[k]) < 0.15, (agent, start)
+            assert abs(np.median(inf["lateral_offset_m"][settled]) - d1[k]) < 0.15, (agent, start)
+
+
+def test_demo_cli_rejects_bad_options_in_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "--localization", "gps"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--localization" in err[0]
+    with pytest.raises(SystemExit):
+        main(["demo", "--seed", "-3"])
+    assert "--seed" in capsys.readouterr().err
+
+
+def test_demo_help_documents_every_option(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    text = capsys.readouterr().out
+    for option in ("--localization", "--seed", "--out", "--quiet", "--no-figures"):
+        assert option in text
