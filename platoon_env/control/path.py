@@ -281,18 +281,17 @@ def fit_smoothing_spline(knots: np.ndarray, smoothing_std_m: float, sample_spaci
         hd = math.atan2(k[-1, 1] - k[0, 1], k[-1, 0] - k[0, 0])
         return PathSamples(x, y, np.full(n_samples, hd), np.zeros(n_samples))
     s_param = k.shape[0] * smoothing_std_m ** 2
-    tck, _ = interpolate.splprep([k[:, 0], k[:, 1]], u=chord, k=degree, s=s_param, quiet=2)
+    (t_knots, coeffs, _), _ = interpolate.splprep([k[:, 0], k[:, 1]], u=chord, k=degree, s=s_param, quiet=2)
+    curve = interpolate.BSpline(t_knots, np.column_stack(coeffs), degree)  # x(u) and y(u) at once
     u = np.linspace(0.0, total, n_samples)
-    x, y = interpolate.splev(u, tck)
-    dx, dy = interpolate.splev(u, tck, der=1)
-    if degree >= 2:
-        ddx, ddy = interpolate.splev(u, tck, der=2)
-        speed2 = dx * dx + dy * dy
-        kappa = (dx * ddy - dy * ddx) / np.maximum(speed2, 1e-12) ** 1.5
-    else:
-        kappa = np.zeros_like(u)
+    xy = curve(u)
+    d1 = curve(u, nu=1)
+    dx, dy = d1[:, 0], d1[:, 1]
+    d2 = curve(u, nu=2)
+    speed2 = dx * dx + dy * dy
+    kappa = (dx * d2[:, 1] - dy * d2[:, 0]) / np.maximum(speed2, 1e-12) ** 1.5
     np.clip(kappa, -max_curvature_per_m, max_curvature_per_m, out=kappa)
-    return PathSamples(np.asarray(x), np.asarray(y), np.arctan2(dy, dx), kappa)
+    return PathSamples(xy[:, 0], xy[:, 1], np.arctan2(dy, dx), kappa)
 
 
 def generate_target_path(track_poses: np.ndarray, track_s: np.ndarray, s_from: float, d1_m: float,
