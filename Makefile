@@ -34,7 +34,9 @@ $(STAMP)-torch: | $(PY)
 	@touch $@
 
 $(STAMP)-test: pyproject.toml $(STAMP)-torch | $(PY)
-	$(PIP) install -q -e ".[render,train,dev]"
+	@# pin torch to the build already installed, so no extra (ray's included) can swap in a CUDA build
+	$(PY) -c "import torch; print('torch==' + torch.__version__)" > $(VENV)/torch-constraint.txt
+	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,dev]"
 	@touch $@ $(STAMP)-core
 
 install-core: $(STAMP)-core
@@ -55,3 +57,16 @@ lint: $(STAMP)-test
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache runs
+
+# The shipped policy policies/ppo_residual (training/RESULTS.md): PPO in residual mode on the random
+# scenario, ground truth, 1.5M follower steps: 43 min measured while a second training shared the
+# machine (~22 min alone at the measured 1230 steps/s); then its evaluation on the held-out seeds.
+.PHONY: train-policy
+train-policy: $(STAMP)-test
+	nice -n 10 $(VENV)/bin/platoon train --algo ppo --residual --reward gap_weight_per_m2=40 --timesteps 1500000 \
+		--seed 0 --workers 0 --out runs/ppo_residual
+	mkdir -p policies/ppo_residual
+	cp runs/ppo_residual/model.zip runs/ppo_residual/vecnormalize.pkl runs/ppo_residual/config.json \
+		runs/ppo_residual/train_summary.json policies/ppo_residual/
+	nice -n 10 $(VENV)/bin/platoon evaluate --policy baseline --policy random --policy policies/ppo_residual \
+		--episodes 20 --paper-episodes 1 --out runs/eval_ppo_residual

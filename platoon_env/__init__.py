@@ -15,14 +15,27 @@ used without importing Gymnasium or PettingZoo.
 
 from __future__ import annotations
 
+import sys as _sys
 from typing import Any
 
 __version__ = "0.1.0"
-__all__ = ["EnvConfig", "PlatoonParallelEnv", "parallel_env", "env", "__version__"]
+__all__ = ["EnvConfig", "PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "__version__"]
+
+
+def _register_gymnasium_ids() -> None:
+    """Register the Gymnasium id of the single-agent view if Gymnasium is already imported (free then;
+    importing it here would cost every ``import platoon_env.sim``). ``import platoon_env.envs`` always
+    registers; keep in sync with ``platoon_env/envs/registration.py`` (a test checks)."""
+    gym = _sys.modules.get("gymnasium")
+    if gym is not None and hasattr(gym, "register") and "platoon_env/PlatoonFollower-v0" not in gym.registry:
+        gym.register(id="platoon_env/PlatoonFollower-v0", entry_point="platoon_env.envs.single:PlatoonFollowerEnv")
+
+
+_register_gymnasium_ids()
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("parallel_env", "env", "PlatoonParallelEnv"):
+    if name in ("parallel_env", "env", "PlatoonParallelEnv", "PlatoonFollowerEnv"):
         from platoon_env import envs
 
         return getattr(envs, name)

@@ -5,9 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from platoon_env.envs.platoon import PlatoonParallelEnv
+from platoon_env.envs.registration import FOLLOWER_ENV_ID, register_envs
+from platoon_env.envs.single import PlatoonFollowerEnv
 from platoon_env.envs.spaces import ActionScaler, ObservationLayout
 
-__all__ = ["PlatoonParallelEnv", "parallel_env", "env", "ActionScaler", "ObservationLayout"]
+__all__ = ["PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "ActionScaler", "ObservationLayout",
+           "FOLLOWER_ENV_ID", "register_envs"]
+
+register_envs()  # gymnasium.make("platoon_env/PlatoonFollower-v0") works after `import platoon_env.envs`
 
 
 def parallel_env(**kwargs: Any) -> PlatoonParallelEnv:

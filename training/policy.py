@@ -1,0 +1,148 @@
+"""A saved SB3 model as a platoon :class:`~platoon_env.experiment.Policy` (``reset()``/``act(obs_dict)``).
+
+A run folder written by ``platoon train`` holds::
+
+    model.zip          the final model (SB3 ``save``)
+    vecnormalize.pkl   observation statistics (if trained with VecNormalize)
+    config.json        EnvConfig, algorithm, hyper-parameters, residual scale, command line
+    eval/best_model.zip, eval/vecnormalize.pkl    best model on the validation seeds
+    checkpoints/model_<N>_steps.zip, checkpoints/model_vecnormalize_<N>_steps.pkl
+
+:func:`load_policy` finds the statistics and the configuration beside the zip (or one folder up
+for the configuration), so the residual mode and the observation layout come with the model.
+"""
+
+from __future__ import annotations
+
+import pickle
+import re
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from platoon_env.config import EnvConfig
+from platoon_env.envs.single import combine_residual
+from training.config import env_config_from_dict, load_run_config
+
+__all__ = ["LoadedModel", "LearnedPolicy", "load_model", "resolve_model_path"]
+
+
+@dataclass
+class LoadedModel:
+    """A model with what is needed to run it: normaliser, residual scale, env configuration."""
+
+    path: Path
+    model: Any  # stable_baselines3 BaseAlgorithm
+    normalizer: Any | None  # VecNormalize (unpickled, no venv) or None
+    residual_scale: float | None
+    env_config: EnvConfig | None  # as trained (None if no config.json)
+    run_config: dict[str, Any] | None
+
+
+def resolve_model_path(spec: str | Path) -> Path:
+    """``PATH.zip``, or a run folder (its ``model.zip``)."""
+    p = Path(spec)
+    if p.is_dir():
+        p = p / "model.zip"
+    if p.suffix != ".zip":
+        raise ValueError(f"a learned policy is a .zip file or a run folder, got {str(spec)!r}")
+    if not p.is_file():
+        raise FileNotFoundError(f"no model at {str(p)!r}")
+    return p
+
+
+def _normalizer_path(model_path: Path) -> Path | None:
+    candidates = [model_path.parent / "vecnormalize.pkl"]
+    m = re.fullmatch(r"(.*)_(\d+)_steps", model_path.stem)  # CheckpointCallback naming
+    if m:
+        candidates.insert(0, model_path.parent / f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl")
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def load_model(spec: str | Path, residual_scale: float | None = None) -> LoadedModel:
+    """Load a model saved by ``platoon train`` (``residual_scale`` overrides the saved one; with no
+    ``config.json`` it is the only source)."""
+    from stable_baselines3 import PPO, SAC
+
+    path = resolve_model_path(spec)
+    found = load_run_config(path)
+    config_path, run = found if found is not None else (None, None)
+    algo = (run or {}).get("train", {}).get("algo")
+    if algo is None:  # no config: the zip says which algorithm it is
+        algo = "sac" if "SAC" in _zip_class_name(path) else "ppo"
+    cls = {"ppo": PPO, "sac": SAC}.get(algo)
+    if cls is None:
+        raise ValueError(f"{path}: unknown algorithm {algo!r} in config.json")
+    model = cls.load(path, device="cpu")
+    norm_path = _normalizer_path(path)
+    normalizer = None
+    if norm_path is not None:
+        with norm_path.open("rb") as f:
+            normalizer = pickle.load(f)
+    elif run is not None and run.get("train", {}).get("normalize"):
+        raise FileNotFoundError(f"{path}: trained with VecNormalize but no vecnormalize.pkl beside it")
+    if residual_scale is None and run is not None:
+        residual_scale = run.get("train", {}).get("residual_scale")
+    env_config = None
+    if run is not None and "env_config" in run:
+        # fields a later version dropped are ignored; only those of the observation layout and the robot
+        # (what the model reads and commands) are worth a warning when running a model
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            env_config = env_config_from_dict(run["env_config"], f"{config_path} env_config", strict=False)
+        for w in caught:
+            if ".observation" in str(w.message) or ".robot" in str(w.message):
+                warnings.warn(str(w.message), stacklevel=2)
+    return LoadedModel(path, model, normalizer, residual_scale, env_config, run)
+
+
+def _zip_class_name(path: Path) -> str:
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            return z.read("data").decode("utf-8", "replace")[:4000]
+    except (KeyError, zipfile.BadZipFile):
+        raise ValueError(f"{path}: not a stable-baselines3 model file") from None
+
+
+class LearnedPolicy:
+    """Runs a :class:`LoadedModel` on the observation dicts of the parallel env (deterministic
+    actions; in residual mode added to the paper controller's)."""
+
+    def __init__(self, loaded: LoadedModel, env: Any, deterministic: bool = True) -> None:
+        self.loaded = loaded
+        self.deterministic = deterministic
+        self.controller = None
+        if loaded.residual_scale:
+            from baselines.paper_controller import PaperController
+
+            self.controller = PaperController.for_env(env)
+        space = env.observation_space(env.possible_agents[0])
+        expected = loaded.model.observation_space.shape
+        if space.shape != expected:
+            raise ValueError(f"{loaded.path}: the model expects observations of shape {expected}, "
+                             f"the env gives {space.shape} (observation config differs)")
+
+    def reset(self) -> None:
+        if self.controller is not None:
+            self.controller.reset()
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        agents = list(observations)
+        if not agents:
+            return {}
+        batch = np.stack([observations[a] for a in agents]).astype(np.float32)
+        if self.loaded.normalizer is not None:
+            batch = self.loaded.normalizer.normalize_obs(batch)
+        actions, _ = self.loaded.model.predict(batch, deterministic=self.deterministic)
+        out = {a: np.asarray(actions[k], dtype=np.float32) for k, a in enumerate(agents)}
+        if self.controller is not None:
+            base = self.controller.act(observations)
+            scale = float(self.loaded.residual_scale)
+            out = {a: combine_residual(base[a], out[a], scale) for a in agents}
+        return out
