@@ -31,7 +31,9 @@ class PaperController:
 
     Anti-windup: the integral only accumulates while the speed command is not saturated (or when
     the new error would bring it back from saturation), and is clamped to
-    ``gains.integral_limit_m_s``.
+    ``gains.integral_limit_m_s``. Yaw-rate saturation: when eq. (8) asks for more than the robot's
+    yaw-rate limit, speed and yaw rate are scaled down together, so the robot still turns on the
+    curvature the law wants (far from the path this means turning almost in place).
     """
 
     def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
@@ -87,7 +89,13 @@ class PaperController:
         v = min(max(gap_speed(v_t, e, integral, g.k3_per_s, g.k4_per_s2), v_lo), v_hi)
         omega = tracking_yaw_rate(v, y_d, th_d, kappa, g.k1_per_m2, g.k2_per_m)
         w_max = self.robot.max_yaw_rate_radps
-        return v, min(max(omega, -w_max), w_max)
+        if abs(omega) > w_max:
+            # keep the curvature eq. (8) asks for and slow down, rather than clip the yaw rate at full
+            # speed: a clipped yaw rate at speed drives circles around a path that is far off
+            k = w_max / abs(omega)
+            v *= k
+            omega *= k
+        return v, omega
 
     def act_one(self, agent: str, obs: np.ndarray) -> np.ndarray:
         v, omega = self.command(agent, obs)

@@ -189,7 +189,7 @@ class RewardConfig:
     gap_weight_per_m2: float = 10.0  # [1/m^2]
     effort_weight: float = 0.01
     rate_weight: float = 0.05
-    collision_penalty: float = 100.0
+    collision_penalty: float = 1000.0  # large: with 100 a learner found crashing cheaper than a transient
     error_clip_m: float = 2.0  # [m]
 
     def __post_init__(self) -> None:

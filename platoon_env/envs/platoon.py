@@ -69,9 +69,10 @@ class PlatoonParallelEnv(ParallelEnv):
     **Reward** (per agent, per step, from the *true* errors, see
     :class:`platoon_env.config.RewardConfig`)::
 
-        r = alive_bonus - 10 e_track^2 - 10 e_gap^2 - 0.01 a_omega^2 - 0.05 |a - a_prev|^2 - 100 [collided]
+        r = alive_bonus - 10 e_track^2 - 10 e_gap^2 - 0.01 a_omega^2 - 0.05 |a - a_prev|^2 - 1000 [collided]
 
-    **Episode end**: an agent is *terminated* when it collides (with a wall or a robot); all are
+    **Episode end**: an agent is *terminated* when it collides (with a wall or a robot: a robot-robot
+    collision stops and terminates both followers involved); all are
     *truncated* at ``max_cycles`` steps or at the end of the scenario (722 s in ``"paper"``).
 
     **Info** (per agent, every step): ``time_s``; ``tracking_error_m`` (``|y - d1|``, true);
