@@ -6,7 +6,7 @@ the robot centre, 1 cm range noise, in the synthetic corridor loop of
 :mod:`platoon_env.slam.synthetic`, leader 1.5 m ahead of the follower, 4.5 cm per scan.
 The JIT is warmed up first; the numbers are medians over repeats, on one core.
 
-    python benchmarks/bench_slam.py [--preset paper|improved] [--scans 400] [--repeats 5]
+    python benchmarks/bench_slam.py [--preset paper [improved]] [--scans 400] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -40,18 +40,23 @@ def _median_us(fn, repeats: int, inner: int) -> float:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--preset", nargs="+", default=["paper"], help="one or more presets (default: paper)")
     ap.add_argument("--scans", type=int, default=400, help="updates per timed run")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
-    cfg = preset(args.preset)
+    for name in args.preset:
+        bench(name, args.scans, args.repeats)
+
+
+def bench(preset_name: str, scans: int, repeats: int) -> None:
+    cfg = preset(preset_name)
     geometry = sim_geometry()
     world = corridor_loop_world()
     rng = np.random.default_rng(0)
     path = loop_trajectory(0.045, 0.6)
     gap = int(round(1.5 / 0.045))
     lead, fol = path[gap:], path[:-gap]
-    n = min(args.scans, lead.shape[0])
+    n = min(scans, lead.shape[0])
     lead, fol = lead[:n], fol[:n]
     lodo = noisy_odometry(lead, rng, 0.01, 0.02, 0.005, 0.001, -0.015)
     fodo = noisy_odometry(fol, rng, 0.01, 0.02, 0.005, -0.001, 0.01)
@@ -67,7 +72,7 @@ def main(argv: list[str] | None = None) -> None:
 
     run_all()  # JIT warm-up (and numba cache)
     per_update = []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         f = FollowerSLAM(cfg, geometry, rng=np.random.default_rng(1))
         f.reset(fol[0], lead[0])
         f.update(lscans[0], lodo[0], fscans[0], fodo[0])
@@ -85,20 +90,20 @@ def main(argv: list[str] | None = None) -> None:
     k = n - 1
     pose_g = f.grid_frame.to_grid(lead[k])
     pts = scan_points(lscans[k], geometry, cfg)
-    cand = sample_candidates(pose_g, 0.02, 0.005, cfg.n_candidates, np.random.default_rng(2))
+    cand = sample_candidates(pose_g, 0.02, 0.005, cfg.n_candidates, np.random.default_rng(2), cfg.sampling)
     p_add = effective_p_add(cfg, geometry)
     parts = {
         "scan_points (classify + project)": _median_us(lambda: scan_points(lscans[k], geometry, cfg),
-                                                       args.repeats, 200),
+                                                       repeats, 200),
         f"score {cfg.n_candidates} candidates (1 round)": _median_us(
-            lambda: score_candidates(em, pts.hits_xy_m, cand, cfg), args.repeats, 200),
+            lambda: score_candidates(em, pts.hits_xy_m, cand, cfg), repeats, 200),
         "measurement map (eq. 1, ray tracing)": _median_us(
-            lambda: build_measurement_map(pts, pose_g, cfg, p_add), args.repeats, 200),
+            lambda: build_measurement_map(pts, pose_g, cfg, p_add), repeats, 200),
     }
     mm = build_measurement_map(pts, pose_g, cfg, p_add)
-    parts["EM merge (eqs. 6-7)"] = _median_us(lambda: em.merge(mm), args.repeats, 200)
+    parts["EM merge (eqs. 6-7)"] = _median_us(lambda: em.merge(mm), repeats, 200)
 
-    print(f"preset={args.preset}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
+    print(f"preset={preset_name}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
           f"candidates={cfg.n_candidates}x{cfg.rounds}  EM={em.shape}")
     print(f"FollowerSLAM.update (2 matches + 1 merge): median {upd_us:8.1f} us "
           f"({'OK' if upd_us <= 1000 else 'over'} the 1 ms budget)")

@@ -46,6 +46,30 @@ def test_summary_json_agrees_with_the_per_step_infos(demo):
         assert f["collided"] == bool(inf["collided"].any())
 
 
+def test_paper_preset_slam_meets_the_paper_figures(demo):
+    """Issue-level acceptance on the default seed (benchmarks/bench_slam_env.py runs 6 seeds):
+    own- and leader-pose error RMS <= 0.10 m and max <= 0.25 m, including the long stretch in
+    which follower_1 hides the leader from follower_2; steady-state tracking <= 0.24 m and gap
+    <= 0.16 m (the paper's figures); no collision."""
+    _, summary = demo
+    log = summary["_log"]
+    for agent in log.agents:
+        inf = log.infos[agent]
+        own = inf["pose_error_m"]
+        lead = inf["leader_pose_error_m"][np.isfinite(inf["leader_pose_error_m"])]
+        assert own.size == lead.size == 7220, agent
+        assert np.sqrt(np.mean(own ** 2)) <= 0.10 and own.max() <= 0.25, agent
+        assert np.sqrt(np.mean(lead ** 2)) <= 0.10 and lead.max() <= 0.25, agent
+        steady = steady_state_mask(inf["time_s"], log.change_times_s)
+        assert inf["tracking_error_m"][steady].max() <= 0.24, agent
+        assert inf["gap_error_m"][steady].max() <= 0.16, agent
+        assert not inf["collided"].any(), agent
+    hidden = ~log.infos["follower_2"]["leader_visible"]
+    assert hidden.mean() > 0.3  # the scenario tests what the paper is about
+    lead2 = log.infos["follower_2"]["leader_pose_error_m"]
+    assert lead2[hidden].max() <= 0.25
+
+
 def test_schedule_is_applied_gaps_settle_at_each_phase(demo):
     _, summary = demo
     log = summary["_log"]

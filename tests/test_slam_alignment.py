@@ -36,18 +36,22 @@ def test_no_dominant_direction_gives_zero():
 
 
 def test_grid_frame_round_trip():
-    f = GridFrame(0.3)
     p = np.array([1.0, -2.0, 3.0])
-    np.testing.assert_allclose(f.to_world(f.to_grid(p)), [1.0, -2.0, wrap(3.0)], atol=1e-12)
+    for f in (GridFrame(0.3), GridFrame(0.3, 0.125), GridFrame(0.0, 0.125)):
+        np.testing.assert_allclose(f.to_world(f.to_grid(p)), [1.0, -2.0, wrap(3.0)], atol=1e-12)
+        np.testing.assert_allclose(f.to_grid(p)[:2] + f.offset_m, f.to_map(p)[:2], atol=1e-12)
     np.testing.assert_array_equal(GridFrame(0.0).to_grid(p), p)
+    np.testing.assert_allclose(GridFrame(0.0, 0.125).to_grid(p), [0.875, -2.125, 3.0], atol=1e-12)
+    np.testing.assert_array_equal(GridFrame(0.0, 0.125).to_map(p), p)
 
 
 def test_aligned_estimator_reports_poses_in_the_callers_frame():
     g = sim_geometry()
-    room = box_world(8.0, 5.0) + np.array([0.31, 0.17, 0.31, 0.17])
+    off = SlamConfig().grid_offset_m  # walls kept at the same place relative to the (rotated) cells
+    room = box_world(8.0, 5.0) + np.array([0.31, 0.17, 0.31, 0.17]) + off
     rot = np.array([0.0, 0.0, math.radians(12.0)])
     room = np.c_[transform_points(rot, room[:, :2]), transform_points(rot, room[:, 2:])]
-    start = compose(rot, [3.0, 2.5, 0.2])
+    start = compose(rot, [3.0 + off, 2.5 + off, 0.2])
     slam = ScanMatcherSLAM(SlamConfig(align_grid=True), g, rng=np.random.default_rng(0))
     slam.reset(start)
     for k in range(20):

@@ -19,6 +19,9 @@ def test_defaults_are_the_papers_values():
     assert c.measurement_threshold == 0.5 and c.occupied_threshold == 0.9
     assert c.n_candidates == 50 and c.rounds == 1
     assert SlamConfig.paper() == c == preset("paper")
+    # choices the paper leaves open (see platoon_env.slam.config)
+    assert c.sampling == "halton" and c.readout == "top_mean" and c.readout_k == 10
+    assert c.grid_offset_m == 0.125 and c.free_surface_cells == 4.0
     assert math.isclose(c.window_m, 20.0)
     assert math.isclose(c.logodds_occupied, math.log(9.0))
 
@@ -40,6 +43,7 @@ def test_unknown_preset_is_a_clear_error():
     ("p_add", 0.0), ("p_min", 0.5), ("p_hit_max", 1.0), ("occupied_threshold", 1.0),
     ("n_candidates", 0), ("rounds", 0), ("round_shrink", 0.0), ("spread_xy_base_m", -1.0),
     ("free_on_no_return", 1), ("logodds_min", 0.5), ("logodds_max", 1.0), ("min_valid_points", -1),
+    ("sampling", "sobol"), ("readout", "mean"), ("readout_k", 0), ("grid_offset_m", float("inf")),
 ])
 def test_invalid_values_name_field_and_value(field, value):
     with pytest.raises(ConfigError) as err:

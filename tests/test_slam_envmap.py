@@ -96,6 +96,17 @@ def test_em_grows_and_keeps_cell_alignment():
     assert em.origin_xy_m == (xmin, ymin)
 
 
+def test_offset_only_shifts_the_reported_extent():
+    a, b = EnvironmentalMap(CFG), EnvironmentalMap(CFG, offset_m=0.125)
+    hits = np.zeros((4, 4), dtype=int)
+    hits[1, 1] = 9
+    for em in (a, b):
+        em.merge(_mm(3, -2, hits, np.zeros((4, 4))))
+    assert np.array_equal(a.logodds, b.logodds) and (a.row0, a.col0) == (b.row0, b.col0)
+    np.testing.assert_allclose(np.array(b.extent_m) - np.array(a.extent_m), 0.125)
+    np.testing.assert_allclose(np.array(b.origin_xy_m) - np.array(a.origin_xy_m), 0.125)
+
+
 def test_window_probability_outside_the_em_is_unknown():
     em = EnvironmentalMap(CFG)
     assert np.all(em.window_probability(5, 5, 3) == 0.5)

@@ -131,16 +131,24 @@ def test_first_scan_initialises_the_em_at_the_initial_pose():
     scan = _room_scan(start)
     step = slam.update(scan, (10.0, -3.0, 2.0))  # odometry frame is arbitrary
     assert step.match is None and np.array_equal(step.pose, start)
+    # the EM lives in the grid frame: the common frame shifted by grid_offset_m
     em = EnvironmentalMap(slam.config)
-    em.merge(build_measurement_map(scan_points(scan, GEOM, slam.config), start, slam.config))
+    grid_start = start - [slam.config.grid_offset_m, slam.config.grid_offset_m, 0.0]
+    np.testing.assert_allclose(slam.grid_frame.to_grid(start), grid_start, atol=1e-12)
+    em.merge(build_measurement_map(scan_points(scan, GEOM, slam.config), grid_start, slam.config))
     assert np.array_equal(em.logodds, slam.env_map.logodds)
 
 
 # ---------------------------------------------------------------- follower
 def _follower_run(n=120, cfg=None, seed=0):
-    world = corridor_loop_world()
+    # The corridor world's walls lie on whole metres. Shift world and path with the EM grid
+    # (SlamConfig.grid_offset_m) so the walls keep their place relative to the cells whatever the
+    # offset: a world whose walls all share one sub-cell phase leaves λ flat over up to a cell and
+    # the result then depends on that phase (see the grid-offset test in test_slam_matching.py).
+    off = (cfg or SlamConfig()).grid_offset_m
+    world = corridor_loop_world() + off
     rng = _rng(seed)
-    path = loop_trajectory(0.045, 0.15)
+    path = loop_trajectory(0.045, 0.15) + np.array([off, off, 0.0])
     gap = int(round(1.5 / 0.045))
     lead, fol = path[gap:gap + n], path[:n]
     lodo = noisy_odometry(lead, rng, 0.01, 0.02, 0.005, 0.001, -0.015)
@@ -162,6 +170,24 @@ def test_follower_first_update_returns_the_known_poses():
     assert not res.leader_accepted and not res.own_accepted and res.leader_lambda == 0.0
 
 
+def test_em_extent_is_in_the_common_frame():
+    # the EM grid lines lie at grid_offset_m + j * cell in the common frame
+    f = FollowerSLAM(None, GEOM, rng=_rng())
+    own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
+    f.reset(own0, lead0)
+    f.update(_room_scan(lead0), (0, 0, 0), _room_scan(own0), (0, 0, 0))
+    cfg = f.config
+    xmin, xmax, ymin, ymax = f.env_map.extent_m
+    for v in (xmin, ymin):
+        assert math.remainder(v - cfg.grid_offset_m, cfg.cell_size_m) == pytest.approx(0.0, abs=1e-9)
+    assert xmin < lead0[0] < xmax and ymin < lead0[1] < ymax
+    # the cell holding the leader's start in the grid frame is the centre of its first LMM window
+    row = math.floor((lead0[1] - cfg.grid_offset_m) / cfg.cell_size_m)
+    col = math.floor((lead0[0] - cfg.grid_offset_m) / cfg.cell_size_m)
+    lmm = build_measurement_map(scan_points(_room_scan(lead0), GEOM, cfg), f.grid_frame.to_grid(lead0), cfg)
+    assert (lmm.row0 + cfg.window_cells // 2, lmm.col0 + cfg.window_cells // 2) == (row, col)
+
+
 def test_follower_merges_only_the_leader_scan():
     f = FollowerSLAM(None, GEOM, rng=_rng())
     own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
@@ -171,9 +197,9 @@ def test_follower_merges_only_the_leader_scan():
     f.update(lscan, (0, 0, 0), fscan, (0, 0, 0))
     f.update(lscan, (0, 0, 0), fscan, (0, 0, 0))
     ref = EnvironmentalMap(f.config)
-    lmm = build_measurement_map(scan_points(lscan, GEOM, f.config), lead0, f.config)
-    ref.merge(lmm)
-    ref.merge(lmm)
+    pts = scan_points(lscan, GEOM, f.config)
+    for pose in f.leader_track:  # the LMM merged at each estimated leader pose, in the grid frame
+        ref.merge(build_measurement_map(pts, f.grid_frame.to_grid(pose), f.config))
     assert np.array_equal(ref.logodds, f.env_map.logodds)
 
 

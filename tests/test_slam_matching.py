@@ -9,18 +9,21 @@ import pytest
 
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.kernels import measurement_window
+from platoon_env.slam.kernels import measurement_window, top_k_centroid
 from platoon_env.slam.matching import (
     candidate_spread,
     correlation,
     correlation_from_sums,
+    halton_points,
     match_scan,
     sample_candidates,
     score_candidates,
 )
 from platoon_env.slam.measurement import build_measurement_map
 from platoon_env.slam.scan import ScanGeometry, scan_points
-from platoon_env.slam.synthetic import box_world, cast_scan
+from platoon_env.slam.synthetic import box_world, cast_scan, sim_geometry
+
+GEOM_SIM = sim_geometry()
 
 
 def test_lambda_by_hand_on_four_cells():
@@ -146,3 +149,93 @@ def test_match_keeps_the_prediction_when_uninformative():
     far = np.full((40, 2), 9.0)
     res = match_scan(em, far, pred, np.zeros(3), cfg, rng)
     assert np.array_equal(res.pose, pred)
+
+
+# ---------------------------------------------------------------- sampling, read-out, grid offset
+def test_halton_candidates_are_gaussian_draws_that_cover_evenly():
+    centre = np.array([1.0, 2.0, 3.0])
+    a = sample_candidates(centre, 0.1, 0.05, 50, np.random.default_rng(7), "halton")
+    b = sample_candidates(centre, 0.1, 0.05, 50, np.random.default_rng(7), "halton")
+    assert np.array_equal(a, b) and a.shape == (50, 3) and np.array_equal(a[0], centre)
+    assert np.std(a[1:, 0]) == pytest.approx(0.1, rel=0.25)
+    assert np.std(a[1:, 2]) == pytest.approx(0.05, rel=0.25)
+    assert halton_points(49).shape == (49, 3) and np.all((halton_points(49) > 0) & (halton_points(49) < 1))
+    # even cover: the distance from a random target to the nearest candidate is smaller on average
+    rng = np.random.default_rng(0)
+    gaps = {"halton": [], "gaussian": []}
+    for _ in range(200):
+        target = rng.standard_normal(3)
+        for m in gaps:
+            c = sample_candidates(np.zeros(3), 1.0, 1.0, 50, rng, m)
+            gaps[m].append(np.min(np.linalg.norm(c - target, axis=1)))
+    assert np.mean(gaps["halton"]) < 0.95 * np.mean(gaps["gaussian"])
+    with pytest.raises(ValueError, match="sampling method"):
+        sample_candidates(centre, 0.1, 0.05, 5, np.random.default_rng(0), "sobol")
+
+
+def test_top_k_centroid_by_hand():
+    cand = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.1], [2.0, 0.0, 3.1], [3.0, 0.0, -3.1]])
+    # k = 2: candidates 1 and 2 (λ 0.7), floor = third best 0.5 -> equal weights; headings wrap
+    pose, ok = top_k_centroid(cand, np.array([0.5, 0.7, 0.7, 0.1]), 2)
+    assert ok and np.allclose(pose, [1.5, 0.0, 1.6])
+    # k = 3: weights 0.6, 0.6, 0.4 (floor 0.1)
+    pose, ok = top_k_centroid(cand, np.array([0.5, 0.7, 0.7, 0.1]), 3)
+    assert ok and np.allclose(pose, [1.125, 0.0, 1.2])
+    # heading mean across the ±pi seam
+    pose, ok = top_k_centroid(cand, np.array([0.0, 0.0, 0.7, 0.7]), 2)
+    assert ok and abs(math.remainder(pose[2] - math.pi, 2 * math.pi)) < 1e-12
+    # a flat top (the k + 1 best tie) carries no information: the best candidate is kept
+    pose, ok = top_k_centroid(cand, np.array([0.7, 0.7, 0.7, 0.1]), 2)
+    assert not ok and np.array_equal(pose, cand[0])
+    pose, ok = top_k_centroid(cand, np.full(4, 0.3), 3)
+    assert not ok and np.array_equal(pose, cand[0])
+    # unscored candidates (-inf) are ignored
+    pose, ok = top_k_centroid(cand, np.array([0.5, 0.7, 0.7, -np.inf]), 3)
+    assert ok and np.allclose(pose, [1.5, 0.0, 1.6])
+
+
+def test_argmax_readout_returns_a_candidate():
+    cfg = SlamConfig(readout="argmax", rounds=1)
+    truth = np.array([3.1, 2.7, 0.3])
+    em = _room_em(cfg, truth)
+    hits = scan_points(cast_scan(ROOM, truth, GEOM), GEOM, cfg).hits_xy_m
+    pred = truth + np.array([0.03, -0.02, 0.01])
+    res = match_scan(em, hits, pred, np.array([0.05, 0.0, 0.0]), cfg, np.random.default_rng(3))
+    cand = sample_candidates(pred, *candidate_spread(np.array([0.05, 0.0, 0.0]), cfg), cfg.n_candidates,
+                             np.random.default_rng(3), cfg.sampling)
+    assert np.min(np.linalg.norm(cand - res.pose, axis=1)) < 1e-12
+    lam = score_candidates(em, hits, cand, cfg).lam
+    assert res.lam == pytest.approx(lam.max())
+
+
+@pytest.mark.parametrize("shift, truth_is_max", [(0.0, False), (0.125, True)])
+def test_a_wall_on_a_cell_boundary_makes_the_true_pose_lose(shift, truth_is_max):
+    # A room with walls on whole metres, i.e. on 0.2 m cell boundaries unless shifted: range noise
+    # splits each wall's returns between two cells, which inflates Σb_M exactly at the true pose, so
+    # a slightly rotated pose scores higher. Off the boundaries (SlamConfig.grid_offset_m shifts
+    # the grid the same way) the true pose is the maximum of λ.
+    cfg = SlamConfig()
+    room = box_world(12.0, 4.0) + shift
+    truth = np.array([4.0 + shift, 2.0 + shift, 0.0])
+    rng = np.random.default_rng(1)
+    em = EnvironmentalMap(cfg)
+    for _ in range(3):
+        em.merge(build_measurement_map(scan_points(cast_scan(room, truth, GEOM_SIM, rng, 0.01), GEOM_SIM, cfg),
+                                       truth, cfg))
+    hits = scan_points(cast_scan(room, truth, GEOM_SIM, rng, 0.01), GEOM_SIM, cfg).hits_xy_m
+    cand = np.repeat(truth[None], 21, axis=0)
+    cand[:, 2] += np.radians(np.linspace(-2.0, 2.0, 21))
+    lam = score_candidates(em, hits, cand, cfg).lam
+    if truth_is_max:
+        assert lam[10] == pytest.approx(lam.max())
+    else:
+        assert lam[10] < lam.max() - 0.01
+
+
+def test_gaussian_quantile_matches_scipy():
+    from scipy.special import ndtri
+
+    from platoon_env.slam.kernels import gaussian_quantile
+
+    p = np.concatenate([np.linspace(1e-9, 1 - 1e-9, 20001), [0.5, 0.02425, 0.97575]])
+    np.testing.assert_allclose(gaussian_quantile(p), ndtri(p), atol=1e-8)

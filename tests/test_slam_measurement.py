@@ -9,7 +9,7 @@ import pytest
 
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add
-from platoon_env.slam.scan import ScanGeometry, scan_points
+from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
 
 # 1 m cells, 10 x 10 window, p_add used as is, free space exactly up to the return
 CFG = SlamConfig(cell_size_m=1.0, window_cells=10, p_add_beam_spacing_rad=0.0, p_add_cell_size_m=0.0,
@@ -132,3 +132,15 @@ def test_ranges_length_is_checked():
     g = ScanGeometry(np.zeros(3), 8.0)
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         scan_points(np.zeros(4), g)
+
+
+def test_scan_hits_are_the_returns_of_scan_points():
+    g = ScanGeometry.uniform(181, math.radians(180.0), 10.0, min_range_m=0.05, mount_xy_m=(0.1, 0.02))
+    rng = np.random.default_rng(0)
+    r = rng.uniform(0.0, 12.0, g.n_beams)
+    r[::7] = np.nan
+    r[3::11] = np.inf
+    hits = scan_hits(r, g)
+    np.testing.assert_array_equal(hits, scan_points(r, g, SlamConfig()).hits_xy_m)
+    with pytest.raises(ValueError, match="shape"):
+        scan_hits(np.ones(5), g)

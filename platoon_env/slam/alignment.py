@@ -52,30 +52,41 @@ def dominant_orientation(points_xy_m: np.ndarray, max_gap_m: float = 0.3, min_st
 
 
 class GridFrame:
-    """The EM grid frame: the caller's frame rotated by ``yaw_rad`` about its origin.
+    """The EM grid frame: the caller's frame rotated by ``yaw_rad`` about its origin, then shifted
+    by ``-offset_m`` in both axes (so the grid lines, at integer multiples of the cell size in the
+    grid frame, lie at ``offset_m + j * cell`` in the rotated frame; see ``SlamConfig.grid_offset_m``).
 
-    ``to_grid`` maps caller poses into the grid frame, ``to_world`` maps them back.
+    ``to_grid`` maps caller poses into the grid frame, ``to_world`` maps them back; ``to_map`` maps
+    them into the *map frame*: rotated, not shifted (the frame of ``EnvironmentalMap.extent_m``).
     """
 
-    def __init__(self, yaw_rad: float = 0.0) -> None:
+    def __init__(self, yaw_rad: float = 0.0, offset_m: float = 0.0) -> None:
         self.yaw_rad = float(yaw_rad)
+        self.offset_m = float(offset_m)
         self._c = math.cos(self.yaw_rad)
         self._s = math.sin(self.yaw_rad)
 
-    def to_grid(self, pose) -> np.ndarray:
+    def to_map(self, pose) -> np.ndarray:
         if self.yaw_rad == 0.0:
             return np.array(pose, dtype=np.float64)
         x, y, th = pose[0], pose[1], pose[2]
         return np.array([self._c * x + self._s * y, -self._s * x + self._c * y, wrap(th - self.yaw_rad)])
 
+    def to_grid(self, pose) -> np.ndarray:
+        p = self.to_map(pose)
+        p[0] -= self.offset_m
+        p[1] -= self.offset_m
+        return p
+
     def to_world(self, pose) -> np.ndarray:
+        x, y, th = pose[0] + self.offset_m, pose[1] + self.offset_m, pose[2]
         if self.yaw_rad == 0.0:
-            return np.array(pose, dtype=np.float64)
-        x, y, th = pose[0], pose[1], pose[2]
+            return np.array([x, y, th], dtype=np.float64)
         return np.array([self._c * x - self._s * y, self._s * x + self._c * y, wrap(th + self.yaw_rad)])
 
     @classmethod
-    def from_scan(cls, pose_world, hits_robot_xy_m: np.ndarray, max_gap_m: float) -> GridFrame:
+    def from_scan(cls, pose_world, hits_robot_xy_m: np.ndarray, max_gap_m: float,
+                  offset_m: float = 0.0) -> GridFrame:
         """Frame whose axes follow the dominant wall direction of a scan taken at ``pose_world``."""
         pts = transform_points(np.asarray(pose_world, dtype=np.float64), hits_robot_xy_m)
-        return cls(dominant_orientation(pts, max_gap_m))
+        return cls(dominant_orientation(pts, max_gap_m), offset_m)

@@ -15,7 +15,56 @@ odometry increment ``(dx, dy, dθ)`` since the previous scan (``d = hypot(dx, dy
 per scan σ_xy ≈ 2 cm and σ_θ ≈ 0.5°; for a logged robot moving 1 m per scan σ_xy ≈ 14 cm and
 σ_θ ≈ 6° plus 0.12 of the turn). With
 ``rounds > 1`` the search is coarse-to-fine: round ``r`` draws ``n_candidates`` new poses around
-the best pose so far with the spread times ``round_shrink ** r``.
+the pose read off round ``r - 1`` with the spread times ``round_shrink ** r``.
+
+**How the candidates are drawn** (``sampling``). ``"halton"`` (default): a randomised quasi-Monte
+Carlo set — the first ``n - 1`` points of the 3-D Halton sequence (bases 2, 3, 5), shifted by one
+uniform random vector modulo 1 (Cranley-Patterson rotation) and mapped through the Gaussian
+quantile function. Every candidate is still a random draw from the same Gaussian, but the 49 cover
+it evenly instead of clumping, so the best ones lie closer to the peak of λ (measured against a map
+built from true poses: heading error of the best candidate 1.7 → 1.4 mrad). ``"gaussian"``: i.i.d.
+draws.
+
+**How the pose is read off the scored candidates** (``readout``). On 0.2 m cells λ of eq. (2) is
+piecewise constant in the pose, so the single best of 50 noisy samples jumps about the top of λ
+from scan to scan, and the map, built at those poses, follows. ``"top_mean"`` (default) takes the
+λ-weighted mean of the ``readout_k`` best candidates, weights ``λ_i - λ_(k+1)`` (λ of the best
+candidate left out): the maximum of the correlation, interpolated between the samples. When the
+``k + 1`` best tie (a flat top, nothing to interpolate) the best candidate is kept — the
+prediction if it ties — so an uninformative λ still keeps the prediction. ``"argmax"``: the best
+candidate.
+
+**Grid offset** (``grid_offset_m``). The EM grid lines lie at ``grid_offset_m + j · cell_size_m``
+in both axes of the common frame (of the rotated frame if ``align_grid``). Buildings are
+dimensioned in round numbers — the simulator's walls lie on a 5 cm lattice, 60 % of its wall
+surfaces exactly on multiples of 0.2 m — and a wall on a cell boundary has its returns split
+between two cells by range noise alone. Σb_M is then largest at the true pose, which makes the true
+pose a local *minimum* of λ: the second scan of the paper scenario already matches 20 mrad off,
+and the map drifts to 0.2-0.3 m RMS. The default 0.125 m keeps every multiple of 5 cm at least
+2.5 cm (2.5 σ of the range noise) from a boundary, for 0.2 m and 0.1 m cells. On real logs (walls
+at arbitrary offsets) it makes no difference.
+
+Measured in the paper scenario (recorded scans and odometry replayed through ``FollowerSLAM``;
+6 seeds x 2 followers x 3 candidate-generator streams = 36 runs; "pass" = own- and leader-pose
+error RMS <= 0.10 m and max <= 0.25 m), with all other defaults:
+
+============================  ======  ==================  ===================
+variant                       pass    own RMS median/max  own max (worst run)
+============================  ======  ==================  ===================
+defaults                      36/36   0.033 / 0.04 m      0.08 m
+``readout="argmax"``          31/36   0.043 / 0.38 m      0.74 m
+``readout_k=5``               36/36   0.036 / 0.06 m      0.14 m
+``readout_k=20``              35/36   0.030 / 0.29 m      0.56 m
+``sampling="gaussian"``       35/36   0.033 / 0.23 m      0.42 m
+``free_surface_cells=2``      36/36   0.033 / 0.05 m      0.10 m
+``grid_offset_m=0`` (*)       0/12    0.21 mean / 0.31 m  0.53 m
+``grid_offset_m=0.1`` (*)     9/12    0.11 mean / 0.25 m  0.38 m
+``grid_offset_m=0.075`` (*)   11/12   0.076 mean / 0.17   0.33 m
+``grid_offset_m=0.025`` (*)   12/12   0.040 mean / 0.05   0.11 m
+============================  ======  ==================  ===================
+
+(*) one generator stream, 12 runs. Before these choices (i.i.d. candidates, argmax, 2 surface cells,
+no offset) the paper preset drifted to 0.2-0.5 m RMS.
 
 **Scanner and grid resolution.** ``p_add`` is meant for the paper's LRS (0.25° beams) on 0.2 m
 cells. A surface puts ``∝ cell / Δφ`` returns on a cell, so eq. (1) uses
@@ -30,7 +79,11 @@ so a densely hit cell carries as much evidence as a traversed one.
 ``cell / sin(α)`` metres of a beam run inside the cells of the very surface it hits; the free part
 of each return's ray therefore stops ``free_margin_m + free_surface_cells · cell / sin(α)`` short
 of the return, with the incidence angle α estimated from the neighbouring returns. Without this,
-p_min (a log-odds of -9.2 per pass) erases walls seen at grazing angles.
+p_min (a log-odds of -9.2 per pass) erases walls seen at grazing angles. 4 cells (0.8 m at normal
+incidence) rather than 2: the cells just in front of a wall keep what earlier scans saw, so a
+single scan cannot move a wall (measured on the real aces log with the paper preset, 8 seeds: median
+ratio of SLAM to dead-reckoning max position error 0.17 with 4 cells, 0.32 with 2; in the
+simulator both pass).
 
 **Grid orientation** (``align_grid``, off by default). Binary correlation rewards walls that run
 along a row of cells, which slowly rotates a map built on a grid oblique to the walls towards the
@@ -48,9 +101,11 @@ from dataclasses import dataclass, replace
 from platoon_env import _validate as v
 from platoon_env._validate import ConfigError
 
-__all__ = ["SlamConfig", "PRESETS", "preset", "logit"]
+__all__ = ["SlamConfig", "PRESETS", "SAMPLINGS", "READOUTS", "preset", "logit"]
 
 PRESETS = ("paper", "improved")
+SAMPLINGS = ("halton", "gaussian")
+READOUTS = ("top_mean", "argmax")
 
 
 def logit(p: float) -> float:
@@ -73,7 +128,7 @@ class SlamConfig:
     p_hit_max: float = 0.9999  # [-] cap of 0.5 + p_add*n (< 1)
     free_on_no_return: bool = True  # no-return beams mark free cells up to max range (window edge)
     free_margin_m: float = 0.0  # [m] a return's free ray stops this far short of the return ...
-    free_surface_cells: float = 2.0  # [cells] ... plus this many cells / sin(incidence angle)
+    free_surface_cells: float = 4.0  # [cells] ... plus this many cells / sin(incidence angle)
     # --- eqs. (3), (4) binarisation
     measurement_threshold: float = 0.5  # [-] b_M = [p_M > this]
     occupied_threshold: float = 0.9  # [-] b_E = [p_E > this]
@@ -87,6 +142,10 @@ class SlamConfig:
     spread_theta_base_rad: float = math.radians(0.25)  # [rad] heading std with no motion
     spread_theta_per_rad: float = 0.12  # [rad/rad] extra heading std per radian turned
     spread_theta_per_m: float = 0.1  # [rad/m] extra heading std per metre travelled (5.7°/m)
+    sampling: str = "halton"  # "halton" (randomised quasi-Monte Carlo) | "gaussian" (i.i.d.)
+    # --- reading the pose off the scored candidates
+    readout: str = "top_mean"  # "top_mean" (λ-weighted mean of the best readout_k) | "argmax"
+    readout_k: int = 10  # [-] candidates averaged by "top_mean"
     # --- point selection and acceptance
     match_range_m: float = 0.0  # [m] score only returns within this range of the robot; 0: all
     match_known_only: bool = False  # score only returns landing on decided EM cells at the prediction
@@ -94,6 +153,7 @@ class SlamConfig:
     min_valid_points: int = 10  # [-] fewer returns than this: the match is not accepted
     align_grid: bool = False  # orient the EM grid along the first scan's dominant wall direction
     # --- eqs. (6), (7) EM storage
+    grid_offset_m: float = 0.125  # [m] EM grid lines at grid_offset_m + j * cell_size_m (x and y)
     logodds_min: float = -6.9  # [-] clamp of the EM log-odds (p ~ 0.001)
     logodds_max: float = 6.9  # [-] clamp of the EM log-odds (p ~ 0.999)
     em_margin_cells: int = 100  # [cells] extra room added on a side when the EM grows
@@ -119,6 +179,10 @@ class SlamConfig:
         for name in ("spread_xy_base_m", "spread_xy_per_m", "spread_xy_per_rad", "spread_theta_base_rad",
                      "spread_theta_per_rad", "spread_theta_per_m"):
             v.non_negative(o, name, getattr(self, name))
+        v.one_of(o, "sampling", self.sampling, SAMPLINGS)
+        v.one_of(o, "readout", self.readout, READOUTS)
+        v.positive_int(o, "readout_k", self.readout_k)
+        v.finite(o, "grid_offset_m", self.grid_offset_m)
         v.non_negative(o, "match_range_m", self.match_range_m)
         v.boolean(o, "match_known_only", self.match_known_only)
         v.non_negative(o, "known_free_logodds", self.known_free_logodds)
@@ -173,7 +237,14 @@ class SlamConfig:
           position;
         * 3 coarse-to-fine rounds of 50 candidates (150 scored poses, spread x0.4 per round);
         * stronger hits and weaker free space (p_add 0.1 per 0.25° beam on 0.2 m cells, p_min 0.3),
-          so one scan cannot erase what earlier scans saw: the EM keeps a memory.
+          so one scan cannot erase what earlier scans saw: the EM keeps a memory;
+        * everything else as the paper preset (Halton candidates, top-10 read-out per round, grid
+          offset, 4 surface cells).
+
+        It costs about 4x the paper preset per update (150 scored poses on 400 x 400 windows).
+        On the real logs it is the more accurate preset (8 seeds, SLAM / dead-reckoning max position
+        error: aces median 0.15, csail 0.025, fhw 0.007; paper preset 0.17, 0.37, 0.014); 3 rounds
+        matter on 0.1 m cells (1 round: 0.22, 0.31, 0.30), fewer candidates per round cost accuracy.
         """
         return replace(cls(), rounds=3, window_cells=200, p_add=0.1, p_min=0.3).with_cell_size(0.1)
 

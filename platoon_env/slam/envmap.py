@@ -18,10 +18,16 @@ class EnvironmentalMap:
     :mod:`platoon_env.slam.kernels` for the grid convention); it grows automatically, in whole
     cells, whenever a measurement map reaches past its edge, so no world size is needed. Cells never
     observed have l = 0 (p = 0.5).
+
+    ``offset_m`` only changes what :attr:`origin_xy_m` and :attr:`extent_m` report: the estimators
+    work in a grid frame shifted by ``-offset_m`` (``SlamConfig.grid_offset_m``) and pass the offset
+    so that these are in the map frame. Cell indices, windows and poses given to the kernels are in
+    the grid frame.
     """
 
-    def __init__(self, config: SlamConfig) -> None:
+    def __init__(self, config: SlamConfig, offset_m: float = 0.0) -> None:
         self.config = config
+        self.offset_m = float(offset_m)
         self._logodds = np.zeros((0, 0), dtype=np.float32)
         self._row0 = 0
         self._col0 = 0
@@ -50,16 +56,17 @@ class EnvironmentalMap:
 
     @property
     def origin_xy_m(self) -> tuple[float, float]:
-        """World position [m] of the lower-left corner of array cell ``(0, 0)``."""
-        r = self.config.cell_size_m
-        return (self._col0 * r, self._row0 * r)
+        """Position [m] (map frame) of the lower-left corner of array cell ``(0, 0)``."""
+        r, o = self.config.cell_size_m, self.offset_m
+        return (self._col0 * r + o, self._row0 * r + o)
 
     @property
     def extent_m(self) -> tuple[float, float, float, float]:
-        """``(xmin, xmax, ymin, ymax)`` [m] of the stored array (for ``imshow(origin="lower")``)."""
-        r = self.config.cell_size_m
+        """``(xmin, xmax, ymin, ymax)`` [m] (map frame) of the stored array (for
+        ``imshow(origin="lower")``)."""
+        r, o = self.config.cell_size_m, self.offset_m
         h, w = self._logodds.shape
-        return (self._col0 * r, (self._col0 + w) * r, self._row0 * r, (self._row0 + h) * r)
+        return (self._col0 * r + o, (self._col0 + w) * r + o, self._row0 * r + o, (self._row0 + h) * r + o)
 
     def probability(self) -> np.ndarray:
         """``(H, W)`` float64 occupancy probability p_E (0.5 = unknown)."""

@@ -5,7 +5,7 @@ Neither knows about the simulator: they take range arrays and cumulative dead-re
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -14,7 +14,7 @@ from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
 from platoon_env.slam.matching import MatchResult
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add
-from platoon_env.slam.scan import ScanGeometry, scan_points
+from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
 from platoon_env.slam.tracker import PoseTracker, as_pose
 
 __all__ = ["ScanMatcherSLAM", "SlamStep", "FollowerSLAM", "FollowerUpdate"]
@@ -22,14 +22,15 @@ __all__ = ["ScanMatcherSLAM", "SlamStep", "FollowerSLAM", "FollowerUpdate"]
 
 def _initial_frame(pose_world: np.ndarray, hits_xy_m: np.ndarray, config: SlamConfig) -> GridFrame:
     if not config.align_grid:
-        return GridFrame(0.0)
-    return GridFrame.from_scan(pose_world, hits_xy_m, 1.5 * config.cell_size_m)
+        return GridFrame(0.0, config.grid_offset_m)
+    return GridFrame.from_scan(pose_world, hits_xy_m, 1.5 * config.cell_size_m, config.grid_offset_m)
 
 
 def _to_world(match: MatchResult | None, frame: GridFrame) -> MatchResult | None:
-    if match is None or frame.yaw_rad == 0.0:
+    if match is None or (frame.yaw_rad == 0.0 and frame.offset_m == 0.0):
         return match
-    return replace(match, pose=frame.to_world(match.pose), prediction=frame.to_world(match.prediction))
+    return MatchResult(frame.to_world(match.pose), frame.to_world(match.prediction), match.lam,
+                       match.lam_prediction, match.accepted, match.n_points, match.n_scored)
 
 
 def _check_rng(rng) -> np.random.Generator:
@@ -93,8 +94,8 @@ class ScanMatcherSLAM:
         self._initial = as_pose(initial_pose, "initial_pose")
         if rng is not None:
             self._rng = _check_rng(rng)
-        self.env_map = EnvironmentalMap(self.config)
-        self.grid_frame = GridFrame(0.0)
+        self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
+        self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
         self._tracker: PoseTracker | None = None
 
     @property
@@ -157,7 +158,9 @@ class FollowerSLAM:
 
     In step 2 only the returns of the FMM are needed (b_M of eq. 3); the LMM's free cells are traced
     once, at the estimated leader pose, for step 4. Poses in and out are in the common frame of
-    :meth:`reset`; the EM lives in ``grid_frame`` (the common frame unless ``align_grid``).
+    :meth:`reset`; the EM lives in ``grid_frame`` (the common frame shifted by
+    ``SlamConfig.grid_offset_m``, and rotated if ``align_grid``); ``env_map.extent_m`` is in the
+    map frame (the common frame, rotated by ``grid_frame.yaw_rad`` if ``align_grid``).
 
     Args:
         config: SLAM parameters (None: the paper's, ``SlamConfig()``).
@@ -183,8 +186,8 @@ class FollowerSLAM:
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
         if rng is not None:
             self._rng = _check_rng(rng)
-        self.env_map = EnvironmentalMap(self.config)
-        self.grid_frame = GridFrame(0.0)
+        self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
+        self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
         self._leader: PoseTracker | None = None
         self._own: PoseTracker | None = None
         self._track: list[np.ndarray] = []
@@ -213,7 +216,7 @@ class FollowerSLAM:
         if have_leader != (leader_odom_pose is not None):
             raise ValueError("leader_ranges and leader_odom_pose must be given together (or both None)")
         leader_match = own_match = None
-        own_pts = scan_points(own_ranges, self.own_geometry, cfg)  # FMM returns
+        own_hits = scan_hits(own_ranges, self.own_geometry)  # FMM returns (b_M of eq. 3 only)
         if have_leader:
             lmm_pts = scan_points(leader_ranges, self.leader_geometry, cfg)
             if self._leader is None:
@@ -228,7 +231,7 @@ class FollowerSLAM:
         if self._own is None:
             self._own = PoseTracker(self.grid_frame.to_grid(self._own0), own_odom_pose)
         else:
-            own_match = self._own.step(own_odom_pose, own_pts.hits_xy_m, self.env_map, cfg, self._rng)
+            own_match = self._own.step(own_odom_pose, own_hits, self.env_map, cfg, self._rng)
         self.last_update = FollowerUpdate(self.leader_pose, self.own_pose,
                                           _to_world(leader_match, self.grid_frame),
                                           _to_world(own_match, self.grid_frame))

@@ -27,6 +27,10 @@ __all__ = [
     "candidates_region",
     "score_candidates_kernel",
     "known_points_mask",
+    "top_k_centroid",
+    "scan_hits",
+    "gaussian_quantile",
+    "shifted_candidates",
 ]
 
 
@@ -272,42 +276,51 @@ def lambda_from_sums(s_m, s_e, s_me, n):
 @njit(cache=True)
 def occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr):
     """b_E (eq. 4: ``logodds > l_occ``; 0 outside the EM) over the global cells
-    ``[rmin, rmin + hr) x [cmin, cmin + wr)``, flattened, and its ``(hr + 1, wr + 1)`` summed-area
-    table."""
+    ``[rmin, rmin + hr) x [cmin, cmin + wr)`` and its ``(hr + 1, wr + 1)`` summed-area table, in one
+    pass.
+
+    Returns ``(cells, sat)``: ``cells`` is flattened int32 with b_E in bit 0; the other bits are the
+    scratch "last seen" tags :func:`score_in_region` uses to count distinct cells (0 here)."""
     h_em, w_em = logodds.shape
-    b_e = np.zeros(hr * wr, dtype=np.uint8)
+    cells = np.zeros(hr * wr, dtype=np.int32)
     sat = np.zeros((hr + 1, wr + 1), dtype=np.int32)
     i_lo = max(0, em_row0 - rmin)
     i_hi = min(hr, em_row0 + h_em - rmin)
     j_lo = max(0, em_col0 - cmin)
     j_hi = min(wr, em_col0 + w_em - cmin)
-    for i in range(i_lo, i_hi):
-        ei = rmin + i - em_row0
-        ej = cmin - em_col0
-        for j in range(j_lo, j_hi):
-            if logodds[ei, ej + j] > l_occ:
-                b_e[i * wr + j] = 1
+    ej = cmin - em_col0
     for i in range(hr):
         acc = 0
-        for j in range(wr):
-            acc += b_e[i * wr + j]
-            sat[i + 1, j + 1] = sat[i, j + 1] + acc
-    return b_e, sat
+        if i_lo <= i < i_hi:
+            ei = rmin + i - em_row0
+            row = i * wr
+            for j in range(j_lo, j_hi):
+                if logodds[ei, ej + j] > l_occ:
+                    cells[row + j] = 1
+                    acc += 1
+                sat[i + 1, j + 1] = sat[i, j + 1] + acc
+            for j in range(j_hi, wr):
+                sat[i + 1, j + 1] = sat[i, j + 1] + acc
+        else:
+            for j in range(wr):
+                sat[i + 1, j + 1] = sat[i, j + 1]
+    return cells, sat
 
 
 @njit(cache=True)
-def score_in_region(b_e, sat, rmin, cmin, hr, wr, points, candidates, res, size):
+def score_in_region(cells, sat, rmin, cmin, hr, wr, points, candidates, res, size, tag0=0):
     """λ of eq. (2) for every candidate whose ``size x size`` window lies inside the region of
     :func:`occupied_region`; the others get ``-inf`` (and sums -1).
 
     For candidate k the measurement map is the window centred on its cell; b_M is 1 on the
     distinct window cells holding a transformed return (eq. 3). ``S_E`` comes from the summed-area
-    table, ``S_M`` and ``S_ME`` from the distinct hit cells (a stamp array removes duplicates), and
-    λ from :func:`lambda_from_sums`. Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
+    table, ``S_M`` and ``S_ME`` from the distinct hit cells, and λ from :func:`lambda_from_sums`.
+    Duplicates are removed by tagging each visited cell of ``cells`` (bits 1.. of the int32) with
+    ``tag0 + k + 1``; pass a ``tag0`` above every tag used before on the same ``cells`` (e.g. the
+    number of candidates scored so far). Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
     """
     n_cand = candidates.shape[0]
     half = size // 2
-    stamp = np.zeros(hr * wr, dtype=np.int32)
     lam = np.full(n_cand, -np.inf, dtype=np.float64)
     s_m_out = np.full(n_cand, -1, dtype=np.int64)
     s_e_out = np.full(n_cand, -1, dtype=np.int64)
@@ -347,16 +360,19 @@ def score_in_region(b_e, sat, rmin, cmin, hr, wr, points, candidates, res, size)
             v = math.floor(ys + s * px[p] + c * py[p])
             inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
             qbuf[p] = base + int(v) * wr + int(u) if inside else -1
-        # pass 2: distinct cells (stamp) and overlap with b_E
-        tag = k + 1
+        # pass 2: distinct cells (tag in bits 1..) and overlap with b_E (bit 0)
+        tag = (tag0 + k + 1) << 1
         s_m = 0
         s_me = 0
         for p in range(n_pts):
             q = qbuf[p]
-            if q >= 0 and stamp[q] != tag:
-                stamp[q] = tag
-                s_m += 1
-                s_me += b_e[q]
+            if q >= 0:
+                cq = cells[q]
+                if (cq & -2) != tag:
+                    b = cq & 1
+                    cells[q] = tag | b
+                    s_m += 1
+                    s_me += b
         s_e = sat[oi + size, oj + size] - sat[oi, oj + size] - sat[oi + size, oj] + sat[oi, oj]
         s_m_out[k] = s_m
         s_e_out[k] = s_e
@@ -391,8 +407,8 @@ def score_candidates_kernel(logodds, em_row0, em_col0, l_occ, points, candidates
     Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
     """
     rmin, cmin, hr, wr = candidates_region(candidates, res, size, 0)
-    b_e, sat = occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr)
-    return score_in_region(b_e, sat, rmin, cmin, hr, wr, points, candidates, res, size)
+    cells, sat = occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr)
+    return score_in_region(cells, sat, rmin, cmin, hr, wr, points, candidates, res, size, 0)
 
 
 @njit(cache=True)
@@ -413,4 +429,124 @@ def known_points_mask(logodds, em_row0, em_col0, points, x, y, theta, res, l_fre
         i = _floor_int(ys + s * px + c * py) - em_row0
         if 0 <= i < h and 0 <= j < w and (logodds[i, j] > l_occ or logodds[i, j] < l_free):
             out[p] = True
+    return out
+
+
+@njit(cache=True)
+def top_k_centroid(candidates, lam, k):
+    """λ-weighted mean pose of the ``k`` best candidates (``(K, 3)``, scores ``(K,)``, ``-inf`` =
+    not scored), weights ``λ_i - λ_(k+1)`` where ``λ_(k+1)`` is the best score left out (the lowest
+    finite one if fewer than ``k + 1`` were scored). Offsets are taken from the best candidate (the
+    first maximum), headings wrapped. Returns ``(pose, ok)``; ``ok`` is False (pose = the best
+    candidate) when all weights are zero, i.e. the ``k + 1`` best scores are equal: a flat top
+    carries no information about where its centre is, so the caller keeps the best candidate (the
+    prediction when it ties)."""
+    n = lam.shape[0]
+    order = np.argsort(-lam, kind="mergesort")  # stable: the first maximum comes first
+    best = order[0]
+    out = candidates[best].copy()
+    if not np.isfinite(lam[best]):
+        return out, False
+    m = 0
+    for i in range(n):
+        if np.isfinite(lam[i]):
+            m += 1
+    kk = min(k, m)
+    if kk < 2:
+        return out, False
+    floor = lam[order[kk]] if kk < m else lam[order[m - 1]]
+    sw = 0.0
+    sx = 0.0
+    sy = 0.0
+    st = 0.0
+    bth = candidates[best, 2]
+    for i in range(kk):
+        j = order[i]
+        w = lam[j] - floor
+        if w <= 0.0:
+            break  # sorted: the rest are at the floor too
+        sw += w
+        sx += w * (candidates[j, 0] - out[0])
+        sy += w * (candidates[j, 1] - out[1])
+        dth = candidates[j, 2] - bth
+        dth -= 2.0 * math.pi * math.floor((dth + math.pi) / (2.0 * math.pi))
+        st += w * dth
+    if not sw > 0.0:
+        return out, False
+    out[0] += sx / sw
+    out[1] += sy / sw
+    out[2] = bth + st / sw
+    return out, True
+
+
+
+@njit(cache=True)
+def scan_hits(ranges, cos_b, sin_b, mount_x, mount_y, min_range, max_range):
+    """The returns of a scan (``min_range < r < max_range``), ``(n, 2)`` in the robot frame, in
+    beam order: the ``hits`` part of :func:`scan_to_points` without the free-space rays."""
+    n = ranges.shape[0]
+    out = np.empty((n, 2), dtype=np.float64)
+    k = 0
+    for b in range(n):
+        r = ranges[b]
+        if r > min_range and r < max_range:  # False for NaN
+            out[k, 0] = mount_x + r * cos_b[b]
+            out[k, 1] = mount_y + r * sin_b[b]
+            k += 1
+    return out[:k].copy()
+
+
+@njit(cache=True, inline="always")
+def _acklam(p):
+    # P. J. Acklam's rational approximation of the standard normal quantile (rel. error < 1.2e-9)
+    a1, a2, a3 = -3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02
+    a4, a5, a6 = 1.383577518672690e+02, -3.066479806614716e+01, 2.506628277459239e+00
+    b1, b2, b3 = -5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02
+    b4, b5 = 6.680131188771972e+01, -1.328068155288572e+01
+    c1, c2, c3 = -7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00
+    c4, c5, c6 = -2.549732539343734e+00, 4.374664141464968e+00, 2.938163982698783e+00
+    d1, d2, d3, d4 = 7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00
+    lo = 0.02425
+    if p < lo or p > 1.0 - lo:  # tails
+        q = math.sqrt(-2.0 * math.log(p if p < lo else 1.0 - p))
+        z = (((((c1 * q + c2) * q + c3) * q + c4) * q + c5) * q + c6) / ((((d1 * q + d2) * q + d3) * q + d4) * q + 1.0)
+        return z if p < lo else -z
+    q = p - 0.5
+    r = q * q
+    return (((((a1 * r + a2) * r + a3) * r + a4) * r + a5) * r + a6) * q / \
+        (((((b1 * r + b2) * r + b3) * r + b4) * r + b5) * r + 1.0)
+
+
+@njit(cache=True)
+def gaussian_quantile(p):
+    """Standard normal quantile (inverse CDF) of each element of ``p`` (in (0, 1))."""
+    out = np.empty_like(p)
+    flat_in = p.ravel()
+    flat_out = out.ravel()
+    for i in range(flat_in.shape[0]):
+        flat_out[i] = _acklam(flat_in[i])
+    return out
+
+
+@njit(cache=True)
+def shifted_candidates(center, sigma_xy, sigma_theta, table, shift):
+    """``(len(table) + 1, 3)`` candidate poses: row 0 ``center``, row i + 1 ``center`` plus the
+    Gaussian quantiles of ``(table[i] + shift) mod 1`` scaled by ``(σxy, σxy, σθ)`` (randomised
+    quasi-Monte Carlo: ``table`` holds low-discrepancy points in [0, 1)^3, ``shift`` one uniform
+    random vector)."""
+    m = table.shape[0]
+    out = np.empty((m + 1, 3), dtype=np.float64)
+    out[0, 0] = center[0]
+    out[0, 1] = center[1]
+    out[0, 2] = center[2]
+    scale = (sigma_xy, sigma_xy, sigma_theta)
+    for i in range(m):
+        for a in range(3):
+            u = table[i, a] + shift[a]
+            u -= math.floor(u)
+            if u < 1e-12:
+                u = 1e-12
+            elif u > 1.0 - 1e-12:
+                u = 1.0 - 1e-12
+            out[i + 1, a] = center[a] + scale[a] * _acklam(u)
     return out

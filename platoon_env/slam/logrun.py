@@ -184,7 +184,7 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
     t0 = time.perf_counter()
     for k in range(log.n_scans):
         step = slam.update(log.ranges_m[k], log.odom_poses[k])
-        traj[k] = slam.grid_frame.to_grid(step.pose)
+        traj[k] = slam.grid_frame.to_map(step.pose)
         accepted += step.accepted
     runtime = time.perf_counter() - t0
 

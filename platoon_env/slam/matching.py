@@ -1,9 +1,16 @@
-"""Correlation-based map matching (§3.3, eqs. 2-5) over random candidate poses (Fig. 4)."""
+"""Correlation-based map matching (§3.3, eqs. 2-5) over random candidate poses (Fig. 4).
+
+λ is exactly eq. (2) with b̄ of eq. (5) on the ``window_cells x window_cells`` measurement map of
+each candidate. What the paper leaves open — how the candidates are drawn (``SlamConfig.sampling``)
+and how the pose is read off their scores (``SlamConfig.readout``) — is documented in
+:mod:`platoon_env.slam.config`.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -17,6 +24,8 @@ from platoon_env.slam.kernels import (
     occupied_region,
     score_candidates_kernel,
     score_in_region,
+    shifted_candidates,
+    top_k_centroid,
 )
 
 __all__ = [
@@ -26,6 +35,7 @@ __all__ = [
     "score_candidates",
     "candidate_spread",
     "sample_candidates",
+    "halton_points",
     "MatchResult",
     "match_scan",
 ]
@@ -86,14 +96,45 @@ def candidate_spread(increment, config: SlamConfig) -> tuple[float, float]:
     return s_xy, s_th
 
 
+def _radical_inverse(n: int, base: int) -> np.ndarray:
+    out = np.zeros(n)
+    for i in range(n):  # n <= a few hundred, computed once per n (cached)
+        f, k = 1.0, i + 1
+        while k > 0:
+            f /= base
+            out[i] += f * (k % base)
+            k //= base
+    return out
+
+
+@lru_cache(maxsize=16)
+def halton_points(n: int) -> np.ndarray:
+    """The first ``n`` points ``(n, 3)`` of the 3-D Halton sequence (bases 2, 3, 5), in [0, 1)^3
+    (read-only, cached)."""
+    h = np.stack([_radical_inverse(n, b) for b in (2, 3, 5)], axis=1)
+    h.setflags(write=False)
+    return h
+
+
 def sample_candidates(center, sigma_xy_m: float, sigma_theta_rad: float, n: int,
-                      rng: np.random.Generator) -> np.ndarray:
-    """``(n, 3)`` poses: row 0 is ``center`` itself, the others ``center + N(0, diag(σxy², σxy², σθ²))``
-    (isotropic in x/y, so the frame of the offsets does not matter). Headings are *not* wrapped
-    (only their sine and cosine are used); :func:`match_scan` wraps the pose it returns."""
+                      rng: np.random.Generator, method: str = "gaussian") -> np.ndarray:
+    """``(n, 3)`` poses: row 0 is ``center`` itself, the others random draws of
+    ``center + N(0, diag(σxy², σxy², σθ²))`` (isotropic in x/y, so the frame of the offsets does
+    not matter).
+
+    ``method="gaussian"``: i.i.d. draws. ``method="halton"``: randomised quasi-Monte Carlo — the
+    first ``n - 1`` Halton points shifted by one uniform random vector modulo 1 (Cranley-Patterson
+    rotation) and mapped through the Gaussian quantile function: each draw is still distributed as
+    the Gaussian, but together they cover it evenly. Headings are *not* wrapped (only their sine and
+    cosine are used); :func:`match_scan` wraps the pose it returns."""
+    if method == "halton" and n > 1:
+        c = np.asarray(center, dtype=np.float64)
+        return shifted_candidates(c, float(sigma_xy_m), float(sigma_theta_rad), halton_points(n - 1), rng.random(3))
     out = np.empty((n, 3), dtype=np.float64)
     out[0] = center
     if n > 1:
+        if method != "gaussian":
+            raise ValueError(f"unknown sampling method {method!r}")
         z = rng.standard_normal((n - 1, 3))
         z *= np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
         z += np.asarray(center, dtype=np.float64)
@@ -106,9 +147,11 @@ class MatchResult:
     """Outcome of one map matching.
 
     Attributes:
-        pose: the estimate ``(3,)``: the best candidate if the match was accepted, else the prediction.
+        pose: the estimate ``(3,)``: the pose read off the scored candidates (``config.readout``) if
+            the match was accepted, else the prediction.
         prediction: the dead-reckoning prediction ``(3,)``.
-        lam: best λ found (λ of the returned pose; 0 if not scored).
+        lam: best λ among the scored candidates (the λ of ``pose`` itself with ``readout="argmax"``;
+            0 if not scored).
         lam_prediction: λ of the prediction (0 if not scored).
         accepted: the match was informative (enough returns in the window and best λ > 0), so the
             pose is the match result (it equals the prediction when no candidate beat it strictly).
@@ -129,12 +172,15 @@ def match_scan(em: EnvironmentalMap, hits_xy_m: np.ndarray, prediction, incremen
                rng: np.random.Generator) -> MatchResult:
     """Pose maximising λ among random candidates around ``prediction`` (§3.3).
 
-    Round 0 scores the prediction plus ``n_candidates - 1`` draws with the spread of
-    :func:`candidate_spread`; each further round (``config.rounds``) redraws around the best pose so
-    far with the spread times ``round_shrink``. A candidate replaces the best only if its λ is
-    strictly larger, so a flat (uninformative) λ keeps the prediction. The match is not accepted —
-    the prediction is returned — when there are fewer than ``min_valid_points`` returns or the best
-    λ is not positive (empty EM, featureless window).
+    Round 0 scores the prediction plus ``n_candidates - 1`` draws (``config.sampling``) with the
+    spread of :func:`candidate_spread`; the pose is then read off the scores (``config.readout``:
+    the best candidate, or the λ-weighted mean of the ``readout_k`` best — see
+    :mod:`platoon_env.slam.config`). Each further round (``config.rounds``) redraws around that
+    pose with the spread times ``round_shrink``. A flat (uninformative) λ keeps the prediction:
+    the best candidate replaces it only if its λ is strictly larger, and the weighted mean has all
+    weights zero. The match is not accepted — the prediction is returned — when there are fewer
+    than ``min_valid_points`` returns or the best λ is not positive (empty EM, featureless window).
+    ``MatchResult.lam`` is the best candidate's λ (the read-off pose itself is not scored).
     """
     pred = np.asarray(prediction, dtype=np.float64).copy()
     if config.match_range_m > 0.0:
@@ -152,28 +198,35 @@ def match_scan(em: EnvironmentalMap, hits_xy_m: np.ndarray, prediction, incremen
             return MatchResult(pred, pred, 0.0, 0.0, False, int(hits_xy_m.shape[0]), 0)
     s_xy, s_th = candidate_spread(increment, config)
     hits_xy_m = np.ascontiguousarray(hits_xy_m, dtype=np.float64)
-    # b_E and its summed-area table once for all rounds: the prediction's window grown by 4 sigma
-    # (candidates whose window falls outside, farther than ~4 sigma, are not scored)
+    # b_E and its summed-area table once for all rounds (the distinct-cell tags of score_in_region
+    # continue across rounds): the prediction's window grown by 4 sigma (candidates whose window
+    # falls outside, farther than ~4 sigma, are not scored)
     res, size = config.cell_size_m, config.window_cells
     margin = int(math.ceil(4.0 * s_xy / res)) + 1
     region = candidates_region(pred.reshape(1, 3), res, size, margin)
-    b_e, sat = occupied_region(em.logodds, em.row0, em.col0, np.float32(config.logodds_occupied), *region)
-    best = pred
+    cells, sat = occupied_region(em.logodds, em.row0, em.col0, np.float32(config.logodds_occupied), *region)
+    best = pred.copy()
     best_lam = -np.inf
     lam_pred = 0.0
     scored = 0
     scale = 1.0
+    top_mean = config.readout == "top_mean" and config.readout_k > 1
     for r in range(config.rounds):
-        cand = sample_candidates(best, s_xy * scale, s_th * scale, config.n_candidates, rng)
-        lam = score_in_region(b_e, sat, *region, hits_xy_m, cand, res, size)[0]
+        cand = sample_candidates(best, s_xy * scale, s_th * scale, config.n_candidates, rng, config.sampling)
+        lam = score_in_region(cells, sat, *region, hits_xy_m, cand, res, size, scored)[0]
         scored += cand.shape[0]
         if r == 0:
             lam_pred = float(lam[0])
             best_lam = lam_pred
         k = int(np.argmax(lam))  # first maximum: candidate 0 (the current best) wins ties
         if lam[k] > best_lam:
-            best, best_lam = cand[k].copy(), float(lam[k])
-            best[2] = wrap(best[2])
+            best_lam = float(lam[k])
+            best = cand[k].copy()
+        if top_mean:
+            pose, ok = top_k_centroid(cand, lam, config.readout_k)
+            if ok:
+                best = pose
+        best[2] = wrap(best[2])
         scale *= config.round_shrink
     if not best_lam > 0.0:
         return MatchResult(pred, pred, float(best_lam), lam_pred, False, n_pts, scored)

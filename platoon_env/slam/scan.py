@@ -21,9 +21,10 @@ import numpy as np
 from platoon_env import _validate as v
 from platoon_env._validate import ConfigError
 from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.kernels import scan_hits as _scan_hits
 from platoon_env.slam.kernels import scan_to_points
 
-__all__ = ["ScanGeometry", "ScanPoints", "scan_points"]
+__all__ = ["ScanGeometry", "ScanPoints", "scan_points", "scan_hits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,3 +172,11 @@ def scan_points(ranges_m, geometry: ScanGeometry, config: SlamConfig | None = No
                                                 float(free_margin_m), float(surface_margin_m))
     return ScanPoints(rays[:n_hits], rays, is_hit, frac,
                       np.array([geometry.mount_x_m, geometry.mount_y_m], dtype=np.float64))
+
+
+def scan_hits(ranges_m, geometry: ScanGeometry) -> np.ndarray:
+    """Only the returns of a scan, ``(n_hits, 2)`` in the robot frame: ``scan_points(...).hits_xy_m``
+    without tracing the free-space rays (what a scan that is matched but not merged needs)."""
+    r = geometry.check_ranges(ranges_m)
+    return _scan_hits(r, geometry.beam_cos, geometry.beam_sin, geometry.mount_x_m, geometry.mount_y_m,
+                      geometry.min_range_m, geometry.max_range_m)
