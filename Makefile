@@ -3,7 +3,8 @@
 #
 #   make test              install core + render + train + dev extras, run the test suite
 #   make demo              install core + render, run the paper's experiment (`platoon demo`)
-#   make bench             run the benchmark scripts in benchmarks/
+#   make bench             speed benchmarks (ray casting, SLAM update, env steps/s per mode)
+#   make bench-paper       accuracy of the paper's experiment over 6 seeds (benchmarks/bench_paper.py)
 #   make lint              ruff
 #
 # Variables a user can override:
@@ -20,7 +21,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check
 STAMP := $(VENV)/.stamp
 
-.PHONY: test demo bench lint install-core install-test clean
+.PHONY: test demo bench bench-paper lint install-core install-test clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -50,7 +51,12 @@ demo: $(STAMP)-core
 
 bench: $(STAMP)-core
 	$(PY) benchmarks/bench_lidar.py
+	$(PY) benchmarks/bench_slam.py --preset paper improved
 	$(PY) benchmarks/bench_env.py
+
+# the paper's experiment on 6 seeds with SLAM, odometry and ground truth (~3 min on 2 cores)
+bench-paper: $(STAMP)-core
+	$(PY) benchmarks/bench_paper.py --jobs 2
 
 lint: $(STAMP)-test
 	$(PY) -m ruff check platoon_env baselines training tests benchmarks
