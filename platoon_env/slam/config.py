@@ -242,9 +242,32 @@ class SlamConfig:
           offset, 4 surface cells).
 
         It costs about 4x the paper preset per update (150 scored poses on 400 x 400 windows).
-        On the real logs it is the more accurate preset (8 seeds, SLAM / dead-reckoning max position
-        error: aces median 0.15, csail 0.025, fhw 0.007; paper preset 0.17, 0.37, 0.014); 3 rounds
-        matter on 0.1 m cells (1 round: 0.22, 0.31, 0.30), fewer candidates per round cost accuracy.
+        On the real logs it is the more accurate preset. Ratio of SLAM to dead-reckoning max position
+        error, candidate-generator seeds 0..7 (``platoon slam-log LOG --seed N``):
+
+        ========  ========  ===============================================  ======  =====
+        preset    log       seeds 0..7                                       median  <=0.1
+        ========  ========  ===============================================  ======  =====
+        improved  aces      0.032 0.136 0.171 0.137 0.200 0.222 0.157 0.130  0.147   1/8
+        improved  csail     0.024 0.034 0.027 0.054 0.123 0.022 0.013 0.107  0.030   6/8
+        improved  fhw       0.007 0.009 0.006 0.006 0.007 0.007 0.007 0.006  0.007   8/8
+        paper     aces      0.175 0.074 0.306 0.113 0.098 0.233 0.465 0.165  0.170   2/8
+        paper     csail     0.567 0.398 0.530 0.362 0.504 0.300 0.385 0.178  0.391   0/8
+        paper     fhw       0.012 0.010 0.014 0.009 0.035 0.178 0.015 0.014  0.014   7/8
+        ========  ========  ===============================================  ======  =====
+
+        3 rounds matter on 0.1 m cells (1 round: 0.22, 0.31, 0.30), fewer candidates per round cost
+        accuracy. On aces it is not yet robust: 7 of 8 seeds drift slowly and in the same direction
+        in heading (-4° to -8° by the end, a fraction of a degree per matched scan, on straight runs
+        as well as on turns), not through one bad match; the position error follows the heading. With
+        a map built from the reference poses the same matching finds the heading to 0.34° RMS per
+        scan, so the bias builds up through the self-built map. None of these single changes fixed it
+        (aces, 8 seeds, median ratio / seeds passing): 100 or 200 candidates (0.13 2/8, 0.14 2/8),
+        4-5 rounds, round_shrink 0.6 (0.12 1/8; csail and fhw then fail 2 seeds each), readout_k 5
+        or 20, p_min 0.2 or 0.4, p_add 0.05, 30 m or 60 m windows, 0.05 m or 0.2 m cells,
+        free_surface_cells 2, 6 or 8, wider spreads per radian turned (spread_theta_per_rad 0.3,
+        spread_xy_per_rad 0.2-0.4), a narrower one per metre (spread_theta_per_m 0.05), align_grid
+        (aces walls run at ~26° to the odometry frame, yet aligning gives 0.20 1/8).
         """
         return replace(cls(), rounds=3, window_cells=200, p_add=0.1, p_min=0.3).with_cell_size(0.1)
 
