@@ -6,7 +6,7 @@ repeat warms up the JIT and is discarded. Reports the median steps per second of
 the median over repeats of the per-repeat ratio to ground truth (the ratio is what the SLAM
 target is about: at least half the ground-truth rate).
 
-Run: ``python benchmarks/bench_env.py [--steps 1500] [--repeats 5]`` (or ``make bench``).
+Run: ``python benchmarks/bench_env.py [--steps 1500] [--repeats 9]`` (or ``make bench``).
 """
 
 from __future__ import annotations
@@ -21,19 +21,22 @@ from baselines import PaperController
 
 
 def run(env, policy, seed: int, steps: int) -> float:
-    """Steps per second over ``steps`` steps from ``reset(seed)``."""
+    """Steps per second over ``steps`` steps from ``reset(seed)`` (fewer if every follower left the
+    episode: odometry followers drift into walls)."""
     obs, _ = env.reset(seed=seed)
     policy.reset()
+    done = 0
     t0 = time.perf_counter()
-    for _ in range(steps):
+    while done < steps and env.agents:
         obs, *_ = env.step(policy.act(obs))
-    return steps / (time.perf_counter() - t0)
+        done += 1
+    return done / (time.perf_counter() - t0)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=1500)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--modes", nargs="+", default=["ground_truth", "odometry", "slam"],
                     choices=["ground_truth", "odometry", "slam"])
     args = ap.parse_args()

@@ -230,12 +230,3 @@ def test_a_wall_on_a_cell_boundary_makes_the_true_pose_lose(shift, truth_is_max)
         assert lam[10] == pytest.approx(lam.max())
     else:
         assert lam[10] < lam.max() - 0.01
-
-
-def test_gaussian_quantile_matches_scipy():
-    from scipy.special import ndtri
-
-    from platoon_env.slam.kernels import gaussian_quantile
-
-    p = np.concatenate([np.linspace(1e-9, 1 - 1e-9, 20001), [0.5, 0.02425, 0.97575]])
-    np.testing.assert_allclose(gaussian_quantile(p), ndtri(p), atol=1e-8)

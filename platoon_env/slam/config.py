@@ -63,7 +63,9 @@ defaults                      36/36   0.033 / 0.04 m      0.08 m
 ``grid_offset_m=0.025`` (*)   12/12   0.040 mean / 0.05   0.11 m
 ============================  ======  ==================  ===================
 
-(*) one generator stream, 12 runs. Before these choices (i.i.d. candidates, argmax, 2 surface cells,
+(*) one generator stream, 12 runs. (These runs used a hand-written Gaussian quantile, since replaced
+by ``scipy.special.ndtri``; candidates differ at 1e-9 relative, which flips a few individual seeds
+either way, not the statistics.) Before these choices (i.i.d. candidates, argmax, 2 surface cells,
 no offset) the paper preset drifted to 0.2-0.5 m RMS.
 
 **Scanner and grid resolution.** ``p_add`` is meant for the paper's LRS (0.25° beams) on 0.2 m
@@ -249,10 +251,10 @@ class SlamConfig:
         preset    log       seeds 0..7                                       median  <=0.1
         ========  ========  ===============================================  ======  =====
         improved  aces      0.032 0.136 0.171 0.137 0.200 0.222 0.157 0.130  0.147   1/8
-        improved  csail     0.024 0.034 0.027 0.054 0.123 0.022 0.013 0.107  0.030   6/8
+        improved  csail     0.024 0.024 0.027 0.054 0.123 0.022 0.011 0.035  0.026   7/8
         improved  fhw       0.007 0.009 0.006 0.006 0.007 0.007 0.007 0.006  0.007   8/8
         paper     aces      0.175 0.074 0.306 0.113 0.098 0.233 0.465 0.165  0.170   2/8
-        paper     csail     0.567 0.398 0.530 0.362 0.504 0.300 0.385 0.178  0.391   0/8
+        paper     csail     0.567 0.212 0.530 0.362 0.504 0.300 0.385 0.178  0.373   0/8
         paper     fhw       0.012 0.010 0.014 0.009 0.035 0.178 0.015 0.014  0.014   7/8
         ========  ========  ===============================================  ======  =====
 

@@ -29,8 +29,6 @@ __all__ = [
     "known_points_mask",
     "top_k_centroid",
     "scan_hits",
-    "gaussian_quantile",
-    "shifted_candidates",
 ]
 
 
@@ -494,59 +492,3 @@ def scan_hits(ranges, cos_b, sin_b, mount_x, mount_y, min_range, max_range):
             out[k, 1] = mount_y + r * sin_b[b]
             k += 1
     return out[:k].copy()
-
-
-@njit(cache=True, inline="always")
-def _acklam(p):
-    # P. J. Acklam's rational approximation of the standard normal quantile (rel. error < 1.2e-9)
-    a1, a2, a3 = -3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02
-    a4, a5, a6 = 1.383577518672690e+02, -3.066479806614716e+01, 2.506628277459239e+00
-    b1, b2, b3 = -5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02
-    b4, b5 = 6.680131188771972e+01, -1.328068155288572e+01
-    c1, c2, c3 = -7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00
-    c4, c5, c6 = -2.549732539343734e+00, 4.374664141464968e+00, 2.938163982698783e+00
-    d1, d2, d3, d4 = 7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00
-    lo = 0.02425
-    if p < lo or p > 1.0 - lo:  # tails
-        q = math.sqrt(-2.0 * math.log(p if p < lo else 1.0 - p))
-        z = (((((c1 * q + c2) * q + c3) * q + c4) * q + c5) * q + c6) / ((((d1 * q + d2) * q + d3) * q + d4) * q + 1.0)
-        return z if p < lo else -z
-    q = p - 0.5
-    r = q * q
-    return (((((a1 * r + a2) * r + a3) * r + a4) * r + a5) * r + a6) * q / \
-        (((((b1 * r + b2) * r + b3) * r + b4) * r + b5) * r + 1.0)
-
-
-@njit(cache=True)
-def gaussian_quantile(p):
-    """Standard normal quantile (inverse CDF) of each element of ``p`` (in (0, 1))."""
-    out = np.empty_like(p)
-    flat_in = p.ravel()
-    flat_out = out.ravel()
-    for i in range(flat_in.shape[0]):
-        flat_out[i] = _acklam(flat_in[i])
-    return out
-
-
-@njit(cache=True)
-def shifted_candidates(center, sigma_xy, sigma_theta, table, shift):
-    """``(len(table) + 1, 3)`` candidate poses: row 0 ``center``, row i + 1 ``center`` plus the
-    Gaussian quantiles of ``(table[i] + shift) mod 1`` scaled by ``(σxy, σxy, σθ)`` (randomised
-    quasi-Monte Carlo: ``table`` holds low-discrepancy points in [0, 1)^3, ``shift`` one uniform
-    random vector)."""
-    m = table.shape[0]
-    out = np.empty((m + 1, 3), dtype=np.float64)
-    out[0, 0] = center[0]
-    out[0, 1] = center[1]
-    out[0, 2] = center[2]
-    scale = (sigma_xy, sigma_xy, sigma_theta)
-    for i in range(m):
-        for a in range(3):
-            u = table[i, a] + shift[a]
-            u -= math.floor(u)
-            if u < 1e-12:
-                u = 1e-12
-            elif u > 1.0 - 1e-12:
-                u = 1.0 - 1e-12
-            out[i + 1, a] = center[a] + scale[a] * _acklam(u)
-    return out

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy.special import ndtri
+from scipy.stats import qmc
 
 from platoon_env.slam._se2 import wrap
 from platoon_env.slam.config import SlamConfig
@@ -24,7 +26,6 @@ from platoon_env.slam.kernels import (
     occupied_region,
     score_candidates_kernel,
     score_in_region,
-    shifted_candidates,
     top_k_centroid,
 )
 
@@ -96,22 +97,11 @@ def candidate_spread(increment, config: SlamConfig) -> tuple[float, float]:
     return s_xy, s_th
 
 
-def _radical_inverse(n: int, base: int) -> np.ndarray:
-    out = np.zeros(n)
-    for i in range(n):  # n <= a few hundred, computed once per n (cached)
-        f, k = 1.0, i + 1
-        while k > 0:
-            f /= base
-            out[i] += f * (k % base)
-            k //= base
-    return out
-
-
 @lru_cache(maxsize=16)
 def halton_points(n: int) -> np.ndarray:
-    """The first ``n`` points ``(n, 3)`` of the 3-D Halton sequence (bases 2, 3, 5), in [0, 1)^3
-    (read-only, cached)."""
-    h = np.stack([_radical_inverse(n, b) for b in (2, 3, 5)], axis=1)
+    """The first ``n`` non-zero points ``(n, 3)`` of the 3-D Halton sequence (bases 2, 3, 5), in
+    (0, 1)^3 (``scipy.stats.qmc.Halton``, unscrambled; read-only, cached)."""
+    h = qmc.Halton(d=3, scramble=False).random(n + 1)[1:]
     h.setflags(write=False)
     return h
 
@@ -128,8 +118,13 @@ def sample_candidates(center, sigma_xy_m: float, sigma_theta_rad: float, n: int,
     the Gaussian, but together they cover it evenly. Headings are *not* wrapped (only their sine and
     cosine are used); :func:`match_scan` wraps the pose it returns."""
     if method == "halton" and n > 1:
-        c = np.asarray(center, dtype=np.float64)
-        return shifted_candidates(c, float(sigma_xy_m), float(sigma_theta_rad), halton_points(n - 1), rng.random(3))
+        u = halton_points(n - 1) + rng.random(3)
+        u -= np.floor(u)
+        np.clip(u, 1e-12, 1.0 - 1e-12, out=u)
+        out = np.empty((n, 3), dtype=np.float64)
+        out[0] = center
+        out[1:] = np.asarray(center, dtype=np.float64) + ndtri(u) * np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
+        return out
     out = np.empty((n, 3), dtype=np.float64)
     out[0] = center
     if n > 1:
