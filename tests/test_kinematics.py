@@ -158,7 +158,29 @@ def test_robot_robot_collision():
     rng = np.random.default_rng(0)
     for _ in range(30):
         w.step(np.array([[0.5, 0.0], [0.0, 0.0]]), 0.1, 5, rng)
-    assert w.collided[0]
+    assert w.collided[0] and w.collided[1]  # both robots of the contact, the rammed one too
+    assert math.hypot(*(w.poses[0, :2] - w.poses[1, :2])) >= 2 * w.robot.radius_m
+
+
+@pytest.mark.parametrize("rammer", [0, 1])
+def test_robot_robot_collision_does_not_depend_on_robot_numbering(rammer):
+    b = MapBuilder(10.0, 4.0, 0.05)
+    b.clear_rect(0.5, 0.5, 9.5, 3.5)
+    w = World(b.build("box"), 3)
+    # robot `rammer` drives into the stationary other one; robot 2 stands well away
+    other = 1 - rammer
+    poses = np.zeros((3, 3))
+    poses[rammer] = [2.0, 2.0, 0.0]
+    poses[other] = [3.0, 2.0, 0.0]
+    poses[2] = [8.0, 2.0, 0.0]
+    w.reset(poses)
+    cmd = np.zeros((3, 2))
+    cmd[rammer] = [0.5, 0.0]
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        w.step(cmd, 0.1, 5, rng)
+    assert w.collided[rammer] and w.collided[other] and not w.collided[2]
+    np.testing.assert_allclose(w.poses[other], [3.0, 2.0, 0.0])
     assert math.hypot(*(w.poses[0, :2] - w.poses[1, :2])) >= 2 * w.robot.radius_m
 
 

@@ -44,20 +44,29 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
             poses[k, 0] = x
             poses[k, 1] = y
             poses[k, 2] = th
-        # collisions: revert the offenders to their pose before this sub-step and stop them
+        # collisions: every moving robot whose disc now overlaps a wall or another robot is an
+        # offender — both robots of a contact, whichever moved into whom (checked on the moved
+        # poses of all robots at once, so the result does not depend on robot numbering); the
+        # offenders go back to their pose before this sub-step and stop. Going back can make a new
+        # contact with a robot that moved into the freed space: repeat until none is new.
+        new_hit = np.zeros(n, dtype=np.bool_)
         for _ in range(n):
             any_new = False
             for k in range(n):
+                new_hit[k] = False
                 if hit[k] or not moving[k]:
                     continue
                 if disc_hits_grid(blocked, res, ox, oy, poses[k, 0], poses[k, 1], radii[k]) \
                         or disc_hits_discs(poses, radii, k) >= 0:
-                    hit[k] = True
+                    new_hit[k] = True
                     any_new = True
-                    poses[k, :] = prev[k, :]
-                    vels[k, :] = 0.0
             if not any_new:
                 break
+            for k in range(n):
+                if new_hit[k]:
+                    hit[k] = True
+                    poses[k, :] = prev[k, :]
+                    vels[k, :] = 0.0
         for k in range(n):
             if not moving[k]:
                 continue
