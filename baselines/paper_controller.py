@@ -66,6 +66,11 @@ class PaperController:
         """Forget every agent's integral state (call at every env reset)."""
         self._integral.clear()
 
+    @property
+    def integrals(self) -> dict[str, float]:
+        """A copy of every agent's gap-integral state (eq. 9) [m s]."""
+        return dict(self._integral)
+
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions (normalised, float32, shape (2,)) for every agent in ``observations``."""
         return {agent: self.act_one(agent, obs) for agent, obs in observations.items()}

@@ -263,6 +263,9 @@ class EnvConfig:
                           ("reward", RewardConfig), ("observation", ObservationConfig),
                           ("slam", SlamConfig)):
             v.instance("EnvConfig", name, getattr(self, name), cls)
+        if self.observation.include_scan and self.observation.scan_sectors > self.laser.n_beams:
+            raise ConfigError(f"ObservationConfig.scan_sectors must be <= LaserSpec.n_beams "
+                              f"({self.laser.n_beams}), got {self.observation.scan_sectors!r}")
 
     @property
     def steps_per_scan(self) -> int:

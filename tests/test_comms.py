@@ -61,6 +61,8 @@ def test_env_keeps_formation_over_a_lossy_delayed_link(localization):
     while env.agents:
         obs, rew, term, trunc, infos = env.step(policy.act(obs))
         assert not any(term.values())
+        # the leader-pose error is defined every step, also after several lost messages in a row
+        assert all(np.isfinite(i["leader_pose_error_m"]) for i in infos.values())
         if infos["follower_1"]["time_s"] > 20:
             worst = max(worst, max(abs(i["gap_error_m"]) for i in infos.values()))
     assert worst < 0.3

@@ -170,3 +170,34 @@ def test_invalid_nested_specs_name_the_field():
         EnvConfig(typo_field=1)
     with pytest.raises(ValueError, match="render_mode"):
         platoon_env.parallel_env(render_mode="ascii")
+
+
+def test_a_follower_running_into_the_leader_ends_the_episode():
+    """Both robots of the contact stop; the follower is terminated with the penalty, and since the
+    leader cannot go on, every other follower is truncated on the same step."""
+    env = platoon_env.parallel_env(scenario="paper")
+    env.reset(seed=0)
+    ram = {"follower_1": np.array([1.0, 0.0], np.float32), "follower_2": np.zeros(2, np.float32)}
+    for _ in range(200):
+        _, rewards, terms, truncs, _ = env.step(ram)
+        if terms["follower_1"]:
+            break
+    assert terms["follower_1"] and rewards["follower_1"] <= -1000.0
+    assert env.world.collided[0] and env.world.collided[1]
+    assert truncs["follower_2"] and not terms["follower_2"]
+    assert env.agents == []
+
+
+def test_observation_bounds_scale_with_the_configuration():
+    from platoon_env.config import ObservationConfig
+
+    base = platoon_env.parallel_env(scenario="paper").observation_space("follower_1")
+    assert base.high[0] == 1.0 and base.high[4] == 10.0  # the paper's robot and formation
+    fast = platoon_env.parallel_env(scenario="paper", robot=RobotSpec(max_speed_mps=1.2, max_wheel_speed_mps=1.5))
+    assert fast.observation_space("follower_1").high[0] == pytest.approx(2.4)
+    many = platoon_env.parallel_env(scenario="paper", n_followers=8)
+    env_obs, infos = many.reset(seed=0)
+    space = many.observation_space("follower_8")
+    assert space.high[4] >= infos["follower_8"]["d2_m"] and space.contains(env_obs["follower_8"])
+    with pytest.raises(ConfigError, match="scan_sectors"):
+        EnvConfig(observation=ObservationConfig(include_scan=True, scan_sectors=5000))

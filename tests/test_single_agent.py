@@ -129,3 +129,18 @@ def test_bad_arguments():
     env = PlatoonFollowerEnv(scenario="random", max_cycles=5)
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(2, dtype=np.float32))
+
+
+def test_a_rejected_action_changes_no_state():
+    env = gym.make("platoon_env/PlatoonFollower-v0", max_cycles=50).unwrapped
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.zeros(2, np.float32))
+    integrals = env.controller.integrals
+    assert integrals  # the scripted follower has integrated its gap error
+    steps = env.parallel_env.steps
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0.0], np.float32))
+    assert env.parallel_env.steps == steps
+    assert env.controller.integrals == integrals
+    assert env.np_random is env.parallel_env.np_random

@@ -14,7 +14,7 @@ from pettingzoo import ParallelEnv
 from platoon_env.comms import BroadcastChannel, LeaderBroadcast
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import FollowerNavigator
-from platoon_env.envs.spaces import ActionScaler, ObservationLayout
+from platoon_env.envs.spaces import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
 from platoon_env.geometry import relative, wrap_angle
 from platoon_env.leader import ScriptedLeader
 from platoon_env.localization import Localizer, make_localizer
@@ -25,6 +25,17 @@ from platoon_env.sim.world import World
 __all__ = ["PlatoonParallelEnv"]
 
 _PREHISTORY_EXTRA_M = 3.0  # [m] assumed straight track behind the last follower at the start
+
+
+def validated_action(agent: str, action) -> np.ndarray:
+    """``action`` as a float64 ``(2,)`` array clipped to [-1, 1]; a wrong shape or a non-finite
+    value raises ``ValueError`` naming the agent and the value."""
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape != (2,):
+        raise ValueError(f"action of {agent!r} must have shape (2,), got {np.shape(action)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
+    return np.clip(a, -1.0, 1.0)
 
 
 class PlatoonParallelEnv(ParallelEnv):
@@ -71,9 +82,10 @@ class PlatoonParallelEnv(ParallelEnv):
 
         r = alive_bonus - 10 e_track^2 - 10 e_gap^2 - 0.01 a_omega^2 - 0.05 |a - a_prev|^2 - 1000 [collided]
 
-    **Episode end**: an agent is *terminated* when it collides (with a wall or a robot: a robot-robot
-    collision stops and terminates both followers involved); all are
-    *truncated* at ``max_cycles`` steps or at the end of the scenario (722 s in ``"paper"``).
+    **Episode end**: an agent is *terminated* when it collides (with a wall or a robot: both robots
+    of a robot-robot contact are stopped, whichever moved into whom, and each follower involved is
+    terminated); all are *truncated* at ``max_cycles`` steps, at the end of the scenario (722 s in
+    ``"paper"``), or when the leader is stopped by a follower running into it.
 
     **Info** (per agent, every step): ``time_s``; ``tracking_error_m`` (``|y - d1|``, true);
     ``lateral_offset_m`` (true signed ``y``); ``gap_error_m`` (true ``l - d2``, signed); ``gap_m``;
@@ -110,6 +122,8 @@ class PlatoonParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         cfg = self.config
+        # "human" playback in simulated time: one frame per control period
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / cfg.control_period_s}
         self._np_random, self._np_random_seed = seeding.np_random(None)
         self._seeded = False
         # the scenario fixes the number of followers; a probe build gives the agents and spaces
@@ -117,7 +131,11 @@ class PlatoonParallelEnv(ParallelEnv):
         self.n_followers = probe.n_followers
         self.possible_agents = [f"follower_{k + 1}" for k in range(self.n_followers)]
         self.agents: list[str] = []
-        self.layout = ObservationLayout(cfg.observation)
+        # gap bounds cover this scenario's set-points with room for transients (and any seed of
+        # "random": at most 2.5 m + 2 m per further follower)
+        max_d2 = max(max(p.d2_m) for p in probe.schedule.phases)
+        gap_bound = max(MIN_GAP_BOUND_M, 2.0 * max_d2, 2.5 * self.n_followers + 2.0)
+        self.layout = ObservationLayout(cfg.observation, cfg.robot, gap_bound)
         self.scaler = ActionScaler(cfg.robot)
         self._obs_space = self.layout.space()
         self._act_space = self.scaler.space()
@@ -246,7 +264,8 @@ class PlatoonParallelEnv(ParallelEnv):
             self._scan_cycle()
 
         # 6. observations, rewards, terminations, infos
-        end_of_scenario = self.steps >= self.max_steps or self.leader.finished
+        # the leader stopped for good (a follower ran into it): nothing left to follow
+        end_of_scenario = self.steps >= self.max_steps or self.leader.finished or bool(world.collided[0])
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for k, agent in enumerate(self.possible_agents):
             if agent not in self.agents:
@@ -277,12 +296,7 @@ class PlatoonParallelEnv(ParallelEnv):
         for agent in self.agents:
             if agent not in actions:
                 raise KeyError(f"no action for live agent {agent!r}")
-            a = np.asarray(actions[agent], dtype=np.float64).reshape(-1)
-            if a.shape != (2,):
-                raise ValueError(f"action of {agent!r} must have shape (2,), got {np.shape(actions[agent])}")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
-            out[agent] = np.clip(a, -1.0, 1.0)
+            out[agent] = validated_action(agent, actions[agent])
         return out
 
     def _scan_cycle(self) -> None:
@@ -293,8 +307,6 @@ class PlatoonParallelEnv(ParallelEnv):
                               ranges_m=rec.ranges_m[0].copy(), odom_pose=world.odometry[0].copy(),
                               speed_mps=float(self._own_vel[0, 0]))
         self._truth_at_stamp[self.time_s] = world.poses[0].copy()
-        if len(self._truth_at_stamp) > cfg.comms.latency_scans + 2:
-            self._truth_at_stamp.pop(next(iter(self._truth_at_stamp)))
         self.channel.send(msg, self._rng_comms)
         d1 = self._d1
         for k, agent in enumerate(self.possible_agents):
@@ -305,6 +317,11 @@ class PlatoonParallelEnv(ParallelEnv):
                         world.poses[k + 1], world.poses[0])
             own = loc.own_pose(world.odometry[k + 1], world.poses[k + 1])
             self.navigators[agent].update_path(loc.track.poses, loc.track.s_m, own, float(d1[k]))
+        # the leader's true pose at each broadcast stamp, kept while some follower's latest leader
+        # estimate is from that stamp (lost or late messages make it older than the last one)
+        oldest = min(float(self.localizers[a].track.times_s[-1]) for a in self.possible_agents)
+        while self._truth_at_stamp and next(iter(self._truth_at_stamp)) < oldest:
+            self._truth_at_stamp.pop(next(iter(self._truth_at_stamp)))
 
     def _observe(self, k: int, agent: str, own: np.ndarray) -> np.ndarray:
         loc = self.localizers[agent]

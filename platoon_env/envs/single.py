@@ -17,7 +17,7 @@ import gymnasium
 import numpy as np
 
 from platoon_env.config import EnvConfig
-from platoon_env.envs.platoon import PlatoonParallelEnv
+from platoon_env.envs.platoon import PlatoonParallelEnv, validated_action
 
 __all__ = ["PlatoonFollowerEnv", "combine_residual"]
 
@@ -61,6 +61,7 @@ class PlatoonFollowerEnv(gymnasium.Env):
             raise ValueError(f"agent must be one of {self.parallel_env.possible_agents}, got {agent!r}")
         if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale >= 0):
             raise ValueError(f"residual_scale must be None or a finite number >= 0, got {residual_scale!r}")
+        self.metadata = {**type(self).metadata, "render_fps": self.parallel_env.metadata["render_fps"]}
         self.agent = agent
         self.residual_scale = float(residual_scale or 0.0)
         self.render_mode = render_mode
@@ -68,6 +69,12 @@ class PlatoonFollowerEnv(gymnasium.Env):
         self.action_space = self.parallel_env.action_space(agent)
         self.controller = PaperController.for_env(self.parallel_env)
         self._obs: dict[str, np.ndarray] = {}
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The generator that drives the simulation: the wrapped parallel env's (seeded by
+        :meth:`reset`)."""
+        return self.parallel_env.np_random
 
     @property
     def config(self) -> EnvConfig:
@@ -82,9 +89,9 @@ class PlatoonFollowerEnv(gymnasium.Env):
     def step(self, action: np.ndarray):
         if self.agent not in self.parallel_env.agents:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
+        own = validated_action(self.agent, action).astype(np.float32)  # before any state changes
         live = set(self.parallel_env.agents)
         actions = self.controller.act({a: o for a, o in self._obs.items() if a in live and a != self.agent})
-        own = np.asarray(action, dtype=np.float32)
         if self.residual_scale > 0:
             own = combine_residual(self.controller.act_one(self.agent, self._obs[self.agent]), own,
                                    self.residual_scale)

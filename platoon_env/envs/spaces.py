@@ -15,26 +15,34 @@ from platoon_env.config import ObservationConfig, RobotSpec
 
 __all__ = ["ObservationLayout", "ActionScaler", "BASE_FIELDS"]
 
-#: (name, low, high, unit, description) of the fixed part of the observation
-BASE_FIELDS: tuple[tuple[str, float, float, str, str], ...] = (
-    ("own_speed", -1.0, 1.0, "m/s", "own linear speed from wheel odometry"),
-    ("own_yaw_rate", -3.0, 3.0, "rad/s", "own yaw rate from wheel odometry"),
-    ("leader_speed", -1.0, 1.0, "m/s", "leader speed v_t from its latest broadcast"),
+#: (name, low, high, unit, description) of the fixed part of the observation. Bounds given as
+#: None scale with the configuration (see :meth:`ObservationLayout.bounds`).
+BASE_FIELDS: tuple[tuple[str, float | None, float | None, str, str], ...] = (
+    ("own_speed", None, None, "m/s", "own linear speed from wheel odometry"),
+    ("own_yaw_rate", None, None, "rad/s", "own yaw rate from wheel odometry"),
+    ("leader_speed", None, None, "m/s", "leader speed v_t from its latest broadcast"),
     ("offset_setpoint", -3.0, 3.0, "m", "formation offset d1 (positive = left of the leader's track)"),
-    ("gap_setpoint", 0.0, 10.0, "m", "formation gap d2"),
+    ("gap_setpoint", 0.0, None, "m", "formation gap d2"),
     ("lateral_error", -3.0, 3.0, "m", "y_d: lateral error from the target path (positive = left)"),
     ("heading_error", -np.pi, np.pi, "rad", "theta_d: own heading minus target-path heading"),
     ("path_curvature", -5.0, 5.0, "1/m", "target-path curvature at the projection (1/rho_d)"),
-    ("gap_error", -10.0, 10.0, "m", "l_t - d2: gap along the leader's track minus the set-point"),
+    ("gap_error", None, None, "m", "l_t - d2: gap along the leader's track minus the set-point"),
 )
-LOOKAHEAD_BOUND_M = 10.0  # [m] bound of the lookahead point coordinates
+MIN_GAP_BOUND_M = 10.0  # [m] smallest bound of the gap set-point and gap error
+MIN_LOOKAHEAD_BOUND_M = 10.0  # [m] smallest bound of the lookahead point coordinates
 
 
 @dataclass(frozen=True)
 class ObservationLayout:
-    """Names, bounds and slices of the observation vector for one configuration."""
+    """Names, bounds and slices of the observation vector for one configuration.
+
+    Bounds: speeds ``±2 · robot.max_speed_mps``, yaw rate ``±2 · robot.max_yaw_rate_radps`` (odometry
+    noise and the leader's broadcast stay inside), gap set-point ``[0, gap_bound_m]`` and gap error
+    ``±gap_bound_m``, lookahead coordinates ``±max(10 m, 2 · lookahead_points · spacing)``."""
 
     config: ObservationConfig
+    robot: RobotSpec = RobotSpec()
+    gap_bound_m: float = MIN_GAP_BOUND_M
 
     @property
     def index(self) -> dict[str, int]:
@@ -57,9 +65,15 @@ class ObservationLayout:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         low = np.empty(self.size, dtype=np.float32)
         high = np.empty(self.size, dtype=np.float32)
-        for i, (_, lo, hi, *_r) in enumerate(BASE_FIELDS):
-            low[i], high[i] = lo, hi
-        low[self.lookahead_slice], high[self.lookahead_slice] = -LOOKAHEAD_BOUND_M, LOOKAHEAD_BOUND_M
+        scaled = {"own_speed": 2.0 * self.robot.max_speed_mps, "own_yaw_rate": 2.0 * self.robot.max_yaw_rate_radps,
+                  "leader_speed": 2.0 * self.robot.max_speed_mps, "gap_setpoint": self.gap_bound_m,
+                  "gap_error": self.gap_bound_m}
+        for i, (name, lo, hi, *_r) in enumerate(BASE_FIELDS):
+            low[i] = -scaled[name] if lo is None else lo
+            high[i] = scaled[name] if hi is None else hi
+        c = self.config
+        look = max(MIN_LOOKAHEAD_BOUND_M, 2.0 * c.lookahead_points * c.lookahead_spacing_m)
+        low[self.lookahead_slice], high[self.lookahead_slice] = -look, look
         low[self.scan_slice], high[self.scan_slice] = 0.0, 1.0
         return low, high
 
