@@ -47,7 +47,7 @@ def test_summary_json_agrees_with_the_per_step_infos(demo):
 
 
 def test_paper_preset_slam_meets_the_paper_figures(demo):
-    """Issue-level acceptance on the default seed (benchmarks/bench_slam_env.py runs 6 seeds):
+    """Issue-level acceptance on the default seed (benchmarks/bench_paper.py runs 6 seeds):
     own- and leader-pose error RMS <= 0.10 m and max <= 0.25 m, including the long stretch in
     which follower_1 hides the leader from follower_2; steady-state tracking <= 0.24 m and gap
     <= 0.16 m (the paper's figures); no collision."""

@@ -234,6 +234,7 @@ def test_sac_trains_and_evaluates(tmp_path: Path):
     (["train", "--out", "x", "--scenario", "moon"], "EnvConfig.scenario must be one of"),
     (["train", "--out", "x", "--residual", "-1"], "--residual scale"),
     (["train", "--out", "x", "--hparam", "oops"], "expected KEY=VALUE"),
+    (["train", "--out", "x", "--hparam", "n_stepz=512"], "--hparam: PPO has no argument n_stepz"),
     (["train", "--out", "x", "--reward", "bogus=1"], "--reward: unknown field"),
     (["train", "--out", "x", "--n-envs", "2", "--workers", "2"], "--workers must be"),
     (["evaluate", "--policy", "missing.zip", "--out", "x"], "no model at"),
@@ -248,6 +249,8 @@ def test_cli_errors_are_one_line(argv, message, capsys, tmp_path, monkeypatch):
         code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    if argv[0] == "train":
+        assert not (tmp_path / "x").exists()  # rejected before anything is written
 
 
 SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "ppo_residual"
@@ -260,8 +263,15 @@ def test_shipped_policy_loads_and_drives():
     loaded = load_model(SHIPPED)
     assert loaded.residual_scale and loaded.normalizer is not None
     assert (SHIPPED / "model.zip").stat().st_size < 5_000_000
-    env = PlatoonParallelEnv(scenario="random", max_cycles=300)
+    # one whole held-out episode (120 s, a formation change and turns), against the baseline on it:
+    # the measured advantage of the residual policy is in the transients (training/RESULTS.md)
+    env = PlatoonParallelEnv(scenario="random")
     log = run_episode(env, LearnedPolicy(loaded, env), seed=2_000_000)
+    base_env = PlatoonParallelEnv(scenario="random")
+    base = run_episode(base_env, PaperController.for_env(base_env), seed=2_000_000)
     for agent in log.agents:
-        s = follower_summary(log, agent)
-        assert not s["collided"] and s["tracking_error_m"]["overall"]["max"] < 0.5
+        s, b = follower_summary(log, agent), follower_summary(base, agent)
+        assert not s["collided"]
+        assert s["tracking_error_m"]["overall"]["rms"] < 0.5 * b["tracking_error_m"]["overall"]["rms"], agent
+        assert s["tracking_error_m"]["overall"]["max"] < 0.5 * b["tracking_error_m"]["overall"]["max"], agent
+        assert s["tracking_error_m"]["steady_state"]["rms"] < 0.05, agent

@@ -98,6 +98,7 @@ class TrainConfig:
         if self.residual_scale is not None and not 0 < self.residual_scale <= 2:
             raise ValueError(f"--residual scale must be in (0, 2], got {self.residual_scale!r}")
         self.env_config()  # validates scenario and max_cycles (ConfigError is a ValueError)
+        _check_hparam_names(self.algo, self.hparams)
 
     @property
     def residual(self) -> bool:
@@ -119,6 +120,22 @@ class TrainConfig:
             hp["policy_kwargs"] = {**hp["policy_kwargs"], **extra.pop("policy_kwargs")}
         hp.update(extra)
         return hp
+
+
+def _check_hparam_names(algo: str, hparams: dict[str, Any]) -> None:
+    """A misspelt ``--hparam`` fails here, naming it, before any file or env is created."""
+    try:
+        import inspect
+
+        from stable_baselines3 import PPO, SAC
+    except ImportError:  # pragma: no cover - the train extra is missing; SB3 will say so itself
+        return
+    cls = {"ppo": PPO, "sac": SAC}[algo]
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
+    unknown = sorted(set(hparams) - allowed)
+    if unknown:
+        raise ValueError(f"--hparam: {cls.__name__} has no argument {', '.join(unknown)}; "
+                         f"it takes {', '.join(sorted(allowed))}")
 
 
 # ---------------------------------------------------------------------- EnvConfig <-> JSON
