@@ -50,6 +50,15 @@ class TrueLeaderTrack:
         self._s[i] = 0.0 if i == 0 else self._s[i - 1] + float(np.hypot(x - self._x[i - 1], y - self._y[i - 1]))
         self.n += 1
 
+    def seed_straight(self, pose: np.ndarray, length_m: float, spacing_m: float) -> None:
+        """Start the track with a straight line of ``length_m`` [m] ending at ``pose``, points every
+        ``spacing_m`` [m] (the truth behind the leader's start, as the localisers assume it)."""
+        self.clear()
+        n = max(int(np.ceil(length_m / spacing_m)), 1)
+        for b in np.arange(n, 0, -1) * spacing_m:
+            self.append(pose[0] - b * np.cos(pose[2]), pose[1] - b * np.sin(pose[2]))
+        self.append(float(pose[0]), float(pose[1]))
+
     @property
     def xy(self) -> np.ndarray:
         return np.column_stack([self._x[: self.n], self._y[: self.n]])

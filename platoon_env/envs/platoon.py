@@ -17,7 +17,7 @@ from platoon_env.control.navigator import FollowerNavigator
 from platoon_env.envs.spaces import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
 from platoon_env.geometry import relative, wrap_angle
 from platoon_env.leader import ScriptedLeader
-from platoon_env.localization import Localizer, make_localizer
+from platoon_env.localization import PREHISTORY_SPACING_M, Localizer, make_localizer
 from platoon_env.metrics import TrueLeaderTrack
 from platoon_env.scenarios import Scenario, make_scenario
 from platoon_env.sim.world import World
@@ -195,8 +195,7 @@ class PlatoonParallelEnv(ParallelEnv):
             self.max_steps = min(self.max_steps, cfg.max_cycles)
         self.agents = list(self.possible_agents)
         prehistory = float(sc.schedule.setpoints(0.0)[1].max()) + _PREHISTORY_EXTRA_M
-        self.true_leader_track.clear()
-        self._seed_true_track(poses0[0], prehistory)
+        self.true_leader_track.seed_straight(poses0[0], prehistory, PREHISTORY_SPACING_M)
         slam_rngs = rng_slam.spawn(self.n_followers)
         self._truth_at_stamp: dict[float, np.ndarray] = {}
         for k, agent in enumerate(self.possible_agents):
@@ -219,13 +218,6 @@ class PlatoonParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, infos
-
-    def _seed_true_track(self, leader_pose: np.ndarray, length_m: float) -> None:
-        n = int(np.ceil(length_m / 0.05))
-        for b in np.arange(n, 0, -1) * 0.05:
-            self.true_leader_track.append(leader_pose[0] - b * np.cos(leader_pose[2]),
-                                          leader_pose[1] - b * np.sin(leader_pose[2]))
-        self.true_leader_track.append(float(leader_pose[0]), float(leader_pose[1]))
 
     def _initial_truth_hint(self, k: int) -> int:
         d2 = self.scenario.schedule.setpoints(0.0)[1][k]
