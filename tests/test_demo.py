@@ -4,10 +4,10 @@ import json
 
 import numpy as np
 import pytest
+from _phases import settled_phases
 
 from platoon_env.cli import main
 from platoon_env.demo import run_demo
-from platoon_env.formation import PAPER_TABLE_1
 from platoon_env.metrics import steady_state_mask
 
 
@@ -73,15 +73,10 @@ def test_paper_preset_slam_meets_the_paper_figures(demo):
 def test_schedule_is_applied_gaps_settle_at_each_phase(demo):
     _, summary = demo
     log = summary["_log"]
-    ends = [row[0] for row in PAPER_TABLE_1[1:]] + [722.0]
-    for k, agent in enumerate(log.agents):
-        inf = log.infos[agent]
-        t = inf["time_s"]
-        for (start, d1, d2), end in zip(PAPER_TABLE_1, ends):
-            settled = (t > start + 20.0) & (t < end)
-            # set-points of neighbouring phases differ by >= 0.5 m; accuracy is checked elsewhere
-            assert abs(np.median(inf["gap_m"][settled]) - d2[k]) < 0.15, (agent, start)
-            assert abs(np.median(inf["lateral_offset_m"][settled]) - d1[k]) < 0.15, (agent, start)
+    for agent, start, d1, d2, inf, settled in settled_phases(log):
+        # set-points of neighbouring phases differ by >= 0.5 m; accuracy is checked elsewhere
+        assert abs(np.median(inf["gap_m"][settled]) - d2) < 0.15, (agent, start)
+        assert abs(np.median(inf["lateral_offset_m"][settled]) - d1) < 0.15, (agent, start)
 
 
 def test_demo_cli_rejects_bad_options_in_one_line(capsys):

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from _phases import settled_phases
 
 import platoon_env
 from baselines import PaperController
@@ -33,16 +34,9 @@ def test_steady_state_errors_within_10_cm(paper_run):
 def test_formation_schedule_is_applied(paper_run):
     """The measured gaps and offsets settle at each phase's Table-1 values."""
     env, log = paper_run
-    from platoon_env.formation import PAPER_TABLE_1
-
-    ends = [row[0] for row in PAPER_TABLE_1[1:]] + [722.0]
-    for k, agent in enumerate(log.agents):
-        inf = log.infos[agent]
-        t = inf["time_s"]
-        for (start, d1, d2), end in zip(PAPER_TABLE_1, ends):
-            settled = (t > start + 20.0) & (t < end)
-            assert np.abs(inf["gap_m"][settled] - d2[k]).max() < 0.1, (agent, start)
-            assert np.abs(inf["lateral_offset_m"][settled] - d1[k]).max() < 0.1, (agent, start)
+    for agent, start, d1, d2, inf, settled in settled_phases(log):
+        assert np.abs(inf["gap_m"][settled] - d2).max() < 0.1, (agent, start)
+        assert np.abs(inf["lateral_offset_m"][settled] - d1).max() < 0.1, (agent, start)
 
 
 def test_leader_hidden_from_follower_2_a_good_part_of_the_run(paper_run):
