@@ -44,6 +44,10 @@ def test_unknown_preset_is_a_clear_error():
     ("n_candidates", 0), ("rounds", 0), ("round_shrink", 0.0), ("spread_xy_base_m", -1.0),
     ("free_on_no_return", 1), ("logodds_min", 0.5), ("logodds_max", 1.0), ("min_valid_points", -1),
     ("sampling", "sobol"), ("readout", "mean"), ("readout_k", 0), ("grid_offset_m", float("inf")),
+    ("recovery_lambda_ratio", -0.5), ("recovery_history", 0), ("recovery_min_history", 21),
+    ("recovery_spread_theta_rad", float("nan")), ("recovery_candidates_factor", 2.5),
+    ("refine_iterations", -1), ("refine_search_cells", 1.5), ("refine_max_pair_m", 0.0),
+    ("refine_max_rotation_rad", -0.1), ("refine_min_pairs", 0),
 ])
 def test_invalid_values_name_field_and_value(field, value):
     with pytest.raises(ConfigError) as err:

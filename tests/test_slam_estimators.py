@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from platoon_env.geometry import compose, relative
-from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.config import SlamConfig, preset
 from platoon_env.slam.envmap import EnvironmentalMap
 from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
 from platoon_env.slam.measurement import build_measurement_map
@@ -50,10 +50,11 @@ def _degenerate_scans():
     }
 
 
+@pytest.mark.parametrize("preset_name", ["paper", "improved"])
 @pytest.mark.parametrize("name", list(_degenerate_scans()))
-def test_degenerate_scans_keep_the_prediction(name):
+def test_degenerate_scans_keep_the_prediction(name, preset_name):
     scan = _degenerate_scans()[name]
-    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    slam = ScanMatcherSLAM(preset(preset_name), GEOM, rng=_rng())
     start = np.array([5.0, 3.5, 0.1])
     slam.reset(start)
     odom = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.01], [0.1, 0.01, 0.02], [0.15, 0.01, 0.02]])
@@ -66,9 +67,10 @@ def test_degenerate_scans_keep_the_prediction(name):
             np.testing.assert_allclose(step.pose, expected, atol=1e-12)
 
 
-def test_featureless_room_keeps_the_prediction():
+@pytest.mark.parametrize("preset_name", ["paper", "improved"])
+def test_featureless_room_keeps_the_prediction(preset_name):
     # a room too large to see: every reading is a no-return, the EM only holds free space
-    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    slam = ScanMatcherSLAM(preset(preset_name), GEOM, rng=_rng())
     big = box_world(200.0, 200.0) - 100.0
     pose = np.zeros(3)
     odom = np.zeros(3)
@@ -81,12 +83,13 @@ def test_featureless_room_keeps_the_prediction():
     assert not slam.env_map.binary().any()
 
 
-def test_a_single_straight_wall_does_not_make_the_estimate_jump():
+@pytest.mark.parametrize("preset_name", ["paper", "improved"])
+def test_a_single_straight_wall_does_not_make_the_estimate_jump(preset_name):
     # Only the lateral offset and the heading are observable. The estimate must stay finite, keep
     # heading and lateral position and never jump. (Along the wall it creeps backwards by up to the
     # candidate spread per scan -- the map-frontier bias of eq. (2), a known limitation.)
     wall = np.array([[-50.0, 1.37, 50.0, 1.37]])
-    slam = ScanMatcherSLAM(None, GEOM, rng=_rng())
+    slam = ScanMatcherSLAM(preset(preset_name), GEOM, rng=_rng())
     prev = None
     for k in range(30):
         truth = np.array([0.045 * k, 0.0, 0.0])

@@ -39,6 +39,15 @@ def test_reference_path_for(tmp_path):
 
 
 @needs_data
+@pytest.mark.parametrize("name", ["aces", "csail"])
+def test_improved_preset_beats_dead_reckoning_tenfold(tmp_path, name):
+    # the criterion with the command's defaults (seed 0); benchmarks/bench_slam_logs.py
+    # measures it over 16 seeds of the candidate generator
+    res = run_log(DATA / f"{name}.log.gz", tmp_path / "out", preset="improved", write_png=False)
+    assert res.slam_errors.max_position_m <= 0.1 * res.odometry_errors.max_position_m, res.summary_lines()
+
+
+@needs_data
 def test_run_log_beats_dead_reckoning_tenfold_on_fhw(tmp_path):
     res = run_log(DATA / "fhw.log.gz", tmp_path / "out", preset="improved")
     assert res.slam_errors.max_position_m <= 0.1 * res.odometry_errors.max_position_m, res.summary_lines()

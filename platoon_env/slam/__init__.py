@@ -5,6 +5,8 @@
 * :mod:`.measurement` — measurement maps (LMM / FMM), eq. (1);
 * :mod:`.matching` — correlation λ, eqs. (2)-(5), random candidates, :func:`match_scan`;
 * :mod:`.envmap` — the environmental map, Bayes update eqs. (6)-(7), clamped log-odds, auto-growing;
+* :mod:`.tracker` — prediction + matching of one robot's pose (and the improved preset's recovery search);
+* :mod:`.refinement` — ICP refinement against the EM's hit centroids (improved preset, beyond the paper);
 * :mod:`.estimators` — :class:`ScanMatcherSLAM` (one robot), :class:`FollowerSLAM` (§3.1, five steps);
 * :mod:`.carmen`, :mod:`.logrun` — real CARMEN logs, ``platoon slam-log``;
 * :mod:`.kernels` — the numba hot loops; :mod:`.synthetic` — a tiny ray caster for tests/benchmarks.

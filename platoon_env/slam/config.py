@@ -99,6 +99,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 from platoon_env import _validate as v
 from platoon_env._validate import ConfigError
@@ -148,6 +149,20 @@ class SlamConfig:
     # --- reading the pose off the scored candidates
     readout: str = "top_mean"  # "top_mean" (λ-weighted mean of the best readout_k) | "argmax"
     readout_k: int = 10  # [-] candidates averaged by "top_mean"
+    # --- recovery search (beyond the paper; 0 = off): a poor match is searched again, wider
+    recovery_lambda_ratio: float = 0.0  # [-] re-search if best λ < this x median λ of recent matches
+    recovery_history: int = 20  # [-] accepted matches that median is taken over
+    recovery_min_history: int = 5  # [-] accepted matches needed before any recovery search
+    recovery_spread_xy_m: float = 0.3  # [m] added to spread_xy_base_m for the recovery search
+    recovery_spread_theta_rad: float = math.radians(20.0)  # [rad] added to spread_theta_base_rad
+    recovery_candidates_factor: int = 4  # [-] recovery search scores this x n_candidates per round
+    # --- sub-cell refinement (beyond the paper, platoon_env.slam.refinement; 0 = off)
+    refine_iterations: int = 0  # [-] ICP iterations against the EM's hit centroids
+    refine_search_cells: int = 2  # [cells] a return is paired within (2·this + 1)² cells around it
+    refine_max_pair_m: float = 0.4  # [m] farthest centroid a return is paired with
+    refine_max_shift_cells: float = 3.0  # [cells] refined pose kept only if it moved at most this ...
+    refine_max_rotation_rad: float = math.radians(3.0)  # [rad] ... and turned at most this
+    refine_min_pairs: int = 20  # [-] fewer pairs in an iteration: keep the matched pose
     # --- point selection and acceptance
     match_range_m: float = 0.0  # [m] score only returns within this range of the robot; 0: all
     match_known_only: bool = False  # score only returns landing on decided EM cells at the prediction
@@ -184,6 +199,21 @@ class SlamConfig:
         v.one_of(o, "sampling", self.sampling, SAMPLINGS)
         v.one_of(o, "readout", self.readout, READOUTS)
         v.positive_int(o, "readout_k", self.readout_k)
+        v.non_negative(o, "recovery_lambda_ratio", self.recovery_lambda_ratio)
+        v.positive_int(o, "recovery_history", self.recovery_history)
+        v.positive_int(o, "recovery_min_history", self.recovery_min_history)
+        if self.recovery_min_history > self.recovery_history:
+            raise ConfigError(f"{o}.recovery_min_history must be <= recovery_history "
+                              f"({self.recovery_history}), got {self.recovery_min_history!r}")
+        v.non_negative(o, "recovery_spread_xy_m", self.recovery_spread_xy_m)
+        v.non_negative(o, "recovery_spread_theta_rad", self.recovery_spread_theta_rad)
+        v.positive_int(o, "recovery_candidates_factor", self.recovery_candidates_factor)
+        v.positive_int(o, "refine_iterations", self.refine_iterations, minimum=0)
+        v.positive_int(o, "refine_search_cells", self.refine_search_cells, minimum=0)
+        v.positive(o, "refine_max_pair_m", self.refine_max_pair_m)
+        v.non_negative(o, "refine_max_shift_cells", self.refine_max_shift_cells)
+        v.non_negative(o, "refine_max_rotation_rad", self.refine_max_rotation_rad)
+        v.positive_int(o, "refine_min_pairs", self.refine_min_pairs)
         v.finite(o, "grid_offset_m", self.grid_offset_m)
         v.non_negative(o, "match_range_m", self.match_range_m)
         v.boolean(o, "match_known_only", self.match_known_only)
@@ -216,6 +246,13 @@ class SlamConfig:
         """``logit(occupied_threshold)``: b_E = 1 where the EM log-odds exceed this (eq. 4)."""
         return logit(self.occupied_threshold)
 
+    @property
+    def recovery_search(self) -> SlamConfig:
+        """The configuration of the recovery search: base spreads widened by
+        ``recovery_spread_xy_m`` / ``recovery_spread_theta_rad``, ``recovery_candidates_factor`` times
+        the candidates per round, recovery off (cached per configuration)."""
+        return _recovery_search(self)
+
     def with_cell_size(self, cell_size_m: float) -> SlamConfig:
         """Same configuration on a grid of ``cell_size_m`` cells, keeping the window's size in metres
         (and, through ``p_add_cell_size_m``, the evidence per cell)."""
@@ -240,38 +277,56 @@ class SlamConfig:
         * 3 coarse-to-fine rounds of 50 candidates (150 scored poses, spread x0.4 per round);
         * stronger hits and weaker free space (p_add 0.1 per 0.25° beam on 0.2 m cells, p_min 0.3),
           so one scan cannot erase what earlier scans saw: the EM keeps a memory;
+        * a recovery search (``recovery_lambda_ratio=0.5``): a match whose best λ is below half the
+          median of the last 20 is searched again with +0.3 m / +20° of spread and 200 candidates
+          per round (:class:`~platoon_env.slam.tracker.PoseTracker`);
+        * a sub-cell refinement (``refine_iterations=10``): point-to-point ICP of the returns
+          against the hit centroids of the EM's occupied cells (:mod:`platoon_env.slam.refinement`);
         * everything else as the paper preset (Halton candidates, top-10 read-out per round, grid
           offset, 4 surface cells).
 
-        It costs about 4x the paper preset per update (150 scored poses on 400 x 400 windows).
-        On the real logs it is the more accurate preset. Ratio of SLAM to dead-reckoning max position
-        error, candidate-generator seeds 0..7 (``platoon slam-log LOG --seed N``):
+        It costs about 8x the paper preset per update (``benchmarks/bench_slam.py``: 4.1 ms vs
+        0.53 ms, of which ICP 0.7 ms per match). On the real logs it is the accurate preset. Ratio
+        of SLAM to dead-reckoning max position error over candidate-generator seeds 0..15
+        (``python benchmarks/bench_slam_logs.py``, = ``platoon slam-log LOG --preset P --seed N``):
 
-        ========  ========  ===============================================  ======  =====
-        preset    log       seeds 0..7                                       median  <=0.1
-        ========  ========  ===============================================  ======  =====
-        improved  aces      0.032 0.136 0.171 0.137 0.200 0.222 0.157 0.130  0.147   1/8
-        improved  csail     0.024 0.024 0.027 0.054 0.123 0.022 0.011 0.035  0.026   7/8
-        improved  fhw       0.007 0.009 0.006 0.006 0.007 0.007 0.007 0.006  0.007   8/8
-        paper     aces      0.175 0.074 0.306 0.113 0.098 0.233 0.465 0.165  0.170   2/8
-        paper     csail     0.567 0.212 0.530 0.362 0.504 0.300 0.385 0.178  0.373   0/8
-        paper     fhw       0.012 0.010 0.014 0.009 0.035 0.178 0.015 0.014  0.014   7/8
-        ========  ========  ===============================================  ======  =====
+        ========  ========  =====  ======  =====
+        preset    log       <=0.1  median  worst
+        ========  ========  =====  ======  =====
+        improved  aces      15/16  0.058   0.111
+        improved  csail     16/16  0.030   0.054
+        improved  fhw       16/16  0.012   0.021
+        paper     aces       4/16  0.171   0.842
+        paper     csail      0/16  0.360   0.906
+        paper     fhw       14/16  0.017   0.178
+        ========  ========  =====  ======  =====
 
-        3 rounds matter on 0.1 m cells (1 round: 0.22, 0.31, 0.30), fewer candidates per round cost
-        accuracy. On aces it is not yet robust: 7 of 8 seeds drift slowly and in the same direction
-        in heading (-4° to -8° by the end, a fraction of a degree per matched scan, on straight runs
-        as well as on turns), not through one bad match; the position error follows the heading. With
-        a map built from the reference poses the same matching finds the heading to 0.34° RMS per
-        scan, so the bias builds up through the self-built map. None of these single changes fixed it
-        (aces, 8 seeds, median ratio / seeds passing): 100 or 200 candidates (0.13 2/8, 0.14 2/8),
-        4-5 rounds, round_shrink 0.6 (0.12 1/8; csail and fhw then fail 2 seeds each), readout_k 5
-        or 20, p_min 0.2 or 0.4, p_add 0.05, 30 m or 60 m windows, 0.05 m or 0.2 m cells,
-        free_surface_cells 2, 6 or 8, wider spreads per radian turned (spread_theta_per_rad 0.3,
-        spread_xy_per_rad 0.2-0.4), a narrower one per metre (spread_theta_per_m 0.05), align_grid
-        (aces walls run at ~26° to the odometry frame, yet aligning gives 0.20 1/8).
+        (Seeds 16..31, improved: 16/16 on each log, aces worst 0.097.) What each addition did
+        (8 seeds 0..7, seeds passing / median ratio): without either, aces 1/8 0.147, csail 7/8
+        0.026, fhw 8/8 0.007 — aces drifted slowly in heading (-4° to -8° by the end, a fraction of
+        a degree per matched scan: 440 scans a metre apart, each new stretch of corridor seen by a
+        few scans, λ resolving the heading to about half a degree); csail's failures were single
+        wheel slips (odometry turning -11° where the robot turned +12°), 10 σ outside the
+        candidates. Recovery alone: csail 8/8 (0.026), aces unchanged (1/8). Refinement alone
+        (1-cell search): aces 6/8 (0.070), csail 5/8 (slips again). Both with the 2-cell search:
+        8/8 on each log. Refinement variants that did worse on aces: point-to-line ICP with normals
+        from the map's centroids (3/8) or from the scan (1/16), Gauss-Newton on the bilinearly
+        interpolated (optionally blurred) EM as in Hector SLAM (0/4), accepting the ICP pose only
+        if λ does not drop (2/8). Before the two additions none of these single changes fixed aces:
+        100 or 200 candidates, 4-5 rounds, round_shrink 0.6, readout_k 5 or 20, p_min 0.2 or 0.4,
+        p_add 0.05 or lower (slow map build-up: 0/8), 30 m or 60 m windows, 0.05 m or 0.2 m cells,
+        free_surface_cells 2, 6 or 8, other spreads, align_grid.
         """
-        return replace(cls(), rounds=3, window_cells=200, p_add=0.1, p_min=0.3).with_cell_size(0.1)
+        return replace(cls(), rounds=3, window_cells=200, p_add=0.1, p_min=0.3, recovery_lambda_ratio=0.5,
+                       refine_iterations=10).with_cell_size(0.1)
+
+
+@lru_cache(maxsize=8)
+def _recovery_search(config: SlamConfig) -> SlamConfig:
+    return replace(config, recovery_lambda_ratio=0.0,
+                   spread_xy_base_m=config.spread_xy_base_m + config.recovery_spread_xy_m,
+                   spread_theta_base_rad=config.spread_theta_base_rad + config.recovery_spread_theta_rad,
+                   n_candidates=config.n_candidates * config.recovery_candidates_factor)
 
 
 def preset(name: str) -> SlamConfig:

@@ -7,6 +7,7 @@ import numpy as np
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.kernels import merge_window
 from platoon_env.slam.measurement import MeasurementMap
+from platoon_env.slam.refinement import accumulate_hit_sums
 
 __all__ = ["EnvironmentalMap"]
 
@@ -23,12 +24,18 @@ class EnvironmentalMap:
     work in a grid frame shifted by ``-offset_m`` (``SlamConfig.grid_offset_m``) and pass the offset
     so that these are in the map frame. Cell indices, windows and poses given to the kernels are in
     the grid frame.
+
+    With ``config.refine_iterations > 0`` it also keeps, per cell, the sum of the coordinates of
+    the returns merged into it and their count (:attr:`hit_sums`, :meth:`add_hits`): where inside
+    an occupied cell its surface lies, for :mod:`platoon_env.slam.refinement`.
     """
 
     def __init__(self, config: SlamConfig, offset_m: float = 0.0) -> None:
         self.config = config
         self.offset_m = float(offset_m)
         self._logodds = np.zeros((0, 0), dtype=np.float32)
+        self._keep_sums = config.refine_iterations > 0
+        self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if self._keep_sums else None
         self._row0 = 0
         self._col0 = 0
 
@@ -41,6 +48,13 @@ class EnvironmentalMap:
     def logodds(self) -> np.ndarray:
         """``(H, W)`` float32 log-odds (row 0 = smallest y). A live view: do not modify."""
         return self._logodds
+
+    @property
+    def hit_sums(self) -> np.ndarray | None:
+        """``(H, W, 3)`` float64 per-cell ``(Σx, Σy, n)`` of the returns added by :meth:`add_hits`
+        (grid frame [m]), aligned with :attr:`logodds`; None unless ``config.refine_iterations > 0``.
+        A live view: do not modify."""
+        return self._sums
 
     @property
     def row0(self) -> int:
@@ -106,10 +120,14 @@ class EnvironmentalMap:
             new_c1 = max(self._col0 + w, col0 + width + m) if col0 + width > self._col0 + w \
                 else self._col0 + w
         grown = np.zeros((new_r1 - new_r0, new_c1 - new_c0), dtype=np.float32)
+        sums = np.zeros((new_r1 - new_r0, new_c1 - new_c0, 3)) if self._keep_sums else None
         if not self.is_empty:
             oi, oj = self._row0 - new_r0, self._col0 - new_c0
             grown[oi:oi + h, oj:oj + w] = self._logodds
+            if sums is not None:
+                sums[oi:oi + h, oj:oj + w] = self._sums
         self._logodds = grown
+        self._sums = sums
         self._row0, self._col0 = new_r0, new_c0
 
     def merge(self, mm: MeasurementMap) -> None:
@@ -121,3 +139,22 @@ class EnvironmentalMap:
         merge_window(self._logodds, self._row0, self._col0, mm.row0, mm.col0, mm.hits, mm.free,
                      mm.p_add, cfg.p_hit_max, cfg.p_min, np.float32(cfg.logodds_min),
                      np.float32(cfg.logodds_max))
+
+    def add_hits(self, hits_xy_m: np.ndarray, pose) -> None:
+        """Add the returns ``hits_xy_m`` (robot frame, ``(n, 2)`` [m]) seen from ``pose`` (grid frame)
+        to the per-cell hit sums, growing the map to cover them. No-op unless the map keeps hit sums
+        (``config.refine_iterations > 0``) or when there are no returns."""
+        if not self._keep_sums:
+            return
+        pts = np.ascontiguousarray(hits_xy_m, dtype=np.float64).reshape(-1, 2)
+        if pts.shape[0] == 0:
+            return
+        x, y, th = (float(v) for v in pose)
+        c, s = np.cos(th), np.sin(th)
+        wx = x + c * pts[:, 0] - s * pts[:, 1]
+        wy = y + s * pts[:, 0] + c * pts[:, 1]
+        res = self.config.cell_size_m
+        c0, c1 = int(np.floor(wx.min() / res)), int(np.floor(wx.max() / res))
+        r0, r1 = int(np.floor(wy.min() / res)), int(np.floor(wy.max() / res))
+        self.ensure(r0, c0, r1 - r0 + 1, c1 - c0 + 1)
+        accumulate_hit_sums(self._sums, self._row0, self._col0, pts, x, y, th, res)

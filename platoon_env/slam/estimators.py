@@ -5,7 +5,7 @@ Neither knows about the simulator: they take range arrays and cumulative dead-re
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -29,8 +29,7 @@ def _initial_frame(pose_world: np.ndarray, hits_xy_m: np.ndarray, config: SlamCo
 def _to_world(match: MatchResult | None, frame: GridFrame) -> MatchResult | None:
     if match is None or (frame.yaw_rad == 0.0 and frame.offset_m == 0.0):
         return match
-    return MatchResult(frame.to_world(match.pose), frame.to_world(match.prediction), match.lam,
-                       match.lam_prediction, match.accepted, match.n_points, match.n_scored)
+    return replace(match, pose=frame.to_world(match.pose), prediction=frame.to_world(match.prediction))
 
 
 def _check_rng(rng) -> np.random.Generator:
@@ -113,6 +112,7 @@ class ScanMatcherSLAM:
         else:
             match = self._tracker.step(odom_pose, pts.hits_xy_m, self.env_map, self.config, self._rng)
         self.env_map.merge(build_measurement_map(pts, self._tracker.pose, self.config, self._p_add))
+        self.env_map.add_hits(pts.hits_xy_m, self._tracker.pose)
         return SlamStep(self.pose, _to_world(match, self.grid_frame))
 
 
@@ -227,6 +227,7 @@ class FollowerSLAM:
                 leader_match = self._leader.step(leader_odom_pose, lmm_pts.hits_xy_m, self.env_map, cfg,
                                                  self._rng)
             self.env_map.merge(build_measurement_map(lmm_pts, self._leader.pose, cfg, self._leader_p_add))
+            self.env_map.add_hits(lmm_pts.hits_xy_m, self._leader.pose)
             self._track.append(self.leader_pose)
         if self._own is None:
             self._own = PoseTracker(self.grid_frame.to_grid(self._own0), own_odom_pose)

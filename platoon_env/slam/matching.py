@@ -152,6 +152,10 @@ class MatchResult:
             pose is the match result (it equals the prediction when no candidate beat it strictly).
         n_points: scan returns used.
         n_scored: candidate poses scored (all rounds).
+        recovered: the pose comes from the wider recovery search (``SlamConfig.recovery_*``; set by
+            :class:`~platoon_env.slam.tracker.PoseTracker`).
+        refined: the pose was refined below the cell size (``SlamConfig.refine_*``, set by the
+            tracker); ``lam`` is still the best candidate's.
     """
 
     pose: np.ndarray
@@ -161,6 +165,8 @@ class MatchResult:
     accepted: bool
     n_points: int
     n_scored: int
+    recovered: bool = False
+    refined: bool = False
 
 
 def match_scan(em: EnvironmentalMap, hits_xy_m: np.ndarray, prediction, increment, config: SlamConfig,
