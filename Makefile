@@ -5,6 +5,7 @@
 #   make demo              install core + render, run the paper's experiment (`platoon demo`)
 #   make bench             speed benchmarks (ray casting, SLAM update, env steps/s per mode)
 #   make bench-paper       accuracy of the paper's experiment over 6 seeds (benchmarks/bench_paper.py)
+#   make bench-logs        SLAM on the real laser logs over 16 seeds (benchmarks/bench_slam_logs.py)
 #   make lint              ruff
 #
 # Variables a user can override:
@@ -21,7 +22,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check
 STAMP := $(VENV)/.stamp
 
-.PHONY: test demo bench bench-paper lint install-core install-test clean
+.PHONY: test demo bench bench-paper bench-logs lint install-core install-test clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -57,6 +58,10 @@ bench: $(STAMP)-core
 # the paper's experiment on 6 seeds with SLAM, odometry and ground truth (~3 min on 2 cores)
 bench-paper: $(STAMP)-core
 	$(PY) benchmarks/bench_paper.py --jobs 2
+
+# SLAM on the real laser logs in ../shared/data, both presets, 16 seeds (~30 s on 2 cores)
+bench-logs: $(STAMP)-core
+	$(PY) benchmarks/bench_slam_logs.py --jobs 2
 
 lint: $(STAMP)-test
 	$(PY) -m ruff check platoon_env baselines training tests benchmarks

@@ -24,6 +24,7 @@ from platoon_env.slam.config import preset  # noqa: E402
 from platoon_env.slam.estimators import FollowerSLAM  # noqa: E402
 from platoon_env.slam.matching import sample_candidates, score_candidates  # noqa: E402
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add  # noqa: E402
+from platoon_env.slam.refinement import refine_pose  # noqa: E402
 from platoon_env.slam.scan import scan_points  # noqa: E402
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry  # noqa: E402
 
@@ -102,6 +103,9 @@ def bench(preset_name: str, scans: int, repeats: int) -> None:
     }
     mm = build_measurement_map(pts, pose_g, cfg, p_add)
     parts["EM merge (eqs. 6-7)"] = _median_us(lambda: em.merge(mm), repeats, 200)
+    if cfg.refine_iterations > 0:
+        parts[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
+            lambda: refine_pose(em, pts.hits_xy_m, pose_g, cfg), repeats, 50)
 
     print(f"preset={preset_name}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
           f"candidates={cfg.n_candidates}x{cfg.rounds}  EM={em.shape}")
