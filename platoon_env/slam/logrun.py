@@ -15,6 +15,8 @@ the EM grid is rotated by ``map_frame_yaw_rad``; ROS maps cannot be rotated, so 
 always written in the map's frame (it then starts at ``(0, 0, -yaw)``).
 
 The command-line entry is ``platoon slam-log LOG --out DIR [--preset paper|improved] [--cell M]``.
+The default preset is the paper's; on the three real logs only ``--preset improved`` keeps the max
+position error within a tenth of dead reckoning's (``benchmarks/bench_slam_logs.py``).
 """
 
 from __future__ import annotations
@@ -268,7 +270,8 @@ def register_cli(subparsers) -> argparse.ArgumentParser:
     p.add_argument("log", metavar="LOG", help="CARMEN log (.log or .log.gz)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--preset", default="paper", metavar="NAME",
-                   help=f"SLAM preset, one of {', '.join(PRESETS)} (default: %(default)s)")
+                   help=f"SLAM preset, one of {', '.join(PRESETS)} (default: %(default)s, as in the env; on "
+                        "real logs with a scan per metre use improved, see the README)")
     p.add_argument("--cell", default=None, metavar="M", help="cell size [m] (default: the preset's)")
     p.add_argument("--seed", default="0", metavar="N", help="candidate generator seed (default: 0)")
     p.set_defaults(func=_cmd_slam_log)
