@@ -34,8 +34,7 @@ class EnvironmentalMap:
         self.config = config
         self.offset_m = float(offset_m)
         self._logodds = np.zeros((0, 0), dtype=np.float32)
-        self._keep_sums = config.refine_iterations > 0
-        self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if self._keep_sums else None
+        self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if config.refine_iterations > 0 else None
         self._row0 = 0
         self._col0 = 0
 
@@ -120,7 +119,7 @@ class EnvironmentalMap:
             new_c1 = max(self._col0 + w, col0 + width + m) if col0 + width > self._col0 + w \
                 else self._col0 + w
         grown = np.zeros((new_r1 - new_r0, new_c1 - new_c0), dtype=np.float32)
-        sums = np.zeros((new_r1 - new_r0, new_c1 - new_c0, 3)) if self._keep_sums else None
+        sums = None if self._sums is None else np.zeros((new_r1 - new_r0, new_c1 - new_c0, 3))
         if not self.is_empty:
             oi, oj = self._row0 - new_r0, self._col0 - new_c0
             grown[oi:oi + h, oj:oj + w] = self._logodds
@@ -144,7 +143,7 @@ class EnvironmentalMap:
         """Add the returns ``hits_xy_m`` (robot frame, ``(n, 2)`` [m]) seen from ``pose`` (grid frame)
         to the per-cell hit sums, growing the map to cover them. No-op unless the map keeps hit sums
         (``config.refine_iterations > 0``) or when there are no returns."""
-        if not self._keep_sums:
+        if self._sums is None:
             return
         pts = np.ascontiguousarray(hits_xy_m, dtype=np.float64).reshape(-1, 2)
         if pts.shape[0] == 0:
