@@ -12,10 +12,41 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from platoon_env._validate import ConfigError, non_negative
 
-__all__ = ["FormationPhase", "FormationSchedule", "PAPER_TABLE_1", "paper_schedule", "column_schedule"]
+__all__ = ["FormationPhase", "FormationSchedule", "PAPER_TABLE_1", "paper_schedule", "column_schedule",
+           "setpoints_kernel"]
+
+
+@njit(cache=True)
+def setpoints_kernel(starts, d1s, d2s, n_phases, d1_rate_mps, d2_rate_mps, t_s, out_d1, out_d2):
+    """Rate-limited set-points at ``t_s`` of a schedule given as arrays — phase start times
+    ``starts`` ``(P,)``, targets ``d1s``, ``d2s`` ``(P, F)``, the first ``n_phases`` used — written to
+    ``out_d1``, ``out_d2`` ``(F,)``. Phase ``i`` moves the set-points from where phase ``i - 1`` left
+    them towards its targets by at most ``rate * (min(t, end of phase) - start)``; an infinite
+    rate is a step."""
+    nf = out_d1.shape[0]
+    for f in range(nf):
+        out_d1[f] = d1s[0, f]
+        out_d2[f] = d2s[0, f]
+    for i in range(1, n_phases):
+        start = starts[i]
+        if t_s <= start:
+            break
+        end = starts[i + 1] if i + 1 < n_phases else math.inf
+        dt = min(t_s, end) - start
+        for f in range(nf):
+            out_d1[f] = _ramp(out_d1[f], d1s[i, f], d1_rate_mps * dt)
+            out_d2[f] = _ramp(out_d2[f], d2s[i, f], d2_rate_mps * dt)
+
+
+@njit(cache=True, inline="always")
+def _ramp(current, target, max_change):
+    if math.isinf(max_change):
+        return target
+    return current + min(max(target - current, -max_change), max_change)
 
 
 @dataclass(frozen=True)
@@ -85,18 +116,20 @@ class FormationSchedule:
         ph = self.phases[max(i, 0)]
         return np.array(ph.d1_m), np.array(ph.d2_m)
 
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(starts (P,), d1 (P, F), d2 (P, F))`` float64: the phases as arrays (for the kernels)."""
+        return (np.array([p.start_s for p in self.phases], dtype=np.float64),
+                np.array([p.d1_m for p in self.phases], dtype=np.float64),
+                np.array([p.d2_m for p in self.phases], dtype=np.float64))
+
     def setpoints(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Rate-limited set-points ``(d1, d2)`` [m] given to the followers at time ``t_s``."""
-        d1 = np.array(self.phases[0].d1_m)
-        d2 = np.array(self.phases[0].d2_m)
-        for i in range(1, len(self.phases)):
-            ph = self.phases[i]
-            if t_s <= ph.start_s:
-                break
-            end = self.phases[i + 1].start_s if i + 1 < len(self.phases) else math.inf
-            dt = min(t_s, end) - ph.start_s
-            d1 = _ramp(d1, np.array(ph.d1_m), self.d1_rate_mps * dt)
-            d2 = _ramp(d2, np.array(ph.d2_m), self.d2_rate_mps * dt)
+        """Rate-limited set-points ``(d1, d2)`` [m] given to the followers at time ``t_s``
+        (:func:`setpoints_kernel`)."""
+        starts, d1s, d2s = self.arrays()
+        d1 = np.empty(self.n_followers)
+        d2 = np.empty(self.n_followers)
+        setpoints_kernel(starts, d1s, d2s, len(self.phases), float(self.d1_rate_mps), float(self.d2_rate_mps),
+                         float(t_s), d1, d2)
         return d1, d2
 
     def with_followers(self, n: int) -> "FormationSchedule":
@@ -115,12 +148,6 @@ class FormationSchedule:
                 d1.append(0.0)
             phases.append(FormationPhase(ph.start_s, tuple(d1), tuple(d2)))
         return FormationSchedule(tuple(phases), self.d1_rate_mps, self.d2_rate_mps)
-
-
-def _ramp(current: np.ndarray, target: np.ndarray, max_change: float) -> np.ndarray:
-    if math.isinf(max_change):
-        return target.copy()
-    return current + np.clip(target - current, -max_change, max_change)
 
 
 #: Table 1 of the paper: (start [s], (d1 follower 1, d1 follower 2), (d2 follower 1, d2 follower 2)).

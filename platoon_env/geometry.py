@@ -10,8 +10,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 __all__ = [
+    "wrap",
+    "compose1",
+    "inverse1",
+    "relative1",
     "wrap_angle",
     "compose",
     "inverse",
@@ -19,6 +24,36 @@ __all__ = [
     "transform_points",
     "to_frame",
 ]
+
+
+@njit(cache=True, inline="always")
+def wrap(a):
+    """One angle [rad] wrapped to (-pi, pi], compiled (for kernels): ``pi - ((pi - a) mod 2 pi)``,
+    the same arithmetic as :func:`wrap_angle`."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+@njit(cache=True)
+def inverse1(x, y, th):
+    """:func:`inverse` of one pose, compiled: returns the inverse pose as a tuple."""
+    c = math.cos(th)
+    s = math.sin(th)
+    return -c * x - s * y, s * x - c * y, wrap(-th)
+
+
+@njit(cache=True)
+def compose1(ax, ay, ath, bx, by, bth):
+    """:func:`compose` of two poses, compiled (same arithmetic): ``a ⊕ b`` as a tuple."""
+    c = math.cos(ath)
+    s = math.sin(ath)
+    return ax + c * bx - s * by, ay + s * bx + c * by, wrap(ath + bth)
+
+
+@njit(cache=True)
+def relative1(ax, ay, ath, bx, by, bth):
+    """:func:`relative` of two poses, compiled: ``⊖a ⊕ b`` as a tuple."""
+    ix, iy, ith = inverse1(ax, ay, ath)
+    return compose1(ix, iy, ith, bx, by, bth)
 
 
 def wrap_angle(angle):

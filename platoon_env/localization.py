@@ -1,199 +1,295 @@
-"""Per-follower localisation: what a follower believes about where it is and where the leader went.
+"""Per-follower localisation: what each follower believes about where it is and where the leader went.
 
-Each follower owns one :class:`Localizer`. At every scan period it is given the leader's
-broadcast (or ``None`` if the message was lost), its own scan and its own odometry, and it turns
-them into an estimate of its own pose and one new pose on the *leader track* (the sequence of
-estimated leader poses, one per scan, from which the target path is built). Between scans the
-own pose is carried forward with the follower's odometry.
+At every scan period a follower is given the leader's broadcast (or nothing if the message was
+lost or is late), its own scan and its own odometry, and turns them into an estimate of its own
+pose and one new pose on its *leader track* (the sequence of estimated leader poses, one per
+scan, from which the target path is built). Between scans the own pose is carried forward with
+the follower's odometry.
 
 Three modes (``EnvConfig.localization``):
 
 - ``"ground_truth"``: true poses (what a motion-capture system would give); the baseline check.
 - ``"odometry"``: dead reckoning only: the follower's own odometry and the leader's broadcast
   odometry, both started at the true initial poses. Drifts without bound.
-- ``"slam"``: the paper's laser SLAM (§3): per scan, the leader pose from matching the leader's
-  measurement map against the follower's environmental map, then the map update, then the own
-  pose from matching its own measurement map against the new map.
+- ``"slam"``: the paper's laser SLAM (§3), one :class:`platoon_env.slam.FollowerSLAM` per follower:
+  per scan, the leader pose from matching the leader's measurement map against the follower's
+  environmental map, then the map update, then the own pose from matching its own measurement
+  map against the new map.
 
-Nothing here knows about PettingZoo.
+:class:`LocalizationBatch` holds the estimates of every follower of every world as arrays (the
+batched simulator's state); :class:`Localizer` is one follower's view of it. Nothing here knows
+about PettingZoo.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit, prange
 
-from platoon_env.comms import LeaderBroadcast
 from platoon_env.config import EnvConfig
-from platoon_env.geometry import compose, relative
+from platoon_env.geometry import compose1, relative1
 
-__all__ = ["LeaderTrack", "Localizer", "GroundTruthLocalizer", "OdometryLocalizer", "SlamLocalizer",
-           "make_localizer", "PREHISTORY_SPACING_M"]
+__all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_M", "MODES", "own_pose_estimate",
+           "leader_track_append", "leader_track_seed"]
 
 PREHISTORY_SPACING_M = 0.05  # [m] spacing of the assumed track behind the leader's start pose
+MODES = {"ground_truth": 0, "odometry": 1, "slam": 2}
+
+
+@njit(cache=True)
+def leader_track_append(track, times, ss, seqs, n, x, y, th, time_s, seq):
+    """Append the pose ``(x, y, th)`` stamped ``time_s`` (broadcast number ``seq``) to a leader track
+    (``track (3, cap)`` rows x, y, heading; ``times``, ``ss`` arc length, ``seqs`` ``(cap,)``) holding
+    ``n`` poses; returns the new count."""
+    track[0, n] = x
+    track[1, n] = y
+    track[2, n] = th
+    times[n] = time_s
+    seqs[n] = seq
+    ss[n] = 0.0 if n == 0 else ss[n - 1] + math.hypot(x - track[0, n - 1], y - track[1, n - 1])
+    return n + 1
+
+
+@njit(cache=True)
+def leader_track_seed(track, times, ss, seqs, x, y, th, length_m, time_s):
+    """Start a leader track with a straight line of ``length_m`` ending at ``(x, y, th)`` (the platoon
+    starts lined up behind the leader, so the followers have a path to follow from the first
+    step); returns the count."""
+    n_back = max(int(math.ceil(length_m / PREHISTORY_SPACING_M)), 1)
+    c = math.cos(th)
+    s = math.sin(th)
+    n = 0
+    for k in range(n_back, 0, -1):
+        b = k * PREHISTORY_SPACING_M
+        n = leader_track_append(track, times, ss, seqs, n, x - b * c, y - b * s, th, time_s, 0)
+    return leader_track_append(track, times, ss, seqs, n, x, y, th, time_s, 0)
+
+
+@njit(cache=True)
+def own_pose_estimate(mode, true_pose, odom, pose_at_scan, odom_at_scan):
+    """The follower's current own-pose estimate as a tuple: the true pose (ground truth), its
+    odometry (odometry), or the last scan's estimate carried forward by the odometry since (SLAM)."""
+    if mode == 0:
+        return true_pose[0], true_pose[1], true_pose[2]
+    if mode == 1:
+        return odom[0], odom[1], odom[2]
+    ix, iy, ith = relative1(odom_at_scan[0], odom_at_scan[1], odom_at_scan[2], odom[0], odom[1], odom[2])
+    return compose1(pose_at_scan[0], pose_at_scan[1], pose_at_scan[2], ix, iy, ith)
+
+
+@njit(parallel=True, cache=True)
+def _dead_reckoning_scan(worlds, process, delivered, slot, mode, poses, odom, ring_odom, ring_speed, ring_stamp,
+                         ring_seq, time_s, scan_seq, pose_at_scan, odom_at_scan, leader_est, leader_speed, track, times,
+                         ss, seqs, counts):
+    """Scan update of the ground-truth and odometry modes for followers ``process[e, f]`` of the
+    worlds ``worlds``; ``delivered[e, f]`` says whether a leader message arrived, ``slot[e, f]``
+    where it is in the channel's ring buffer ``ring_*[e]``."""
+    for w in prange(worlds.shape[0]):
+        e = worlds[w]
+        for f in range(process.shape[1]):
+            if not process[e, f]:
+                continue
+            r = f + 1
+            for q in range(3):
+                pose_at_scan[e, f, q] = poses[e, r, q] if mode == 0 else odom[e, r, q]
+                odom_at_scan[e, f, q] = odom[e, r, q]
+            if not delivered[e, f]:
+                continue
+            k = slot[e, f]
+            if mode == 0:  # the true leader now (the message only brings the speed)
+                lx, ly, lth, stamp, seq = poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], time_s[e], scan_seq[e]
+            else:
+                lx, ly, lth = ring_odom[e, k, 0], ring_odom[e, k, 1], ring_odom[e, k, 2]
+                stamp, seq = ring_stamp[e, k], ring_seq[e, k]
+            leader_est[e, f, 0] = lx
+            leader_est[e, f, 1] = ly
+            leader_est[e, f, 2] = lth
+            counts[e, f] = leader_track_append(track[e, f], times[e, f], ss[e, f], seqs[e, f], counts[e, f], lx, ly,
+                                               lth, stamp, seq)
+            leader_speed[e, f] = ring_speed[e, k]
+
+
+class LocalizationBatch:
+    """The estimates of ``n_followers`` followers in each of ``n_worlds`` worlds.
+
+    Arrays (``E`` worlds, ``F`` followers): ``pose_at_scan``, ``odom_at_scan``, ``leader_estimate``
+    ``(E, F, 3)``; ``leader_speed_mps`` ``(E, F)``; leader tracks ``track`` ``(E, F, 3, cap)`` (x, y,
+    heading), ``track_time_s``, ``track_s_m``, ``track_seq`` (broadcast number of each pose, 0 for
+    the assumed straight start) ``(E, F, cap)``, ``track_n`` ``(E, F)``. In SLAM mode ``slam[e][f]``
+    is that follower's :class:`~platoon_env.slam.FollowerSLAM`.
+    """
+
+    def __init__(self, config: EnvConfig, n_worlds: int, n_followers: int, capacity: int = 1024) -> None:
+        self.config = config
+        self.mode = MODES[config.localization]
+        self.n_worlds, self.n_followers = n_worlds, n_followers
+        e, f = n_worlds, n_followers
+        self.pose_at_scan = np.zeros((e, f, 3))
+        self.odom_at_scan = np.zeros((e, f, 3))
+        self.leader_estimate = np.zeros((e, f, 3))
+        self.leader_speed_mps = np.zeros((e, f))
+        self.track = np.zeros((e, f, 3, capacity))
+        self.track_time_s = np.zeros((e, f, capacity))
+        self.track_s_m = np.zeros((e, f, capacity))
+        self.track_seq = np.zeros((e, f, capacity), dtype=np.int64)
+        self.track_n = np.zeros((e, f), dtype=np.int64)
+        self.slam: list[list] = [[None] * f for _ in range(e)]
+        self.last_result: list[list] = [[None] * f for _ in range(e)]
+        self._geometry = None
+        if self.mode == 2:
+            from platoon_env.slam import ScanGeometry
+
+            laser = config.laser
+            self._geometry = ScanGeometry(angles_rad=laser.beam_angles_rad, max_range_m=laser.max_range_m,
+                                          min_range_m=laser.min_range_m, mount_xy_m=(laser.mount_x_m, 0.0))
+
+    def ensure_capacity(self, needed: int) -> None:
+        """Room for ``needed`` poses in every track (grows the arrays, keeping their contents)."""
+        cap = self.track.shape[3]
+        if needed <= cap:
+            return
+        new_cap = max(needed, 2 * cap)
+        for name in ("track", "track_time_s", "track_s_m", "track_seq"):
+            old = getattr(self, name)
+            new = np.zeros(old.shape[:-1] + (new_cap,), dtype=old.dtype)
+            new[..., :cap] = old
+            setattr(self, name, new)
+
+    def reset_world(self, e: int, own_poses0: np.ndarray, leader_pose0: np.ndarray, prehistory_m: float,
+                    slam_rngs) -> None:
+        """Start world ``e``'s followers at their known initial poses with the assumed straight
+        leader track of ``prehistory_m`` behind the leader."""
+        lx, ly, lth = (float(v) for v in leader_pose0)
+        self.ensure_capacity(int(math.ceil(prehistory_m / PREHISTORY_SPACING_M)) + 2)
+        for f in range(self.n_followers):
+            self.track_n[e, f] = leader_track_seed(self.track[e, f], self.track_time_s[e, f], self.track_s_m[e, f],
+                                                   self.track_seq[e, f], lx, ly, lth, float(prehistory_m), 0.0)
+            self.leader_speed_mps[e, f] = 0.0
+            self.pose_at_scan[e, f] = own_poses0[f]
+            self.odom_at_scan[e, f] = own_poses0[f]
+            self.leader_estimate[e, f] = leader_pose0
+            self.last_result[e][f] = None
+            if self.mode == 2:
+                from platoon_env.slam import FollowerSLAM
+
+                slam = self.slam[e][f]
+                if slam is None:
+                    slam = FollowerSLAM(self.config.slam, self._geometry, rng=slam_rngs[f])
+                    self.slam[e][f] = slam
+                slam.reset(np.asarray(own_poses0[f], dtype=float), np.asarray(leader_pose0, dtype=float),
+                           rng=slam_rngs[f])
+
+    def on_scan(self, worlds: np.ndarray, process: np.ndarray, delivered: np.ndarray, slot: np.ndarray, channel,
+                poses: np.ndarray, odom: np.ndarray, own_ranges: np.ndarray, time_s: np.ndarray,
+                scan_seq: np.ndarray) -> None:
+        """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``own_ranges``
+        ``(E, R, B)`` are the latest scans; the leader message delivered to follower ``(e, f)`` (if
+        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``."""
+        self.ensure_capacity(int(self.track_n.max()) + 1)
+        ch = channel
+        if self.mode != 2:
+            _dead_reckoning_scan(worlds, process, delivered, slot, self.mode, poses, odom, ch.odom, ch.speed, ch.stamp,
+                                 ch.seq, time_s, scan_seq, self.pose_at_scan, self.odom_at_scan, self.leader_estimate,
+                                 self.leader_speed_mps, self.track, self.track_time_s, self.track_s_m, self.track_seq,
+                                 self.track_n)
+            return
+        for e in worlds:
+            for f in range(self.n_followers):
+                if not process[e, f]:
+                    continue
+                slam = self.slam[e][f]
+                r = f + 1
+                if delivered[e, f]:
+                    k = slot[e, f]
+                    res = slam.update(ch.ranges[e, k], ch.odom[e, k], own_ranges[e, r], odom[e, r])
+                    self.last_result[e][f] = res
+                    own, leader = res.own_pose, res.leader_pose
+                else:
+                    own, leader = slam.update_own(own_ranges[e, r], odom[e, r]), None
+                self.pose_at_scan[e, f] = own
+                self.odom_at_scan[e, f] = odom[e, r]
+                if leader is None:
+                    continue
+                k = slot[e, f]
+                self.leader_estimate[e, f] = leader
+                self.track_n[e, f] = leader_track_append(
+                    self.track[e, f], self.track_time_s[e, f], self.track_s_m[e, f], self.track_seq[e, f],
+                    int(self.track_n[e, f]), float(leader[0]), float(leader[1]), float(leader[2]),
+                    float(ch.stamp[e, k]), int(ch.seq[e, k]))
+                self.leader_speed_mps[e, f] = ch.speed[e, k]
+
+    def own_pose(self, e: int, f: int, true_pose: np.ndarray, odom: np.ndarray) -> np.ndarray:
+        return np.array(own_pose_estimate(self.mode, true_pose, odom, self.pose_at_scan[e, f],
+                                          self.odom_at_scan[e, f]))
 
 
 class LeaderTrack:
-    """Growing record of leader pose estimates: ``poses`` ``(n, 3)``, ``times_s`` ``(n,)`` and the
-    cumulative polyline arc length ``s_m`` ``(n,)`` of the estimated positions."""
+    """One follower's leader track: ``poses`` ``(n, 3)``, ``times_s``, ``s_m`` ``(n,)`` (views into a
+    :class:`LocalizationBatch`)."""
 
-    def __init__(self, capacity: int = 4096) -> None:
-        self._poses = np.zeros((capacity, 3))
-        self._times = np.zeros(capacity)
-        self._s = np.zeros(capacity)
-        self.n = 0
+    def __init__(self, batch: LocalizationBatch, e: int, f: int) -> None:
+        self._b, self._e, self._f = batch, e, f
 
-    def clear(self) -> None:
-        self.n = 0
-
-    def append(self, pose: np.ndarray, time_s: float) -> None:
-        if self.n == self._poses.shape[0]:
-            grow = self._poses.shape[0]
-            self._poses = np.vstack([self._poses, np.zeros((grow, 3))])
-            self._times = np.concatenate([self._times, np.zeros(grow)])
-            self._s = np.concatenate([self._s, np.zeros(grow)])
-        i = self.n
-        self._poses[i] = pose
-        self._times[i] = time_s
-        self._s[i] = 0.0 if i == 0 else self._s[i - 1] + float(
-            np.hypot(pose[0] - self._poses[i - 1, 0], pose[1] - self._poses[i - 1, 1]))
-        self.n += 1
+    @property
+    def n(self) -> int:
+        return int(self._b.track_n[self._e, self._f])
 
     @property
     def poses(self) -> np.ndarray:
-        return self._poses[: self.n]
+        return self._b.track[self._e, self._f, :, : self.n].T
 
     @property
     def times_s(self) -> np.ndarray:
-        return self._times[: self.n]
+        return self._b.track_time_s[self._e, self._f, : self.n]
 
     @property
     def s_m(self) -> np.ndarray:
-        return self._s[: self.n]
+        return self._b.track_s_m[self._e, self._f, : self.n]
 
     @property
     def latest(self) -> np.ndarray:
-        return self._poses[self.n - 1]
-
-    def seed_straight(self, pose: np.ndarray, length_m: float, time_s: float = 0.0) -> None:
-        """Start the track with a straight line of ``length_m`` ending at ``pose`` (the platoon starts
-        lined up behind the leader, so the followers have a path to follow from the first step)."""
-        self.clear()
-        n = max(int(np.ceil(length_m / PREHISTORY_SPACING_M)), 1)
-        back = np.arange(n, 0, -1) * PREHISTORY_SPACING_M
-        for b in back:
-            self.append(np.array([pose[0] - b * np.cos(pose[2]), pose[1] - b * np.sin(pose[2]), pose[2]]),
-                        time_s)
-        self.append(np.asarray(pose, dtype=float), time_s)
+        return self._b.track[self._e, self._f, :, self.n - 1].copy()
 
 
 class Localizer:
-    """Base class: the interface the env uses. Subclasses fill in :meth:`_estimate`."""
+    """One follower's localisation state (a view into a :class:`LocalizationBatch`): ``track``,
+    ``leader_estimate``, ``leader_speed_mps``, :meth:`own_pose`; in SLAM mode ``slam`` (its
+    :class:`~platoon_env.slam.FollowerSLAM`), ``last_result`` and :meth:`environment_map`."""
 
-    mode = ""
-    leader_from_broadcast = True  # the leader estimate refers to the broadcast's time stamp
+    def __init__(self, batch: LocalizationBatch, e: int, f: int) -> None:
+        self._b, self._e, self._f = batch, e, f
+        self.mode = batch.config.localization
+        self.track = LeaderTrack(batch, e, f)
 
-    def __init__(self) -> None:
-        self.track = LeaderTrack()
-        self.leader_speed_mps = 0.0
-        self._pose_at_scan = np.zeros(3)
-        self._odom_at_scan = np.zeros(3)
-        self.leader_estimate = np.zeros(3)
+    @property
+    def leader_estimate(self) -> np.ndarray:
+        return self._b.leader_estimate[self._e, self._f]
 
-    def reset(self, own_pose0: np.ndarray, leader_pose0: np.ndarray, prehistory_m: float) -> None:
-        self.track.seed_straight(np.asarray(leader_pose0, dtype=float), prehistory_m)
-        self.leader_speed_mps = 0.0
-        self._pose_at_scan = np.array(own_pose0, dtype=float)
-        self._odom_at_scan = np.array(own_pose0, dtype=float)
-        self.leader_estimate = np.array(leader_pose0, dtype=float)
+    @property
+    def leader_speed_mps(self) -> float:
+        return float(self._b.leader_speed_mps[self._e, self._f])
 
-    def on_scan(self, time_s: float, msg: LeaderBroadcast | None, own_ranges: np.ndarray,
-                own_odom: np.ndarray, true_own: np.ndarray, true_leader: np.ndarray) -> bool:
-        """Process one scan period. Returns True if a new leader pose was added to the track."""
-        own, leader = self._estimate(msg, own_ranges, own_odom, true_own, true_leader)
-        self._pose_at_scan = np.array(own, dtype=float)
-        self._odom_at_scan = np.array(own_odom, dtype=float)
-        if leader is None:
-            return False
-        self.leader_estimate = np.array(leader, dtype=float)  # a copy: never a view of the world
-        stamp = msg.stamp_s if (msg is not None and self.leader_from_broadcast) else time_s
-        self.track.append(self.leader_estimate, stamp)
-        self.leader_speed_mps = float(msg.speed_mps) if msg is not None else self.leader_speed_mps
-        return True
+    @property
+    def slam(self):
+        return self._b.slam[self._e][self._f]
+
+    @property
+    def last_result(self):
+        return self._b.last_result[self._e][self._f]
 
     def own_pose(self, own_odom: np.ndarray, true_own: np.ndarray) -> np.ndarray:
-        """Current own-pose estimate: the last scan's estimate carried forward by odometry."""
-        return compose(self._pose_at_scan, relative(self._odom_at_scan, own_odom))
-
-    def _estimate(self, msg, own_ranges, own_odom, true_own, true_leader):
-        raise NotImplementedError
-
-
-class GroundTruthLocalizer(Localizer):
-    """True poses. The leader's speed still comes from its broadcast."""
-
-    mode = "ground_truth"
-    leader_from_broadcast = False
-
-    def _estimate(self, msg, own_ranges, own_odom, true_own, true_leader):
-        return true_own, (true_leader if msg is not None else None)
-
-    def own_pose(self, own_odom: np.ndarray, true_own: np.ndarray) -> np.ndarray:
-        return np.array(true_own, dtype=float)
-
-
-class OdometryLocalizer(Localizer):
-    """Dead reckoning: own odometry, and the leader's broadcast odometry."""
-
-    mode = "odometry"
-
-    def _estimate(self, msg, own_ranges, own_odom, true_own, true_leader):
-        return own_odom, (msg.odom_pose if msg is not None else None)
-
-    def own_pose(self, own_odom: np.ndarray, true_own: np.ndarray) -> np.ndarray:
-        return np.array(own_odom, dtype=float)
-
-
-class SlamLocalizer(Localizer):
-    """The paper's five steps (§3.1) through :class:`platoon_env.slam.FollowerSLAM`."""
-
-    mode = "slam"
-
-    def __init__(self, config: EnvConfig, rng: np.random.Generator) -> None:
-        from platoon_env.slam import FollowerSLAM, ScanGeometry
-
-        super().__init__()
-        geometry = ScanGeometry(angles_rad=config.laser.beam_angles_rad, max_range_m=config.laser.max_range_m,
-                                min_range_m=config.laser.min_range_m, mount_xy_m=(config.laser.mount_x_m, 0.0))
-        self.slam = FollowerSLAM(config.slam, geometry, rng=rng)
-        self._rng = rng
-        self.last_result = None
-
-    def reset(self, own_pose0, leader_pose0, prehistory_m) -> None:
-        super().reset(own_pose0, leader_pose0, prehistory_m)
-        self.slam.reset(np.asarray(own_pose0, dtype=float), np.asarray(leader_pose0, dtype=float), rng=self._rng)
-        self.last_result = None
-
-    def _estimate(self, msg, own_ranges, own_odom, true_own, true_leader):
-        if msg is None:
-            own = self.slam.update_own(own_ranges, own_odom)
-            return own, None
-        res = self.slam.update(msg.ranges_m, msg.odom_pose, own_ranges, own_odom)
-        self.last_result = res
-        return res.own_pose, res.leader_pose
+        """Current own-pose estimate: the last scan's estimate carried forward by odometry (the true
+        pose in ground-truth mode, the odometry in odometry mode)."""
+        return self._b.own_pose(self._e, self._f, np.asarray(true_own, dtype=float), np.asarray(own_odom, dtype=float))
 
     def environment_map(self) -> tuple[np.ndarray, tuple[float, float, float, float], float] | None:
-        """The follower's environmental map: occupancy probability (row 0 at the bottom), its extent
-        ``(xmin, xmax, ymin, ymax)`` [m] in the EM grid frame, and that frame's yaw [rad] relative to
-        the common frame (the estimator aligns its grid with the walls it first sees)."""
-        em = self.slam.env_map
-        if em.is_empty:
+        """SLAM mode: the follower's environmental map: occupancy probability (row 0 at the bottom),
+        its extent ``(xmin, xmax, ymin, ymax)`` [m] in the EM grid frame, and that frame's yaw [rad]
+        relative to the common frame. None in the other modes or before the first scan."""
+        slam = self.slam
+        if slam is None or slam.env_map.is_empty:
             return None
-        return em.probability(), em.extent_m, float(self.slam.grid_frame.yaw_rad)
-
-
-def make_localizer(config: EnvConfig, rng: np.random.Generator) -> Localizer:
-    if config.localization == "ground_truth":
-        return GroundTruthLocalizer()
-    if config.localization == "odometry":
-        return OdometryLocalizer()
-    return SlamLocalizer(config, rng)
+        em = slam.env_map
+        return em.probability(), em.extent_m, float(slam.grid_frame.yaw_rad)

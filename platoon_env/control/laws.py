@@ -5,11 +5,16 @@ path, the heading error ``theta_d`` is robot heading minus path heading, and the
 ``kappa = 1/rho_d`` is positive for a left turn. Eq. (8) is written with the curvature instead of
 the radius: ``cos(theta_d)/(rho_d - y_d) = kappa*cos(theta_d)/(1 - kappa*y_d)``, which is exact and
 goes smoothly to 0 on a straight path (``rho_d -> inf``).
+
+Both laws are compiled (numba) so the batched simulator and the batched controller call them from
+their kernels; from Python they are called like any function.
 """
 
 from __future__ import annotations
 
 import math
+
+from numba import njit
 
 __all__ = ["tracking_yaw_rate", "gap_speed", "MIN_COS_HEADING", "MIN_CURVATURE_DENOM"]
 
@@ -17,6 +22,7 @@ MIN_COS_HEADING = 0.2  # cos(theta_d) is floored here: the law is singular at |t
 MIN_CURVATURE_DENOM = 0.1  # 1 - kappa*y_d is floored here: robot at the path's centre of curvature
 
 
+@njit(cache=True)
 def tracking_yaw_rate(v_mps: float, y_d_m: float, theta_d_rad: float, curvature_per_m: float,
                       k1_per_m2: float, k2_per_m: float) -> float:
     """Eq. (8): target yaw rate [rad/s]
@@ -36,6 +42,7 @@ def tracking_yaw_rate(v_mps: float, y_d_m: float, theta_d_rad: float, curvature_
     return v_mps * (feedback + feedforward)
 
 
+@njit(cache=True)
 def gap_speed(v_leader_mps: float, gap_error_m: float, gap_error_integral_m_s: float,
               k3_per_s: float, k4_per_s2: float) -> float:
     """Eq. (9): target speed [m/s] ``v* = v_t + K3 (l_t - d2) + K4 sum (l_t - d2)``.

@@ -1,24 +1,32 @@
 """A follower's view of its target: the path built from the leader track and its errors on it.
 
-:class:`FollowerNavigator` holds, for one follower, the two smoothed cubic splines of §4.1 built
-from its *estimated* leader track: the leader's own path (knots not offset) along which the gap
-``l_t`` is measured, and the target path (knots offset by ``d1``) that the follower tracks. It
-gives the errors that enter eq. (8) and eq. (9) and a few target points ahead.
+For each follower the navigator holds the two smoothed cubic splines of §4.1 built from its
+*estimated* leader track: the leader's own path (knots not offset) along which the gap ``l_t`` is
+measured, and the target path (knots offset by ``d1``) that the follower tracks. It gives the
+errors that enter eq. (8) and eq. (9) and a few target points ahead.
+
+:class:`PathBatch` keeps the paths of every follower of every world as arrays (the batched
+simulator's form); :class:`FollowerNavigator` is one follower's path as a view into a batch of one.
+Knot selection and sampling are compiled kernels; the fit itself is FITPACK's (see
+:mod:`platoon_env.control.spline`), called once per path update.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from platoon_env.config import ObservationConfig, PathConfig
-from platoon_env.control.path import PathSamples, generate_target_path, project_polyline
-from platoon_env.geometry import to_frame
+from platoon_env.control.path import PathSamples, interp_clamped, project_polyline, project_pose
+from platoon_env.control.spline import parcur_fit, sample_spline
 
-__all__ = ["FollowerNavigator", "PathErrors"]
+__all__ = ["FollowerNavigator", "PathErrors", "PathBatch", "path_errors", "TRACK_WINDOW"]
 
-_TRACK_WINDOW = 200  # [track poses] searched around the previous projection on the raw track
+TRACK_WINDOW = 200  # [track poses] searched around the previous projection on the raw track
+_KNOT_DEDUP_M = 1e-6  # [m] consecutive knots closer than this are one knot
 
 
 @dataclass(frozen=True)
@@ -32,54 +40,262 @@ class PathErrors:
     lookahead_xy_m: np.ndarray  # (K, 2) target-path points ahead, in the follower's frame
 
 
-class FollowerNavigator:
-    """Target path and errors of one follower."""
+@njit(cache=True)
+def _knots(tx, ty, tth, track_s, n, s_from, spacing, d1, out_xy, out_chord):
+    """Knots of §4.1 from the leader track ``(tx, ty, tth)[:n]`` with arc lengths ``track_s``: the
+    newest pose, then one every ``spacing`` of arc length going back to ``s_from``, moved ``d1`` to
+    the left of each pose's heading; a knot within 1 um of the knot before it is dropped. Writes
+    the knots and their chord-length parameter; returns their number."""
+    s_last = track_s[n - 1]
+    n_back = max(int(math.ceil((s_last - s_from) / spacing - 1e-9)), 1)
+    m = 0
+    n_raw = 0
+    last_idx = -1
+    px = 0.0
+    py = 0.0
+    for j in range(n_back + 2):
+        if j <= n_back:
+            target = s_last - spacing * (n_back - j)
+            lo = 0  # first index with track_s >= target (searchsorted, side="left")
+            hi = n
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if track_s[mid] < target:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            idx = min(lo, n - 1)
+        elif last_idx != n - 1:
+            idx = n - 1  # the newest pose is always a knot
+        else:
+            break
+        if idx == last_idx:  # the selected indices are sorted: keep each once
+            continue
+        last_idx = idx
+        if d1 == 0.0:
+            x = tx[idx]
+            y = ty[idx]
+        else:
+            x = tx[idx] - d1 * math.sin(tth[idx])
+            y = ty[idx] + d1 * math.cos(tth[idx])
+        if n_raw == 0 or math.hypot(x - px, y - py) > _KNOT_DEDUP_M:
+            if m == 0:
+                out_chord[0] = 0.0
+            else:
+                out_chord[m] = out_chord[m - 1] + math.hypot(x - out_xy[m - 1, 0], y - out_xy[m - 1, 1])
+            out_xy[m, 0] = x
+            out_xy[m, 1] = y
+            m += 1
+        px = x
+        py = y
+        n_raw += 1
+    return m
 
-    def __init__(self, path: PathConfig, observation: ObservationConfig) -> None:
+
+@njit(cache=True)
+def _track_projection(tx, ty, track_s, n, hint, px, py):
+    """Arc length of the projection of ``(px, py)`` on the raw track ``(tx, ty)[:n]``, searching
+    ``TRACK_WINDOW`` poses around ``hint``. Returns ``(s, new hint)``."""
+    n_seg = n - 1
+    i0 = max(0, min(hint, n_seg - 1) - TRACK_WINDOW)
+    i1 = min(n_seg, hint + TRACK_WINDOW + 1)
+    i, t, _ = project_polyline(tx, ty, px, py, i0, i1)
+    return track_s[i] + t * (track_s[i + 1] - track_s[i]), i
+
+
+@njit(cache=True)
+def _arc_lengths(x, y, n, out_s):
+    out_s[0] = 0.0
+    for i in range(1, n):
+        out_s[i] = out_s[i - 1] + math.hypot(x[i] - x[i - 1], y[i] - y[i - 1])
+
+
+@njit(cache=True)
+def _straight(kx0, ky0, kx1, ky1, n_samples, out_x, out_y, out_h, out_k):
+    hd = math.atan2(ky1 - ky0, kx1 - kx0)
+    for i in range(n_samples):
+        t = 0.0 + i * (1.0 / (n_samples - 1)) if i < n_samples - 1 else 1.0
+        out_x[i] = kx0 + t * (kx1 - kx0)
+        out_y[i] = ky0 + t * (ky1 - ky0)
+        out_h[i] = hd
+        out_k[i] = 0.0
+
+
+@njit(cache=True)
+def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, ptheta, advance_m, lookahead_s,
+                out_lookahead):
+    """Errors of the pose ``(px, py, ptheta)`` on the target path ``t*`` (``tn`` samples) and the
+    leader path ``l*`` (``ln`` samples; the target path itself when ``same``): returns ``(lateral,
+    heading error, curvature, gap)`` and writes the lookahead points ``(K, 2)`` in the pose's
+    frame. The gap is the leader path's length minus the arc length of the projection, plus
+    ``advance_m`` (how far the leader went since its last track pose)."""
+    _, s_t, lateral, dth, kappa, _ = project_pose(tx, ty, ts, th, tk, px, py, ptheta, 0, tn - 1)
+    if same:
+        s_l = s_t
+        length = ts[tn - 1]
+    else:
+        _, s_l, _, _, _, _ = project_pose(lx, ly, ls, lh, lk, px, py, ptheta, 0, ln - 1)
+        length = ls[ln - 1]
+    gap = length - s_l + advance_m
+    c = math.cos(ptheta)
+    s = math.sin(ptheta)
+    for q in range(lookahead_s.shape[0]):
+        sq = s_t + lookahead_s[q]
+        ax = interp_clamped(sq, ts, tx, tn)
+        ay = interp_clamped(sq, ts, ty, tn)
+        dx = ax - px
+        dy = ay - py
+        out_lookahead[q, 0] = c * dx + s * dy
+        out_lookahead[q, 1] = -s * dx + c * dy
+    return lateral, dth, kappa, gap
+
+
+class PathBatch:
+    """Target and leader paths of ``n_worlds x n_followers`` followers, as arrays.
+
+    ``target[e, f]`` / ``leader[e, f]`` hold ``n_target[e, f]`` / ``n_leader[e, f]`` samples of
+    ``x, y, s, heading, curvature`` (axis 2 of the ``(E, F, 5, capacity)`` arrays); ``same[e, f]``
+    is True when the offset is 0 and the leader path is the target path. ``has_path[e, f]`` is
+    False until the first update. Capacities grow when a longer path is needed.
+    """
+
+    def __init__(self, n_worlds: int, n_followers: int, path: PathConfig, observation: ObservationConfig,
+                 capacity: int = 256) -> None:
         self.cfg = path
+        self.n_worlds, self.n_followers = n_worlds, n_followers
         self.lookahead_s = observation.lookahead_spacing_m * np.arange(1, observation.lookahead_points + 1)
-        self.leader_path: PathSamples | None = None
-        self.target_path: PathSamples | None = None
-        self.knots: np.ndarray | None = None
-        self._track_hint = 0
-        self._d1 = 0.0
+        self.target = np.zeros((n_worlds, n_followers, 5, capacity))
+        self.leader = np.zeros((n_worlds, n_followers, 5, capacity))
+        self.n_target = np.zeros((n_worlds, n_followers), dtype=np.int64)
+        self.n_leader = np.zeros((n_worlds, n_followers), dtype=np.int64)
+        self.same = np.ones((n_worlds, n_followers), dtype=bool)
+        self.has_path = np.zeros((n_worlds, n_followers), dtype=bool)
+        self.hint = np.zeros((n_worlds, n_followers), dtype=np.int64)
+        self._knots = np.zeros((64, 2))
+        self._chord = np.zeros(64)
+
+    def reset(self, e: int) -> None:
+        self.has_path[e] = False
+        self.hint[e] = 0
+        self.same[e] = True
+
+    def _grow(self, needed: int) -> None:
+        cap = self.target.shape[3]
+        while cap < needed:
+            cap *= 2
+        for name in ("target", "leader"):
+            old = getattr(self, name)
+            new = np.zeros(old.shape[:3] + (cap,))
+            new[..., : old.shape[3]] = old
+            setattr(self, name, new)
+
+    def _fit_into(self, which: str, e: int, f: int, m: int) -> int:
+        """Fit the spline through the first ``m`` knots of the scratch buffers and sample it into
+        path ``which`` ("target" or "leader") of follower ``(e, f)``; returns the number of samples
+        (0 if fewer than 2 distinct knots)."""
+        if m < 2:
+            return 0
+        c = self.cfg
+        knots = self._knots[:m]
+        total = float(self._chord[m - 1])
+        n_samples = max(int(math.ceil(total / c.sample_spacing_m)) + 1, 2)
+        if n_samples > self.target.shape[3]:
+            self._grow(n_samples)
+        row = getattr(self, which)[e, f]
+        degree = min(3, m - 1)
+        if degree == 1:
+            _straight(knots[0, 0], knots[0, 1], knots[m - 1, 0], knots[m - 1, 1], n_samples, row[0], row[1], row[3],
+                      row[4])
+        else:
+            t, coeffs = parcur_fit(knots, self._chord[:m], m * c.smoothing_std_m ** 2, degree)
+            sample_spline(t, coeffs, degree, total, n_samples, c.max_curvature_per_m, row[0], row[1], row[3], row[4])
+        _arc_lengths(row[0], row[1], n_samples, row[2])
+        return n_samples
+
+    def update(self, e: int, f: int, track: np.ndarray, track_s: np.ndarray, n: int, own_x: float, own_y: float,
+               d1_m: float) -> bool:
+        """Rebuild both splines of follower ``(e, f)`` from its leader track ``track[:, :n]`` (rows
+        x, y, heading) with arc lengths ``track_s`` (call when the track or ``d1`` changed).
+        Returns False (paths kept) if the knots are fewer than two distinct points."""
+        c = self.cfg
+        if self._knots.shape[0] < n + 2:
+            self._knots = np.zeros((2 * n + 2, 2))
+            self._chord = np.zeros(2 * n + 2)
+        tx, ty, tth = track[0], track[1], track[2]
+        s_own, hint = _track_projection(tx, ty, track_s, n, int(self.hint[e, f]), own_x, own_y)
+        self.hint[e, f] = hint
+        s_from = s_own - c.behind_m
+        m = _knots(tx, ty, tth, track_s, n, s_from, c.knot_spacing_m, 0.0, self._knots, self._chord)
+        n_l = self._fit_into("leader", e, f, m)
+        if n_l == 0:
+            return False
+        same = d1_m == 0.0
+        n_t = n_l
+        if same:
+            self.target[e, f, :, :n_l] = self.leader[e, f, :, :n_l]
+        else:
+            m = _knots(tx, ty, tth, track_s, n, s_from, c.knot_spacing_m, d1_m, self._knots, self._chord)
+            n_t = self._fit_into("target", e, f, m)
+            if n_t == 0:
+                return False
+        self.n_leader[e, f] = n_l
+        self.n_target[e, f] = n_t
+        self.same[e, f] = same
+        self.has_path[e, f] = True
+        return True
+
+    def errors(self, e: int, f: int, own_pose, leader_advance_m: float = 0.0) -> PathErrors:
+        if not self.has_path[e, f]:
+            raise RuntimeError("errors called before the first path update")
+        t, lp = self.target[e, f], self.leader[e, f]
+        look = np.empty((self.lookahead_s.shape[0], 2))
+        lat, dth, kappa, gap = path_errors(t[0], t[1], t[2], t[3], t[4], int(self.n_target[e, f]), lp[0], lp[1], lp[2],
+                                           lp[3], lp[4], int(self.n_leader[e, f]), bool(self.same[e, f]),
+                                           float(own_pose[0]), float(own_pose[1]), float(own_pose[2]),
+                                           float(leader_advance_m), self.lookahead_s, look)
+        return PathErrors(float(lat), float(dth), float(kappa), float(gap), look)
+
+    def path_samples(self, e: int, f: int, which: str = "target") -> PathSamples | None:
+        """Follower ``(e, f)``'s target (or leader) path as :class:`PathSamples` (a copy), or None."""
+        if not self.has_path[e, f]:
+            return None
+        arr, n = (self.target, self.n_target) if which == "target" else (self.leader, self.n_leader)
+        row = arr[e, f, :, : n[e, f]]
+        return PathSamples(row[0].copy(), row[1].copy(), row[3].copy(), row[4].copy())
+
+
+class FollowerNavigator:
+    """Target path and errors of one follower (a batch of one; see :class:`PathBatch`)."""
+
+    def __init__(self, path: PathConfig, observation: ObservationConfig, batch: PathBatch | None = None,
+                 index: tuple[int, int] = (0, 0)) -> None:
+        self.batch = batch if batch is not None else PathBatch(1, 1, path, observation)
+        self.index = index
+        self.cfg = path
 
     def reset(self) -> None:
-        self.leader_path = self.target_path = self.knots = None
-        self._track_hint = 0
+        e, f = self.index
+        self.batch.has_path[e, f] = False
+        self.batch.hint[e, f] = 0
 
-    def update_path(self, track_poses: np.ndarray, track_s: np.ndarray, own_pose: np.ndarray, d1_m: float) -> None:
-        """Rebuild both splines from the leader track (call when the track or ``d1`` changed)."""
-        n_seg = track_poses.shape[0] - 1
-        i0 = max(0, min(self._track_hint, n_seg - 1) - _TRACK_WINDOW)
-        i1 = min(n_seg, self._track_hint + _TRACK_WINDOW + 1)
-        xs = np.ascontiguousarray(track_poses[:, 0])
-        ys = np.ascontiguousarray(track_poses[:, 1])
-        i, t, _ = project_polyline(xs, ys, float(own_pose[0]), float(own_pose[1]), i0, i1)
-        self._track_hint = int(i)
-        s_own = track_s[i] + t * (track_s[i + 1] - track_s[i])
-        c = self.cfg
-        s_from = s_own - c.behind_m
-        self.leader_path, _ = generate_target_path(track_poses, track_s, s_from, 0.0, c.knot_spacing_m,
-                                                   c.smoothing_std_m, c.sample_spacing_m, c.max_curvature_per_m)
-        if d1_m == 0.0:
-            self.target_path = self.leader_path
-            self.knots = None
-        else:
-            self.target_path, self.knots = generate_target_path(
-                track_poses, track_s, s_from, d1_m, c.knot_spacing_m, c.smoothing_std_m,
-                c.sample_spacing_m, c.max_curvature_per_m)
-        self._d1 = d1_m
+    @property
+    def target_path(self) -> PathSamples | None:
+        return self.batch.path_samples(*self.index, "target")
+
+    @property
+    def leader_path(self) -> PathSamples | None:
+        return self.batch.path_samples(*self.index, "leader")
+
+    def update_path(self, track_poses: np.ndarray, track_s: np.ndarray, own_pose: np.ndarray, d1_m: float) -> bool:
+        """Rebuild both splines from the leader track ``(n, 3)`` (call when the track or ``d1``
+        changed)."""
+        track = np.ascontiguousarray(np.asarray(track_poses, dtype=np.float64).T)
+        return self.batch.update(*self.index, track, np.ascontiguousarray(track_s, dtype=np.float64), track.shape[1],
+                                 float(own_pose[0]), float(own_pose[1]), float(d1_m))
 
     def errors(self, own_pose: np.ndarray, leader_advance_m: float = 0.0) -> PathErrors:
         """Errors of ``own_pose``; ``leader_advance_m`` is how far the leader is believed to have
         moved since its last pose on the track (speed x time since the broadcast)."""
-        if self.target_path is None or self.leader_path is None:
+        if not self.batch.has_path[self.index]:
             raise RuntimeError("FollowerNavigator.errors called before update_path")
-        x, y, th = float(own_pose[0]), float(own_pose[1]), float(own_pose[2])
-        pt = self.target_path.project(x, y, th)
-        pl = pt if self.leader_path is self.target_path else self.leader_path.project(x, y, th)
-        gap = self.leader_path.length_m - pl.s_m + leader_advance_m
-        ahead = self.target_path.point_at(pt.s_m + self.lookahead_s)
-        return PathErrors(pt.lateral_m, pt.heading_error_rad, pt.curvature_per_m, gap,
-                          to_frame(own_pose, ahead))
+        return self.batch.errors(*self.index, own_pose, leader_advance_m)

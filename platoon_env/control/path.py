@@ -15,14 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy import interpolate
 
-from platoon_env.geometry import wrap_angle
+from platoon_env.control.spline import parcur_fit, sample_spline
+from platoon_env.geometry import wrap, wrap_angle
 
 __all__ = [
     "PathSamples",
     "Projection",
     "project_polyline",
+    "project_pose",
+    "interp_clamped",
     "fillet_polyline",
     "select_knots",
     "offset_knots",
@@ -61,6 +63,54 @@ def project_polyline(xs, ys, px, py, i0, i1):
             best_i = i
             best_t = t
     return best_i, best_t, best_d2
+
+
+@njit(cache=True)
+def project_pose(xs, ys, ss, headings, curvatures, px, py, theta, i0, i1):
+    """Project the pose ``(px, py, theta)`` on the sampled path ``(xs, ys, ss, headings,
+    curvatures)``, searching segments ``i0 .. i1-1``.
+
+    Returns ``(segment index, arc length s [m], lateral offset [m] (left +), heading error [rad]
+    (pose heading minus path heading, wrapped), curvature [1/m] interpolated at the foot point,
+    path heading [rad])``. The path heading is that of the foot point's segment (the sample heading
+    where the segment has zero length)."""
+    i, t, _ = project_polyline(xs, ys, px, py, i0, i1)
+    x0 = xs[i]
+    x1 = xs[i + 1]
+    y0 = ys[i]
+    y1 = ys[i + 1]
+    s0 = ss[i]
+    s1 = ss[i + 1]
+    fx = x0 + t * (x1 - x0)
+    fy = y0 + t * (y1 - y0)
+    hd = math.atan2(y1 - y0, x1 - x0) if s1 > s0 else headings[i]
+    lateral = -math.sin(hd) * (px - fx) + math.cos(hd) * (py - fy)
+    s = s0 + t * (s1 - s0)
+    k0 = curvatures[i]
+    kappa = k0 + t * (curvatures[i + 1] - k0)
+    return i, s, lateral, wrap(theta - hd), kappa, hd
+
+
+@njit(cache=True)
+def interp_clamped(x, xp, fp, n):
+    """Linear interpolation of ``fp[:n]`` at ``x`` over the increasing ``xp[:n]``, clamped to the
+    end values (``numpy.interp``'s arithmetic)."""
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    lo = 0
+    hi = n - 1
+    while hi - lo > 1:  # largest j with xp[j] <= x
+        mid = (lo + hi) >> 1
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    if xp[lo] == x:
+        return fp[lo]
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    return slope * (x - xp[lo]) + fp[lo]
 
 
 @dataclass(frozen=True)
@@ -123,21 +173,9 @@ class PathSamples:
         else:
             i0 = max(0, min(hint, n_seg - 1) - window)
             i1 = min(n_seg, hint + window + 1)
-        i, t, _ = project_polyline(self.x, self.y, float(x), float(y), i0, i1)
-        return self._projection_at(int(i), float(t), x, y, theta)
-
-    def _projection_at(self, i: int, t: float, x: float, y: float, theta: float) -> Projection:
-        x0, x1 = float(self.x[i]), float(self.x[i + 1])
-        y0, y1 = float(self.y[i]), float(self.y[i + 1])
-        s0, s1 = float(self.s[i]), float(self.s[i + 1])
-        fx = x0 + t * (x1 - x0)
-        fy = y0 + t * (y1 - y0)
-        hd = math.atan2(y1 - y0, x1 - x0) if s1 > s0 else float(self.heading[i])
-        lateral = -math.sin(hd) * (x - fx) + math.cos(hd) * (y - fy)
-        s = s0 + t * (s1 - s0)
-        k0 = float(self.curvature[i])
-        kappa = k0 + t * (float(self.curvature[i + 1]) - k0)
-        return Projection(i, float(s), float(lateral), wrap_angle(float(theta - hd)), float(kappa), hd)
+        i, s, lateral, dth, kappa, hd = project_pose(self.x, self.y, self.s, self.heading, self.curvature,
+                                                     float(x), float(y), float(theta), i0, i1)
+        return Projection(int(i), float(s), float(lateral), float(dth), float(kappa), float(hd))
 
     def point_at(self, s) -> np.ndarray:
         """Points ``(..., 2)`` at arc lengths ``s`` (clamped to the path)."""
@@ -260,10 +298,11 @@ def fit_smoothing_spline(knots: np.ndarray, smoothing_std_m: float, sample_spaci
                          max_curvature_per_m: float) -> PathSamples:
     """Smoothing cubic spline through ``knots`` ``(m, 2)`` sampled every ``sample_spacing_m``.
 
-    FITPACK's ``splprep`` with the chord-length parameter and smoothing ``s = m * std^2`` (the
-    expected sum of squared knot residuals). Curvature comes from the spline's analytic
-    derivatives, so it is continuous along the path. With fewer than 4 distinct knots the degree
-    drops (to a straight segment for 2 knots).
+    FITPACK's parametric smoothing spline (``parcur``, as ``scipy.interpolate.splprep``) with the
+    chord-length parameter and smoothing ``s = m * std^2`` (the expected sum of squared knot
+    residuals). Curvature comes from the spline's analytic derivatives, so it is continuous along
+    the path. With fewer than 4 distinct knots the degree drops (to a straight segment for 2
+    knots). See :mod:`platoon_env.control.spline`.
     """
     k = np.asarray(knots, dtype=float)
     keep = np.concatenate([[True], np.hypot(np.diff(k[:, 0]), np.diff(k[:, 1])) > 1e-6])
@@ -280,18 +319,10 @@ def fit_smoothing_spline(knots: np.ndarray, smoothing_std_m: float, sample_spaci
         y = k[0, 1] + t * (k[-1, 1] - k[0, 1])
         hd = math.atan2(k[-1, 1] - k[0, 1], k[-1, 0] - k[0, 0])
         return PathSamples(x, y, np.full(n_samples, hd), np.zeros(n_samples))
-    s_param = k.shape[0] * smoothing_std_m ** 2
-    (t_knots, coeffs, _), _ = interpolate.splprep([k[:, 0], k[:, 1]], u=chord, k=degree, s=s_param, quiet=2)
-    curve = interpolate.BSpline(t_knots, np.column_stack(coeffs), degree)  # x(u) and y(u) at once
-    u = np.linspace(0.0, total, n_samples)
-    xy = curve(u)
-    d1 = curve(u, nu=1)
-    dx, dy = d1[:, 0], d1[:, 1]
-    d2 = curve(u, nu=2)
-    speed2 = dx * dx + dy * dy
-    kappa = (dx * d2[:, 1] - dy * d2[:, 0]) / np.maximum(speed2, 1e-12) ** 1.5
-    np.clip(kappa, -max_curvature_per_m, max_curvature_per_m, out=kappa)
-    return PathSamples(xy[:, 0], xy[:, 1], np.arctan2(dy, dx), kappa)
+    t_knots, coeffs = parcur_fit(k, chord, k.shape[0] * smoothing_std_m ** 2, degree)
+    x, y, heading, kappa = (np.empty(n_samples) for _ in range(4))
+    sample_spline(t_knots, coeffs, degree, total, n_samples, max_curvature_per_m, x, y, heading, kappa)
+    return PathSamples(x, y, heading, kappa)
 
 
 def generate_target_path(track_poses: np.ndarray, track_s: np.ndarray, s_from: float, d1_m: float,

@@ -1,30 +1,29 @@
-"""The PettingZoo parallel environment: the data flow of one step reads top to bottom in
-:meth:`PlatoonParallelEnv.step`: actions -> robots move -> scans -> broadcast -> localisation
-per follower -> target paths -> observations, rewards, infos."""
+"""The PettingZoo parallel environment: a one-world view of the batched simulator.
+
+The data flow of one step (actions -> robots move -> scans -> broadcast -> localisation per
+follower -> target paths -> observations, rewards, infos) reads top to bottom in
+:meth:`platoon_env.core.BatchSim.step`; this module turns dicts of agents into the batch's arrays
+and back.
+"""
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from platoon_env.comms import BroadcastChannel, LeaderBroadcast
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import FollowerNavigator
-from platoon_env.envs.spaces import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
-from platoon_env.geometry import relative, wrap_angle
-from platoon_env.leader import ScriptedLeader
-from platoon_env.localization import PREHISTORY_SPACING_M, Localizer, make_localizer
+from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, BatchSim
+from platoon_env.localization import Localizer
 from platoon_env.metrics import TrueLeaderTrack
-from platoon_env.scenarios import Scenario, make_scenario
+from platoon_env.scenarios import Scenario
 from platoon_env.sim.world import World
 
-__all__ = ["PlatoonParallelEnv"]
+__all__ = ["PlatoonParallelEnv", "validated_action", "info_dict"]
 
-_PREHISTORY_EXTRA_M = 3.0  # [m] assumed straight track behind the last follower at the start
+_BOOL_COLUMNS = frozenset(INFO_FIELDS.index(k) for k in BOOL_INFO_FIELDS)
 
 
 def validated_action(agent: str, action) -> np.ndarray:
@@ -36,6 +35,12 @@ def validated_action(agent: str, action) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
     return np.clip(a, -1.0, 1.0)
+
+
+def info_dict(row: np.ndarray) -> dict[str, Any]:
+    """One follower's info dict from its row of the batch's info array (flags as bool)."""
+    values = row.tolist()
+    return {k: (bool(v) if i in _BOOL_COLUMNS else v) for i, (k, v) in enumerate(zip(INFO_FIELDS, values))}
 
 
 class PlatoonParallelEnv(ParallelEnv):
@@ -109,6 +114,14 @@ class PlatoonParallelEnv(ParallelEnv):
     ``env.world.last_scan.ranges_m`` / ``.hit_robot`` (latest raw scans), ``env.world.beam_angles_rad``;
     ``env.true_leader_track``; ``env.localizers[agent]`` and ``env.navigators[agent]`` hold each
     follower's estimates and target path.
+
+    **One simulator**: the env is a one-world view of :class:`platoon_env.core.BatchSim` (``env.core``),
+    the batched simulator the vector envs step many worlds with; a world behaves the same alone and
+    inside a batch.
+
+    **Seeding**: ``reset(seed=...)`` seeds the episode's generator (``env.np_random``); an unseeded
+    ``reset`` continues it, or draws fresh entropy the first time (the generator is created at the
+    first reset or access, not at construction, so copies of an unreset env do not share a stream).
     """
 
     metadata = {"name": "platoon_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
@@ -124,42 +137,29 @@ class PlatoonParallelEnv(ParallelEnv):
         cfg = self.config
         # "human" playback in simulated time: one frame per control period
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / cfg.control_period_s}
-        self._np_random, self._np_random_seed = seeding.np_random(None)
-        self._seeded = False
-        # the scenario fixes the number of followers; a probe build gives the agents and spaces
-        probe = make_scenario(cfg.scenario, np.random.default_rng(0), cfg.n_followers)
-        self.n_followers = probe.n_followers
+        self.core = BatchSim(cfg, 1)
+        self.n_followers = self.core.n_followers
         self.possible_agents = [f"follower_{k + 1}" for k in range(self.n_followers)]
         self.agents: list[str] = []
-        # gap bounds cover this scenario's set-points with room for transients (and any seed of
-        # "random": at most 2.5 m + 2 m per further follower)
-        max_d2 = max(max(p.d2_m) for p in probe.schedule.phases)
-        gap_bound = max(MIN_GAP_BOUND_M, 2.0 * max_d2, 2.5 * self.n_followers + 2.0)
-        self.layout = ObservationLayout(cfg.observation, cfg.robot, gap_bound)
-        self.scaler = ActionScaler(cfg.robot)
+        self.layout = self.core.layout
+        self.scaler = self.core.scaler
+        # spaces built once: PettingZoo wants the same object every call
         self._obs_space = self.layout.space()
         self._act_space = self.scaler.space()
-        self._obs_low, self._obs_high = self.layout.bounds()
-        self.scenario: Scenario = probe
-        self._static_scenario = cfg.scenario != "random"
-        self.world: World | None = None
-        self.leader: ScriptedLeader | None = None
-        self.channel = BroadcastChannel(cfg.comms, self.n_followers)
-        self.localizers: dict[str, Localizer] = {}
+        self._actions = np.zeros((1, self.n_followers, 2))
+        core = self.core
+        agents = self.possible_agents
+        self.localizers: dict[str, Localizer] = {a: Localizer(core.loc, 0, k) for k, a in enumerate(agents)}
         self.navigators: dict[str, FollowerNavigator] = {
-            a: FollowerNavigator(cfg.path, cfg.observation) for a in self.possible_agents}
-        self.true_leader_track = TrueLeaderTrack()
+            a: FollowerNavigator(cfg.path, cfg.observation, core.paths, (0, k)) for k, a in enumerate(agents)}
+        self.true_leader_track = TrueLeaderTrack(arrays=None, count=None, index=0)
         self._renderer = None
-        self.time_s = 0.0
-        self.steps = 0
 
     # ------------------------------------------------------------------ spaces
-    @functools.cache  # noqa: B019 - PettingZoo wants the same object every call
     def observation_space(self, agent: str):
         self._check_agent_name(agent)
         return self._obs_space
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str):
         self._check_agent_name(agent)
         return self._act_space
@@ -168,115 +168,74 @@ class PlatoonParallelEnv(ParallelEnv):
         if agent not in self.possible_agents:
             raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
 
+    # ------------------------------------------------------------------ the world's state
     @property
     def np_random(self) -> np.random.Generator:
-        return self._np_random
+        """The episode generator (seeded by ``reset(seed=...)``; fresh entropy on first access)."""
+        core = self.core
+        if core.np_random[0] is None:
+            from platoon_env.core import make_generator
 
-    # ------------------------------------------------------------------ reset
+            core.np_random[0] = make_generator(None)
+        return core.np_random[0]
+
+    @property
+    def world(self) -> World | None:
+        return self.core.worlds[0]
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.core.scenarios[0] or self.core._probe
+
+    @property
+    def time_s(self) -> float:
+        return float(self.core.time_s[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.core.steps[0])
+
+    @property
+    def max_steps(self) -> int:
+        return int(self.core.max_steps[0])
+
+    def steps_to_time(self, steps: int) -> float:
+        return steps * self.config.control_period_s
+
+    # ------------------------------------------------------------------ reset / step
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self._np_random, self._np_random_seed = seeding.np_random(seed)
-        cfg = self.config
-        rng_scenario, self._rng_motion, self._rng_laser, self._rng_comms, rng_slam = self._np_random.spawn(5)
-        if not self._static_scenario or self.world is None:
-            if not self._static_scenario:
-                self.scenario = make_scenario(cfg.scenario, rng_scenario, cfg.n_followers)
-            self.world = World(self.scenario.occ_map, 1 + self.n_followers, cfg.robot, cfg.laser, cfg.odometry)
-        sc = self.scenario
-        self.leader = ScriptedLeader(sc.route, sc.leader_speed_mps, cfg.gains)
-        poses0 = sc.initial_poses()
-        self.world.reset(poses0)
-        self.leader.reset(poses0[0])
-        self.channel.reset()
-        self.time_s = 0.0
-        self.steps = 0
-        self.max_steps = int(round(sc.duration_s / cfg.control_period_s))
-        if cfg.max_cycles is not None:
-            self.max_steps = min(self.max_steps, cfg.max_cycles)
+        core = self.core
+        core.reset([0], [seed])
+        self.true_leader_track = TrueLeaderTrack(arrays=(core.tt_x, core.tt_y, core.tt_s), count=core.tt_n, index=0)
         self.agents = list(self.possible_agents)
-        prehistory = float(sc.schedule.setpoints(0.0)[1].max()) + _PREHISTORY_EXTRA_M
-        self.true_leader_track.seed_straight(poses0[0], prehistory, PREHISTORY_SPACING_M)
-        slam_rngs = rng_slam.spawn(self.n_followers)
-        self._truth_at_stamp: dict[float, np.ndarray] = {}
-        for k, agent in enumerate(self.possible_agents):
-            loc = make_localizer(cfg, slam_rngs[k])
-            loc.reset(poses0[k + 1], poses0[0], prehistory)
-            self.localizers[agent] = loc
-            self.navigators[agent].reset()
-        self._truth_hint = {a: 0 for a in self.possible_agents}
-        self._prev_action = {a: np.zeros(2) for a in self.possible_agents}
-        self._odom_prev = self.world.odometry.copy()
-        self._own_vel = np.zeros((1 + self.n_followers, 2))
-        self._d1, self._d2 = sc.schedule.setpoints(0.0)
-        self._scan_cycle()
-        self._truth_hint = {a: self._initial_truth_hint(k) for k, a in enumerate(self.possible_agents)}
-        observations, infos = {}, {}
-        for k, a in enumerate(self.possible_agents):
-            own = self.localizers[a].own_pose(self.world.odometry[k + 1], self.world.poses[k + 1])
-            observations[a] = self._observe(k, a, own)
-            infos[a] = self._info(k, a, own, new_scan=True)
+        out = core.out
+        observations = {a: out.obs[0, k].copy() for k, a in enumerate(self.possible_agents)}
+        infos = {a: info_dict(out.info[0, k]) for k, a in enumerate(self.possible_agents)}
         if self.render_mode == "human":
             self.render()
         return observations, infos
 
-    def _initial_truth_hint(self, k: int) -> int:
-        d2 = self.scenario.schedule.setpoints(0.0)[1][k]
-        return max(self.true_leader_track.n - 1 - int(d2 / 0.05), 0)
-
-    # ------------------------------------------------------------------ step
     def step(self, actions: dict[str, np.ndarray]):
-        cfg = self.config
-        world = self.world
-        if world is None or not self.agents:
+        if self.core.worlds[0] is None or not self.agents:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
-        acts = self._validated_actions(actions)
-
-        # 1. commands: the scripted leader, then every live follower's action
-        commands = np.zeros((1 + self.n_followers, 2))
-        commands[0] = self.leader.command(world.poses[0])
-        for k, agent in enumerate(self.possible_agents):
-            if agent in acts:
-                commands[k + 1] = self.scaler.to_command(acts[agent])
-
-        # 2. robots move (exact arcs over sub-steps, collisions, odometry)
-        world.step(commands, cfg.control_period_s, cfg.physics_substeps, self._rng_motion)
-        self.time_s = self.steps_to_time(self.steps + 1)
-        self.steps += 1
-        self.true_leader_track.append(float(world.poses[0, 0]), float(world.poses[0, 1]))
-        inc = relative(self._odom_prev, world.odometry)
-        self._own_vel[:, 0] = inc[:, 0] / cfg.control_period_s
-        self._own_vel[:, 1] = inc[:, 2] / cfg.control_period_s
-        self._odom_prev = world.odometry.copy()
-
-        self._d1, self._d2 = self.scenario.schedule.setpoints(self.time_s)
-
-        # 3-5. every scan period: scans, the leader's broadcast, localisation and target paths
-        new_scan = self.steps % cfg.steps_per_scan == 0
-        if new_scan:
-            self._scan_cycle()
-
-        # 6. observations, rewards, terminations, infos
-        # the leader stopped for good (a follower ran into it): nothing left to follow
-        end_of_scenario = self.steps >= self.max_steps or self.leader.finished or bool(world.collided[0])
+        arr = self._actions
+        arr[:] = 0.0
+        for agent, a in self._validated_actions(actions).items():
+            arr[0, self.possible_agents.index(agent)] = a
+        out = self.core.step(arr)
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for k, agent in enumerate(self.possible_agents):
-            if agent not in self.agents:
+            if not out.stepped[0, k]:
                 continue
-            own = self.localizers[agent].own_pose(world.odometry[k + 1], world.poses[k + 1])
-            observations[agent] = self._observe(k, agent, own)
-            info = self._info(k, agent, own, new_scan)
-            collided = bool(world.collided[k + 1])
-            rewards[agent] = self._reward(agent, acts[agent], info, collided)
-            terminations[agent] = collided
-            truncations[agent] = bool(end_of_scenario and not collided)
-            infos[agent] = info
+            observations[agent] = out.obs[0, k].copy()
+            rewards[agent] = float(out.reward[0, k])
+            terminations[agent] = bool(out.terminated[0, k])
+            truncations[agent] = bool(out.truncated[0, k])
+            infos[agent] = info_dict(out.info[0, k])
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
-
-    def steps_to_time(self, steps: int) -> float:
-        return steps * self.config.control_period_s
 
     def _validated_actions(self, actions: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not isinstance(actions, dict):
@@ -290,91 +249,6 @@ class PlatoonParallelEnv(ParallelEnv):
                 raise KeyError(f"no action for live agent {agent!r}")
             out[agent] = validated_action(agent, actions[agent])
         return out
-
-    def _scan_cycle(self) -> None:
-        world = self.world
-        cfg = self.config
-        rec = world.scan(self._rng_laser)
-        msg = LeaderBroadcast(seq=self.steps // cfg.steps_per_scan, stamp_s=self.time_s,
-                              ranges_m=rec.ranges_m[0].copy(), odom_pose=world.odometry[0].copy(),
-                              speed_mps=float(self._own_vel[0, 0]))
-        self._truth_at_stamp[self.time_s] = world.poses[0].copy()
-        self.channel.send(msg, self._rng_comms)
-        d1 = self._d1
-        for k, agent in enumerate(self.possible_agents):
-            if world.collided[k + 1] and agent not in self.agents:
-                continue
-            loc = self.localizers[agent]
-            loc.on_scan(self.time_s, self.channel.receive(k), rec.ranges_m[k + 1], world.odometry[k + 1],
-                        world.poses[k + 1], world.poses[0])
-            own = loc.own_pose(world.odometry[k + 1], world.poses[k + 1])
-            self.navigators[agent].update_path(loc.track.poses, loc.track.s_m, own, float(d1[k]))
-        # the leader's true pose at each broadcast stamp, kept while some follower's latest leader
-        # estimate is from that stamp (lost or late messages make it older than the last one)
-        oldest = min(float(self.localizers[a].track.times_s[-1]) for a in self.possible_agents)
-        while self._truth_at_stamp and next(iter(self._truth_at_stamp)) < oldest:
-            self._truth_at_stamp.pop(next(iter(self._truth_at_stamp)))
-
-    def _observe(self, k: int, agent: str, own: np.ndarray) -> np.ndarray:
-        loc = self.localizers[agent]
-        nav = self.navigators[agent]
-        advance = loc.leader_speed_mps * max(self.time_s - float(loc.track.times_s[-1]), 0.0)
-        err = nav.errors(own, advance)
-        d1, d2 = self._d1, self._d2
-        obs = np.empty(self.layout.size, dtype=np.float64)
-        obs[:9] = (self._own_vel[k + 1, 0], self._own_vel[k + 1, 1], loc.leader_speed_mps, d1[k], d2[k],
-                   err.lateral_m, err.heading_rad, err.curvature_per_m, err.gap_m - d2[k])
-        obs[self.layout.lookahead_slice] = err.lookahead_xy_m.reshape(-1)
-        if self.config.observation.include_scan:
-            obs[self.layout.scan_slice] = self._scan_sectors(k)
-        np.clip(obs, self._obs_low, self._obs_high, out=obs)
-        return obs.astype(np.float32)
-
-    def _scan_sectors(self, k: int) -> np.ndarray:
-        ranges = self.world.last_scan.ranges_m[k + 1]
-        n = self.config.observation.scan_sectors
-        edges = np.linspace(0, ranges.size, n + 1).astype(int)
-        return np.minimum.reduceat(ranges, edges[:-1]) / self.config.laser.max_range_m
-
-    def _info(self, k: int, agent: str, own: np.ndarray, new_scan: bool) -> dict[str, Any]:
-        world = self.world
-        loc = self.localizers[agent]
-        d1, d2 = self._d1, self._d2
-        true = world.poses[k + 1]
-        lateral, track_err, gap_err, hint = self.true_leader_track.errors(
-            float(true[0]), float(true[1]), self._truth_hint[agent], float(d1[k]), float(d2[k]))
-        self._truth_hint[agent] = hint
-        stamp = float(loc.track.times_s[-1])
-        leader_truth = self._truth_at_stamp.get(stamp)
-        leader_err = float(np.hypot(*(loc.leader_estimate[:2] - leader_truth[:2]))) if leader_truth is not None \
-            else float("nan")
-        return {
-            "time_s": self.time_s,
-            "tracking_error_m": track_err,
-            "lateral_offset_m": lateral,
-            "gap_error_m": gap_err,
-            "gap_m": gap_err + float(d2[k]),
-            "pose_error_m": float(np.hypot(own[0] - true[0], own[1] - true[1])),
-            "heading_error_rad": abs(wrap_angle(float(own[2] - true[2]))),
-            "leader_pose_error_m": leader_err,
-            "leader_visible": world.sees(k + 1, 0),
-            "collided": bool(world.collided[k + 1]),
-            "d1_m": float(d1[k]),
-            "d2_m": float(d2[k]),
-            "new_scan": bool(new_scan),
-        }
-
-    def _reward(self, agent: str, action: np.ndarray, info: dict[str, Any], collided: bool) -> float:
-        rc = self.config.reward
-        e_t = min(info["tracking_error_m"], rc.error_clip_m)
-        e_g = min(abs(info["gap_error_m"]), rc.error_clip_m)
-        rate = action - self._prev_action[agent]
-        self._prev_action[agent] = action
-        r = (rc.alive_bonus - rc.tracking_weight_per_m2 * e_t * e_t - rc.gap_weight_per_m2 * e_g * e_g
-             - rc.effort_weight * float(action[1]) ** 2 - rc.rate_weight * float(rate @ rate))
-        if collided:
-            r -= rc.collision_penalty
-        return float(r)
 
     # ------------------------------------------------------------------ render / close
     def render(self):

@@ -12,13 +12,9 @@ import math
 import numpy as np
 from numba import njit
 
+from platoon_env.geometry import wrap
+
 __all__ = ["arc_step", "limit_velocity", "odometry_step", "wrap"]
-
-
-@njit(cache=True, inline="always")
-def wrap(a):
-    """Angle [rad] wrapped to (-pi, pi]."""
-    return math.pi - ((math.pi - a) % (2.0 * math.pi))
 
 
 @njit(cache=True)

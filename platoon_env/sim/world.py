@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from platoon_env.config import LaserSpec, OdometryNoise, RobotSpec
 from platoon_env.maps.grid import OccupancyMap
@@ -19,7 +19,7 @@ from platoon_env.sim.collision import disc_hits_discs, disc_hits_grid
 from platoon_env.sim.kinematics import arc_step, limit_velocity, odometry_step
 from platoon_env.sim.lidar import Lidar
 
-__all__ = ["World", "ScanRecord"]
+__all__ = ["World", "ScanRecord", "advance_worlds", "step_physics"]
 
 
 @njit(cache=True)
@@ -84,6 +84,24 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
             odom[k, 2] = c
 
 
+@njit(parallel=True, cache=True)
+def advance_worlds(active, poses, vels, odom, cmds, collided, dt, noise, var_per_m, scale_l, scale_r, track,
+                   max_speed, max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, blocked, res, ox, oy, radii):
+    """:func:`_advance` for every world ``e`` with ``active[e]``, in parallel over worlds.
+
+    Arrays carry a leading world axis (``poses (E, R, 3)``, ``noise (E, substeps, R, 2)``...);
+    ``blocked`` is a typed list of each world's uint8 grid and ``res``, ``ox``, ``oy`` ``(E,)`` its
+    geometry. Worlds are independent, so the result does not depend on the thread count."""
+    for i_w in prange(poses.shape[0]):
+        e = np.int64(i_w)  # typed-list index: signed
+        if not active[e]:
+            continue
+        moving = ~collided[e]
+        _advance(poses[e], vels[e], odom[e], cmds[e], moving, collided[e], dt, noise[e], var_per_m, scale_l,
+                 scale_r, track, max_speed, max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, blocked[e],
+                 res[e], ox[e], oy[e], radii[e])
+
+
 @dataclass(frozen=True)
 class ScanRecord:
     """The latest scan of every robot: noisy ranges ``(n, n_beams)`` [m], the robot index each beam
@@ -107,10 +125,16 @@ class World:
     - ``last_scan``: :class:`ScanRecord` of the latest scans, ``None`` before the first one.
     - ``beam_angles_rad``: ``(n_beams,)`` beam directions in the sensor frame.
     - ``time_s``: simulated time.
+
+    A world stands alone, or is one world of a batch (:class:`platoon_env.core.BatchSim`): then its
+    state arrays are views into the batch's arrays, and the batch steps it with the same kernels
+    (:func:`advance_worlds`, :func:`platoon_env.sim.lidar.scan_worlds`) that :meth:`step` and
+    :meth:`scan` call for a world alone.
     """
 
     def __init__(self, occ_map: OccupancyMap, n_robots: int, robot: RobotSpec | None = None,
-                 laser: LaserSpec | None = None, odometry: OdometryNoise | None = None) -> None:
+                 laser: LaserSpec | None = None, odometry: OdometryNoise | None = None, *,
+                 like: World | None = None) -> None:
         if n_robots < 1:
             raise ValueError(f"World.n_robots must be >= 1, got {n_robots!r}")
         self.map = occ_map
@@ -118,16 +142,37 @@ class World:
         self.robot = robot or RobotSpec()
         self.laser = laser or LaserSpec()
         self.odometry_noise = odometry or OdometryNoise()
-        self.lidar = Lidar(occ_map, self.laser)
+        if like is not None and like.map is occ_map and like.laser == self.laser:
+            # same map and sensor: share the caster's precomputed map (it is read-only)
+            self.lidar, self._blocked = like.lidar, like._blocked
+        else:
+            self.lidar = Lidar(occ_map, self.laser)
+            self._blocked = np.ascontiguousarray(occ_map.blocked, dtype=np.uint8)
         self.beam_angles_rad = self.lidar.beam_angles_rad
-        self.radii_m = np.full(self.n_robots, self.robot.radius_m)
-        self._blocked = np.ascontiguousarray(occ_map.blocked, dtype=np.uint8)
-        self.poses = np.zeros((self.n_robots, 3))
-        self.velocities = np.zeros((self.n_robots, 2))
-        self.odometry = np.zeros((self.n_robots, 3))
-        self.collided = np.zeros(self.n_robots, dtype=bool)
-        self.last_scan: ScanRecord | None = None
+        n, b = self.n_robots, self.laser.n_beams
+        self._bind(np.zeros((1, n, 3)), np.zeros((1, n, 2)), np.zeros((1, n, 3)), np.zeros((1, n), dtype=bool),
+                   np.full((1, n), self.robot.radius_m), np.zeros((1, n, b)), np.full((1, n, b), -1, dtype=np.int64),
+                   np.zeros((1, n, 3)), np.zeros(1), np.zeros(1, dtype=bool), 0)
+
+    def _bind(self, poses, velocities, odometry, collided, radii, scan_ranges, scan_hits, scan_poses, scan_time,
+              has_scan, index: int) -> None:
+        """Use world ``index`` of batch arrays (leading world axis) as this world's state."""
+        self._batch = (poses, velocities, odometry, collided, radii, scan_ranges, scan_hits, scan_poses, scan_time,
+                       has_scan)
+        self._index = index
+        e = index
+        self.poses, self.velocities, self.odometry = poses[e], velocities[e], odometry[e]
+        self.collided, self.radii_m = collided[e], radii[e]
+        self._scan_ranges, self._scan_hits, self._scan_poses = scan_ranges[e], scan_hits[e], scan_poses[e]
+        self._scan_time, self._has_scan = scan_time, has_scan
         self.time_s = 0.0
+
+    @property
+    def last_scan(self) -> ScanRecord | None:
+        e = self._index
+        if not self._has_scan[e]:
+            return None
+        return ScanRecord(self._scan_ranges, self._scan_hits, float(self._scan_time[e]), self._scan_poses)
 
     # ------------------------------------------------------------------ state
     def reset(self, poses: np.ndarray, velocities: np.ndarray | None = None) -> None:
@@ -135,12 +180,11 @@ class World:
         poses = np.array(poses, dtype=float)
         if poses.shape != (self.n_robots, 3) or not np.all(np.isfinite(poses)):
             raise ValueError(f"World.reset poses must be a finite ({self.n_robots}, 3) array, got {poses!r}")
-        self.poses = poses
-        self.odometry = poses.copy()
-        self.velocities = np.zeros((self.n_robots, 2)) if velocities is None \
-            else np.array(velocities, dtype=float).reshape(self.n_robots, 2)
-        self.collided = np.zeros(self.n_robots, dtype=bool)
-        self.last_scan = None
+        self.poses[:] = poses
+        self.odometry[:] = poses
+        self.velocities[:] = 0.0 if velocities is None else np.array(velocities, dtype=float).reshape(self.n_robots, 2)
+        self.collided[:] = False
+        self._has_scan[self._index] = False
         self.time_s = 0.0
         for k in range(self.n_robots):
             if self.footprint_blocked(k):
@@ -160,16 +204,15 @@ class World:
         cmds = np.asarray(commands, dtype=float)
         if cmds.shape != (self.n_robots, 2) or not np.all(np.isfinite(cmds)):
             raise ValueError(f"World.step commands must be a finite ({self.n_robots}, 2) array, got {cmds!r}")
-        r, o = self.robot, self.odometry_noise
         noise = rng.standard_normal((substeps, self.n_robots, 2))
         before = self.collided.copy()
-        moving = ~self.collided
-        ox, oy = self.map.origin_xy_m
-        _advance(self.poses, self.velocities, self.odometry, np.ascontiguousarray(cmds), moving,
-                 self.collided, duration_s / substeps, noise, o.wheel_noise_var_per_m, o.left_scale_error,
-                 o.right_scale_error, r.track_width_m, r.max_speed_mps, r.max_yaw_rate_radps, r.max_accel_mps2,
-                 r.max_yaw_accel_radps2, r.max_wheel_speed_mps, self._blocked, self.map.resolution_m, ox, oy,
-                 self.radii_m)
+        e = self._index
+        sl = slice(e, e + 1)
+        poses, vels, odom, collided, radii = self._batch[:5]
+        step_physics(self, np.ones(1, dtype=bool), poses[sl], vels[sl], odom[sl],
+                     np.ascontiguousarray(cmds)[None], collided[sl], duration_s / substeps, noise[None],
+                     _typed_list([self._blocked]), np.array([self.map.resolution_m]),
+                     np.array([self.map.origin_xy_m[0]]), np.array([self.map.origin_xy_m[1]]), radii[sl])
         self.time_s += duration_s
         return self.collided & ~before
 
@@ -177,12 +220,30 @@ class World:
     def scan(self, rng: np.random.Generator) -> ScanRecord:
         """Every robot takes a scan now (noisy); stored in ``last_scan`` and returned."""
         true_ranges, hits = self.lidar.scan_true(self.poses, self.radii_m)
-        ranges = self.lidar.add_noise(true_ranges, rng)
-        self.last_scan = ScanRecord(ranges, hits, self.time_s, self.poses.copy())
+        self._scan_ranges[:] = self.lidar.add_noise(true_ranges, rng)
+        self._scan_hits[:] = hits
+        self._scan_poses[:] = self.poses
+        self._scan_time[self._index] = self.time_s
+        self._has_scan[self._index] = True
         return self.last_scan
 
     def sees(self, observer: int, target: int) -> bool:
         """Whether robot ``observer``'s latest scan has a beam on robot ``target``'s body."""
-        if self.last_scan is None:
+        if not self._has_scan[self._index]:
             return False
-        return bool(np.any(self.last_scan.hit_robot[observer] == target))
+        return bool(np.any(self._scan_hits[observer] == target))
+
+
+def _typed_list(arrays):
+    from numba.typed import List
+
+    return List(arrays)
+
+
+def step_physics(world_like, active, poses, vels, odom, cmds, collided, dt, noise, blocked, res, ox, oy, radii) -> None:
+    """:func:`advance_worlds` with the robot and odometry parameters of ``world_like`` (anything with
+    ``robot`` and ``odometry_noise`` specs: a :class:`World` or a batch)."""
+    r, o = world_like.robot, world_like.odometry_noise
+    advance_worlds(active, poses, vels, odom, cmds, collided, dt, noise, o.wheel_noise_var_per_m, o.left_scale_error,
+                   o.right_scale_error, r.track_width_m, r.max_speed_mps, r.max_yaw_rate_radps, r.max_accel_mps2,
+                   r.max_yaw_accel_radps2, r.max_wheel_speed_mps, blocked, res, ox, oy, radii)

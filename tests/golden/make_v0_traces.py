@@ -1,3 +1,4 @@
+# ruff: noqa: B023  (snapshot() reads the episode record of the enclosing loop on purpose)
 """Record reference episodes of the env as it stood before the batched core (platoon_v0).
 
 These traces pin the behaviour of the per-world Python simulator that the batched core replaced

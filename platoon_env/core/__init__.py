@@ -1,0 +1,7 @@
+"""The batched simulation core: ``E`` worlds x ``F`` followers as arrays, stepped by compiled kernels
+(:class:`BatchSim`). Every env of the package is a view of it."""
+
+from platoon_env.core.batch import BatchSim, StepArrays, make_generator
+from platoon_env.core.kernels import BOOL_INFO_FIELDS, INFO_FIELDS
+
+__all__ = ["BatchSim", "StepArrays", "make_generator", "INFO_FIELDS", "BOOL_INFO_FIELDS"]

@@ -1,0 +1,375 @@
+"""The batched simulator: ``E`` independent worlds x ``F`` followers as arrays, stepped together.
+
+One control period of every world reads top to bottom in :meth:`BatchSim.step`:
+
+1. actions -> commands (the scripted leader's eq. 8 on its route, the followers' actions);
+2. robots move: exact arcs over sub-steps, collisions, wheel odometry (:func:`advance_worlds`);
+3. clock, the leader's true track, speeds from odometry, formation set-points;
+4. every scan period: the scans of every robot (:func:`scan_worlds`), the leader's broadcast over
+   the lossy, delayed channel (:class:`ChannelBatch`), each follower's localisation
+   (:class:`LocalizationBatch`: ground truth, odometry or the paper's SLAM) and its target path
+   from its leader track (:class:`PathBatch`: knots + smoothing cubic spline of §4.1);
+5. observations, rewards, termination flags and infos of every live follower
+   (:func:`observe_kernel`).
+
+The PettingZoo env (:class:`platoon_env.envs.PlatoonParallelEnv`), its AEC form, the Gymnasium
+single-agent view and the vector envs are all views of a ``BatchSim``: there is one simulator.
+Randomness: each world has its own generator (seeded by :meth:`reset`), split per episode into the
+same five streams the per-world env always used (scenario, motion, laser, channel, SLAM), so a
+world behaves exactly the same alone or inside a batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba.typed import List
+
+from platoon_env.comms import ChannelBatch
+from platoon_env.config import EnvConfig
+from platoon_env.control.navigator import PathBatch
+from platoon_env.core.kernels import INFO_FIELDS, command_kernel, observe_kernel, post_motion_kernel
+from platoon_env.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_pose_estimate
+from platoon_env.metrics import true_track_seed
+from platoon_env.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
+from platoon_env.scenarios import Scenario, make_scenario
+from platoon_env.sim.scanning import scan_worlds
+from platoon_env.sim.world import World, step_physics
+
+__all__ = ["BatchSim", "StepArrays", "make_generator", "PREHISTORY_EXTRA_M"]
+
+PREHISTORY_EXTRA_M = 3.0  # [m] assumed straight track behind the last follower at the start
+
+
+def make_generator(seed: int | None) -> np.random.Generator:
+    """The generator of a world for ``seed`` (None: fresh OS entropy), as Gymnasium seeds envs:
+    ``Generator(PCG64(SeedSequence(seed)))``."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(None if seed is None else int(seed))))
+
+
+@dataclass
+class StepArrays:
+    """What one step of the batch returns (arrays owned by the batch, overwritten by the next
+    step; copy what you keep). ``E`` worlds, ``F`` followers, ``D`` observation size."""
+
+    obs: np.ndarray  # (E, F, D) float32
+    reward: np.ndarray  # (E, F) float64
+    terminated: np.ndarray  # (E, F) bool
+    truncated: np.ndarray  # (E, F) bool
+    info: np.ndarray  # (E, F, len(INFO_FIELDS)) float64, columns INFO_FIELDS
+    stepped: np.ndarray  # (E, F) bool: the follower was live in this step (its entries are valid)
+
+
+class BatchSim:
+    """``num_worlds`` independent worlds of one :class:`EnvConfig`.
+
+    Args:
+        config: the configuration every world runs.
+        num_worlds: ``E``.
+        leader_scans: cast the leader's scan every scan period even when no follower needs it (SLAM
+            does; the ground-truth and odometry modes only broadcast it). The single-world views
+            keep it on so ``world.last_scan`` holds every robot's scan.
+    """
+
+    def __init__(self, config: EnvConfig, num_worlds: int, *, leader_scans: bool = True) -> None:
+        if isinstance(num_worlds, bool) or not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
+            raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
+        cfg = config
+        self.config = cfg
+        self.num_worlds = e_n = int(num_worlds)
+        # the scenario fixes the number of followers; a probe build gives the agents and bounds
+        probe = make_scenario(cfg.scenario, np.random.default_rng(0), cfg.n_followers)
+        self.n_followers = f_n = probe.n_followers
+        self.n_robots = r_n = 1 + f_n
+        self.static_scenario = cfg.scenario != "random"
+        self._probe = probe
+        # gap bounds cover this scenario's set-points with room for transients (and any seed of
+        # "random": at most 2.5 m + 2 m per further follower)
+        max_d2 = max(max(p.d2_m) for p in probe.schedule.phases)
+        gap_bound = max(MIN_GAP_BOUND_M, 2.0 * max_d2, 2.5 * f_n + 2.0)
+        self.layout = ObservationLayout(cfg.observation, cfg.robot, gap_bound)
+        self.scaler = ActionScaler(cfg.robot)
+        self.obs_low, self.obs_high = self.layout.bounds()
+        self.leader_scans = bool(leader_scans) or cfg.localization == "slam"
+        b_n = cfg.laser.n_beams
+        self.robot = cfg.robot
+        self.odometry_noise = cfg.odometry
+        self.sps = cfg.steps_per_scan
+        # ---- per-world generators and scenarios
+        self.np_random: list[np.random.Generator | None] = [None] * e_n
+        self._streams: list[tuple | None] = [None] * e_n
+        self.scenarios: list[Scenario | None] = [None] * e_n
+        self.worlds: list[World | None] = [None] * e_n
+        # ---- physics state
+        self.poses = np.zeros((e_n, r_n, 3))
+        self.velocities = np.zeros((e_n, r_n, 2))
+        self.odometry = np.zeros((e_n, r_n, 3))
+        self.collided = np.zeros((e_n, r_n), dtype=bool)
+        self.radii = np.full((e_n, r_n), cfg.robot.radius_m)
+        self.scan_ranges = np.zeros((e_n, r_n, b_n))
+        self.scan_hits = np.full((e_n, r_n, b_n), -1, dtype=np.int64)
+        self.scan_poses = np.zeros((e_n, r_n, 3))
+        self.scan_time = np.zeros(e_n)
+        self.has_scan = np.zeros(e_n, dtype=bool)
+        self._blocked = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
+        self._dist = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
+        self._res = np.ones(e_n)
+        self._ox = np.zeros(e_n)
+        self._oy = np.zeros(e_n)
+        self._motion_noise = np.zeros((e_n, cfg.physics_substeps, r_n, 2))
+        self._normals = np.zeros((e_n, r_n, b_n))
+        self._cmds = np.zeros((e_n, r_n, 2))
+        self._scans_robot = np.ones(r_n, dtype=bool)
+        self._scans_robot[0] = self.leader_scans
+        self._cos_b = np.cos(cfg.laser.beam_angles_rad)
+        self._sin_b = np.sin(cfg.laser.beam_angles_rad)
+        # ---- clock, leader, formation
+        self.steps = np.zeros(e_n, dtype=np.int64)
+        self.time_s = np.zeros(e_n)
+        self.max_steps = np.zeros(e_n, dtype=np.int64)
+        self._routes = List([np.zeros((5, 2))] * e_n)
+        self.leader_hint = np.zeros(e_n, dtype=np.int64)
+        self.leader_s = np.zeros(e_n)
+        self.leader_finished = np.zeros(e_n, dtype=bool)
+        self.leader_speed = np.zeros(e_n)
+        self._ph_start = np.zeros((e_n, 1))
+        self._ph_d1 = np.zeros((e_n, 1, f_n))
+        self._ph_d2 = np.zeros((e_n, 1, f_n))
+        self._ph_n = np.ones(e_n, dtype=np.int64)
+        self._ph_rates = np.zeros((e_n, 2))
+        self.d1 = np.zeros((e_n, f_n))
+        self.d2 = np.zeros((e_n, f_n))
+        self.odom_prev = np.zeros((e_n, r_n, 3))
+        self.own_vel = np.zeros((e_n, r_n, 2))
+        self.new_scan = np.zeros(e_n, dtype=bool)
+        # ---- the leader's truth: its track every control step, its pose at every broadcast
+        self.tt_x = np.zeros((e_n, 1))
+        self.tt_y = np.zeros((e_n, 1))
+        self.tt_s = np.zeros((e_n, 1))
+        self.tt_n = np.zeros(e_n, dtype=np.int64)
+        self.truth_hint = np.zeros((e_n, f_n), dtype=np.int64)
+        self.leader_truth = np.zeros((e_n, 1, 3))
+        # ---- followers: channel, localisation, paths, episode state
+        self.channel = ChannelBatch(cfg.comms, e_n, f_n, b_n)
+        self.loc = LocalizationBatch(cfg, e_n, f_n)
+        self.paths = PathBatch(e_n, f_n, cfg.path, cfg.observation)
+        self.live = np.zeros((e_n, f_n), dtype=bool)
+        self.prev_action = np.zeros((e_n, f_n, 2))
+        n_info = len(INFO_FIELDS)
+        self.out = StepArrays(np.zeros((e_n, f_n, self.layout.size), dtype=np.float32), np.zeros((e_n, f_n)),
+                              np.zeros((e_n, f_n), dtype=bool), np.zeros((e_n, f_n), dtype=bool),
+                              np.zeros((e_n, f_n, n_info)), np.zeros((e_n, f_n), dtype=bool))
+        n_sectors = cfg.observation.scan_sectors
+        self._sector_edges = np.linspace(0, b_n, n_sectors + 1).astype(np.int64)
+        rc = cfg.reward
+        self._reward_weights = np.array([rc.alive_bonus, rc.tracking_weight_per_m2, rc.gap_weight_per_m2,
+                                         rc.effort_weight, rc.rate_weight, rc.collision_penalty, rc.error_clip_m])
+
+    # ------------------------------------------------------------------ capacity
+    def _ensure_world_capacity(self, steps: int, prehistory_points: int, phases: int) -> None:
+        scans = steps // self.sps + 2
+        need_tt = steps + prehistory_points + 2
+        if self.tt_x.shape[1] < need_tt:
+            cap = max(need_tt, 2 * self.tt_x.shape[1])
+            for name in ("tt_x", "tt_y", "tt_s"):
+                old = getattr(self, name)
+                new = np.zeros((self.num_worlds, cap))
+                new[:, : old.shape[1]] = old
+                setattr(self, name, new)
+        if self.leader_truth.shape[1] < scans:
+            new = np.zeros((self.num_worlds, max(scans, 2 * self.leader_truth.shape[1]), 3))
+            new[:, : self.leader_truth.shape[1]] = self.leader_truth
+            self.leader_truth = new
+        self.loc.ensure_capacity(scans + prehistory_points + 2)
+        if self._ph_start.shape[1] < phases:
+            p = phases
+            for name in ("_ph_start", "_ph_d1", "_ph_d2"):
+                old = getattr(self, name)
+                new = np.zeros((self.num_worlds, p) + old.shape[2:])
+                new[:, : old.shape[1]] = old
+                setattr(self, name, new)
+
+    # ------------------------------------------------------------------ reset
+    def world_view(self, e: int) -> World:
+        """World ``e`` as a :class:`World` whose state arrays are views into this batch."""
+        w = self.worlds[e]
+        if w is None:
+            raise RuntimeError(f"world {e} has not been reset yet")
+        return w
+
+    def reset(self, worlds=None, seeds=None) -> None:
+        """Start a new episode in each of ``worlds`` (default: all), seeding world ``worlds[i]``
+        with ``seeds[i]`` (None: continue its generator; a world without one gets fresh entropy)."""
+        idx = range(self.num_worlds) if worlds is None else [int(e) for e in worlds]
+        idx = list(idx)
+        if seeds is None:
+            seeds = [None] * len(idx)
+        if len(seeds) != len(idx):
+            raise ValueError(f"seeds must have one entry per world reset ({len(idx)}), got {len(seeds)}")
+        for e, seed in zip(idx, seeds):
+            self._reset_world(e, seed)
+        arr = np.array(idx, dtype=np.int64)
+        self._scan_cycle(arr)
+        for e in idx:  # the true track's projection hint: about d2 behind the leader's start
+            d2 = self.d2[e]
+            self.truth_hint[e] = np.maximum(self.tt_n[e] - 1 - (d2 / 0.05).astype(np.int64), 0)
+        active = np.zeros(self.num_worlds, dtype=bool)
+        active[arr] = True
+        self._observe(active, with_reward=False)
+
+    def _reset_world(self, e: int, seed) -> None:
+        cfg = self.config
+        if seed is not None or self.np_random[e] is None:
+            self.np_random[e] = make_generator(seed)
+        rng_scenario, rng_motion, rng_laser, rng_comms, rng_slam = self.np_random[e].spawn(5)
+        self._streams[e] = (rng_motion, rng_laser, rng_comms)
+        if self.static_scenario:
+            sc = self._probe
+        else:
+            sc = make_scenario(cfg.scenario, rng_scenario, cfg.n_followers)
+        old = self.scenarios[e]
+        self.scenarios[e] = sc
+        if self.worlds[e] is None or old is None or old.occ_map is not sc.occ_map:
+            shared = next((w for w in self.worlds if w is not None and w.map is sc.occ_map), None)
+            view = World(sc.occ_map, self.n_robots, cfg.robot, cfg.laser, cfg.odometry, like=shared)
+            view._bind(self.poses, self.velocities, self.odometry, self.collided, self.radii, self.scan_ranges,
+                       self.scan_hits, self.scan_poses, self.scan_time, self.has_scan, e)
+            self.worlds[e] = view
+            self._blocked[e] = view._blocked
+            self._dist[e] = view.lidar._dist
+            self._res[e] = sc.occ_map.resolution_m
+            self._ox[e], self._oy[e] = sc.occ_map.origin_xy_m
+        world = self.worlds[e]
+        route = sc.route
+        self._routes[e] = np.ascontiguousarray(np.stack([route.x, route.y, route.s, route.heading, route.curvature]))
+        self.leader_speed[e] = sc.leader_speed_mps
+        poses0 = sc.initial_poses()
+        world.reset(poses0)
+        world.time_s = 0.0
+        self.leader_hint[e] = route.project(poses0[0, 0], poses0[0, 1], poses0[0, 2]).index
+        self.leader_s[e] = route.s[self.leader_hint[e]]
+        self.leader_finished[e] = False
+        self.steps[e] = 0
+        self.time_s[e] = 0.0
+        max_steps = int(round(sc.duration_s / cfg.control_period_s))
+        if cfg.max_cycles is not None:
+            max_steps = min(max_steps, cfg.max_cycles)
+        self.max_steps[e] = max_steps
+        d1_0, d2_0 = sc.schedule.setpoints(0.0)
+        prehistory = float(d2_0.max()) + PREHISTORY_EXTRA_M
+        pre_points = int(math.ceil(prehistory / PREHISTORY_SPACING_M)) + 2
+        starts, d1s, d2s = sc.schedule.arrays()
+        self._ensure_world_capacity(max_steps, pre_points, starts.shape[0])
+        p = starts.shape[0]
+        self._ph_start[e, :p], self._ph_d1[e, :p], self._ph_d2[e, :p] = starts, d1s, d2s
+        self._ph_n[e] = p
+        self._ph_rates[e] = (sc.schedule.d1_rate_mps, sc.schedule.d2_rate_mps)
+        self.tt_n[e] = true_track_seed(self.tt_x[e], self.tt_y[e], self.tt_s[e], float(poses0[0, 0]),
+                                       float(poses0[0, 1]), float(poses0[0, 2]), prehistory, PREHISTORY_SPACING_M)
+        self.loc.reset_world(e, poses0[1:], poses0[0], prehistory, rng_slam.spawn(self.n_followers))
+        self.paths.reset(e)
+        self.truth_hint[e] = 0
+        self.prev_action[e] = 0.0
+        self.odom_prev[e] = self.odometry[e]
+        self.own_vel[e] = 0.0
+        self.d1[e], self.d2[e] = d1_0, d2_0
+        self.live[e] = True
+        self.new_scan[e] = True
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> StepArrays:
+        """One control period of the ``active`` worlds (default: every world with a live follower)
+        with normalised actions ``(E, F, 2)`` (finite, clipped to [-1, 1] by the caller; entries of
+        followers not live are ignored). Returns :attr:`out`."""
+        cfg = self.config
+        if active is None:
+            active = self.live.any(axis=1)
+        act_idx = np.flatnonzero(active)
+        stepped = self.out.stepped
+        np.copyto(stepped, self.live & active[:, None])
+        # 1. commands: the scripted leader, then every live follower's action
+        command_kernel(active, stepped, actions, self._routes, self.leader_hint, self.leader_s, self.leader_finished,
+                       self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m, self.poses, cfg.robot.max_speed_mps,
+                       cfg.robot.max_yaw_rate_radps, self._cmds)
+        # 2. robots move (exact arcs over sub-steps, collisions, odometry)
+        for e in act_idx:
+            self._motion_noise[e] = self._streams[e][0].standard_normal(self._motion_noise.shape[1:])
+        step_physics(self, active, self.poses, self.velocities, self.odometry, self._cmds, self.collided,
+                     cfg.control_period_s / cfg.physics_substeps, self._motion_noise, self._blocked, self._res,
+                     self._ox, self._oy, self.radii)
+        # 3. clock, the leader's true track, speeds from odometry, set-points
+        post_motion_kernel(active, self.steps, self.time_s, cfg.control_period_s, self.sps, self.poses, self.odometry,
+                           self.odom_prev, self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start,
+                           self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan)
+        for e in act_idx:
+            self.worlds[e].time_s = float(self.time_s[e])
+        # 4. every scan period: scans, the leader's broadcast, localisation and target paths
+        scanning = np.flatnonzero(self.new_scan)
+        if scanning.size:
+            self._scan_cycle(scanning, stepped)
+        # 5. observations, rewards, terminations, infos
+        self._observe(active, with_reward=True, actions=actions)
+        return self.out
+
+    def _scan_cycle(self, worlds: np.ndarray, live: np.ndarray | None = None) -> None:
+        cfg = self.config
+        lsr = cfg.laser
+        scanning = np.zeros(self.num_worlds, dtype=bool)
+        scanning[worlds] = True
+        if lsr.range_noise_std_m > 0:
+            shape = self._normals.shape[1:]
+            for e in worlds:
+                self._normals[e] = self._streams[e][1].standard_normal(shape)
+        scan_worlds(scanning, self._scans_robot, self.poses, self.radii, self._dist, self._res, self._ox, self._oy,
+                    lsr.mount_x_m, self._cos_b, self._sin_b, lsr.max_range_m, lsr.min_range_m, lsr.range_noise_std_m,
+                    self._normals, self.scan_ranges, self.scan_hits, self.scan_poses)
+        self.has_scan[worlds] = True
+        self.scan_time[worlds] = self.time_s[worlds]
+        seqs = self.steps // self.sps
+        live = self.live if live is None else live
+        # a follower that left the episode earlier (it collided) no longer localises
+        process = (live | ~self.collided[:, 1:]) & scanning[:, None]
+        ch = self.channel
+        for e in worlds:
+            seq = int(seqs[e])
+            self.leader_truth[e, seq] = self.poses[e, 0]
+            ch.send(e, seq, self.scan_ranges[e, 0], self.odometry[e, 0], float(self.own_vel[e, 0, 0]),
+                    float(self.time_s[e]), self._streams[e][2])
+            ch.receive(e, seq)
+        self.loc.on_scan(worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
+                         self.time_s, seqs)
+        loc, paths = self.loc, self.paths
+        for e in worlds:
+            for f in range(self.n_followers):
+                if not process[e, f]:
+                    continue
+                ox, oy, _ = own_pose_estimate(loc.mode, self.poses[e, f + 1], self.odometry[e, f + 1],
+                                              loc.pose_at_scan[e, f], loc.odom_at_scan[e, f])
+                n = int(loc.track_n[e, f])
+                paths.update(e, f, loc.track[e, f], loc.track_s_m[e, f], n, ox, oy, float(self.d1[e, f]))
+
+    def _observe(self, active: np.ndarray, with_reward: bool, actions: np.ndarray | None = None) -> None:
+        cfg, loc, p, out = self.config, self.loc, self.paths, self.out
+        if actions is None:
+            actions = np.zeros((self.num_worlds, self.n_followers, 2))
+        live = out.stepped if with_reward else self.live & active[:, None]
+        observe_kernel(
+            active, live, loc.mode, actions, self.prev_action, self.poses, self.odometry, self.collided, self.own_vel,
+            self.d1, self.d2, self.time_s, self.steps, self.max_steps, self.leader_finished, loc.pose_at_scan,
+            loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps, loc.track_time_s, loc.track_seq, loc.track_n,
+            self.leader_truth, p.target, p.leader, p.n_target, p.n_leader, p.same, p.lookahead_s, self.tt_x, self.tt_y,
+            self.tt_s, self.tt_n, self.truth_hint, self.scan_ranges, self.scan_hits, self.new_scan,
+            cfg.observation.include_scan, self._sector_edges, cfg.laser.max_range_m, self.obs_low, self.obs_high,
+            self._reward_weights, with_reward, out.obs, out.reward, out.terminated, out.truncated, out.info)
+        if with_reward:
+            stepped = out.stepped
+            out.terminated &= stepped
+            out.truncated &= stepped
+            self.live &= ~(out.terminated | out.truncated)
+        else:
+            out.terminated[active] = False
+            out.truncated[active] = False

@@ -1,0 +1,184 @@
+"""Compiled per-step kernels of the batched simulator that belong to no single layer below it.
+
+Each runs over the worlds of a batch in parallel (``prange``); worlds are independent, so results
+do not depend on the number of threads. The kernels of the layers themselves (physics, lidar,
+paths, tracks, laws) live in their modules and are called from here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from platoon_env.control.navigator import path_errors
+from platoon_env.formation import setpoints_kernel
+from platoon_env.geometry import relative1, wrap
+from platoon_env.leader import leader_command
+from platoon_env.localization import own_pose_estimate
+from platoon_env.metrics import true_track_append, true_track_errors
+
+__all__ = ["command_kernel", "post_motion_kernel", "observe_kernel", "INFO_FIELDS"]
+
+#: columns of the per-follower info array written by :func:`observe_kernel` (floats; the flags are
+#: 0/1) — the keys of ``info[agent]``
+INFO_FIELDS = ("time_s", "tracking_error_m", "lateral_offset_m", "gap_error_m", "gap_m", "pose_error_m",
+               "heading_error_rad", "leader_pose_error_m", "leader_visible", "collided", "d1_m", "d2_m", "new_scan")
+BOOL_INFO_FIELDS = ("leader_visible", "collided", "new_scan")
+
+
+@njit(parallel=True, cache=True)
+def command_kernel(active, live, actions, routes, leader_hint, leader_s, leader_finished, leader_speed, k1, k2,
+                   poses, max_speed_mps, max_yaw_rate_radps, cmds):
+    """Body-velocity commands ``cmds (E, R, 2)``: the scripted leader's (eq. 8 on its route, see
+    :func:`platoon_env.leader.leader_command`) and each live follower's action ``a`` in [-1, 1]^2
+    scaled to ``(a0 * max speed, a1 * max yaw rate)``; followers no longer in the episode get 0."""
+    for i_w in prange(cmds.shape[0]):
+        e = np.int64(i_w)  # typed-list index: signed
+        if not active[e]:
+            continue
+        rt = routes[e]
+        v, w, hint, s, fin = leader_command(rt[0], rt[1], rt[2], rt[3], rt[4], leader_hint[e], poses[e, 0, 0],
+                                            poses[e, 0, 1], poses[e, 0, 2], leader_speed[e], k1, k2)
+        leader_hint[e] = hint
+        leader_s[e] = s
+        leader_finished[e] = fin
+        cmds[e, 0, 0] = v
+        cmds[e, 0, 1] = w
+        for f in range(live.shape[1]):
+            if live[e, f]:
+                a0 = min(max(actions[e, f, 0], -1.0), 1.0)
+                a1 = min(max(actions[e, f, 1], -1.0), 1.0)
+                cmds[e, f + 1, 0] = a0 * max_speed_mps
+                cmds[e, f + 1, 1] = a1 * max_yaw_rate_radps
+            else:
+                cmds[e, f + 1, 0] = 0.0
+                cmds[e, f + 1, 1] = 0.0
+
+
+@njit(parallel=True, cache=True)
+def post_motion_kernel(active, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s,
+                       tt_n, ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan):
+    """After the motion of one control period: the clock, the leader's true track, every robot's
+    speed and yaw rate from its odometry increment, the formation set-points at the new time and
+    whether a scan period ends now."""
+    for e in prange(steps.shape[0]):
+        if not active[e]:
+            new_scan[e] = False
+            continue
+        steps[e] += 1
+        time_s[e] = steps[e] * dt
+        tt_n[e] = true_track_append(tt_x[e], tt_y[e], tt_s[e], tt_n[e], poses[e, 0, 0], poses[e, 0, 1])
+        for r in range(poses.shape[1]):
+            ix, _, ith = relative1(odom_prev[e, r, 0], odom_prev[e, r, 1], odom_prev[e, r, 2], odom[e, r, 0],
+                                   odom[e, r, 1], odom[e, r, 2])
+            own_vel[e, r, 0] = ix / dt
+            own_vel[e, r, 1] = ith / dt
+            for q in range(3):
+                odom_prev[e, r, q] = odom[e, r, q]
+        setpoints_kernel(ph_start[e], ph_d1[e], ph_d2[e], ph_n[e], ph_rates[e, 0], ph_rates[e, 1], time_s[e], d1[e],
+                         d2[e])
+        new_scan[e] = steps[e] % steps_per_scan == 0
+
+
+@njit(parallel=True, cache=True)
+def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collided, own_vel, d1, d2, time_s, steps,
+                   max_steps, leader_finished, pose_at_scan, odom_at_scan, leader_est, leader_speed, track_time,
+                   track_seq, track_n, leader_truth, nav_target, nav_leader, nav_nt, nav_nl, nav_same, lookahead_s,
+                   tt_x, tt_y, tt_s, tt_n, truth_hint, scan_ranges, scan_hits, new_scan, include_scan, sector_edges,
+                   max_range_m, obs_low, obs_high, rew, with_reward, out_obs, out_reward, out_term, out_trunc,
+                   out_info):
+    """Observations, rewards, termination flags and infos of every live follower of the active
+    worlds (see the env docstring for their definitions). ``rew`` holds the reward weights
+    ``(alive, tracking, gap, effort, rate, collision penalty, error clip)``; ``out_info (E, F, K)``
+    the columns :data:`INFO_FIELDS`. Without ``with_reward`` (at reset) no reward or flag is
+    written and the previous actions are left alone."""
+    n_look = lookahead_s.shape[0]
+    n_sectors = sector_edges.shape[0] - 1
+    for e in prange(live.shape[0]):
+        if not active[e]:
+            continue
+        end = steps[e] >= max_steps[e] or leader_finished[e] or collided[e, 0]
+        look = np.empty((n_look, 2))
+        obs = np.empty(out_obs.shape[2])
+        for f in range(live.shape[1]):
+            if not live[e, f]:
+                continue
+            r = f + 1
+            tx, ty, tth = poses[e, r, 0], poses[e, r, 1], poses[e, r, 2]
+            ox, oy, oth = own_pose_estimate(mode, poses[e, r], odom[e, r], pose_at_scan[e, f], odom_at_scan[e, f])
+            n = track_n[e, f]
+            advance = leader_speed[e, f] * max(time_s[e] - track_time[e, f, n - 1], 0.0)
+            tp = nav_target[e, f]
+            lp = nav_leader[e, f]
+            lat, dth, kap, gap = path_errors(tp[0], tp[1], tp[2], tp[3], tp[4], nav_nt[e, f], lp[0], lp[1], lp[2],
+                                             lp[3], lp[4], nav_nl[e, f], nav_same[e, f], ox, oy, oth, advance,
+                                             lookahead_s, look)
+            obs[0] = own_vel[e, r, 0]
+            obs[1] = own_vel[e, r, 1]
+            obs[2] = leader_speed[e, f]
+            obs[3] = d1[e, f]
+            obs[4] = d2[e, f]
+            obs[5] = lat
+            obs[6] = dth
+            obs[7] = kap
+            obs[8] = gap - d2[e, f]
+            for q in range(n_look):
+                obs[9 + 2 * q] = look[q, 0]
+                obs[10 + 2 * q] = look[q, 1]
+            if include_scan:
+                base = 9 + 2 * n_look
+                for q in range(n_sectors):
+                    lo = sector_edges[q]
+                    hi = sector_edges[q + 1]
+                    m = scan_ranges[e, r, lo]
+                    for b in range(lo + 1, hi):
+                        m = min(m, scan_ranges[e, r, b])
+                    obs[base + q] = m / max_range_m
+            for q in range(obs.shape[0]):
+                out_obs[e, f, q] = np.float32(min(max(obs[q], np.float64(obs_low[q])), np.float64(obs_high[q])))
+            # true errors and the rest of the info
+            lateral, track_err, gap_err, hint = true_track_errors(tt_x[e], tt_y[e], tt_s[e], tt_n[e], tx, ty,
+                                                                  truth_hint[e, f], d1[e, f], d2[e, f])
+            truth_hint[e, f] = hint
+            seq = track_seq[e, f, n - 1]
+            lead_err = math.hypot(leader_est[e, f, 0] - leader_truth[e, seq, 0],
+                                  leader_est[e, f, 1] - leader_truth[e, seq, 1])
+            visible = False
+            for b in range(scan_hits.shape[2]):
+                if scan_hits[e, r, b] == 0:
+                    visible = True
+                    break
+            hit = collided[e, r]
+            info = out_info[e, f]
+            info[0] = time_s[e]
+            info[1] = track_err
+            info[2] = lateral
+            info[3] = gap_err
+            info[4] = gap_err + d2[e, f]
+            info[5] = math.hypot(ox - tx, oy - ty)
+            info[6] = abs(wrap(oth - tth))
+            info[7] = lead_err
+            info[8] = 1.0 if visible else 0.0
+            info[9] = 1.0 if hit else 0.0
+            info[10] = d1[e, f]
+            info[11] = d2[e, f]
+            info[12] = 1.0 if new_scan[e] else 0.0
+            if not with_reward:
+                continue
+            # reward (true errors, clipped)
+            e_t = min(track_err, rew[6])
+            e_g = min(abs(gap_err), rew[6])
+            a0 = actions[e, f, 0]
+            a1 = actions[e, f, 1]
+            r0 = a0 - prev_action[e, f, 0]
+            r1 = a1 - prev_action[e, f, 1]
+            prev_action[e, f, 0] = a0
+            prev_action[e, f, 1] = a1
+            value = rew[0] - rew[1] * e_t * e_t - rew[2] * e_g * e_g - rew[3] * a1 ** 2 - rew[4] * (r0 * r0 + r1 * r1)
+            if hit:
+                value -= rew[5]
+            out_reward[e, f] = value
+            out_term[e, f] = hit
+            out_trunc[e, f] = end and not hit
