@@ -19,7 +19,7 @@ import sys as _sys
 from typing import Any
 
 __version__ = "0.1.0"
-__all__ = ["EnvConfig", "PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "__version__"]
+__all__ = ["EnvConfig", "PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "vector_env", "__version__"]
 
 
 def _register_gymnasium_ids() -> None:
@@ -28,10 +28,22 @@ def _register_gymnasium_ids() -> None:
     registers; keep in sync with ``platoon_env/envs/registration.py`` (a test checks)."""
     gym = _sys.modules.get("gymnasium")
     if gym is not None and hasattr(gym, "register") and "platoon_env/PlatoonFollower-v0" not in gym.registry:
-        gym.register(id="platoon_env/PlatoonFollower-v0", entry_point="platoon_env.envs.single:PlatoonFollowerEnv")
+        gym.register(id="platoon_env/PlatoonFollower-v0", entry_point="platoon_env.envs.single:PlatoonFollowerEnv",
+                     vector_entry_point="platoon_env.envs.vector:PlatoonFollowerVectorEnv")
 
 
 _register_gymnasium_ids()
+
+
+def vector_env(num_envs: int = 1, **kwargs: Any):
+    """The stable-baselines3 ``VecEnv`` of ``num_envs`` worlds, one entry per follower per world
+    (:class:`platoon_env.envs.sb3.PlatoonVecEnv`; needs ``stable-baselines3``). Keywords: the fields
+    of ``EnvConfig`` (or ``config=EnvConfig(...)``), ``residual_scale``, ``episode_seeds``."""
+    try:
+        from platoon_env.envs.sb3 import PlatoonVecEnv
+    except ImportError as exc:  # pragma: no cover - the train extra is missing
+        raise ImportError(f"platoon_env.vector_env needs stable-baselines3 (pip install -e '.[train]'): {exc}") from exc
+    return PlatoonVecEnv(num_envs, **kwargs)
 
 
 def __getattr__(name: str) -> Any:

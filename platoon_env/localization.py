@@ -32,6 +32,7 @@ from platoon_env.config import EnvConfig
 from platoon_env.geometry import compose1, relative1
 
 __all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_M", "MODES", "own_pose_estimate",
+           "own_positions",
            "leader_track_append", "leader_track_seed"]
 
 PREHISTORY_SPACING_M = 0.05  # [m] spacing of the assumed track behind the leader's start pose
@@ -77,6 +78,19 @@ def own_pose_estimate(mode, true_pose, odom, pose_at_scan, odom_at_scan):
         return odom[0], odom[1], odom[2]
     ix, iy, ith = relative1(odom_at_scan[0], odom_at_scan[1], odom_at_scan[2], odom[0], odom[1], odom[2])
     return compose1(pose_at_scan[0], pose_at_scan[1], pose_at_scan[2], ix, iy, ith)
+
+
+@njit(cache=True)
+def own_positions(process, mode, poses, odom, pose_at_scan, odom_at_scan, out_xy):
+    """Own-position estimates ``out_xy[e, f]`` of the followers ``process[e, f]``
+    (:func:`own_pose_estimate`)."""
+    for e in range(process.shape[0]):
+        for f in range(process.shape[1]):
+            if process[e, f]:
+                x, y, _ = own_pose_estimate(mode, poses[e, f + 1], odom[e, f + 1], pose_at_scan[e, f],
+                                            odom_at_scan[e, f])
+                out_xy[e, f, 0] = x
+                out_xy[e, f, 1] = y
 
 
 @njit(parallel=True, cache=True)

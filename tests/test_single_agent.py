@@ -136,11 +136,11 @@ def test_a_rejected_action_changes_no_state():
     env.reset(seed=0)
     for _ in range(5):
         env.step(np.zeros(2, np.float32))
-    integrals = env.controller.integrals
-    assert integrals  # the scripted follower has integrated its gap error
+    integrals = env.controller.integrals.copy()
+    assert np.any(integrals != 0)  # the scripted follower has integrated its gap error
     steps = env.parallel_env.steps
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0.0], np.float32))
     assert env.parallel_env.steps == steps
-    assert env.controller.integrals == integrals
+    np.testing.assert_array_equal(env.controller.integrals, integrals)
     assert env.np_random is env.parallel_env.np_random

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from platoon_env.config import ObservationConfig, PathConfig
 from platoon_env.control.path import PathSamples, interp_clamped, project_polyline, project_pose
@@ -150,6 +150,73 @@ def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, pt
     return lateral, dth, kappa, gap
 
 
+@njit(parallel=True, cache=True)
+def _knots_kernel(process, track, track_s, track_n, own_xy, hint, d1, behind_m, spacing_m, knots, chord, counts):
+    """Knots of both paths of every follower ``process[e, f]`` (path 0: the leader's path, knots not
+    offset; path 1: the target path, offset ``d1`` — 0 knots when ``d1 == 0``, the target path is
+    then the leader's): projection of the own position on the raw track (updating ``hint``), knots
+    from ``behind_m`` behind it to the newest track pose. ``knots (E, F, 2, K, 2)``, ``chord (E, F,
+    2, K)``, ``counts (E, F, 2)``."""
+    for e in prange(process.shape[0]):
+        for f in range(process.shape[1]):
+            if not process[e, f]:
+                continue
+            n = track_n[e, f]
+            tx = track[e, f, 0]
+            ty = track[e, f, 1]
+            tth = track[e, f, 2]
+            s_own, h = _track_projection(tx, ty, track_s[e, f], n, hint[e, f], own_xy[e, f, 0], own_xy[e, f, 1])
+            hint[e, f] = h
+            s_from = s_own - behind_m
+            counts[e, f, 0] = _knots(tx, ty, tth, track_s[e, f], n, s_from, spacing_m, 0.0, knots[e, f, 0],
+                                     chord[e, f, 0])
+            counts[e, f, 1] = 0
+            if d1[e, f] != 0.0:
+                counts[e, f, 1] = _knots(tx, ty, tth, track_s[e, f], n, s_from, spacing_m, d1[e, f], knots[e, f, 1],
+                                         chord[e, f, 1])
+
+
+@njit(parallel=True, cache=True)
+def _sample_kernel(process, counts, knots, chord, spl_t, spl_c, spl_n, sample_spacing_m, max_curvature, leader,
+                   target, n_leader, n_target, same, has_path):
+    """Sample the fitted splines (or straight segments for two knots) of every follower
+    ``process[e, f]`` into its leader and target paths; a path with fewer than two distinct knots
+    keeps the previous paths."""
+    for e in prange(process.shape[0]):
+        for f in range(process.shape[1]):
+            if not process[e, f]:
+                continue
+            is_same = counts[e, f, 1] == 0
+            if counts[e, f, 0] < 2 or (not is_same and counts[e, f, 1] < 2):
+                continue
+            for p in range(1 if is_same else 2):
+                m = counts[e, f, p]
+                total = chord[e, f, p, m - 1]
+                n_samples = max(int(math.ceil(total / sample_spacing_m)) + 1, 2)
+                row = leader[e, f] if p == 0 else target[e, f]
+                degree = min(3, m - 1)
+                if degree == 1:
+                    kn = knots[e, f, p]
+                    _straight(kn[0, 0], kn[0, 1], kn[m - 1, 0], kn[m - 1, 1], n_samples, row[0], row[1], row[3], row[4])
+                else:
+                    nt = spl_n[e, f, p]
+                    sample_spline(spl_t[e, f, p, :nt], spl_c[e, f, p, : nt - degree - 1], degree, total, n_samples,
+                                  max_curvature, row[0], row[1], row[3], row[4])
+                _arc_lengths(row[0], row[1], n_samples, row[2])
+                if p == 0:
+                    n_leader[e, f] = n_samples
+                else:
+                    n_target[e, f] = n_samples
+            if is_same:
+                n = n_leader[e, f]
+                for q in range(5):
+                    for i in range(n):
+                        target[e, f, q, i] = leader[e, f, q, i]
+                n_target[e, f] = n
+            same[e, f] = is_same
+            has_path[e, f] = True
+
+
 class PathBatch:
     """Target and leader paths of ``n_worlds x n_followers`` followers, as arrays.
 
@@ -157,22 +224,35 @@ class PathBatch:
     ``x, y, s, heading, curvature`` (axis 2 of the ``(E, F, 5, capacity)`` arrays); ``same[e, f]``
     is True when the offset is 0 and the leader path is the target path. ``has_path[e, f]`` is
     False until the first update. Capacities grow when a longer path is needed.
+
+    :meth:`update` rebuilds the paths of many followers at once: knot selection in one compiled
+    call, FITPACK's fit per path, sampling in one compiled call.
     """
 
     def __init__(self, n_worlds: int, n_followers: int, path: PathConfig, observation: ObservationConfig,
                  capacity: int = 256) -> None:
         self.cfg = path
         self.n_worlds, self.n_followers = n_worlds, n_followers
+        e, f = n_worlds, n_followers
         self.lookahead_s = observation.lookahead_spacing_m * np.arange(1, observation.lookahead_points + 1)
-        self.target = np.zeros((n_worlds, n_followers, 5, capacity))
-        self.leader = np.zeros((n_worlds, n_followers, 5, capacity))
-        self.n_target = np.zeros((n_worlds, n_followers), dtype=np.int64)
-        self.n_leader = np.zeros((n_worlds, n_followers), dtype=np.int64)
-        self.same = np.ones((n_worlds, n_followers), dtype=bool)
-        self.has_path = np.zeros((n_worlds, n_followers), dtype=bool)
-        self.hint = np.zeros((n_worlds, n_followers), dtype=np.int64)
-        self._knots = np.zeros((64, 2))
-        self._chord = np.zeros(64)
+        self.target = np.zeros((e, f, 5, capacity))
+        self.leader = np.zeros((e, f, 5, capacity))
+        self.n_target = np.zeros((e, f), dtype=np.int64)
+        self.n_leader = np.zeros((e, f), dtype=np.int64)
+        self.same = np.ones((e, f), dtype=bool)
+        self.has_path = np.zeros((e, f), dtype=bool)
+        self.hint = np.zeros((e, f), dtype=np.int64)
+        self._counts = np.zeros((e, f, 2), dtype=np.int64)
+        self._alloc_knots(32)
+
+    def _alloc_knots(self, k: int) -> None:
+        e, f = self.n_worlds, self.n_followers
+        self._knots = np.zeros((e, f, 2, k, 2))
+        self._chord = np.zeros((e, f, 2, k))
+        self._spl_t = np.zeros((e, f, 2, k + 8))
+        self._spl_c = np.zeros((e, f, 2, k + 8, 2))
+        self._spl_n = np.zeros((e, f, 2), dtype=np.int64)
+        self._ones = np.ones(k)
 
     def reset(self, e: int) -> None:
         self.has_path[e] = False
@@ -189,60 +269,48 @@ class PathBatch:
             new[..., : old.shape[3]] = old
             setattr(self, name, new)
 
-    def _fit_into(self, which: str, e: int, f: int, m: int) -> int:
-        """Fit the spline through the first ``m`` knots of the scratch buffers and sample it into
-        path ``which`` ("target" or "leader") of follower ``(e, f)``; returns the number of samples
-        (0 if fewer than 2 distinct knots)."""
-        if m < 2:
-            return 0
+    def update(self, process: np.ndarray, track: np.ndarray, track_s: np.ndarray, track_n: np.ndarray,
+               own_xy: np.ndarray, d1_m: np.ndarray) -> None:
+        """Rebuild both splines of every follower ``process[e, f]`` from its leader track
+        ``track[e, f, :, :track_n[e, f]]`` (rows x, y, heading) with arc lengths ``track_s``, for
+        the own position ``own_xy[e, f]`` and offset ``d1_m[e, f]``. A follower whose knots are
+        fewer than two distinct points keeps its paths."""
         c = self.cfg
-        knots = self._knots[:m]
-        total = float(self._chord[m - 1])
-        n_samples = max(int(math.ceil(total / c.sample_spacing_m)) + 1, 2)
-        if n_samples > self.target.shape[3]:
-            self._grow(n_samples)
-        row = getattr(self, which)[e, f]
-        degree = min(3, m - 1)
-        if degree == 1:
-            _straight(knots[0, 0], knots[0, 1], knots[m - 1, 0], knots[m - 1, 1], n_samples, row[0], row[1], row[3],
-                      row[4])
-        else:
-            t, coeffs = parcur_fit(knots, self._chord[:m], m * c.smoothing_std_m ** 2, degree)
-            sample_spline(t, coeffs, degree, total, n_samples, c.max_curvature_per_m, row[0], row[1], row[3], row[4])
-        _arc_lengths(row[0], row[1], n_samples, row[2])
-        return n_samples
-
-    def update(self, e: int, f: int, track: np.ndarray, track_s: np.ndarray, n: int, own_x: float, own_y: float,
-               d1_m: float) -> bool:
-        """Rebuild both splines of follower ``(e, f)`` from its leader track ``track[:, :n]`` (rows
-        x, y, heading) with arc lengths ``track_s`` (call when the track or ``d1`` changed).
-        Returns False (paths kept) if the knots are fewer than two distinct points."""
-        c = self.cfg
-        if self._knots.shape[0] < n + 2:
-            self._knots = np.zeros((2 * n + 2, 2))
-            self._chord = np.zeros(2 * n + 2)
-        tx, ty, tth = track[0], track[1], track[2]
-        s_own, hint = _track_projection(tx, ty, track_s, n, int(self.hint[e, f]), own_x, own_y)
-        self.hint[e, f] = hint
-        s_from = s_own - c.behind_m
-        m = _knots(tx, ty, tth, track_s, n, s_from, c.knot_spacing_m, 0.0, self._knots, self._chord)
-        n_l = self._fit_into("leader", e, f, m)
-        if n_l == 0:
-            return False
-        same = d1_m == 0.0
-        n_t = n_l
-        if same:
-            self.target[e, f, :, :n_l] = self.leader[e, f, :, :n_l]
-        else:
-            m = _knots(tx, ty, tth, track_s, n, s_from, c.knot_spacing_m, d1_m, self._knots, self._chord)
-            n_t = self._fit_into("target", e, f, m)
-            if n_t == 0:
-                return False
-        self.n_leader[e, f] = n_l
-        self.n_target[e, f] = n_t
-        self.same[e, f] = same
-        self.has_path[e, f] = True
-        return True
+        sel = np.flatnonzero(process.reshape(-1))
+        if sel.size == 0:
+            return
+        # room for every knot: at most one per knot spacing of the track behind the newest pose
+        n_flat = track_n.reshape(-1)[sel]
+        s_last = track_s.reshape(-1, track_s.shape[2])[sel, n_flat - 1]
+        bound = int(min(np.max(n_flat) + 2, math.ceil((np.max(s_last) + c.behind_m) / c.knot_spacing_m) + 3))
+        if bound > self._knots.shape[3]:
+            self._alloc_knots(2 * bound)
+        _knots_kernel(process, track, track_s, track_n, own_xy, self.hint, d1_m, c.behind_m, c.knot_spacing_m,
+                      self._knots, self._chord, self._counts)
+        counts = self._counts
+        longest = 0.0
+        ones = self._ones
+        for flat in sel:
+            e, f = divmod(int(flat), self.n_followers)
+            for p in range(2):
+                m = int(counts[e, f, p])
+                if m < 2:
+                    continue
+                longest = max(longest, float(self._chord[e, f, p, m - 1]))
+                if m < 3:
+                    continue
+                t, coeffs = parcur_fit(self._knots[e, f, p, :m], self._chord[e, f, p, :m],
+                                       m * c.smoothing_std_m ** 2, min(3, m - 1), ones[:m])
+                nt = t.shape[0]
+                self._spl_t[e, f, p, :nt] = t
+                self._spl_c[e, f, p, : coeffs.shape[0]] = coeffs
+                self._spl_n[e, f, p] = nt
+        needed = max(int(math.ceil(longest / c.sample_spacing_m)) + 1, 2)
+        if needed > self.target.shape[3]:
+            self._grow(needed)
+        _sample_kernel(process, counts, self._knots, self._chord, self._spl_t, self._spl_c, self._spl_n,
+                       c.sample_spacing_m, c.max_curvature_per_m, self.leader, self.target, self.n_leader,
+                       self.n_target, self.same, self.has_path)
 
     def errors(self, e: int, f: int, own_pose, leader_advance_m: float = 0.0) -> PathErrors:
         if not self.has_path[e, f]:
@@ -288,10 +356,20 @@ class FollowerNavigator:
 
     def update_path(self, track_poses: np.ndarray, track_s: np.ndarray, own_pose: np.ndarray, d1_m: float) -> bool:
         """Rebuild both splines from the leader track ``(n, 3)`` (call when the track or ``d1``
-        changed)."""
-        track = np.ascontiguousarray(np.asarray(track_poses, dtype=np.float64).T)
-        return self.batch.update(*self.index, track, np.ascontiguousarray(track_s, dtype=np.float64), track.shape[1],
-                                 float(own_pose[0]), float(own_pose[1]), float(d1_m))
+        changed). Returns False (paths kept) if the knots are fewer than two distinct points."""
+        b = self.batch
+        if b.n_worlds != 1 or b.n_followers != 1:
+            raise RuntimeError("update_path works on a navigator of its own; a batch updates its paths together")
+        poses = np.asarray(track_poses, dtype=np.float64)
+        n = poses.shape[0]
+        track = np.ascontiguousarray(poses.T)[None, None]
+        s = np.ascontiguousarray(track_s, dtype=np.float64)[None, None]
+        before = b._counts.copy()
+        b.update(np.ones((1, 1), dtype=bool), track, s, np.array([[n]]), np.array([[[own_pose[0], own_pose[1]]]],
+                 dtype=np.float64), np.array([[float(d1_m)]]))
+        del before
+        m = b._counts[0, 0]
+        return bool(m[0] >= 2 and (m[1] == 0 and d1_m == 0.0 or m[1] >= 2))
 
     def errors(self, own_pose: np.ndarray, leader_advance_m: float = 0.0) -> PathErrors:
         """Errors of ``own_pose``; ``leader_advance_m`` is how far the leader is believed to have

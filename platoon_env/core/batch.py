@@ -31,7 +31,7 @@ from platoon_env.comms import ChannelBatch
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
 from platoon_env.core.kernels import INFO_FIELDS, command_kernel, observe_kernel, post_motion_kernel
-from platoon_env.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_pose_estimate
+from platoon_env.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
 from platoon_env.metrics import true_track_seed
 from platoon_env.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
 from platoon_env.scenarios import Scenario, make_scenario
@@ -159,6 +159,7 @@ class BatchSim:
         self.paths = PathBatch(e_n, f_n, cfg.path, cfg.observation)
         self.live = np.zeros((e_n, f_n), dtype=bool)
         self.prev_action = np.zeros((e_n, f_n, 2))
+        self._own_xy = np.zeros((e_n, f_n, 2))
         n_info = len(INFO_FIELDS)
         self.out = StepArrays(np.zeros((e_n, f_n, self.layout.size), dtype=np.float32), np.zeros((e_n, f_n)),
                               np.zeros((e_n, f_n), dtype=bool), np.zeros((e_n, f_n), dtype=bool),
@@ -342,15 +343,9 @@ class BatchSim:
             ch.receive(e, seq)
         self.loc.on_scan(worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
                          self.time_s, seqs)
-        loc, paths = self.loc, self.paths
-        for e in worlds:
-            for f in range(self.n_followers):
-                if not process[e, f]:
-                    continue
-                ox, oy, _ = own_pose_estimate(loc.mode, self.poses[e, f + 1], self.odometry[e, f + 1],
-                                              loc.pose_at_scan[e, f], loc.odom_at_scan[e, f])
-                n = int(loc.track_n[e, f])
-                paths.update(e, f, loc.track[e, f], loc.track_s_m[e, f], n, ox, oy, float(self.d1[e, f]))
+        loc = self.loc
+        own_positions(process, loc.mode, self.poses, self.odometry, loc.pose_at_scan, loc.odom_at_scan, self._own_xy)
+        self.paths.update(process, loc.track, loc.track_s_m, loc.track_n, self._own_xy, self.d1)
 
     def _observe(self, active: np.ndarray, with_reward: bool, actions: np.ndarray | None = None) -> None:
         cfg, loc, p, out = self.config, self.loc, self.paths, self.out

@@ -17,6 +17,7 @@ import gymnasium
 import numpy as np
 
 from platoon_env.config import EnvConfig
+from platoon_env.control.controller import PaperControlLaw
 from platoon_env.envs.platoon import PlatoonParallelEnv, validated_action
 
 __all__ = ["PlatoonFollowerEnv", "combine_residual"]
@@ -32,9 +33,9 @@ class PlatoonFollowerEnv(gymnasium.Env):
     """One follower of :class:`~platoon_env.envs.platoon.PlatoonParallelEnv` as a Gymnasium env.
 
     The learning follower is ``agent`` (default ``"follower_1"``); every other follower is driven by
-    the paper's controller (:class:`baselines.paper_controller.PaperController`) on its own
-    observation. Observation and action spaces, reward, infos and timing are those of the
-    multi-agent env (see its docstring for the table).
+    the paper's controller (:class:`platoon_env.control.PaperControlLaw`, the law behind
+    :class:`baselines.PaperController`) on its own observation. Observation and action spaces,
+    reward, infos and timing are those of the multi-agent env (see its docstring for the table).
 
     **Episode end**: *terminated* when the learning follower collides; *truncated* at ``max_cycles``
     or at the end of the scenario. A scripted follower that collides simply drops out.
@@ -54,8 +55,6 @@ class PlatoonFollowerEnv(gymnasium.Env):
 
     def __init__(self, agent: str = "follower_1", residual_scale: float | None = None,
                  render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any) -> None:
-        from baselines.paper_controller import PaperController  # baselines depends on platoon_env, not back
-
         self.parallel_env = PlatoonParallelEnv(config=config, render_mode=render_mode, **kwargs)
         if agent not in self.parallel_env.possible_agents:
             raise ValueError(f"agent must be one of {self.parallel_env.possible_agents}, got {agent!r}")
@@ -67,7 +66,9 @@ class PlatoonFollowerEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.observation_space = self.parallel_env.observation_space(agent)
         self.action_space = self.parallel_env.action_space(agent)
-        self.controller = PaperController.for_env(self.parallel_env)
+        agents = self.parallel_env.possible_agents
+        self.controller = PaperControlLaw.for_config(self.parallel_env.config, n_slots=len(agents))
+        self._slot = {a: k for k, a in enumerate(agents)}
         self._obs: dict[str, np.ndarray] = {}
 
     @property
@@ -90,11 +91,15 @@ class PlatoonFollowerEnv(gymnasium.Env):
         if self.agent not in self.parallel_env.agents:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         own = validated_action(self.agent, action).astype(np.float32)  # before any state changes
-        live = set(self.parallel_env.agents)
-        actions = self.controller.act({a: o for a, o in self._obs.items() if a in live and a != self.agent})
+        live = [a for a in self.parallel_env.agents if a in self._obs]
+        scripted = [a for a in live if a != self.agent or self.residual_scale > 0]
+        actions = {}
+        if scripted:
+            base = self.controller.act_slots(np.stack([self._obs[a] for a in scripted]),
+                                             np.array([self._slot[a] for a in scripted]))
+            actions = {a: base[i] for i, a in enumerate(scripted)}
         if self.residual_scale > 0:
-            own = combine_residual(self.controller.act_one(self.agent, self._obs[self.agent]), own,
-                                   self.residual_scale)
+            own = combine_residual(actions[self.agent], own, self.residual_scale)
         actions[self.agent] = own
         obs, rewards, terms, truncs, infos = self.parallel_env.step(actions)
         self._obs = obs

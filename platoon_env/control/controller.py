@@ -1,0 +1,136 @@
+"""The paper's controller (§4.2) over a batch of observations: eq. (8) tracking law + eq. (9)
+feed-forward PI gap law, with the anti-windup and saturation handling of a real robot.
+
+:class:`PaperControlLaw` keeps one gap-error integral per slot (one slot per follower it drives)
+and maps ``N`` observation vectors to ``N`` normalised actions in one compiled call. It reads only
+the observation every policy gets (target-path errors, curvature, the leader's broadcast speed,
+the gap error), so it is a policy in the RL sense; :class:`baselines.PaperController` wraps it
+with the PettingZoo dict interface, and the Gymnasium single-agent view and the vector envs use it
+to drive the followers that are not learning.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec
+from platoon_env.control.laws import gap_speed, tracking_yaw_rate
+from platoon_env.observation import ObservationLayout
+
+__all__ = ["PaperControlLaw", "paper_law_kernel"]
+
+
+@njit(cache=True)
+def paper_law_kernel(obs, slots, integrals, i_vt, i_y, i_th, i_k, i_e, k1, k2, k3, k4, integral_limit, dt, v_lo, v_hi,
+                     w_max, max_speed, max_yaw_rate, out):
+    """Actions ``out (N, 2)`` (float32, normalised) from observations ``obs (N, D)``; row ``i`` is
+    slot ``slots[i]`` (skipped if negative), whose gap integral ``integrals[slots[i]]`` [m s] is
+    updated in place.
+
+    Eq. (9) with anti-windup: the integral accumulates ``e * dt`` (clamped to
+    ``±integral_limit``) only while the speed command is not saturated in the direction the error
+    pushes it. Eq. (8) at that speed; if it asks for more than the yaw-rate limit, speed and yaw
+    rate are scaled down together (the robot keeps the curvature the law wants)."""
+    for i in range(obs.shape[0]):
+        slot = slots[i]
+        if slot < 0:
+            continue
+        v_t = np.float64(obs[i, i_vt])
+        y_d = np.float64(obs[i, i_y])
+        th_d = np.float64(obs[i, i_th])
+        kappa = np.float64(obs[i, i_k])
+        e = np.float64(obs[i, i_e])
+        integral = integrals[slot]
+        candidate = min(max(integral + e * dt, -integral_limit), integral_limit)
+        v_raw = gap_speed(v_t, e, candidate, k3, k4)
+        saturated_high = v_raw > v_hi and e > 0
+        saturated_low = v_raw < v_lo and e < 0
+        if not (saturated_high or saturated_low):
+            integral = candidate
+        integrals[slot] = integral
+        v = min(max(gap_speed(v_t, e, integral, k3, k4), v_lo), v_hi)
+        omega = tracking_yaw_rate(v, y_d, th_d, kappa, k1, k2)
+        if abs(omega) > w_max:
+            k = w_max / abs(omega)
+            v *= k
+            omega *= k
+        out[i, 0] = np.float32(min(max(v / max_speed, -1.0), 1.0))
+        out[i, 1] = np.float32(min(max(omega / max_yaw_rate, -1.0), 1.0))
+
+
+class PaperControlLaw:
+    """Spline + PI platooning controller of Esaka et al. for ``n_slots`` followers.
+
+    Args:
+        gains: K1..K4 of eqs. (8) and (9) and the anti-windup clamp of the integral.
+        robot: speed limits used to scale the command into the normalised action.
+        control_period_s: the env's step [s] (the integral of eq. (9) accumulates ``e * dt``).
+        observation: the env's observation configuration (to find the entries by name).
+        allow_reverse: if False (default, as in the paper) the target speed is kept >= 0.
+        n_slots: followers driven (one integral each).
+    """
+
+    def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
+                 control_period_s: float = 0.1, observation: ObservationConfig | None = None,
+                 allow_reverse: bool = False, n_slots: int = 1) -> None:
+        self.gains = gains or ControllerGains()
+        self.robot = robot or RobotSpec()
+        if not control_period_s > 0:
+            raise ValueError(f"PaperControlLaw.control_period_s must be > 0, got {control_period_s!r}")
+        if isinstance(n_slots, bool) or not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
+            raise ValueError(f"PaperControlLaw.n_slots must be an integer >= 1, got {n_slots!r}")
+        self.dt = float(control_period_s)
+        self.layout = ObservationLayout(observation or ObservationConfig())
+        self.allow_reverse = bool(allow_reverse)
+        idx = self.layout.index
+        self._i = (idx["leader_speed"], idx["lateral_error"], idx["heading_error"], idx["path_curvature"],
+                   idx["gap_error"])
+        self.integrals = np.zeros(int(n_slots))
+
+    @classmethod
+    def for_config(cls, config: EnvConfig, n_slots: int = 1, **kwargs) -> PaperControlLaw:
+        """The law matching an env configuration (its gains, robot limits, period, layout)."""
+        return cls(config.gains, config.robot, config.control_period_s, config.observation, n_slots=n_slots, **kwargs)
+
+    @property
+    def n_slots(self) -> int:
+        return self.integrals.shape[0]
+
+    def resize(self, n_slots: int) -> None:
+        """Room for ``n_slots`` slots (new slots start with a zero integral)."""
+        if n_slots > self.n_slots:
+            self.integrals = np.concatenate([self.integrals, np.zeros(n_slots - self.n_slots)])
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the integrals of the slots in ``mask`` (all by default)."""
+        if mask is None:
+            self.integrals[:] = 0.0
+        else:
+            self.integrals[np.asarray(mask, dtype=bool)] = 0.0
+
+    def act(self, obs: np.ndarray, mask: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """Actions ``(N, 2)`` float32 for the observations ``(N, D)`` of the slots ``0..N-1``; only
+        the slots in ``mask`` are computed (and their integrals updated; the other rows of ``out``
+        are left as they are)."""
+        n = np.shape(obs)[0]
+        slots = np.arange(n) if mask is None else np.where(np.asarray(mask, dtype=bool), np.arange(n), -1)
+        return self.act_slots(obs, slots, out)
+
+    def act_slots(self, obs: np.ndarray, slots: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Actions ``(N, 2)`` float32 for observations ``(N, D)``, row ``i`` for slot ``slots[i]``
+        (-1: skipped)."""
+        obs = np.asarray(obs)
+        slots = np.asarray(slots, dtype=np.int64)
+        if slots.shape != (obs.shape[0],):
+            raise ValueError(f"slots must have one entry per observation ({obs.shape[0]}), got shape {slots.shape}")
+        if slots.size and slots.max() >= self.n_slots:
+            raise ValueError(f"PaperControlLaw has {self.n_slots} slots, got slot {int(slots.max())}")
+        if out is None:
+            out = np.zeros((obs.shape[0], 2), dtype=np.float32)
+        g, r = self.gains, self.robot
+        v_lo = -r.max_speed_mps if self.allow_reverse else 0.0
+        paper_law_kernel(obs, slots, self.integrals, *self._i, g.k1_per_m2, g.k2_per_m, g.k3_per_s, g.k4_per_s2,
+                         g.integral_limit_m_s, self.dt, v_lo, r.max_speed_mps, r.max_yaw_rate_radps, r.max_speed_mps,
+                         r.max_yaw_rate_radps, out)
+        return out
