@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from _phases import settled_phases
 
-from platoon_env.cli import main
-from platoon_env.demo import run_demo
+from platoon_cli import main
+from platoon_cli.demo import run_demo
 from platoon_env.metrics import steady_state_mask
 
 

@@ -16,7 +16,7 @@ from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 
 from baselines import PaperController  # noqa: E402
-from platoon_env.cli import main as platoon_main  # noqa: E402
+from platoon_cli import main as platoon_main  # noqa: E402
 from platoon_env.config import EnvConfig  # noqa: E402
 from platoon_env.envs import FOLLOWER_ENV_ID  # noqa: E402
 from platoon_env.envs.platoon import PlatoonParallelEnv  # noqa: E402
@@ -72,17 +72,24 @@ def test_collision_ends_the_copy_and_truncates_the_others():
     venv.close()
 
 
-def test_seeded_and_independent_of_workers():
+def test_seeded_and_independent_of_the_thread_count():
+    import numba
+
     runs = []
-    for workers in (0, 1):
-        venv = make_vec_env(SHORT, 2, seed=7, workers=workers)
-        rng = np.random.default_rng(0)
-        trace = [venv.reset()]
-        for _ in range(45):  # crosses one auto-reset
-            trace.append(venv.step(rng.uniform(-1, 1, (4, 2)).astype(np.float32))[0])
-        assert venv.get_attr("max_steps") == [30] * 4
-        venv.close()
-        runs.append(np.stack(trace))
+    threads = numba.get_num_threads()
+    try:
+        for n in (1, threads):
+            numba.set_num_threads(n)
+            venv = make_vec_env(SHORT, 2, seed=7)
+            rng = np.random.default_rng(0)
+            trace = [venv.reset()]
+            for _ in range(45):  # crosses one auto-reset
+                trace.append(venv.step(rng.uniform(-1, 1, (4, 2)).astype(np.float32))[0])
+            assert venv.get_attr("max_steps") == [30] * 4
+            venv.close()
+            runs.append(np.stack(trace))
+    finally:
+        numba.set_num_threads(threads)
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
@@ -114,8 +121,6 @@ def test_zero_residual_reproduces_the_baseline():
 def test_bad_adapter_arguments():
     with pytest.raises(ValueError, match="n_envs"):
         make_vec_env(SHORT, 0)
-    with pytest.raises(ValueError, match="workers"):
-        make_vec_env(SHORT, 1, workers=1)
     with pytest.raises(ValueError, match="episode_seeds"):
         make_vec_env(SHORT, 1, episode_seeds=[])
 
@@ -136,7 +141,7 @@ def test_seed_ranges_are_disjoint():
 @pytest.fixture(scope="module")
 def residual_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "ppo_residual"
-    cfg = TrainConfig(out=str(out), timesteps=2048, max_cycles=60, n_envs=2, workers=0, residual_scale=0.25,
+    cfg = TrainConfig(out=str(out), timesteps=2048, max_cycles=60, n_envs=2, residual_scale=0.25,
                       eval_freq=1024, eval_episodes=1, checkpoint_freq=1024, progress=False, hparams=TINY_PPO)
     summary = train(cfg, ["test"])
     assert summary["timesteps"] >= 2048 and summary["timesteps_per_s"] > 0
@@ -236,7 +241,6 @@ def test_sac_trains_and_evaluates(tmp_path: Path):
     (["train", "--out", "x", "--hparam", "oops"], "expected KEY=VALUE"),
     (["train", "--out", "x", "--hparam", "n_stepz=512"], "--hparam: PPO has no argument n_stepz"),
     (["train", "--out", "x", "--reward", "bogus=1"], "--reward: unknown field"),
-    (["train", "--out", "x", "--n-envs", "2", "--workers", "2"], "--workers must be"),
     (["evaluate", "--policy", "missing.zip", "--out", "x"], "no model at"),
     (["evaluate", "--policy", "baseline", "--out", "x", "--episodes", "0", "--paper-episodes", "0"],
      "nothing to evaluate"),

@@ -1,4 +1,4 @@
-"""``platoon train`` and ``platoon evaluate`` (registered by :func:`platoon_env.cli.build_parser`).
+"""``platoon train`` and ``platoon evaluate`` (registered by :func:`platoon_cli.main.build_parser`).
 
 Parsing imports nothing heavy; torch and stable-baselines3 are imported when a command runs, and
 a missing ``train`` extra is reported in one line.

@@ -28,7 +28,7 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
     """Hyper-parameters of the SB3 algorithm (keyword arguments of ``PPO``/``SAC``)."""
     if algo == "ppo":
         return {
-            "n_steps": 1024,  # per slot: 4 slots (2 env copies x 2 followers) -> 4096 per rollout
+            "n_steps": 128,  # per entry: 32 entries (16 worlds x 2 followers) -> 4096 per rollout
             "batch_size": 256,
             "n_epochs": 10,
             "learning_rate": 3e-4,
@@ -66,8 +66,7 @@ class TrainConfig:
     localization: str = "ground_truth"
     scenario: str = "random"
     seed: int = 0
-    n_envs: int = 2  # env copies; the VecEnv has n_envs x n_followers slots
-    workers: int = 0  # subprocesses stepping env copies besides the main process (see PlatoonVecEnv)
+    n_envs: int = 16  # worlds of the batched simulator; the VecEnv has n_envs x n_followers entries
     max_cycles: int | None = None  # episode cap [steps]; None: the scenario's end (random: 1200)
     residual_scale: float | None = None  # None: direct control; > 0: residual on the paper controller
     normalize: bool = True  # VecNormalize on observations and rewards (statistics saved with the model)
@@ -93,8 +92,6 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or not 0 <= self.workers < self.n_envs:
-            raise ValueError(f"--workers must be an integer in [0, n_envs - 1], got {self.workers!r}")
         if self.residual_scale is not None and not 0 < self.residual_scale <= 2:
             raise ValueError(f"--residual scale must be in (0, 2], got {self.residual_scale!r}")
         self.env_config()  # validates scenario and max_cycles (ConfigError is a ValueError)

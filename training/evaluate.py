@@ -267,9 +267,9 @@ def run_from_args(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from platoon_env.cli import _Parser
+    from platoon_env.cli_support import ArgumentParser
 
-    parser = _Parser(prog="python -m training.evaluate", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m training.evaluate", description=__doc__.splitlines()[0])
     add_evaluate_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -134,9 +134,9 @@ def train(env_config: dict[str, Any], iterations: int, *, out: str | Path | None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from platoon_env.cli import _Parser
+    from platoon_env.cli_support import ArgumentParser
 
-    p = _Parser(prog="python -m training.rllib_train", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="python -m training.rllib_train", description=__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=10, help="algo.train() calls (default 10)")
     p.add_argument("--scenario", default="random")
     p.add_argument("--localization", choices=("ground_truth", "odometry", "slam"), default="ground_truth")

@@ -53,10 +53,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--residual", nargs="?", type=float, const=DEFAULT_RESIDUAL_SCALE, default=None,
                    metavar="SCALE", help="residual mode: a = clip(a_baseline + SCALE * a_policy) "
                                          f"(SCALE default {DEFAULT_RESIDUAL_SCALE})")
-    p.add_argument("--n-envs", type=int, default=2, help="env copies (slots = copies x followers; default 2)")
-    p.add_argument("--workers", type=int, default=0,
-                   help="subprocesses stepping env copies besides the main one (default 0; 1 pays off only "
-                        "with two real cores)")
+    p.add_argument("--n-envs", type=int, default=16,
+                   help="worlds stepped together by the batched simulator (entries = worlds x followers; default 16)")
     p.add_argument("--max-cycles", type=int, default=None, help="cap episodes at this many steps")
     p.add_argument("--no-normalize", dest="normalize", action="store_false",
                    help="no VecNormalize (default: observations and rewards normalised)")
@@ -74,7 +72,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(out=args.out, algo=args.algo, timesteps=args.timesteps, localization=args.localization,
-                       scenario=args.scenario, seed=args.seed, n_envs=args.n_envs, workers=args.workers,
+                       scenario=args.scenario, seed=args.seed, n_envs=args.n_envs,
                        max_cycles=args.max_cycles, residual_scale=args.residual, normalize=args.normalize,
                        eval_freq=args.eval_freq,
                        eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
@@ -100,8 +98,7 @@ def train(cfg: TrainConfig, command: Sequence[str] | None = None) -> dict[str, A
     env_config = cfg.env_config()
     hparams = cfg.algo_hparams()
 
-    venv = make_vec_env(env_config, cfg.n_envs, seed=cfg.seed, residual_scale=cfg.residual_scale,
-                        workers=cfg.workers)
+    venv = make_vec_env(env_config, cfg.n_envs, seed=cfg.seed, residual_scale=cfg.residual_scale)
     n_slots = venv.num_envs
     followers = n_slots // cfg.n_envs
     env = VecMonitor(venv)
@@ -191,9 +188,9 @@ def run_from_args(args: argparse.Namespace, command: Sequence[str] | None = None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from platoon_env.cli import _Parser
+    from platoon_env.cli_support import ArgumentParser
 
-    parser = _Parser(prog="python -m training.train", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m training.train", description=__doc__.splitlines()[0])
     add_train_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -92,8 +92,17 @@ class PlatoonVecEnv(VecEnv):
         self.batch.reset(seeds)
         self._reset_seeds()
         self._reset_options()
-        self.reset_infos = _info_dicts(self.batch.core.out.info.reshape(-1, len(INFO_FIELDS)))
+        self.reset_infos = self._reset_infos(np.arange(self.n_worlds))
         return self.batch.obs.reshape(self.num_envs, -1).copy()
+
+    def _reset_infos(self, worlds: np.ndarray) -> list[dict[str, Any]]:
+        """Info of every entry of ``worlds`` right after their reset, with ``episode_seed``."""
+        f_n = self.n_followers
+        rows = self.batch.core.out.info[worlds].reshape(-1, len(INFO_FIELDS))
+        infos = _info_dicts(rows)
+        for i, info in enumerate(infos):
+            info["episode_seed"] = self.batch.episode_seed[int(worlds[i // f_n])]
+        return infos
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -109,14 +118,19 @@ class PlatoonVecEnv(VecEnv):
                              f"{arr.shape}")
         b.step(b.validate(arr.reshape(self.n_worlds, self.n_followers, 2), (self.n_worlds, self.n_followers, 2)))
         out = b.core.out
-        term, stepped = out.terminated, out.stepped
+        term, stepped = out.terminated.copy(), out.stepped.copy()  # the auto-reset below overwrites them
         ended = term.any(axis=1) | ~b.core.live.any(axis=1)
         rewards = out.reward.reshape(-1).astype(np.float32)
         infos = _info_dicts(out.info.reshape(-1, len(INFO_FIELDS)))
         dones = np.repeat(ended, self.n_followers)
         final_obs = b.obs.copy()
         b.ended_worlds(ended)
-        for e in np.flatnonzero(ended):
+        idx = np.flatnonzero(ended)
+        if idx.size:
+            for i, info in zip(range(idx.size * self.n_followers), self._reset_infos(idx)):
+                e, f = int(idx[i // self.n_followers]), i % self.n_followers
+                self.reset_infos[e * self.n_followers + f] = info
+        for e in idx:
             for f in range(self.n_followers):
                 if not stepped[e, f]:
                     continue
@@ -130,12 +144,19 @@ class PlatoonVecEnv(VecEnv):
         pass
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """An attribute of this VecEnv (or of its configuration), once per entry."""
-        n = len(list(self._get_indices(indices)))
+        """Per entry: an attribute of this VecEnv, of its configuration, or of the simulator (a
+        per-world array of :class:`~platoon_env.core.BatchSim` gives each entry its world's value)."""
+        idx = list(self._get_indices(indices))
         if attr_name in self.__dict__ or hasattr(type(self), attr_name):
-            return [getattr(self, attr_name)] * n
+            return [getattr(self, attr_name)] * len(idx)
         if hasattr(self.config, attr_name):
-            return [getattr(self.config, attr_name)] * n
+            return [getattr(self.config, attr_name)] * len(idx)
+        core = self.batch.core
+        value = getattr(core, attr_name, None)
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == self.n_worlds:
+            return [value[j // self.n_followers].tolist() for j in idx]
+        if value is not None:
+            return [value] * len(idx)
         raise AttributeError(f"PlatoonVecEnv has no attribute {attr_name!r}")
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:

@@ -72,6 +72,7 @@ class FollowerBatch:
         self.episode_seeds = episode_seeds
         self.obs = np.zeros(core.out.obs.shape, dtype=np.float32)
         self.episodes = np.zeros(self.num_worlds, dtype=np.int64)
+        self.episode_seed: list[int | None] = [None] * self.num_worlds  # seed of each world's current episode
         self._actions = np.zeros((self.num_worlds, self.n_followers, 2))
         self._slots = np.arange(self.num_worlds * self.n_followers).reshape(self.num_worlds, self.n_followers)
         self.final_obs = np.zeros_like(self.obs)
@@ -98,6 +99,8 @@ class FollowerBatch:
         if seeds is None:
             seeds = [None] * worlds.size
         s = [self._episode_seed(int(e), sd) for e, sd in zip(worlds, seeds)]
+        for e, sd in zip(worlds, s):
+            self.episode_seed[int(e)] = sd
         self.core.reset(worlds, s)
         self.episodes[worlds] += 1
         self.obs[worlds] = self.core.out.obs[worlds]
