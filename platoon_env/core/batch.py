@@ -170,6 +170,21 @@ class BatchSim:
         self._reward_weights = np.array([rc.alive_bonus, rc.tracking_weight_per_m2, rc.gap_weight_per_m2,
                                          rc.effort_weight, rc.rate_weight, rc.collision_penalty, rc.error_clip_m])
 
+    # ------------------------------------------------------------------ pickling
+    _TYPED_LISTS = ("_blocked", "_dist", "_routes")
+
+    def __getstate__(self) -> dict:
+        """Picklable state (numba's typed lists are not): the per-world arrays as plain lists."""
+        state = self.__dict__.copy()
+        for name in self._TYPED_LISTS:
+            state[name] = list(state[name])
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for name in self._TYPED_LISTS:
+            state[name] = List(state[name])
+        self.__dict__.update(state)
+
     # ------------------------------------------------------------------ capacity
     def _ensure_world_capacity(self, steps: int, prehistory_points: int, phases: int) -> None:
         scans = steps // self.sps + 2

@@ -167,6 +167,20 @@ class World:
         self._scan_time, self._has_scan = scan_time, has_scan
         self.time_s = 0.0
 
+    _VIEWS = ("poses", "velocities", "odometry", "collided", "radii_m", "_scan_ranges", "_scan_hits", "_scan_poses",
+              "_scan_time", "_has_scan")
+
+    def __getstate__(self) -> dict:
+        """The state without the views (numpy pickles a view as a copy): they are re-made from the
+        batch arrays on unpickling, so the world stays a view of its (unpickled) batch."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        time_s = self.time_s
+        self._bind(*self._batch, self._index)
+        self.time_s = time_s
+
     @property
     def last_scan(self) -> ScanRecord | None:
         e = self._index
