@@ -1,10 +1,17 @@
 """2-D laser range sensor: compiled ray casting against the occupancy grid and the robots' bodies.
 
-The kernel marches each beam with long, provably safe jumps through free space (the Euclidean
+:class:`Lidar` casts with the angular-sweep caster of :mod:`platoon_env.sim.raycast`
+(:func:`~platoon_env.sim.raycast.build_caster` once per map, then
+:func:`~platoon_env.sim.raycast.cast_scan` per sensor), which returns the exact distance to the
+first blocked cell *edge* each beam enters and intersects the robots' discs in closed form.
+
+The original per-beam marcher is kept as :func:`cast_rays_reference` (alias :func:`cast_rays`), with
+:func:`cast_scans` and :func:`distance_field` unchanged: it is the reference the fast caster is tested
+against. It marches each beam with long, provably safe jumps through free space (the Euclidean
 distance transform of the grid tells how far the nearest obstacle cell can be) and, near
-obstacles, steps exactly from cell boundary to cell boundary, so the returned range is the exact
-distance to the first blocked cell *edge* the beam enters (no sampling error). Robot bodies are
-discs (the same footprint the collision check uses) and are intersected in closed form.
+obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo), so it too returns
+the exact distance to the first blocked cell edge (no sampling error). Robot bodies are discs (the
+same footprint the collision check uses) and are intersected in closed form.
 """
 
 from __future__ import annotations
@@ -16,8 +23,9 @@ from numba import njit
 
 from platoon_env.config import LaserSpec
 from platoon_env.maps.grid import OccupancyMap
+from platoon_env.sim.raycast import build_caster, cast_scans_fast
 
-__all__ = ["Lidar", "cast_rays", "cast_scans", "distance_field", "NO_ROBOT"]
+__all__ = ["Lidar", "cast_rays", "cast_rays_reference", "cast_scans", "distance_field", "NO_ROBOT"]
 
 NO_ROBOT = -1  # hit id of a beam that hit a wall or nothing
 _SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
@@ -26,7 +34,7 @@ _DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
 
 
 @njit(cache=True)
-def cast_rays(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
+def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
               skip_circle, out_ranges, out_hit_ids):
     """Cast rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
 
@@ -140,8 +148,11 @@ def cast_scans(dist, resolution_m, origin_x_m, origin_y_m, sensors, cos_b, sin_b
         for k in range(nb):
             cos_a[k] = ct * cos_b[k] - st * sin_b[k]
             sin_a[k] = st * cos_b[k] + ct * sin_b[k]
-        cast_rays(dist, resolution_m, origin_x_m, origin_y_m, sensors[n, 0], sensors[n, 1], cos_a, sin_a,
-                  max_range_m, circles, n, out_ranges[n], out_hit_ids[n])
+        cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sensors[n, 0], sensors[n, 1], cos_a, sin_a,
+                            max_range_m, circles, n, out_ranges[n], out_hit_ids[n])
+
+
+cast_rays = cast_rays_reference  # the name this kernel had before the angular-sweep caster
 
 
 def distance_field(occ_map: OccupancyMap) -> np.ndarray:
@@ -154,7 +165,8 @@ def distance_field(occ_map: OccupancyMap) -> np.ndarray:
 
 
 class Lidar:
-    """The laser range sensors of all robots in one world (thin wrapper around the kernel).
+    """The laser range sensors of all robots in one world (thin wrapper around
+    :func:`platoon_env.sim.raycast.cast_scan`).
 
     Args:
         occ_map: the static map.
@@ -165,7 +177,7 @@ class Lidar:
         self.spec = spec
         self.map = occ_map
         self.beam_angles_rad = spec.beam_angles_rad
-        self._dist = distance_field(occ_map)
+        self._caster = build_caster(occ_map.blocked, occ_map.resolution_m, occ_map.origin_xy_m)
         self._cos_b = np.cos(self.beam_angles_rad)
         self._sin_b = np.sin(self.beam_angles_rad)
 
@@ -183,9 +195,8 @@ class Lidar:
         circles = np.column_stack([poses[:, 0], poses[:, 1], np.broadcast_to(radii_m, (n,))])
         ranges = np.empty((n, self.spec.n_beams))
         hits = np.empty((n, self.spec.n_beams), dtype=np.int64)
-        ox, oy = self.map.origin_xy_m
-        cast_scans(self._dist, self.map.resolution_m, ox, oy, self.sensor_poses(poses), self._cos_b, self._sin_b,
-                   self.spec.max_range_m, np.ascontiguousarray(circles), ranges, hits)
+        cast_scans_fast(*self._caster, self.sensor_poses(poses), self._cos_b, self._sin_b, self.spec.max_range_m,
+                        np.ascontiguousarray(circles), ranges, hits)
         return ranges, hits
 
     def add_noise(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
