@@ -1,14 +1,20 @@
-"""Laser range sensor: exact geometry, robot occlusion, no-returns, noise, golden regression."""
+"""Laser range sensor: exact geometry, robot occlusion, no-returns, noise, golden regression, and the
+angular-sweep caster against the reference marcher (random poses on real maps, degenerate cases)."""
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import njit, prange
 
 from platoon_env.config import LaserSpec
 from platoon_env.maps.builtin import builtin_map
 from platoon_env.maps.draw import MapBuilder
-from platoon_env.sim.lidar import Lidar
+from platoon_env.maps.grid import OccupancyMap
+from platoon_env.maps.procedural import generate_map
+from platoon_env.sim.lidar import Lidar, cast_rays_reference, distance_field
+from platoon_env.sim.raycast import _fan_step, build_caster, cast_scan, fan_angle_error_rad
 from platoon_env.sim.world import World
 
 GOLDEN = Path(__file__).parent / "data" / "laser_golden_lab.npz"
@@ -118,3 +124,279 @@ def test_golden_scan_on_the_lab_floor():
     np.testing.assert_array_equal(hits, ref["hits"])
     # sanity of the file itself: the followers see the robot ahead of them
     assert np.any(ref["hits"][1] == 0) and np.any(ref["hits"][2] == 1)
+
+
+# ---------------------------------------------------------------- the angular-sweep caster vs the reference
+# cast_scan (platoon_env.sim.raycast) must return the reference marcher's ranges to 1e-9 m and the
+# same hit ids, on real maps (fast path: uniform beam fan) and for any beam set (general path).
+
+@njit(cache=True)
+def _reference_scan(dist, res, ox, oy, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, out_r, out_h):
+    """The reference caster, rotating the beams exactly as cast_scans does, with any skip_circle."""
+    ct = math.cos(theta)
+    st = math.sin(theta)
+    cos_a = ct * cos_b - st * sin_b
+    sin_a = st * cos_b + ct * sin_b
+    cast_rays_reference(dist, res, ox, oy, sx, sy, cos_a, sin_a, max_range_m, circles, skip, out_r, out_h)
+
+
+@njit(parallel=True)
+def _scans_in_prange(caster, poses, cos_b, sin_b, circles, out_r, out_h):
+    for i in prange(poses.shape[0]):
+        cast_scan(caster.opaque, caster.segments, caster.family_start, caster.resolution_m, caster.origin_x_m,
+                  caster.origin_y_m, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1,
+                  out_r[i], out_h[i])
+
+
+class _Pair:
+    """One map seen by both casters."""
+
+    def __init__(self, occ_map: OccupancyMap):
+        self.map = occ_map
+        self.caster = build_caster(occ_map.blocked, occ_map.resolution_m, occ_map.origin_xy_m)
+        self.dist = distance_field(occ_map)
+        # 1 on every free cell: the reference never jumps, it walks cell by cell from the sensor, so
+        # its corner times stay exact when the geometry is exact (a jump re-derives them with rounding)
+        self.dist_walk = np.ascontiguousarray(np.where(occ_map.blocked, 0, 1).astype(np.uint8))
+
+    def compare(self, sx, sy, theta, cos_b, sin_b, circles, skip, max_range_m=30.0, walk=False):
+        """Max range difference [m] of one scan; asserts equal hit ids. ``walk``: against the
+        reference without distance-transform jumps."""
+        nb = cos_b.shape[0]
+        r_new, h_new = np.empty(nb), np.empty(nb, dtype=np.int64)
+        r_ref, h_ref = np.empty(nb), np.empty(nb, dtype=np.int64)
+        cast_scan(*self.caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, r_new, h_new)
+        ox, oy = self.map.origin_xy_m
+        _reference_scan(self.dist_walk if walk else self.dist, self.map.resolution_m, ox, oy, sx, sy, theta, cos_b, sin_b, max_range_m,
+                        circles, skip, r_ref, h_ref)
+        bad = np.flatnonzero((np.abs(r_new - r_ref) > 1e-9) | (h_new != h_ref))
+        assert bad.size == 0, (f"{self.map.name}: pose {(sx, sy, theta)!r} beams {bad[:5]}: new "
+                               f"{r_new[bad[:5]]} {h_new[bad[:5]]} ref {r_ref[bad[:5]]} {h_ref[bad[:5]]}")
+        return float(np.max(np.abs(r_new - r_ref), initial=0.0))
+
+
+@pytest.fixture(scope="module")
+def map_pairs():
+    maps = [builtin_map(name) for name in ("lab", "corridor", "office")]
+    maps += [generate_map(np.random.default_rng(seed))[0].with_name(f"procedural-{seed}") for seed in (1, 2, 3)]
+    return [_Pair(m) for m in maps]
+
+
+def _random_pose(rng, occ_map: OccupancyMap):
+    """Mostly in free space; some exactly on cell lines or corners; some anywhere (opaque, outside)."""
+    res = occ_map.resolution_m
+    ox, oy = occ_map.origin_xy_m
+    xmin, xmax, ymin, ymax = occ_map.extent_m
+    u = rng.random()
+    if u < 0.1:  # anywhere around the grid, including opaque cells and outside it
+        return rng.uniform(xmin - 1.0, xmax + 1.0), rng.uniform(ymin - 1.0, ymax + 1.0), rng.uniform(-np.pi, np.pi)
+    free = np.argwhere(~occ_map.blocked)
+    i, j = free[rng.integers(len(free))]
+    fx, fy = rng.random(2)
+    if u < 0.25:  # on a vertical line, a horizontal line, or a corner
+        fx, fy = [(0.0, fy), (fx, 0.0), (0.0, 0.0)][rng.integers(3)]
+    theta = rng.uniform(-np.pi, np.pi) if rng.random() < 0.8 else rng.integers(-4, 5) * np.pi / 4
+    return ox + (j + fx) * res, oy + (i + fy) * res, theta
+
+
+def _random_circles(rng, sx, sy):
+    """Discs near the sensor: overlapping walls, occluding each other, now and then containing it."""
+    m = int(rng.integers(0, 9))
+    c = np.column_stack([sx + rng.uniform(-3.0, 3.0, m), sy + rng.uniform(-3.0, 3.0, m), rng.uniform(0.05, 0.8, m)])
+    if m and rng.random() < 0.2:
+        c[0, :2] = sx + rng.uniform(-0.05, 0.05), sy + rng.uniform(-0.05, 0.05)  # contains the sensor
+    skip = int(rng.integers(-1, m)) if m else -1
+    return np.ascontiguousarray(c.reshape(m, 3)), skip
+
+
+def test_sweep_caster_matches_reference_on_real_maps(map_pairs):
+    """200 random sensor poses on each built-in and procedural map (1.3 M beams), discs nearby."""
+    rng = np.random.default_rng(12345)
+    spec = LaserSpec()
+    cos_b, sin_b = np.cos(spec.beam_angles_rad), np.sin(spec.beam_angles_rad)
+    n_rays, worst = 0, 0.0
+    for pair in map_pairs:
+        for _ in range(200):
+            sx, sy, theta = _random_pose(rng, pair.map)
+            circles, skip = _random_circles(rng, sx, sy)
+            worst = max(worst, pair.compare(sx, sy, theta, cos_b, sin_b, circles, skip))
+            n_rays += cos_b.size
+    assert n_rays == 6 * 200 * 1081 and worst <= 1e-9
+
+
+def test_sweep_caster_matches_reference_for_any_beam_set(map_pairs):
+    """Shuffled, clockwise, irregular and short-range beam sets take the general path; same results."""
+    rng = np.random.default_rng(7)
+    fan = LaserSpec().beam_angles_rad
+    sets = [rng.permutation(fan), fan[::-1].copy(), np.sort(rng.uniform(-np.pi, np.pi, 300)), fan[::90].copy(),
+            np.array([0.3]), np.linspace(-np.pi, np.pi, 721)]  # the last one wraps the full turn
+    for pair in map_pairs:
+        for angles in sets:
+            for _ in range(10):
+                sx, sy, theta = _random_pose(rng, pair.map)
+                circles, skip = _random_circles(rng, sx, sy)
+                pair.compare(sx, sy, theta, np.cos(angles), np.sin(angles), circles, skip,
+                             max_range_m=float(rng.choice([30.0, 4.0, 0.5])))
+
+
+def _exact_fan():
+    """The laser fan with its 0, +-90, +-45 and +-135 deg beams set to exactly axis-parallel and
+    exactly diagonal (|c| == |s|) unit vectors: still a uniform fan (fast path)."""
+    a = LaserSpec().beam_angles_rad
+    cos_b, sin_b = np.cos(a), np.sin(a)
+    r = math.sqrt(0.5)
+    for deg, (c, s) in {0: (1.0, 0.0), 90: (0.0, 1.0), -90: (0.0, -1.0), 45: (r, r), -45: (r, -r), 135: (-r, r),
+                        -135: (-r, -r)}.items():
+        k = int(np.argmin(np.abs(a - np.radians(deg))))
+        cos_b[k], sin_b[k] = c, s
+    return cos_b, sin_b
+
+
+def test_degenerate_geometry_matches_reference():
+    """Sensors on cell centres, edges and corners of small random grids (exact arithmetic: 1 m or
+    0.25 m cells) with exactly axis-parallel and exactly diagonal beams: beams through cell corners,
+    along grid lines, starting on a cell boundary, leaving the grid; discs on walls and on corners.
+
+    Exact corner ties are compared with the reference walking cell by cell from the sensor: after a
+    distance-transform jump the reference recomputes corner times with rounding and may then break
+    an exact tie either way (the sweep caster applies the tie rule exactly). Scans at a random
+    heading have no exact ties and are compared with the reference as it is."""
+    rng = np.random.default_rng(3)
+    r = math.sqrt(0.5)
+    cross = (np.array([1.0, 0.0, -1.0, 0.0, -1.0, r, -r, r, -r]), np.array([0.0, 1.0, 0.0, -1.0, -0.0, r, r, -r, -r]))
+    fans = [_exact_fan(), cross]
+    assert _fan_step(*fans[0]) > 0.0 and _fan_step(*fans[1]) == 0.0  # both code paths
+    for trial in range(40):
+        res = [1.0, 0.25][trial % 2]
+        occ = rng.random((12, 14)) < rng.uniform(0.1, 0.4)
+        pair = _Pair(OccupancyMap(occ, res, origin_xy_m=(0.0, 0.0) if trial % 4 < 2 else (-1.5, 2.0)))
+        ox, oy = pair.map.origin_xy_m
+        for _ in range(30):
+            gx, gy = rng.integers(0, 29, 2) * 0.5  # lattice of cell centres, edge midpoints and corners
+            sx, sy = ox + gx * res, oy + gy * res
+            circles = np.array([[ox + rng.integers(0, 14) * res, oy + rng.integers(0, 12) * res, res],
+                                [sx + 2.0 * res, sy + 0.5 * res, 0.5 * res]])
+            for cos_b, sin_b in fans:
+                for theta in (0.0, rng.uniform(-np.pi, np.pi)):
+                    pair.compare(sx, sy, theta, cos_b, sin_b, circles, -1, max_range_m=float(rng.choice([30.0, 3.0])),
+                                 walk=theta == 0.0)
+
+
+def _one_beam(occ, sx, sy, c, s, circles=None, max_range_m=30.0):
+    pair = _Pair(OccupancyMap(np.asarray(occ, dtype=bool), 1.0))
+    circles = np.zeros((0, 3)) if circles is None else np.asarray(circles, dtype=float)
+    pair.compare(sx, sy, 0.0, np.array([c]), np.array([s]), circles, -1, max_range_m, walk=True)
+    r, h = np.empty(1), np.empty(1, dtype=np.int64)
+    cast_scan(*pair.caster, sx, sy, 0.0, np.array([c]), np.array([s]), max_range_m, circles, -1, r, h)
+    return r[0], h[0]
+
+
+@pytest.mark.parametrize("sign_x, sign_y", [(1, 1), (-1, 1), (1, -1), (-1, -1)])
+def test_beam_through_a_cell_corner_steps_in_y_first(sign_x, sign_y):
+    """From the centre of cell (5, 5) a diagonal beam meets the corner of its cell first. Like the
+    reference traversal it enters the cell beside it in y (then the diagonal one) there, and only
+    grazes the cell beside it in x."""
+    r = math.sqrt(0.5)
+    corner_t = 0.5 / r
+    for y_nb, x_nb, diag in np.ndindex(2, 2, 2):
+        occ = np.zeros((11, 11), dtype=bool)
+        occ[5 + sign_y, 5] = y_nb
+        occ[5, 5 + sign_x] = x_nb
+        occ[5 + sign_y, 5 + sign_x] = diag
+        rng_, hit = _one_beam(occ, 5.5, 5.5, sign_x * r, sign_y * r)
+        if y_nb or diag:
+            assert rng_ == pytest.approx(corner_t, abs=1e-12)
+        else:
+            assert rng_ == 30.0  # slips past the x neighbour and out of the empty grid
+        assert hit == -1
+
+
+def test_beam_along_a_grid_line_sees_the_row_above_it():
+    """A beam running exactly along y = 5 travels in row 5 (cells own their lower edge)."""
+    occ = np.zeros((10, 12), dtype=bool)
+    occ[4, 7] = True  # below the line: not entered
+    assert _one_beam(occ, 5.5, 5.0, 1.0, 0.0)[0] == 30.0
+    occ[5, 9] = True  # above the line: entered at x = 9
+    assert _one_beam(occ, 5.5, 5.0, 1.0, 0.0)[0] == pytest.approx(3.5, abs=1e-12)
+    assert _one_beam(occ, 5.5, 5.0, -1.0, -0.0)[0] == 30.0  # negative zero component: still along the line
+    # a sensor on the left edge of an opaque cell's right neighbour, looking left: range 0
+    occ = np.zeros((10, 12), dtype=bool)
+    occ[3, 4] = True
+    assert _one_beam(occ, 5.0, 3.5, -1.0, 0.0)[0] == 0.0
+    assert _one_beam(occ, 5.0, 3.5, 1.0, 0.0)[0] == 30.0
+
+
+def test_sensor_in_an_opaque_cell_or_outside_the_grid():
+    occ = np.zeros((10, 12), dtype=bool)
+    occ[2, 3] = True
+    occ[:, 11] = True
+    assert _one_beam(occ, 3.5, 2.5, 1.0, 0.0) == (0.0, -1)  # inside an opaque cell
+    # outside the grid: walls are not seen (as in the reference), discs are
+    assert _one_beam(occ, -2.0, 5.5, 1.0, 0.0) == (30.0, -1)
+    r, h = _one_beam(occ, -2.0, 5.5, 1.0, 0.0, circles=[[4.0, 5.5, 1.0]])
+    assert (r, h) == (pytest.approx(5.0, abs=1e-12), 0)
+
+
+def test_discs_against_walls():
+    occ = np.zeros((11, 20), dtype=bool)
+    occ[:, 12:] = True  # wall face at x = 12
+    # a disc whose front touches the wall face exactly: the wall wins the tie (hit id -1)
+    assert _one_beam(occ, 5.5, 5.5, 1.0, 0.0, circles=[[13.0, 5.5, 1.0]]) == (pytest.approx(6.5, abs=1e-12), -1)
+    # a disc sticking out of the wall is seen in front of it
+    assert _one_beam(occ, 5.5, 5.5, 1.0, 0.0, circles=[[12.5, 5.5, 1.0]]) == (pytest.approx(6.0, abs=1e-12), 0)
+    # a disc containing the sensor is ignored; the next disc along the beam is seen
+    r, h = _one_beam(occ, 5.5, 5.5, 1.0, 0.0, circles=[[5.6, 5.5, 0.5], [8.0, 5.5, 0.5]])
+    assert (r, h) == (pytest.approx(2.0, abs=1e-12), 1)
+
+
+def test_segments_are_the_boundary_edges():
+    """Expanding the merged runs gives back every opaque/free cell edge inside the grid, once."""
+    rng = np.random.default_rng(0)
+    occ = rng.random((30, 40)) < 0.3
+    caster = build_caster(occ, 0.05, (1.0, -2.0))
+    seg, fs = caster.segments, caster.family_start
+    assert seg.dtype == np.float64 and seg.flags.c_contiguous and caster.opaque.dtype == np.uint8
+    expected = [occ[1:, :] & ~occ[:-1, :], occ[:-1, :] & ~occ[1:, :], occ[:, 1:] & ~occ[:, :-1],
+                occ[:, :-1] & ~occ[:, 1:]]
+    for q in range(4):
+        got = np.zeros_like(expected[q])
+        lines = seg[0, fs[q]:fs[q + 1]]
+        assert np.all(np.diff(lines) >= 0)  # sorted by line within a family
+        for line, lo, hi in seg[:, fs[q]:fs[q + 1]].T:
+            if q < 2:
+                assert not got[int(line) - 1, int(lo):int(hi)].any()
+                got[int(line) - 1, int(lo):int(hi)] = True
+            else:
+                assert not got[int(lo):int(hi), int(line) - 1].any()
+                got[int(lo):int(hi), int(line) - 1] = True
+        np.testing.assert_array_equal(got, expected[q])
+
+
+def test_fan_angle_error_is_well_inside_the_window_margin():
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for px, py, a in zip(rng.normal(size=20000), rng.normal(size=20000), rng.uniform(-np.pi, np.pi, 20000)):
+        worst = max(worst, fan_angle_error_rad(px, py, math.cos(a), math.sin(a)))
+    for px, py in [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 1.0), (-1.0, -1.0), (3.0, -3.0)]:
+        worst = max(worst, fan_angle_error_rad(px, py, 1.0, 0.0))
+    assert worst < 2e-5  # windows are widened by 1e-4 rad
+
+
+def test_cast_scan_runs_in_prange_loops():
+    """Called from a parallel njit loop over many sensors, it gives the serial results."""
+    m = builtin_map("office")
+    caster = build_caster(m.blocked, m.resolution_m, m.origin_xy_m)
+    rng = np.random.default_rng(2)
+    free = np.argwhere(~m.blocked)[rng.integers(0, int((~m.blocked).sum()), 64)]
+    poses = np.column_stack([(free[:, 1] + 0.5) * m.resolution_m, (free[:, 0] + 0.5) * m.resolution_m,
+                             rng.uniform(-np.pi, np.pi, 64)])
+    a = LaserSpec().beam_angles_rad
+    cos_b, sin_b = np.cos(a), np.sin(a)
+    circles = np.column_stack([poses[:8, :2] + 0.4, np.full(8, 0.25)])
+    out_r, out_h = np.empty((64, a.size)), np.empty((64, a.size), dtype=np.int64)
+    _scans_in_prange(caster, poses, cos_b, sin_b, circles, out_r, out_h)
+    for i in range(64):
+        r, h = np.empty(a.size), np.empty(a.size, dtype=np.int64)
+        cast_scan(*caster, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1, r, h)
+        np.testing.assert_array_equal(out_r[i], r)
+        np.testing.assert_array_equal(out_h[i], h)

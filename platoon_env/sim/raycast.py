@@ -240,6 +240,7 @@ def _sweep(across, along, inv_across, best, k0, k1, d_perp, a0, a1, sigma, lam):
     sd = sigma * d_perp
     sa0 = sigma * a0
     sa1 = sigma * a1
+    at_start = (d_perp == 0.0) & (lam < 0.0)  # horizontal line through the sensor: column floor(gx)
     for k in range(np.uint64(k0), np.uint64(k1)):
         ac = across[k]
         al = along[k]
@@ -247,7 +248,7 @@ def _sweep(across, along, inv_across, best, k0, k1, d_perp, a0, a1, sigma, lam):
         p0 = sa0 * ac
         p1 = sa1 * ac
         t = d_perp * inv_across[k]
-        tie_lo = lam * al >= 0.0  # end point a0 belongs to the segment (else a1 does)
+        tie_lo = (lam * al >= 0.0) | at_start  # end point a0 belongs to the segment (else a1 does)
         hit = ((q > p0) | ((q == p0) & tie_lo)) & ((q < p1) | ((q == p1) & ~tie_lo)) & (sigma * ac > 0.0)
         bk = best[k]
         best[k] = t if hit & (t < bk) else bk
