@@ -14,7 +14,14 @@ from platoon_env.maps.draw import MapBuilder
 from platoon_env.maps.grid import OccupancyMap
 from platoon_env.maps.procedural import generate_map
 from platoon_env.sim.lidar import Lidar, cast_rays_reference, distance_field
-from platoon_env.sim.raycast import _fan_step, build_caster, cast_scan, fan_angle_error_rad
+from platoon_env.sim.raycast import (
+    _fan_step,
+    _front_slices,
+    build_caster,
+    cast_scan,
+    distance_field_of,
+    fan_angle_error_rad,
+)
 from platoon_env.sim.world import World
 
 GOLDEN = Path(__file__).parent / "data" / "laser_golden_lab.npz"
@@ -143,17 +150,17 @@ def _reference_scan(dist, res, ox, oy, sx, sy, theta, cos_b, sin_b, max_range_m,
 @njit(parallel=True)
 def _scans_in_prange(caster, poses, cos_b, sin_b, circles, out_r, out_h):
     for i in prange(poses.shape[0]):
-        cast_scan(caster.opaque, caster.segments, caster.family_start, caster.resolution_m, caster.origin_x_m,
-                  caster.origin_y_m, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1,
-                  out_r[i], out_h[i])
+        cast_scan(caster.opaque, caster.segments, caster.family_start, caster.dist, caster.sweep_limit,
+                  caster.resolution_m, caster.origin_x_m, caster.origin_y_m, poses[i, 0], poses[i, 1], poses[i, 2],
+                  cos_b, sin_b, 30.0, circles, -1, out_r[i], out_h[i])
 
 
 class _Pair:
-    """One map seen by both casters."""
+    """One map seen by both casters (the sweep forced on every scan: no fallback to marching)."""
 
     def __init__(self, occ_map: OccupancyMap):
         self.map = occ_map
-        self.caster = build_caster(occ_map.blocked, occ_map.resolution_m, occ_map.origin_xy_m)
+        self.caster = build_caster(occ_map.blocked, occ_map.resolution_m, occ_map.origin_xy_m, sweep_limit=np.inf)
         self.dist = distance_field(occ_map)
         # 1 on every free cell: the reference never jumps, it walks cell by cell from the sensor, so
         # its corner times stay exact when the geometry is exact (a jump re-derives them with rounding)
@@ -167,8 +174,8 @@ class _Pair:
         r_ref, h_ref = np.empty(nb), np.empty(nb, dtype=np.int64)
         cast_scan(*self.caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, r_new, h_new)
         ox, oy = self.map.origin_xy_m
-        _reference_scan(self.dist_walk if walk else self.dist, self.map.resolution_m, ox, oy, sx, sy, theta, cos_b, sin_b, max_range_m,
-                        circles, skip, r_ref, h_ref)
+        _reference_scan(self.dist_walk if walk else self.dist, self.map.resolution_m, ox, oy, sx, sy, theta, cos_b,
+                        sin_b, max_range_m, circles, skip, r_ref, h_ref)
         bad = np.flatnonzero((np.abs(r_new - r_ref) > 1e-9) | (h_new != h_ref))
         assert bad.size == 0, (f"{self.map.name}: pose {(sx, sy, theta)!r} beams {bad[:5]}: new "
                                f"{r_new[bad[:5]]} {h_new[bad[:5]]} ref {r_ref[bad[:5]]} {h_ref[bad[:5]]}")
@@ -400,3 +407,47 @@ def test_cast_scan_runs_in_prange_loops():
         cast_scan(*caster, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1, r, h)
         np.testing.assert_array_equal(out_r[i], r)
         np.testing.assert_array_equal(out_h[i], h)
+
+
+def test_ragged_maps_are_marched_and_match_the_reference():
+    """A map whose walls are ragged (thousands of tiny segments) makes the sweep dearer than the
+    marcher; cast_scan then marches, giving the reference's ranges bit for bit."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(4)
+    m = builtin_map("lab")
+    blocked = m.blocked | (ndimage.binary_dilation(m.blocked, iterations=2) & (rng.random(m.shape) < 0.3))
+    ragged = OccupancyMap(blocked, m.resolution_m, m.origin_xy_m, name="ragged lab")
+    pair = _Pair(ragged)
+    default = build_caster(ragged.blocked, ragged.resolution_m, ragged.origin_xy_m)
+    np.testing.assert_array_equal(default.dist, distance_field(ragged))
+    spec = LaserSpec()
+    cos_b, sin_b = np.cos(spec.beam_angles_rad), np.sin(spec.beam_angles_rad)
+    slices = np.empty((4, 2), dtype=np.int64)
+    marched = 0
+    for _ in range(20):
+        sx, sy, theta = _random_pose(rng, ragged)
+        circles, skip = _random_circles(rng, sx, sy)
+        gx, gy = (sx - ragged.origin_xy_m[0]) / ragged.resolution_m, (sy - ragged.origin_xy_m[1]) / ragged.resolution_m
+        n_cand = _front_slices(default.segments, default.family_start, gx, gy, 600.0, slices)
+        marched += n_cand > default.sweep_limit * cos_b.size
+        r, h = np.empty(cos_b.size), np.empty(cos_b.size, dtype=np.int64)
+        cast_scan(*default, sx, sy, theta, cos_b, sin_b, 30.0, circles, skip, r, h)
+        r_ref, h_ref = np.empty(cos_b.size), np.empty(cos_b.size, dtype=np.int64)
+        _reference_scan(pair.dist, ragged.resolution_m, *ragged.origin_xy_m, sx, sy, theta, cos_b, sin_b, 30.0,
+                        circles, skip, r_ref, h_ref)
+        if n_cand > default.sweep_limit * cos_b.size:
+            np.testing.assert_array_equal(r, r_ref)
+        else:
+            np.testing.assert_allclose(r, r_ref, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(h, h_ref)
+        pair.compare(sx, sy, theta, cos_b, sin_b, circles, skip)  # and the forced sweep agrees too
+    assert marched >= 10
+
+
+def test_distance_field_of_matches_the_map_distance_field(map_pairs):
+    for pair in map_pairs:
+        np.testing.assert_array_equal(distance_field_of(pair.map.blocked), pair.dist)
+        np.testing.assert_array_equal(pair.caster.dist, pair.dist)
+    empty = OccupancyMap(np.zeros((5, 7), dtype=bool), 0.1)
+    np.testing.assert_array_equal(distance_field_of(empty.blocked), distance_field(empty))

@@ -1,17 +1,18 @@
 """2-D laser range sensor: compiled ray casting against the occupancy grid and the robots' bodies.
 
-:class:`Lidar` casts with the angular-sweep caster of :mod:`platoon_env.sim.raycast`
-(:func:`~platoon_env.sim.raycast.build_caster` once per map, then
-:func:`~platoon_env.sim.raycast.cast_scan` per sensor), which returns the exact distance to the
-first blocked cell *edge* each beam enters and intersects the robots' discs in closed form.
+:class:`Lidar` casts with :mod:`platoon_env.sim.raycast` (:func:`~platoon_env.sim.raycast.build_caster`
+once per map, then :func:`~platoon_env.sim.raycast.cast_scan` per sensor): an angular sweep of the
+map's wall segments that returns the exact distance to the first blocked cell *edge* each beam
+enters and intersects the robots' discs (the same footprint the collision check uses) in closed
+form.
 
-The original per-beam marcher is kept as :func:`cast_rays_reference` (alias :func:`cast_rays`), with
-:func:`cast_scans` and :func:`distance_field` unchanged: it is the reference the fast caster is tested
+The original per-beam marcher, :func:`cast_rays_reference` (alias :func:`cast_rays`, defined in
+:mod:`~platoon_env.sim.raycast`, where it also casts the scans of ragged maps), is kept behind
+:func:`cast_scans` and :func:`distance_field`, unchanged: it is the reference the sweep is tested
 against. It marches each beam with long, provably safe jumps through free space (the Euclidean
-distance transform of the grid tells how far the nearest obstacle cell can be) and, near
-obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo), so it too returns
-the exact distance to the first blocked cell edge (no sampling error). Robot bodies are discs (the
-same footprint the collision check uses) and are intersected in closed form.
+distance transform tells how far the nearest obstacle cell can be) and, near obstacles, steps
+exactly from cell boundary to cell boundary (Amanatides-Woo), so it too returns the exact distance
+to the first blocked cell edge (no sampling error).
 """
 
 from __future__ import annotations
@@ -23,115 +24,11 @@ from numba import njit
 
 from platoon_env.config import LaserSpec
 from platoon_env.maps.grid import OccupancyMap
-from platoon_env.sim.raycast import build_caster, cast_scans_fast
+from platoon_env.sim.raycast import build_caster, cast_rays_reference, cast_scans_fast
 
 __all__ = ["Lidar", "cast_rays", "cast_rays_reference", "cast_scans", "distance_field", "NO_ROBOT"]
 
 NO_ROBOT = -1  # hit id of a beam that hit a wall or nothing
-_SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
-_JUMP_MIN_EDT_CELLS = 2.5  # below this distance transform value, walk cell by cell
-_DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
-
-
-@njit(cache=True)
-def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
-              skip_circle, out_ranges, out_hit_ids):
-    """Cast rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
-
-    ``dist`` is the grid's distance field in whole cells (uint8, 0 on blocked cells, see
-    :func:`distance_field`). ``circles`` is ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle
-    ``skip_circle`` (the sensor's own body, or -1) is ignored. Writes the range [m]
-    (``max_range_m`` for no return) and the index of the circle hit (or -1) per ray.
-    """
-    h, w = dist.shape
-    gx = (sx - origin_x_m) / resolution_m
-    gy = (sy - origin_y_m) / resolution_m
-    max_t = max_range_m / resolution_m
-    n_circles = circles.shape[0]
-    for k in range(cos_a.shape[0]):
-        c = cos_a[k]
-        s = sin_a[k]
-        # ---- grid: sphere tracing far from walls, exact incremental DDA near them
-        inv_c = 1.0 / c if c != 0.0 else 1e30
-        inv_s = 1.0 / s if s != 0.0 else 1e30
-        step_j = 1 if c > 0.0 else -1
-        step_i = 1 if s > 0.0 else -1
-        t_dx = abs(inv_c)
-        t_dy = abs(inv_s)
-        t = 0.0
-        t_hit = max_t
-        done = False
-        while not done and t < max_t:
-            px = gx + t * c
-            py = gy + t * s
-            if px < 0.0 or py < 0.0:
-                break  # left the map: no return
-            j = int(px)
-            i = int(py)
-            if i >= h or j >= w:
-                break
-            d = dist[i, j]
-            if d == 0:
-                t_hit = t
-                break
-            if d > _JUMP_MIN_EDT_CELLS:
-                t += d - _SAFE_MARGIN_CELLS
-                continue
-            # Amanatides-Woo traversal from the current point, cell boundary to cell boundary
-            if c > 0.0:
-                t_mx = t + (j + 1.0 - px) * inv_c
-            elif c < 0.0:
-                t_mx = t + (j - px) * inv_c
-            else:
-                t_mx = 1e30
-            if s > 0.0:
-                t_my = t + (i + 1.0 - py) * inv_s
-            elif s < 0.0:
-                t_my = t + (i - py) * inv_s
-            else:
-                t_my = 1e30
-            while True:
-                if t_mx < t_my:
-                    t = t_mx
-                    t_mx += t_dx
-                    j += step_j
-                else:
-                    t = t_my
-                    t_my += t_dy
-                    i += step_i
-                if t >= max_t or i < 0 or i >= h or j < 0 or j >= w:
-                    done = True
-                    break
-                d = dist[i, j]
-                if d == 0:
-                    t_hit = t
-                    done = True
-                    break
-                if d > _DDA_EXIT_EDT_CELLS:
-                    t += 1e-9  # strictly inside the new cell; resume long jumps
-                    break
-        r = min(t_hit, max_t) * resolution_m
-        hit_id = -1
-        # ---- robot bodies: closed-form ray/disc intersection
-        for m in range(n_circles):
-            if m == skip_circle:
-                continue
-            dx = circles[m, 0] - sx
-            dy = circles[m, 1] - sy
-            rad = circles[m, 2]
-            b = dx * c + dy * s
-            cc = dx * dx + dy * dy - rad * rad
-            if cc <= 0.0:
-                continue  # sensor inside that disc: cannot see it
-            disc = b * b - cc
-            if disc < 0.0 or b <= 0.0:
-                continue
-            tc = b - math.sqrt(disc)
-            if tc < r:
-                r = tc
-                hit_id = m
-        out_ranges[k] = min(r, max_range_m)
-        out_hit_ids[k] = hit_id
 
 
 @njit(cache=True)

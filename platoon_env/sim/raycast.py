@@ -1,83 +1,111 @@
-"""Exact 2-D laser ray casting on an occupancy grid by an angular sweep of wall segments.
+"""Exact 2-D laser ray casting on an occupancy grid: an angular sweep of the grid's wall segments.
+
+Hand-written, numba-compiled; no library fits (see "Why hand-written" below).
 
 What it computes
 ----------------
 For each beam of one scan: the exact distance from the sensor to the first opaque cell *edge* the
-beam enters (the same answer as the cell-by-cell Amanatides-Woo traversal of
-:func:`platoon_env.sim.lidar.cast_rays_reference`, to rounding), then the nearest robot (or
-pedestrian) disc in front of that wall, in closed form. Beams that leave the grid or reach the
-maximum range read ``max_range_m`` with hit id -1.
+beam enters (the answer of the cell-by-cell Amanatides-Woo traversal of
+:func:`cast_rays_reference`, to rounding), then the nearest disc (robot body, pedestrian) in front
+of that wall, in closed form. Beams that leave the grid or reach the maximum range read
+``max_range_m`` with hit id -1.
 
-Method (why it is fast)
------------------------
+Method
+------
 Per map, :func:`build_caster` extracts the boundary between opaque and free cells as axis-parallel
 unit edges, merges collinear neighbours into maximal runs ("segments") and stores them in four
-families by the side they face: horizontal edges with the opaque cell above (entered by beams going
-up) or below, vertical edges with the opaque cell to the right or left. Within a family segments
-are sorted by the grid line they lie on. The lab map (540 x 680 cells) has 990 segments.
+families by the side they face: horizontal edges with the opaque cell above (entered only by beams
+going up) or below, vertical edges with the opaque cell to the right or left. Within a family the
+segments are sorted by the grid line they lie on. The lab map (540 x 680 cells) has 990 segments.
 
 Per scan, :func:`cast_scan`
 
-1. picks, per family, the contiguous slice of segments that face the sensor and lie within range
-   (two binary searches on the sorted lines: back faces can never be the first edge a beam enters);
-2. computes each such segment's beam-index window: the angles of its two end points as seen from
-   the sensor, mapped to beam indices. With a uniform fan (the usual laser: beam ``k`` at
-   ``a0 + k * step``, checked per call in O(beams)) this is O(1) per segment with a polynomial
-   arctangent (error < 1e-5 rad, windows are widened by 1e-4 rad, 0.02 beams). Otherwise every
-   segment gets every beam (still exact, just slower). This pass has no data-dependent branches so
-   LLVM vectorises it;
-3. sweeps each window: for every beam in it, the exact crossing test and distance (below), keeping
-   the nearest per beam (a vectorised inner loop of a few multiplies and compares);
-4. intersects the discs, again only over each disc's beam window (tangent angles), with the same
-   closed form as the reference caster.
+1. picks per family the contiguous slice of segments that face the sensor and whose line is within
+   range (two binary searches per family; a back face is never the first edge a beam enters);
+2. computes each candidate's beam-index window from the angles of its two end points as seen from
+   the sensor. For a uniform fan (the usual laser: beam ``k`` at ``a0 + k * step``, checked per call
+   in O(beams)) that is O(1) per segment with a polynomial arctangent (error < 1e-5 rad; windows are
+   widened by 1e-4 rad = 0.02 beams of 0.25 deg). Any other beam set gives every segment every beam
+   (exact, slower). The pass is branch-free, so LLVM vectorises it;
+3. sweeps each window: per beam an exact crossing test and distance, keeping the nearest (a
+   vectorised loop of a few multiplies and compares per beam);
+4. intersects the discs over each disc's window (tangent angles) with the reference's closed form.
 
-A beam typically meets only ~5 front-facing segments up to its end of range in these indoor maps,
-so a scan costs ~10 k beam-segment tests instead of marching ~100-600 cells per beam.
+In these indoor maps a beam meets ~5 front faces up to the end of its range, so a scan costs ~10 k
+beam-segment tests (~15 us) where marching walks ~100-600 cells per beam (~110 us).
+
+The sweep costs ~15 ns per candidate segment, marching ~105 ns per beam. On a ragged map (an
+occupancy grid from SLAM with noisy wall boundaries: thousands of one-cell segments) the sweep would
+be the slower one, so a scan with more than ``sweep_limit`` (default 6) candidates per beam is
+marched instead, by :func:`cast_rays_reference` itself (same answers, bit for bit). Spatial buckets
+visited near to far with per-beam-block occlusion culling were tried and dropped: visiting a bucket
+(its window, an occlusion test) costs ~100 ns, more than the vectorised window pass over all
+segments on the built-in maps (~4x slower there), and on ragged maps it only drew level with
+marching.
 
 Exactness
 ---------
-Work in grid units (cells) with the sensor at ``g = (gx, gy)`` and beam direction ``(c, s)``. The
-reference traversal visits a 4-connected sequence of cells; at a cell *corner* (``t`` to the next
-vertical line equal to ``t`` to the next horizontal line) it steps in y first. Hence a beam crossing
-the horizontal line ``y = Y`` does so in column ``ceil(x) - 1`` if ``c > 0`` and ``floor(x)`` if
-``c <= 0`` (``x`` the crossing abscissa), and crosses the vertical line ``x = X`` in row ``floor(y)``
-if ``s >= 0`` and ``ceil(y) - 1`` if ``s < 0``. A horizontal run ``[x0, x1]`` is therefore entered
-iff ``x`` lies in ``(x0, x1]`` (``c > 0``) or ``[x0, x1)`` (``c <= 0``), and a vertical run
-``[y0, y1]`` iff ``y`` lies in ``[y0, y1)`` (``s >= 0``) or ``(y0, y1]`` (``s < 0``). Rather than
-dividing, both tests compare the two products ``P = (X - gx) * s`` and ``Q = (Y - gy) * c`` of the
-corner ``(X, Y)`` involved (``x > X`` at line ``Y`` iff ``sign(s) * (Q - P) > 0``; ``y > Y`` at line
-``X`` iff ``sign(c) * (P - Q) > 0``). A horizontal and a vertical test that meet at the same corner
-evaluate the very same two floating-point products, so the edges a beam is found to cross always
-form one consistent cell path (a beam cannot slip between two diagonally touching cells through
-rounding). The range is ``(Y - gy) / s`` or ``(X - gx) / c`` (one rounding, vs. the reference's
-accumulated increments; the two agree to ~1e-13 m). Other details match the reference: a sensor in
-an opaque cell reads 0 on every beam; a sensor outside the grid sees no walls (only discs); an edge
-entered at ``t >= max range`` is no return; discs containing the sensor and the sensor's own disc
-are ignored; a disc wins over a wall only if strictly nearer.
+In grid units (cells), with the sensor at ``g = (gx, gy)`` and the beam direction ``(c, s)``: the
+reference traversal visits a 4-connected sequence of cells and, at a cell *corner* (next vertical
+and next horizontal line at the same ``t``), steps in y first. So a beam crosses the horizontal line
+``y = Y`` in column ``ceil(x) - 1`` if ``c > 0``, ``floor(x)`` if ``c <= 0`` (``x`` the crossing's
+abscissa; at ``t = 0`` in the sensor's own column ``floor(gx)``), and the vertical line ``x = X`` in
+row ``floor(y)`` if ``s >= 0``, ``ceil(y) - 1`` if ``s < 0``. A horizontal run ``[x0, x1]`` is
+entered iff ``x`` is in ``(x0, x1]`` (``c > 0``) or ``[x0, x1)`` (``c <= 0``); a vertical run
+``[y0, y1]`` iff ``y`` is in ``[y0, y1)`` (``s >= 0``) or ``(y0, y1]`` (``s < 0``). These tests
+divide nothing: they compare the products ``P = (X - gx) * s`` and ``Q = (Y - gy) * c`` of the
+corner ``(X, Y)`` at the run's end (``x > X`` on line ``Y`` iff ``sign(s) * (Q - P) > 0``; ``y > Y``
+on line ``X`` iff ``sign(c) * (P - Q) > 0``). A horizontal and a vertical test meeting at one corner
+evaluate the very same two floating-point products, so the crossings found always form one
+consistent cell path: no beam slips between two diagonally touching opaque cells through rounding.
+The range is ``(Y - gy) / s`` or ``(X - gx) / c`` (one rounding, where the reference accumulates
+increments: the two agree to ~1e-13 m). As in the reference: a sensor in an opaque cell reads 0 on
+every beam; a sensor outside the grid sees no walls (discs only); an edge entered at
+``t >= max_range`` is no return; discs containing the sensor and the skipped disc are ignored; a
+disc beats a wall only if strictly nearer.
 
-The one place the two casters can disagree is a beam passing within rounding (~1e-15 cells) of a
-cell corner where exactly one of the two cells touching the beam there is opaque: each caster
-resolves that tie with its own rounding, so one may report the corner and the other the next wall.
+Where the two casters can differ: a beam passing within rounding (~1e-15 cells) of a cell corner
+where exactly one of the two cells it touches there is opaque. Each resolves that near-tie with its
+own rounding. On *exact* ties the sweep applies the corner rule exactly; the reference does too
+while it walks cell by cell, but after a distance-transform jump it recomputes corner times with
+rounding and may break an exact tie either way (so the tests check exact ties against the reference
+with jumps disabled).
 
 Why hand-written
 ----------------
-range_libc's fast methods (CDDT, ray marching, its giant lookup table) are approximate by design
-(angles and distances quantised, or a marching tolerance), are C++ behind Python bindings (not
-callable from numba, so not from ``prange`` loops over many worlds) and know nothing of moving
-discs; f1tenth_gym's scan simulator marches an EDT with a tolerance (also approximate). None gives
-the exact cell-edge distance this simulator's tests and golden traces rely on.
+range_libc's fast methods (CDDT and its pruned variant, ray marching on a distance transform, a
+giant lookup table) are approximate by design (angles and distances quantised into lanes and bins,
+or a marching tolerance), are C++ behind Python bindings (not callable from numba, hence not from
+``prange`` loops over many worlds) and know nothing of moving discs; f1tenth_gym's scan simulator
+marches a distance transform to a tolerance (approximate too). None gives the exact cell-edge
+distance the simulator's tests and golden traces rely on.
 
 Interface (for the batched simulator)
 -------------------------------------
-``caster = build_caster(opaque, resolution_m, origin_xy_m)`` returns a :class:`Caster` named tuple
-whose fields, in order, are the first eight positional arguments of :func:`cast_scan`::
+``caster = build_caster(opaque, resolution_m, origin_xy_m)`` (``opaque``: ``(H, W)`` bool, True
+where beams stop, row 0 the smallest y) returns a :class:`Caster` named tuple of C-contiguous arrays
+and float scalars::
 
-    cast_scan(opaque, segments, family_start, resolution_m, origin_x_m, origin_y_m, bucket_unused?,
-              ...)
+    opaque        (H, W)  uint8    1 where beams stop
+    segments      (3, n)  float64  per segment: grid line, first and last coordinate [cells]
+    family_start  (5,)    int64    family q is segments[:, family_start[q]:family_start[q + 1]]
+    dist          (H, W)  uint8    distance field for the marcher (distance_field_of)
+    sweep_limit   float            candidate segments per beam above which a scan is marched
+    resolution_m  float            cell edge [m]
+    origin_x_m    float            map-frame corner of cell (0, 0) [m]
+    origin_y_m    float
 
-see :class:`Caster` and :func:`cast_scan` for the exact order and dtypes. ``cast_scan`` is
-``@njit(cache=True, nogil=True)``, allocates its scratch internally, touches no global state and
-can be called from other ``@njit`` code including ``prange`` loops.
+and the kernel takes these eight fields first, in this order::
+
+    @njit(cache=True, nogil=True)
+    cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
+              sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_circle, out_ranges, out_hit_ids)
+
+From Python: ``cast_scan(*caster, sx, ...)``; from ``@njit`` code pass the fields (numba cannot
+star-unpack a named tuple followed by more arguments) or hand the tuple to an ``@njit`` function
+and pass ``caster.opaque, caster.segments, ...``. ``cast_scan`` allocates its scratch internally,
+touches no global state and is safe in ``prange`` loops. :func:`cast_scans_fast` does one scan per
+sensor pose. Build: ~25 ms for 540 x 680 cells (mostly the distance transform).
 """
 
 from __future__ import annotations
@@ -87,14 +115,125 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from scipy import ndimage
 
-__all__ = ["Caster", "build_caster", "cast_scan", "cast_scans_fast", "fan_angle_error_rad"]
+__all__ = ["Caster", "build_caster", "cast_scan", "cast_scans_fast", "cast_rays_reference", "distance_field_of",
+           "fan_angle_error_rad", "SWEEP_LIMIT"]
 
 TWO_PI = 2.0 * math.pi
 _ATAN_ERR_RAD = 1e-4  # beam windows are widened by this: > error of _fan_angle (< 1e-5 rad)
 _FAN_STEP_TOL = 1e-10  # uniform fan: |sin(step_k) - sin(step_0)| below this for every step k
 _MAX_FAN_STEP_RAD = 0.5  # uniform-fan fast path only for steps in (1e-7, 0.5) rad ...
 _FAN_GAP_RAD = 0.1  # ... and fans that leave at least this much of the circle uncovered
+SWEEP_LIMIT = 6.0  # default Caster.sweep_limit: above ~7 candidate segments per beam marching is cheaper
+
+_SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
+_JUMP_MIN_EDT_CELLS = 2.5  # below this distance transform value, walk cell by cell
+_DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
+
+
+@njit(cache=True, nogil=True)
+def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
+                        skip_circle, out_ranges, out_hit_ids):
+    """The reference caster: rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
+
+    ``dist`` is the grid's distance field in whole cells (uint8, 0 on blocked cells, see
+    :func:`distance_field_of` and :func:`platoon_env.sim.lidar.distance_field`). ``circles`` is
+    ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle ``skip_circle`` (the sensor's own body, or -1) is
+    ignored. Writes the range [m] (``max_range_m`` for no return) and the index of the circle hit
+    (or -1) per ray. Marches each beam with long, provably safe jumps through free space and, near
+    obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo).
+    """
+    h, w = dist.shape
+    gx = (sx - origin_x_m) / resolution_m
+    gy = (sy - origin_y_m) / resolution_m
+    max_t = max_range_m / resolution_m
+    n_circles = circles.shape[0]
+    for k in range(cos_a.shape[0]):
+        c = cos_a[k]
+        s = sin_a[k]
+        # ---- grid: sphere tracing far from walls, exact incremental DDA near them
+        inv_c = 1.0 / c if c != 0.0 else 1e30
+        inv_s = 1.0 / s if s != 0.0 else 1e30
+        step_j = 1 if c > 0.0 else -1
+        step_i = 1 if s > 0.0 else -1
+        t_dx = abs(inv_c)
+        t_dy = abs(inv_s)
+        t = 0.0
+        t_hit = max_t
+        done = False
+        while not done and t < max_t:
+            px = gx + t * c
+            py = gy + t * s
+            if px < 0.0 or py < 0.0:
+                break  # left the map: no return
+            j = int(px)
+            i = int(py)
+            if i >= h or j >= w:
+                break
+            d = dist[i, j]
+            if d == 0:
+                t_hit = t
+                break
+            if d > _JUMP_MIN_EDT_CELLS:
+                t += d - _SAFE_MARGIN_CELLS
+                continue
+            # Amanatides-Woo traversal from the current point, cell boundary to cell boundary
+            if c > 0.0:
+                t_mx = t + (j + 1.0 - px) * inv_c
+            elif c < 0.0:
+                t_mx = t + (j - px) * inv_c
+            else:
+                t_mx = 1e30
+            if s > 0.0:
+                t_my = t + (i + 1.0 - py) * inv_s
+            elif s < 0.0:
+                t_my = t + (i - py) * inv_s
+            else:
+                t_my = 1e30
+            while True:
+                if t_mx < t_my:
+                    t = t_mx
+                    t_mx += t_dx
+                    j += step_j
+                else:
+                    t = t_my
+                    t_my += t_dy
+                    i += step_i
+                if t >= max_t or i < 0 or i >= h or j < 0 or j >= w:
+                    done = True
+                    break
+                d = dist[i, j]
+                if d == 0:
+                    t_hit = t
+                    done = True
+                    break
+                if d > _DDA_EXIT_EDT_CELLS:
+                    t += 1e-9  # strictly inside the new cell; resume long jumps
+                    break
+        r = min(t_hit, max_t) * resolution_m
+        hit_id = -1
+        # ---- robot bodies: closed-form ray/disc intersection
+        for m in range(n_circles):
+            if m == skip_circle:
+                continue
+            dx = circles[m, 0] - sx
+            dy = circles[m, 1] - sy
+            rad = circles[m, 2]
+            b = dx * c + dy * s
+            cc = dx * dx + dy * dy - rad * rad
+            if cc <= 0.0:
+                continue  # sensor inside that disc: cannot see it
+            disc = b * b - cc
+            if disc < 0.0 or b <= 0.0:
+                continue
+            tc = b - math.sqrt(disc)
+            if tc < r:
+                r = tc
+                hit_id = m
+        out_ranges[k] = min(r, max_range_m)
+        out_hit_ids[k] = hit_id
+
 
 # family index -> (segments lie on horizontal lines?, sign of the beam component that enters them)
 # 0: horizontal, opaque cell above (row Y), entered by beams with s > 0
@@ -104,17 +243,22 @@ _FAN_GAP_RAD = 0.1  # ... and fans that leave at least this much of the circle u
 
 
 class Caster(NamedTuple):
-    """Everything :func:`cast_scan` needs for one map (its first six positional arguments, in order).
+    """Everything :func:`cast_scan` needs for one map (its first eight positional arguments, in order).
 
     Attributes:
         opaque: ``(H, W)`` uint8, C-contiguous, 1 where beams stop (row 0 = smallest y).
         segments: ``(3, n)`` float64, C-contiguous: per boundary segment the grid line it lies on
-            (``Y`` or ``X`` [cells], an integer in ``1..H-1`` / ``1..W-1``), and its first and last
-            coordinate along that line (``lo < hi``, integers [cells]). Families are stored one
+            (``Y`` or ``X`` [cells], an integer in ``1..H-1`` / ``1..W-1``) and its first and last
+            coordinate along that line (integers [cells], ``lo < hi``). Families are stored one
             after the other (see ``family_start``), each sorted by line.
         family_start: ``(5,)`` int64: family ``q`` is ``segments[:, family_start[q]:family_start[q+1]]``;
             families 0..3 are horizontal edges with the opaque cell above / below, vertical edges
             with the opaque cell right / left.
+        dist: ``(H, W)`` uint8, C-contiguous: distance field of ``opaque`` for the marcher
+            (:func:`distance_field_of`).
+        sweep_limit: a scan is swept while it has at most ``sweep_limit`` candidate segments per beam
+            (uniform fans; 16 * ``sweep_limit`` candidates in all for other beam sets), else
+            marched. ``inf``: always sweep; 0: always march.
         resolution_m: cell edge length [m].
         origin_x_m: map-frame x [m] of the lower-left corner of cell (0, 0).
         origin_y_m: map-frame y [m] of that corner.
@@ -123,9 +267,27 @@ class Caster(NamedTuple):
     opaque: np.ndarray
     segments: np.ndarray
     family_start: np.ndarray
+    dist: np.ndarray
+    sweep_limit: float
     resolution_m: float
     origin_x_m: float
     origin_y_m: float
+
+
+def distance_field_of(opaque: np.ndarray) -> np.ndarray:
+    """The marcher's view of an opaque grid: uint8 distance [whole cells, rounded down from the
+    float32 Euclidean distance transform, capped at 255] from each cell centre to the nearest opaque
+    cell centre; 0 exactly on opaque cells, at least 1 elsewhere (what
+    :func:`platoon_env.sim.lidar.distance_field` returns for a map whose blocked cells are ``opaque``)."""
+    op = np.asarray(opaque, dtype=bool)
+    if op.any():
+        edt = ndimage.distance_transform_edt(~op).astype(np.float32)
+    else:
+        edt = np.full(op.shape, float(op.shape[0] + op.shape[1]), dtype=np.float32)
+    d = np.floor(np.minimum(edt, 255.0)).astype(np.uint8)
+    d[op] = 0
+    d[~op & (d == 0)] = 1
+    return np.ascontiguousarray(d)
 
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -138,12 +300,14 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, first, end
 
 
-def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m) -> Caster:
-    """Extract and sort the boundary segments of ``opaque`` (``(H, W)`` bool, True where beams stop).
+def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m, sweep_limit: float = SWEEP_LIMIT) -> Caster:
+    """Extract and sort the boundary segments of ``opaque`` (``(H, W)`` bool, True where beams stop)
+    and its distance field.
 
     Only the opaque grid matters (pass ``blocked & ~glass`` for laser-transparent obstacles). Edges
     on the outer border of the grid are dropped: a beam from inside never enters a cell through them,
-    and a sensor outside the grid sees no walls. Takes ~10 ms for a 540 x 680 map.
+    and a sensor outside the grid sees no walls. Takes ~25 ms for a 540 x 680 map (most of it the
+    distance transform).
     """
     op = np.asarray(opaque, dtype=bool)
     if op.ndim != 2 or op.shape[0] < 1 or op.shape[1] < 1:
@@ -162,7 +326,8 @@ def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m) -> Caster
     family_start[1:] = np.cumsum([p.shape[1] for p in parts])
     return Caster(np.ascontiguousarray(op, dtype=np.uint8),
                   np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float64),
-                  family_start, float(resolution_m), float(origin_xy_m[0]), float(origin_xy_m[1]))
+                  family_start, distance_field_of(op), float(sweep_limit), float(resolution_m),
+                  float(origin_xy_m[0]), float(origin_xy_m[1]))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -271,10 +436,29 @@ def _fan_step(cos_b, sin_b):
     return step if ok else 0.0
 
 
+@njit(cache=True, nogil=True)
+def _front_slices(segments, family_start, gx, gy, max_t, slices):
+    """Per family ``q`` the slice ``slices[q, 0] <= n < slices[q, 1]`` of segments whose line faces
+    the sensor within ``max_t`` [cells] (lines are sorted: two binary searches); returns their count."""
+    n_cand = 0
+    for q in range(4):
+        g_perp = gy if q < 2 else gx
+        f0 = family_start[q]
+        lines = segments[0, f0:family_start[q + 1]]
+        if q == 0 or q == 2:  # entered going up / right: g_perp < line < g_perp + max_t
+            slices[q, 0] = f0 + np.searchsorted(lines, g_perp, side="right")
+            slices[q, 1] = f0 + np.searchsorted(lines, g_perp + max_t, side="right")
+        else:  # g_perp - max_t < line <= g_perp
+            slices[q, 0] = f0 + np.searchsorted(lines, g_perp - max_t, side="left")
+            slices[q, 1] = f0 + np.searchsorted(lines, g_perp, side="right")
+        n_cand += slices[q, 1] - slices[q, 0]
+    return n_cand
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def _walls(opaque, segments, family_start, gx, gy, max_t, beams, step, eps_rad):
-    """Nearest wall crossing [cells] per beam into ``beams[4]`` (initialised to ``max_t``).
-    ``beams`` rows: c, s, 1/c, 1/s, best."""
+def _walls(opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad):
+    """Nearest wall crossing [cells] per beam into ``beams[4]`` (initialised to ``max_t``) from the
+    candidate segments ``slices`` (:func:`_front_slices`). ``beams`` rows: c, s, 1/c, 1/s, best."""
     nb = beams.shape[1]
     h, w = opaque.shape
     if not (max_t > 0.0 and gx >= 0.0 and gy >= 0.0 and int(gx) < w and int(gy) < h):
@@ -296,14 +480,8 @@ def _walls(opaque, segments, family_start, gx, gy, max_t, beams, step, eps_rad):
             g_perp, g_par, across, along, inv_across, lam = gy, gx, beams[1], beams[0], beams[3], -1.0
         else:
             g_perp, g_par, across, along, inv_across, lam = gx, gy, beams[0], beams[1], beams[2], 1.0
-        f0 = family_start[q]
-        lines = segments[0, f0:family_start[q + 1]]
-        if sigma > 0.0:  # front faces within range: g_perp < line < g_perp + max_t
-            n0 = f0 + np.searchsorted(lines, g_perp, side="right")
-            n1 = f0 + np.searchsorted(lines, g_perp + max_t, side="right")
-        else:  # g_perp - max_t < line <= g_perp
-            n0 = f0 + np.searchsorted(lines, g_perp - max_t, side="left")
-            n1 = f0 + np.searchsorted(lines, g_perp, side="right")
+        n0 = slices[q, 0]
+        n1 = slices[q, 1]
         _windows(segments, n0, n1, g_perp, g_par, horizontal, sigma, c0, s0, inv_step, eps_rad, step == 0.0, nb,
                  max_t * max_t, win)
         n_live = 0
@@ -362,13 +540,14 @@ def _discs(sx, sy, beams, step, eps_rad, circles, skip_circle, ranges, hit_ids):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def cast_scan(opaque, segments, family_start, resolution_m, origin_x_m, origin_y_m,
+def cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
               sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_circle, out_ranges, out_hit_ids):
     """One exact laser scan.
 
     Args:
-        opaque, segments, family_start, resolution_m, origin_x_m, origin_y_m: the fields of the
-            map's :class:`Caster`, in that order (``cast_scan(*caster, sx, ...)`` from Python).
+        opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m: the
+            fields of the map's :class:`Caster`, in that order (``cast_scan(*caster, sx, ...)`` from
+            Python).
         sx, sy: sensor position [m] in the map frame.
         theta: sensor heading [rad].
         cos_b, sin_b: ``(B,)`` float64 beam directions in the sensor frame (unit vectors). A uniform
@@ -395,10 +574,16 @@ def cast_scan(opaque, segments, family_start, resolution_m, origin_x_m, origin_y
         beams[3, k] = 1.0 / sk
         beams[4, k] = max_t
     step = _fan_step(cos_b, sin_b)
-    eps_rad = _ATAN_ERR_RAD + 2.0 * _FAN_STEP_TOL * nb  # arctangent error + fan non-uniformity
     gx = (sx - origin_x_m) / resolution_m
     gy = (sy - origin_y_m) / resolution_m
-    _walls(opaque, segments, family_start, gx, gy, max_t, beams, step, eps_rad)
+    slices = np.empty((4, 2), dtype=np.int64)
+    n_cand = _front_slices(segments, family_start, gx, gy, max_t, slices)
+    if n_cand > sweep_limit * (nb if step > 0.0 else 16.0):  # ragged map: marching is cheaper
+        cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, beams[0], beams[1], max_range_m,
+                            circles, skip_circle, out_ranges, out_hit_ids)
+        return
+    eps_rad = _ATAN_ERR_RAD + 2.0 * _FAN_STEP_TOL * nb  # arctangent error + fan non-uniformity
+    _walls(opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad)
     for k in range(nb):
         out_ranges[k] = min(beams[4, k], max_t) * resolution_m
         out_hit_ids[k] = -1
@@ -408,12 +593,12 @@ def cast_scan(opaque, segments, family_start, resolution_m, origin_x_m, origin_y
 
 
 @njit(cache=True, nogil=True)
-def cast_scans_fast(opaque, segments, family_start, resolution_m, origin_x_m, origin_y_m,
+def cast_scans_fast(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
                     sensors, cos_b, sin_b, max_range_m, circles, out_ranges, out_hit_ids):
     """One scan per sensor pose ``sensors[n] = (x, y, theta)`` into ``out_ranges[n]``,
     ``out_hit_ids[n]`` (``(N, B)``); sensor ``n`` ignores circle ``n`` (its own body), as
     :func:`platoon_env.sim.lidar.cast_scans` does."""
     for n in range(sensors.shape[0]):
-        cast_scan(opaque, segments, family_start, resolution_m, origin_x_m, origin_y_m,
+        cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
                   sensors[n, 0], sensors[n, 1], sensors[n, 2], cos_b, sin_b, max_range_m, circles, n,
                   out_ranges[n], out_hit_ids[n])
