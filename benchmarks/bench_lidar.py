@@ -5,7 +5,8 @@ scans) with both casters in the same run, alternating them repeat by repeat so t
 hits both alike, and reports the median rays/s of each, their ratio, and how far apart their ranges
 are. "new" is ``Lidar.scan_true`` (the angular-sweep caster, what the env calls); "old" is the same
 call path through ``cast_scans`` (the per-beam marcher ``Lidar`` used before). The kernel-only lines
-time one compiled call over all poses (no Python per call), which is what a batched simulator sees.
+time one compiled call over all poses (no Python per call, outputs written to one reused scan
+buffer), which is what a batched simulator sees.
 
 Target: the new caster >= 15 M rays/s on one core (exit status 1 if it misses).
 Run: ``python benchmarks/bench_lidar.py`` (or ``make bench``).
@@ -33,7 +34,7 @@ TARGET_RAYS_PER_S = 15e6
 @njit(cache=True)
 def _old_kernel_only(dist, res, ox, oy, sensors, cos_b, sin_b, max_range_m, circles, out_r, out_h):
     for i in range(sensors.shape[0]):
-        cast_scans(dist, res, ox, oy, sensors[i], cos_b, sin_b, max_range_m, circles[i], out_r[i], out_h[i])
+        cast_scans(dist, res, ox, oy, sensors[i], cos_b, sin_b, max_range_m, circles[i], out_r, out_h)
 
 
 @njit(cache=True)
@@ -41,7 +42,7 @@ def _new_kernel_only(opaque, segments, family_start, dist, sweep_limit, res, ox,
                      max_range_m, circles, out_r, out_h):
     for i in range(sensors.shape[0]):
         cast_scans_fast(opaque, segments, family_start, dist, sweep_limit, res, ox, oy, sensors[i], cos_b, sin_b,
-                        max_range_m, circles[i], out_r[i], out_h[i])
+                        max_range_m, circles[i], out_r, out_h)
 
 
 def main() -> int:
@@ -91,8 +92,8 @@ def main() -> int:
 
     sensors = np.stack([lidar.sensor_poses(p) for p in sets])
     circles = np.ascontiguousarray(np.stack([np.column_stack([p[:, :2], radii]) for p in sets]))
-    out_r = np.empty((len(sets), 3, spec.n_beams))
-    out_h = np.empty((len(sets), 3, spec.n_beams), dtype=np.int64)
+    out_r = np.empty((3, spec.n_beams))  # one scan set's worth, reused: times the casting, not memory traffic
+    out_h = np.empty((3, spec.n_beams), dtype=np.int64)
     cos_b, sin_b = lidar._cos_b, lidar._sin_b
 
     def old_kernel():

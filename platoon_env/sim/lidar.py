@@ -89,11 +89,13 @@ class Lidar:
         """Noise-free ranges ``(n, n_beams)`` [m] and the robot index each beam hit (-1: none)."""
         poses = np.asarray(robot_poses, dtype=float)
         n = poses.shape[0]
-        circles = np.column_stack([poses[:, 0], poses[:, 1], np.broadcast_to(radii_m, (n,))])
+        circles = np.empty((n, 3))  # (x, y, radius) of every robot body
+        circles[:, :2] = poses[:, :2]
+        circles[:, 2] = radii_m
         ranges = np.empty((n, self.spec.n_beams))
         hits = np.empty((n, self.spec.n_beams), dtype=np.int64)
         cast_scans_fast(*self._caster, self.sensor_poses(poses), self._cos_b, self._sin_b, self.spec.max_range_m,
-                        np.ascontiguousarray(circles), ranges, hits)
+                        circles, ranges, hits)
         return ranges, hits
 
     def add_noise(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:

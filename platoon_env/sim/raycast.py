@@ -330,11 +330,11 @@ def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m, sweep_lim
                   float(origin_xy_m[0]), float(origin_xy_m[1]))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _fan_angle(px, py, c0, s0):
     """Angle [rad] in ``[0, 2 pi)`` of the vector ``(px, py)`` counter-clockwise from the unit vector
     ``(c0, s0)``, to < 1e-5 rad (odd polynomial arctangent on one octant, Abramowitz-Stegun 4.4.49
-    style; branch-free so that loops over segments vectorise)."""
+    style; branch-free so that loops over segments vectorise once LLVM inlines it)."""
     rx = px * c0 + py * s0
     ry = py * c0 - px * s0
     ax = abs(rx)
@@ -427,13 +427,26 @@ def _fan_step(cos_b, sin_b):
         return 0.0
     cr0 = cos_b[0] * sin_b[1] - sin_b[0] * cos_b[1]
     step = math.atan2(cr0, cos_b[0] * cos_b[1] + sin_b[0] * sin_b[1])
-    worst = 0.0
-    for k in range(nb - 1):
+    n_bad = 0
+    for k in range(nb - 1):  # an integer count (not a float max) so that LLVM vectorises the loop
         cr = cos_b[k] * sin_b[k + 1] - sin_b[k] * cos_b[k + 1]
         dt = cos_b[k] * cos_b[k + 1] + sin_b[k] * sin_b[k + 1]
-        worst = max(worst, abs(cr - cr0) if dt > 0.0 else 1.0)
-    ok = worst <= _FAN_STEP_TOL and 1e-7 < step < _MAX_FAN_STEP_RAD and step * (nb - 1) < TWO_PI - _FAN_GAP_RAD
+        n_bad += not (abs(cr - cr0) <= _FAN_STEP_TOL and dt > 0.0)
+    ok = n_bad == 0 and 1e-7 < step < _MAX_FAN_STEP_RAD and step * (nb - 1) < TWO_PI - _FAN_GAP_RAD
     return step if ok else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _first_above(values, lo, hi, x, strict):
+    """First index ``n`` in ``[lo, hi)`` with ``values[n] > x`` (``strict``) or ``>= x``, ``values`` sorted."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        v = values[mid]
+        if v > x or (not strict and v == x):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
 
 
 @njit(cache=True, nogil=True)
@@ -441,16 +454,17 @@ def _front_slices(segments, family_start, gx, gy, max_t, slices):
     """Per family ``q`` the slice ``slices[q, 0] <= n < slices[q, 1]`` of segments whose line faces
     the sensor within ``max_t`` [cells] (lines are sorted: two binary searches); returns their count."""
     n_cand = 0
+    lines = segments[0]
     for q in range(4):
         g_perp = gy if q < 2 else gx
         f0 = family_start[q]
-        lines = segments[0, f0:family_start[q + 1]]
+        f1 = family_start[q + 1]
         if q == 0 or q == 2:  # entered going up / right: g_perp < line < g_perp + max_t
-            slices[q, 0] = f0 + np.searchsorted(lines, g_perp, side="right")
-            slices[q, 1] = f0 + np.searchsorted(lines, g_perp + max_t, side="right")
+            slices[q, 0] = _first_above(lines, f0, f1, g_perp, True)
+            slices[q, 1] = _first_above(lines, f0, f1, g_perp + max_t, True)
         else:  # g_perp - max_t < line <= g_perp
-            slices[q, 0] = f0 + np.searchsorted(lines, g_perp - max_t, side="left")
-            slices[q, 1] = f0 + np.searchsorted(lines, g_perp, side="right")
+            slices[q, 0] = _first_above(lines, f0, f1, g_perp - max_t, False)
+            slices[q, 1] = _first_above(lines, f0, f1, g_perp, True)
         n_cand += slices[q, 1] - slices[q, 0]
     return n_cand
 
