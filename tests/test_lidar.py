@@ -166,9 +166,9 @@ class _Pair:
         # its corner times stay exact when the geometry is exact (a jump re-derives them with rounding)
         self.dist_walk = np.ascontiguousarray(np.where(occ_map.blocked, 0, 1).astype(np.uint8))
 
-    def compare(self, sx, sy, theta, cos_b, sin_b, circles, skip, max_range_m=30.0, walk=False):
-        """Max range difference [m] of one scan; asserts equal hit ids. ``walk``: against the
-        reference without distance-transform jumps."""
+    def both(self, sx, sy, theta, cos_b, sin_b, circles, skip, max_range_m=30.0, walk=False):
+        """``(ranges, hit ids)`` of the sweep and of the reference (``walk``: without its
+        distance-transform jumps) for one scan."""
         nb = cos_b.shape[0]
         r_new, h_new = np.empty(nb), np.empty(nb, dtype=np.int64)
         r_ref, h_ref = np.empty(nb), np.empty(nb, dtype=np.int64)
@@ -176,6 +176,11 @@ class _Pair:
         ox, oy = self.map.origin_xy_m
         _reference_scan(self.dist_walk if walk else self.dist, self.map.resolution_m, ox, oy, sx, sy, theta, cos_b,
                         sin_b, max_range_m, circles, skip, r_ref, h_ref)
+        return r_new, h_new, r_ref, h_ref
+
+    def compare(self, sx, sy, theta, cos_b, sin_b, circles, skip, max_range_m=30.0, walk=False):
+        """Max range difference [m] of one scan; asserts it is <= 1e-9 m and equal hit ids."""
+        r_new, h_new, r_ref, h_ref = self.both(sx, sy, theta, cos_b, sin_b, circles, skip, max_range_m, walk)
         bad = np.flatnonzero((np.abs(r_new - r_ref) > 1e-9) | (h_new != h_ref))
         assert bad.size == 0, (f"{self.map.name}: pose {(sx, sy, theta)!r} beams {bad[:5]}: new "
                                f"{r_new[bad[:5]]} {h_new[bad[:5]]} ref {r_ref[bad[:5]]} {h_ref[bad[:5]]}")
@@ -190,7 +195,10 @@ def map_pairs():
 
 
 def _random_pose(rng, occ_map: OccupancyMap):
-    """Mostly in free space; some exactly on cell lines or corners; some anywhere (opaque, outside)."""
+    """Mostly in free space; some exactly on cell lines or corners; some anywhere (opaque, outside);
+    some headings exact multiples of 45 deg. Not both of the latter: a sensor on the cell lattice
+    with beams within rounding of the diagonals passes within rounding of cell corners, where the
+    two casters may each break the near-tie their own way (see test_near_ties_differ_only_by_rounding)."""
     res = occ_map.resolution_m
     ox, oy = occ_map.origin_xy_m
     xmin, xmax, ymin, ymax = occ_map.extent_m
@@ -200,9 +208,10 @@ def _random_pose(rng, occ_map: OccupancyMap):
     free = np.argwhere(~occ_map.blocked)
     i, j = free[rng.integers(len(free))]
     fx, fy = rng.random(2)
+    theta = rng.uniform(-np.pi, np.pi) if rng.random() < 0.8 else rng.integers(-4, 5) * np.pi / 4
     if u < 0.25:  # on a vertical line, a horizontal line, or a corner
         fx, fy = [(0.0, fy), (fx, 0.0), (0.0, 0.0)][rng.integers(3)]
-    theta = rng.uniform(-np.pi, np.pi) if rng.random() < 0.8 else rng.integers(-4, 5) * np.pi / 4
+        theta = rng.uniform(-np.pi, np.pi)
     return ox + (j + fx) * res, oy + (i + fy) * res, theta
 
 
@@ -244,6 +253,39 @@ def test_sweep_caster_matches_reference_for_any_beam_set(map_pairs):
                 circles, skip = _random_circles(rng, sx, sy)
                 pair.compare(sx, sy, theta, np.cos(angles), np.sin(angles), circles, skip,
                              max_range_m=float(rng.choice([30.0, 4.0, 0.5])))
+
+
+def test_near_ties_differ_only_by_rounding(map_pairs):
+    """Sensors on the cell lattice of the real maps with headings at multiples of 45 deg: many beams
+    pass within rounding (~1e-15 cells) of cell corners. Where exactly one of the two cells a beam
+    grazes there is opaque, each caster breaks that near-tie with its own rounding (the sweep by one
+    rounding per product, the reference by accumulated increments and jumps), so the ranges may
+    differ. Every such difference must vanish under a 1e-9 m shift of the sensor (the reference then
+    returns the sweep's answer), and they must be rare."""
+    rng = np.random.default_rng(99)
+    spec = LaserSpec()
+    cos_b, sin_b = np.cos(spec.beam_angles_rad), np.sin(spec.beam_angles_rad)
+    shifts = [(d * a, d * b) for d in (1e-9, 1e-8) for a, b in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1),
+                                                                  (1, -1), (-1, 1))]
+    n_rays, n_ties = 0, 0
+    for pair in map_pairs[:3]:
+        res = pair.map.resolution_m
+        free = np.argwhere(~pair.map.blocked)
+        for _ in range(100):
+            i, j = free[rng.integers(len(free))]
+            sx, sy = (j + 0.5 * rng.integers(0, 2)) * res, (i + 0.5 * rng.integers(0, 2)) * res
+            theta = rng.integers(-4, 5) * np.pi / 4
+            circles, skip = _random_circles(rng, sx, sy)
+            r_new, h_new, r_ref, h_ref = pair.both(sx, sy, theta, cos_b, sin_b, circles, skip)
+            n_rays += cos_b.size
+            for k in np.flatnonzero((np.abs(r_new - r_ref) > 1e-9) | (h_new != h_ref)):
+                n_ties += 1
+                explained = False
+                for dx, dy in shifts:
+                    _, _, r_s, h_s = pair.both(sx + dx, sy + dy, theta, cos_b[k:k + 1], sin_b[k:k + 1], circles, skip)
+                    explained |= abs(r_s[0] - r_new[k]) < 1e-7 and h_s[0] == h_new[k]
+                assert explained, f"{pair.map.name}: pose {(sx, sy, theta)} beam {k}: {r_new[k]} vs {r_ref[k]}"
+    assert n_ties <= 1e-3 * n_rays, (n_ties, n_rays)
 
 
 def _exact_fan():

@@ -66,10 +66,13 @@ disc beats a wall only if strictly nearer.
 
 Where the two casters can differ: a beam passing within rounding (~1e-15 cells) of a cell corner
 where exactly one of the two cells it touches there is opaque. Each resolves that near-tie with its
-own rounding. On *exact* ties the sweep applies the corner rule exactly; the reference does too
-while it walks cell by cell, but after a distance-transform jump it recomputes corner times with
-rounding and may break an exact tie either way (so the tests check exact ties against the reference
-with jumps disabled).
+own rounding (the sweep's two once-rounded products usually decide it as exact arithmetic on the
+same inputs would; the reference's accumulated increments need not), and a 1e-9 m shift of the
+sensor makes them agree. Continuous poses essentially never produce one; sensors placed exactly on
+the cell lattice with headings at multiples of 45 deg did on 1.6e-5 of the beams. On *exact* ties
+the sweep applies the corner rule exactly; the reference does too while it walks cell by cell, but
+after a distance-transform jump it recomputes corner times with rounding and may break an exact tie
+either way (so the tests check exact ties against the reference with jumps disabled).
 
 Why hand-written
 ----------------
@@ -126,114 +129,6 @@ _FAN_STEP_TOL = 1e-10  # uniform fan: |sin(step_k) - sin(step_0)| below this for
 _MAX_FAN_STEP_RAD = 0.5  # uniform-fan fast path only for steps in (1e-7, 0.5) rad ...
 _FAN_GAP_RAD = 0.1  # ... and fans that leave at least this much of the circle uncovered
 SWEEP_LIMIT = 6.0  # default Caster.sweep_limit: above ~7 candidate segments per beam marching is cheaper
-
-_SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
-_JUMP_MIN_EDT_CELLS = 2.5  # below this distance transform value, walk cell by cell
-_DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
-
-
-@njit(cache=True, nogil=True)
-def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
-                        skip_circle, out_ranges, out_hit_ids):
-    """The reference caster: rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
-
-    ``dist`` is the grid's distance field in whole cells (uint8, 0 on blocked cells, see
-    :func:`distance_field_of` and :func:`platoon_env.sim.lidar.distance_field`). ``circles`` is
-    ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle ``skip_circle`` (the sensor's own body, or -1) is
-    ignored. Writes the range [m] (``max_range_m`` for no return) and the index of the circle hit
-    (or -1) per ray. Marches each beam with long, provably safe jumps through free space and, near
-    obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo).
-    """
-    h, w = dist.shape
-    gx = (sx - origin_x_m) / resolution_m
-    gy = (sy - origin_y_m) / resolution_m
-    max_t = max_range_m / resolution_m
-    n_circles = circles.shape[0]
-    for k in range(cos_a.shape[0]):
-        c = cos_a[k]
-        s = sin_a[k]
-        # ---- grid: sphere tracing far from walls, exact incremental DDA near them
-        inv_c = 1.0 / c if c != 0.0 else 1e30
-        inv_s = 1.0 / s if s != 0.0 else 1e30
-        step_j = 1 if c > 0.0 else -1
-        step_i = 1 if s > 0.0 else -1
-        t_dx = abs(inv_c)
-        t_dy = abs(inv_s)
-        t = 0.0
-        t_hit = max_t
-        done = False
-        while not done and t < max_t:
-            px = gx + t * c
-            py = gy + t * s
-            if px < 0.0 or py < 0.0:
-                break  # left the map: no return
-            j = int(px)
-            i = int(py)
-            if i >= h or j >= w:
-                break
-            d = dist[i, j]
-            if d == 0:
-                t_hit = t
-                break
-            if d > _JUMP_MIN_EDT_CELLS:
-                t += d - _SAFE_MARGIN_CELLS
-                continue
-            # Amanatides-Woo traversal from the current point, cell boundary to cell boundary
-            if c > 0.0:
-                t_mx = t + (j + 1.0 - px) * inv_c
-            elif c < 0.0:
-                t_mx = t + (j - px) * inv_c
-            else:
-                t_mx = 1e30
-            if s > 0.0:
-                t_my = t + (i + 1.0 - py) * inv_s
-            elif s < 0.0:
-                t_my = t + (i - py) * inv_s
-            else:
-                t_my = 1e30
-            while True:
-                if t_mx < t_my:
-                    t = t_mx
-                    t_mx += t_dx
-                    j += step_j
-                else:
-                    t = t_my
-                    t_my += t_dy
-                    i += step_i
-                if t >= max_t or i < 0 or i >= h or j < 0 or j >= w:
-                    done = True
-                    break
-                d = dist[i, j]
-                if d == 0:
-                    t_hit = t
-                    done = True
-                    break
-                if d > _DDA_EXIT_EDT_CELLS:
-                    t += 1e-9  # strictly inside the new cell; resume long jumps
-                    break
-        r = min(t_hit, max_t) * resolution_m
-        hit_id = -1
-        # ---- robot bodies: closed-form ray/disc intersection
-        for m in range(n_circles):
-            if m == skip_circle:
-                continue
-            dx = circles[m, 0] - sx
-            dy = circles[m, 1] - sy
-            rad = circles[m, 2]
-            b = dx * c + dy * s
-            cc = dx * dx + dy * dy - rad * rad
-            if cc <= 0.0:
-                continue  # sensor inside that disc: cannot see it
-            disc = b * b - cc
-            if disc < 0.0 or b <= 0.0:
-                continue
-            tc = b - math.sqrt(disc)
-            if tc < r:
-                r = tc
-                hit_id = m
-        out_ranges[k] = min(r, max_range_m)
-        out_hit_ids[k] = hit_id
-
 
 # family index -> (segments lie on horizontal lines?, sign of the beam component that enters them)
 # 0: horizontal, opaque cell above (row Y), entered by beams with s > 0
@@ -571,6 +466,9 @@ def cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, o
         skip_circle: index of a circle to ignore (the sensor's own body) or -1.
         out_ranges: ``(B,)`` float64, written: range [m], ``max_range_m`` for no return.
         out_hit_ids: ``(B,)`` int64, written: index of the circle hit, -1 for a wall or nothing.
+
+    A scan with more than ``sweep_limit`` candidate segments per beam (a ragged map) is cast by
+    :func:`cast_rays_reference` instead, which is then cheaper; the answers are the same.
     """
     nb = cos_b.shape[0]
     if nb == 0:
@@ -616,3 +514,115 @@ def cast_scans_fast(opaque, segments, family_start, dist, sweep_limit, resolutio
         cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
                   sensors[n, 0], sensors[n, 1], sensors[n, 2], cos_b, sin_b, max_range_m, circles, n,
                   out_ranges[n], out_hit_ids[n])
+
+
+# ---------------------------------------------------------------- the reference marcher
+# The caster Lidar used before the sweep, unchanged: the reference the sweep is tested against, and
+# the caster of scans on ragged maps (cast_scan falls back to it).
+
+_SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
+_JUMP_MIN_EDT_CELLS = 2.5  # below this distance transform value, walk cell by cell
+_DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
+
+
+@njit(cache=True, nogil=True)
+def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
+                        skip_circle, out_ranges, out_hit_ids):
+    """The reference caster: rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
+
+    ``dist`` is the grid's distance field in whole cells (uint8, 0 on blocked cells, see
+    :func:`distance_field_of` and :func:`platoon_env.sim.lidar.distance_field`). ``circles`` is
+    ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle ``skip_circle`` (the sensor's own body, or -1) is
+    ignored. Writes the range [m] (``max_range_m`` for no return) and the index of the circle hit
+    (or -1) per ray. Marches each beam with long, provably safe jumps through free space and, near
+    obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo).
+    """
+    h, w = dist.shape
+    gx = (sx - origin_x_m) / resolution_m
+    gy = (sy - origin_y_m) / resolution_m
+    max_t = max_range_m / resolution_m
+    n_circles = circles.shape[0]
+    for k in range(cos_a.shape[0]):
+        c = cos_a[k]
+        s = sin_a[k]
+        # ---- grid: sphere tracing far from walls, exact incremental DDA near them
+        inv_c = 1.0 / c if c != 0.0 else 1e30
+        inv_s = 1.0 / s if s != 0.0 else 1e30
+        step_j = 1 if c > 0.0 else -1
+        step_i = 1 if s > 0.0 else -1
+        t_dx = abs(inv_c)
+        t_dy = abs(inv_s)
+        t = 0.0
+        t_hit = max_t
+        done = False
+        while not done and t < max_t:
+            px = gx + t * c
+            py = gy + t * s
+            if px < 0.0 or py < 0.0:
+                break  # left the map: no return
+            j = int(px)
+            i = int(py)
+            if i >= h or j >= w:
+                break
+            d = dist[i, j]
+            if d == 0:
+                t_hit = t
+                break
+            if d > _JUMP_MIN_EDT_CELLS:
+                t += d - _SAFE_MARGIN_CELLS
+                continue
+            # Amanatides-Woo traversal from the current point, cell boundary to cell boundary
+            if c > 0.0:
+                t_mx = t + (j + 1.0 - px) * inv_c
+            elif c < 0.0:
+                t_mx = t + (j - px) * inv_c
+            else:
+                t_mx = 1e30
+            if s > 0.0:
+                t_my = t + (i + 1.0 - py) * inv_s
+            elif s < 0.0:
+                t_my = t + (i - py) * inv_s
+            else:
+                t_my = 1e30
+            while True:
+                if t_mx < t_my:
+                    t = t_mx
+                    t_mx += t_dx
+                    j += step_j
+                else:
+                    t = t_my
+                    t_my += t_dy
+                    i += step_i
+                if t >= max_t or i < 0 or i >= h or j < 0 or j >= w:
+                    done = True
+                    break
+                d = dist[i, j]
+                if d == 0:
+                    t_hit = t
+                    done = True
+                    break
+                if d > _DDA_EXIT_EDT_CELLS:
+                    t += 1e-9  # strictly inside the new cell; resume long jumps
+                    break
+        r = min(t_hit, max_t) * resolution_m
+        hit_id = -1
+        # ---- robot bodies: closed-form ray/disc intersection
+        for m in range(n_circles):
+            if m == skip_circle:
+                continue
+            dx = circles[m, 0] - sx
+            dy = circles[m, 1] - sy
+            rad = circles[m, 2]
+            b = dx * c + dy * s
+            cc = dx * dx + dy * dy - rad * rad
+            if cc <= 0.0:
+                continue  # sensor inside that disc: cannot see it
+            disc = b * b - cc
+            if disc < 0.0 or b <= 0.0:
+                continue
+            tc = b - math.sqrt(disc)
+            if tc < r:
+                r = tc
+                hit_id = m
+        out_ranges[k] = min(r, max_range_m)
+        out_hit_ids[k] = hit_id
