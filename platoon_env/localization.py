@@ -28,6 +28,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from platoon_env._kernels import world_kernel
 from platoon_env.config import EnvConfig
 from platoon_env.geometry import compose1, relative1
 
@@ -93,7 +94,7 @@ def own_positions(process, mode, poses, odom, pose_at_scan, odom_at_scan, out_xy
                 out_xy[e, f, 1] = y
 
 
-@njit(parallel=True, cache=True)
+@world_kernel
 def _dead_reckoning_scan(worlds, process, delivered, slot, mode, poses, odom, ring_odom, ring_speed, ring_stamp,
                          ring_seq, time_s, scan_seq, pose_at_scan, odom_at_scan, leader_est, leader_speed, track, times,
                          ss, seqs, counts):
@@ -195,19 +196,20 @@ class LocalizationBatch:
                 slam.reset(np.asarray(own_poses0[f], dtype=float), np.asarray(leader_pose0, dtype=float),
                            rng=slam_rngs[f])
 
-    def on_scan(self, worlds: np.ndarray, process: np.ndarray, delivered: np.ndarray, slot: np.ndarray, channel,
-                poses: np.ndarray, odom: np.ndarray, own_ranges: np.ndarray, time_s: np.ndarray,
-                scan_seq: np.ndarray) -> None:
+    def on_scan(self, parallel: bool, worlds: np.ndarray, process: np.ndarray, delivered: np.ndarray,
+                slot: np.ndarray, channel, poses: np.ndarray, odom: np.ndarray, own_ranges: np.ndarray,
+                time_s: np.ndarray, scan_seq: np.ndarray) -> None:
         """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``own_ranges``
         ``(E, R, B)`` are the latest scans; the leader message delivered to follower ``(e, f)`` (if
-        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``."""
+        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``. ``parallel``: run the
+        dead-reckoning kernel parallel over worlds."""
         self.ensure_capacity(int(self.track_n.max()) + 1)
         ch = channel
         if self.mode != 2:
-            _dead_reckoning_scan(worlds, process, delivered, slot, self.mode, poses, odom, ch.odom, ch.speed, ch.stamp,
-                                 ch.seq, time_s, scan_seq, self.pose_at_scan, self.odom_at_scan, self.leader_estimate,
-                                 self.leader_speed_mps, self.track, self.track_time_s, self.track_s_m, self.track_seq,
-                                 self.track_n)
+            _dead_reckoning_scan(
+                parallel, worlds, process, delivered, slot, self.mode, poses, odom, ch.odom, ch.speed, ch.stamp, ch.seq,
+                time_s, scan_seq, self.pose_at_scan, self.odom_at_scan, self.leader_estimate, self.leader_speed_mps,
+                self.track, self.track_time_s, self.track_s_m, self.track_seq, self.track_n)
             return
         for e in worlds:
             for f in range(self.n_followers):

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from platoon_env._kernels import world_kernel
 from platoon_env.config import ObservationConfig, PathConfig
 from platoon_env.control.path import PathSamples, interp_clamped, project_polyline, project_pose
 from platoon_env.control.spline import parcur_fit, sample_spline
@@ -150,7 +151,7 @@ def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, pt
     return lateral, dth, kappa, gap
 
 
-@njit(parallel=True, cache=True)
+@world_kernel
 def _knots_kernel(process, track, track_s, track_n, own_xy, hint, d1, behind_m, spacing_m, knots, chord, counts):
     """Knots of both paths of every follower ``process[e, f]`` (path 0: the leader's path, knots not
     offset; path 1: the target path, offset ``d1`` — 0 knots when ``d1 == 0``, the target path is
@@ -176,7 +177,7 @@ def _knots_kernel(process, track, track_s, track_n, own_xy, hint, d1, behind_m, 
                                          chord[e, f, 1])
 
 
-@njit(parallel=True, cache=True)
+@world_kernel
 def _sample_kernel(process, counts, knots, chord, spl_t, spl_c, spl_n, sample_spacing_m, max_curvature, leader,
                    target, n_leader, n_target, same, has_path):
     """Sample the fitted splines (or straight segments for two knots) of every follower
@@ -269,12 +270,13 @@ class PathBatch:
             new[..., : old.shape[3]] = old
             setattr(self, name, new)
 
-    def update(self, process: np.ndarray, track: np.ndarray, track_s: np.ndarray, track_n: np.ndarray,
+    def update(self, parallel: bool, process: np.ndarray, track: np.ndarray, track_s: np.ndarray, track_n: np.ndarray,
                own_xy: np.ndarray, d1_m: np.ndarray) -> None:
         """Rebuild both splines of every follower ``process[e, f]`` from its leader track
         ``track[e, f, :, :track_n[e, f]]`` (rows x, y, heading) with arc lengths ``track_s``, for
         the own position ``own_xy[e, f]`` and offset ``d1_m[e, f]``. A follower whose knots are
-        fewer than two distinct points keeps its paths."""
+        fewer than two distinct points keeps its paths. ``parallel``: run the kernels parallel over
+        worlds."""
         c = self.cfg
         sel = np.flatnonzero(process.reshape(-1))
         if sel.size == 0:
@@ -285,7 +287,7 @@ class PathBatch:
         bound = int(min(np.max(n_flat) + 2, math.ceil((np.max(s_last) + c.behind_m) / c.knot_spacing_m) + 3))
         if bound > self._knots.shape[3]:
             self._alloc_knots(2 * bound)
-        _knots_kernel(process, track, track_s, track_n, own_xy, self.hint, d1_m, c.behind_m, c.knot_spacing_m,
+        _knots_kernel(parallel, process, track, track_s, track_n, own_xy, self.hint, d1_m, c.behind_m, c.knot_spacing_m,
                       self._knots, self._chord, self._counts)
         counts = self._counts
         longest = 0.0
@@ -308,7 +310,7 @@ class PathBatch:
         needed = max(int(math.ceil(longest / c.sample_spacing_m)) + 1, 2)
         if needed > self.target.shape[3]:
             self._grow(needed)
-        _sample_kernel(process, counts, self._knots, self._chord, self._spl_t, self._spl_c, self._spl_n,
+        _sample_kernel(parallel, process, counts, self._knots, self._chord, self._spl_t, self._spl_c, self._spl_n,
                        c.sample_spacing_m, c.max_curvature_per_m, self.leader, self.target, self.n_leader,
                        self.n_target, self.same, self.has_path)
 
@@ -365,7 +367,7 @@ class FollowerNavigator:
         track = np.ascontiguousarray(poses.T)[None, None]
         s = np.ascontiguousarray(track_s, dtype=np.float64)[None, None]
         before = b._counts.copy()
-        b.update(np.ones((1, 1), dtype=bool), track, s, np.array([[n]]), np.array([[[own_pose[0], own_pose[1]]]],
+        b.update(False, np.ones((1, 1), dtype=bool), track, s, np.array([[n]]), np.array([[[own_pose[0], own_pose[1]]]],
                  dtype=np.float64), np.array([[float(d1_m)]]))
         del before
         m = b._counts[0, 0]

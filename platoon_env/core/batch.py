@@ -27,16 +27,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba.typed import List
 
+from platoon_env._kernels import use_parallel
 from platoon_env.comms import ChannelBatch
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
-from platoon_env.core.kernels import INFO_FIELDS, command_kernel, observe_kernel, post_motion_kernel
+from platoon_env.core.kernels import INFO_FIELDS, motion_kernel, observe_kernel
 from platoon_env.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
 from platoon_env.metrics import true_track_seed
 from platoon_env.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
 from platoon_env.scenarios import Scenario, make_scenario
 from platoon_env.sim.scanning import scan_worlds
-from platoon_env.sim.world import World, step_physics
+from platoon_env.sim.world import World
 
 __all__ = ["BatchSim", "StepArrays", "make_generator", "PREHISTORY_EXTRA_M"]
 
@@ -116,13 +117,22 @@ class BatchSim:
         self.scan_time = np.zeros(e_n)
         self.has_scan = np.zeros(e_n, dtype=bool)
         self._blocked = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
+        # each world's ray caster (sim.raycast.Caster fields)
+        self._opaque = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
+        self._segments = List([np.zeros((3, 0))] * e_n)
+        self._families = List([np.zeros(5, dtype=np.int64)] * e_n)
         self._dist = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
+        self._sweep = np.zeros(e_n)
         self._res = np.ones(e_n)
         self._ox = np.zeros(e_n)
         self._oy = np.zeros(e_n)
         self._motion_noise = np.zeros((e_n, cfg.physics_substeps, r_n, 2))
         self._normals = np.zeros((e_n, r_n, b_n))
         self._cmds = np.zeros((e_n, r_n, 2))
+        o, rb = cfg.odometry, cfg.robot
+        self._odo_params = np.array([o.wheel_noise_var_per_m, o.left_scale_error, o.right_scale_error])
+        self._robot_params = np.array([rb.track_width_m, rb.max_speed_mps, rb.max_yaw_rate_radps, rb.max_accel_mps2,
+                                       rb.max_yaw_accel_radps2, rb.max_wheel_speed_mps])
         self._scans_robot = np.ones(r_n, dtype=bool)
         self._scans_robot[0] = self.leader_scans
         self._cos_b = np.cos(cfg.laser.beam_angles_rad)
@@ -170,8 +180,36 @@ class BatchSim:
         self._reward_weights = np.array([rc.alive_bonus, rc.tracking_weight_per_m2, rc.gap_weight_per_m2,
                                          rc.effort_weight, rc.rate_weight, rc.collision_penalty, rc.error_clip_m])
 
+    # ------------------------------------------------------------------ introspection
+    def memory_bytes(self) -> int:
+        """Bytes of every numpy array the batch holds (its state, the maps, each follower's SLAM
+        maps), each array counted once however many worlds share it."""
+        seen: set[int] = set()
+        total = 0
+        stack: list = [self]
+        while stack:
+            obj = stack.pop()
+            if id(obj) in seen:
+                continue
+            seen.add(id(obj))
+            if isinstance(obj, np.ndarray):
+                base = obj if obj.base is None else obj.base
+                if isinstance(base, np.ndarray) and base is not obj:
+                    stack.append(base)
+                else:
+                    total += obj.nbytes
+            elif isinstance(obj, (list, tuple, List)):
+                stack.extend(obj)
+            elif isinstance(obj, dict):
+                stack.extend(obj.values())
+            elif hasattr(obj, "__dict__") and not isinstance(obj, type):
+                stack.extend(vars(obj).values())
+            elif hasattr(obj, "__slots__"):
+                stack.extend(getattr(obj, k) for k in obj.__slots__ if hasattr(obj, k))
+        return total
+
     # ------------------------------------------------------------------ pickling
-    _TYPED_LISTS = ("_blocked", "_dist", "_routes")
+    _TYPED_LISTS = ("_blocked", "_opaque", "_segments", "_families", "_dist", "_routes")
 
     def __getstate__(self) -> dict:
         """Picklable state (numba's typed lists are not): the per-world arrays as plain lists."""
@@ -256,7 +294,9 @@ class BatchSim:
                        self.scan_hits, self.scan_poses, self.scan_time, self.has_scan, e)
             self.worlds[e] = view
             self._blocked[e] = view._blocked
-            self._dist[e] = view.lidar._dist
+            caster = view.lidar._caster
+            self._opaque[e], self._segments[e], self._families[e], self._dist[e] = caster[:4]
+            self._sweep[e] = caster.sweep_limit
             self._res[e] = sc.occ_map.resolution_m
             self._ox[e], self._oy[e] = sc.occ_map.origin_xy_m
         world = self.worlds[e]
@@ -307,20 +347,19 @@ class BatchSim:
         act_idx = np.flatnonzero(active)
         stepped = self.out.stepped
         np.copyto(stepped, self.live & active[:, None])
-        # 1. commands: the scripted leader, then every live follower's action
-        command_kernel(active, stepped, actions, self._routes, self.leader_hint, self.leader_s, self.leader_finished,
-                       self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m, self.poses, cfg.robot.max_speed_mps,
-                       cfg.robot.max_yaw_rate_radps, self._cmds)
-        # 2. robots move (exact arcs over sub-steps, collisions, odometry)
+        # 1-3. commands (the scripted leader, every live follower's action) -> robots move (exact arcs
+        # over sub-steps, collisions, odometry) -> clock, the leader's true track, speeds from
+        # odometry, set-points
         for e in act_idx:
             self._motion_noise[e] = self._streams[e][0].standard_normal(self._motion_noise.shape[1:])
-        step_physics(self, active, self.poses, self.velocities, self.odometry, self._cmds, self.collided,
-                     cfg.control_period_s / cfg.physics_substeps, self._motion_noise, self._blocked, self._res,
-                     self._ox, self._oy, self.radii)
-        # 3. clock, the leader's true track, speeds from odometry, set-points
-        post_motion_kernel(active, self.steps, self.time_s, cfg.control_period_s, self.sps, self.poses, self.odometry,
-                           self.odom_prev, self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start,
-                           self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan)
+        motion_kernel(
+            use_parallel(act_idx.size), active, stepped, actions, self._routes, self.leader_hint, self.leader_s,
+            self.leader_finished, self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m, cfg.robot.max_speed_mps,
+            cfg.robot.max_yaw_rate_radps, self._cmds, self.poses, self.velocities, self.odometry, self.collided,
+            cfg.control_period_s / cfg.physics_substeps, self._motion_noise, self._odo_params, self._robot_params,
+            self._blocked, self._res, self._ox, self._oy, self.radii, self.steps, self.time_s, cfg.control_period_s,
+            self.sps, self.odom_prev, self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start,
+            self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan)
         for e in act_idx:
             self.worlds[e].time_s = float(self.time_s[e])
         # 4. every scan period: scans, the leader's broadcast, localisation and target paths
@@ -340,9 +379,11 @@ class BatchSim:
             shape = self._normals.shape[1:]
             for e in worlds:
                 self._normals[e] = self._streams[e][1].standard_normal(shape)
-        scan_worlds(scanning, self._scans_robot, self.poses, self.radii, self._dist, self._res, self._ox, self._oy,
-                    lsr.mount_x_m, self._cos_b, self._sin_b, lsr.max_range_m, lsr.min_range_m, lsr.range_noise_std_m,
-                    self._normals, self.scan_ranges, self.scan_hits, self.scan_poses)
+        par = use_parallel(worlds.size)
+        scan_worlds(par, scanning, self._scans_robot, self.poses, self.radii, self._opaque, self._segments,
+                    self._families, self._dist, self._sweep, self._res, self._ox, self._oy, lsr.mount_x_m, self._cos_b,
+                    self._sin_b, lsr.max_range_m, lsr.min_range_m, lsr.range_noise_std_m, self._normals,
+                    self.scan_ranges, self.scan_hits, self.scan_poses)
         self.has_scan[worlds] = True
         self.scan_time[worlds] = self.time_s[worlds]
         seqs = self.steps // self.sps
@@ -356,11 +397,11 @@ class BatchSim:
             ch.send(e, seq, self.scan_ranges[e, 0], self.odometry[e, 0], float(self.own_vel[e, 0, 0]),
                     float(self.time_s[e]), self._streams[e][2])
             ch.receive(e, seq)
-        self.loc.on_scan(worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
+        self.loc.on_scan(par, worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
                          self.time_s, seqs)
         loc = self.loc
         own_positions(process, loc.mode, self.poses, self.odometry, loc.pose_at_scan, loc.odom_at_scan, self._own_xy)
-        self.paths.update(process, loc.track, loc.track_s_m, loc.track_n, self._own_xy, self.d1)
+        self.paths.update(par, process, loc.track, loc.track_s_m, loc.track_n, self._own_xy, self.d1)
 
     def _observe(self, active: np.ndarray, with_reward: bool, actions: np.ndarray | None = None) -> None:
         cfg, loc, p, out = self.config, self.loc, self.paths, self.out
@@ -368,13 +409,14 @@ class BatchSim:
             actions = np.zeros((self.num_worlds, self.n_followers, 2))
         live = out.stepped if with_reward else self.live & active[:, None]
         observe_kernel(
-            active, live, loc.mode, actions, self.prev_action, self.poses, self.odometry, self.collided, self.own_vel,
-            self.d1, self.d2, self.time_s, self.steps, self.max_steps, self.leader_finished, loc.pose_at_scan,
-            loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps, loc.track_time_s, loc.track_seq, loc.track_n,
-            self.leader_truth, p.target, p.leader, p.n_target, p.n_leader, p.same, p.lookahead_s, self.tt_x, self.tt_y,
-            self.tt_s, self.tt_n, self.truth_hint, self.scan_ranges, self.scan_hits, self.new_scan,
-            cfg.observation.include_scan, self._sector_edges, cfg.laser.max_range_m, self.obs_low, self.obs_high,
-            self._reward_weights, with_reward, out.obs, out.reward, out.terminated, out.truncated, out.info)
+            use_parallel(int(np.count_nonzero(active))), active, live, loc.mode, actions, self.prev_action, self.poses,
+            self.odometry, self.collided, self.own_vel, self.d1, self.d2, self.time_s, self.steps, self.max_steps,
+            self.leader_finished, loc.pose_at_scan, loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps,
+            loc.track_time_s, loc.track_seq, loc.track_n, self.leader_truth, p.target, p.leader, p.n_target, p.n_leader,
+            p.same, p.lookahead_s, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self.truth_hint, self.scan_ranges,
+            self.scan_hits, self.new_scan, cfg.observation.include_scan, self._sector_edges, cfg.laser.max_range_m,
+            self.obs_low, self.obs_high, self._reward_weights, with_reward, out.obs, out.reward, out.terminated,
+            out.truncated, out.info)
         if with_reward:
             stepped = out.stepped
             out.terminated &= stepped

@@ -12,14 +12,16 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from platoon_env._kernels import world_kernel
 from platoon_env.control.navigator import path_errors
 from platoon_env.formation import setpoints_kernel
 from platoon_env.geometry import relative1, wrap
 from platoon_env.leader import leader_command
 from platoon_env.localization import own_pose_estimate
 from platoon_env.metrics import true_track_append, true_track_errors
+from platoon_env.sim.world import _advance
 
-__all__ = ["command_kernel", "post_motion_kernel", "observe_kernel", "INFO_FIELDS"]
+__all__ = ["motion_kernel", "observe_kernel", "INFO_FIELDS", "BOOL_INFO_FIELDS"]
 
 #: columns of the per-follower info array written by :func:`observe_kernel` (floats; the flags are
 #: 0/1) — the keys of ``info[agent]``
@@ -28,61 +30,75 @@ INFO_FIELDS = ("time_s", "tracking_error_m", "lateral_offset_m", "gap_error_m", 
 BOOL_INFO_FIELDS = ("leader_visible", "collided", "new_scan")
 
 
-@njit(parallel=True, cache=True)
-def command_kernel(active, live, actions, routes, leader_hint, leader_s, leader_finished, leader_speed, k1, k2,
-                   poses, max_speed_mps, max_yaw_rate_radps, cmds):
-    """Body-velocity commands ``cmds (E, R, 2)``: the scripted leader's (eq. 8 on its route, see
+@njit(cache=True)
+def _commands(e, live, actions, route, leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
+              max_speed_mps, max_yaw_rate_radps, cmds):
+    """Body-velocity commands of world ``e``: the scripted leader's (eq. 8 on its route, see
     :func:`platoon_env.leader.leader_command`) and each live follower's action ``a`` in [-1, 1]^2
     scaled to ``(a0 * max speed, a1 * max yaw rate)``; followers no longer in the episode get 0."""
-    for i_w in prange(cmds.shape[0]):
+    v, w, hint, s, fin = leader_command(route[0], route[1], route[2], route[3], route[4], leader_hint[e],
+                                        poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], leader_speed[e], k1, k2)
+    leader_hint[e] = hint
+    leader_s[e] = s
+    leader_finished[e] = fin
+    cmds[e, 0, 0] = v
+    cmds[e, 0, 1] = w
+    for f in range(live.shape[1]):
+        if live[e, f]:
+            a0 = min(max(actions[e, f, 0], -1.0), 1.0)
+            a1 = min(max(actions[e, f, 1], -1.0), 1.0)
+            cmds[e, f + 1, 0] = a0 * max_speed_mps
+            cmds[e, f + 1, 1] = a1 * max_yaw_rate_radps
+        else:
+            cmds[e, f + 1, 0] = 0.0
+            cmds[e, f + 1, 1] = 0.0
+
+
+@njit(cache=True)
+def _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
+                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan):
+    """After the motion of world ``e``: the clock, the leader's true track, every robot's speed and
+    yaw rate from its odometry increment, the formation set-points at the new time and whether a
+    scan period ends now."""
+    steps[e] += 1
+    time_s[e] = steps[e] * dt
+    tt_n[e] = true_track_append(tt_x[e], tt_y[e], tt_s[e], tt_n[e], poses[e, 0, 0], poses[e, 0, 1])
+    for r in range(poses.shape[1]):
+        ix, _, ith = relative1(odom_prev[e, r, 0], odom_prev[e, r, 1], odom_prev[e, r, 2], odom[e, r, 0],
+                               odom[e, r, 1], odom[e, r, 2])
+        own_vel[e, r, 0] = ix / dt
+        own_vel[e, r, 1] = ith / dt
+        for q in range(3):
+            odom_prev[e, r, q] = odom[e, r, q]
+    setpoints_kernel(ph_start[e], ph_d1[e], ph_d2[e], ph_n[e], ph_rates[e, 0], ph_rates[e, 1], time_s[e], d1[e], d2[e])
+    new_scan[e] = steps[e] % steps_per_scan == 0
+
+
+@world_kernel
+def motion_kernel(active, live, actions, routes, leader_hint, leader_s, leader_finished, leader_speed, k1, k2,
+                  max_speed, max_yaw_rate, cmds, poses, vels, odom, collided, sub_dt, noise, odo, robot, blocked, res,
+                  ox, oy, radii, steps, time_s, dt, steps_per_scan, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
+                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan):
+    """One control period of the motion of every ``active`` world, in parallel over worlds:
+    commands, the exact-arc sub-steps with collisions and odometry
+    (:func:`platoon_env.sim.world._advance`; ``odo`` = (variance per metre, left and right scale
+    errors), ``robot`` = (track width, max speed, max yaw rate, max acceleration, max yaw
+    acceleration, max wheel speed)), then the bookkeeping of :func:`_after_motion`."""
+    for i_w in prange(poses.shape[0]):
         e = np.int64(i_w)  # typed-list index: signed
-        if not active[e]:
-            continue
-        rt = routes[e]
-        v, w, hint, s, fin = leader_command(rt[0], rt[1], rt[2], rt[3], rt[4], leader_hint[e], poses[e, 0, 0],
-                                            poses[e, 0, 1], poses[e, 0, 2], leader_speed[e], k1, k2)
-        leader_hint[e] = hint
-        leader_s[e] = s
-        leader_finished[e] = fin
-        cmds[e, 0, 0] = v
-        cmds[e, 0, 1] = w
-        for f in range(live.shape[1]):
-            if live[e, f]:
-                a0 = min(max(actions[e, f, 0], -1.0), 1.0)
-                a1 = min(max(actions[e, f, 1], -1.0), 1.0)
-                cmds[e, f + 1, 0] = a0 * max_speed_mps
-                cmds[e, f + 1, 1] = a1 * max_yaw_rate_radps
-            else:
-                cmds[e, f + 1, 0] = 0.0
-                cmds[e, f + 1, 1] = 0.0
-
-
-@njit(parallel=True, cache=True)
-def post_motion_kernel(active, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s,
-                       tt_n, ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan):
-    """After the motion of one control period: the clock, the leader's true track, every robot's
-    speed and yaw rate from its odometry increment, the formation set-points at the new time and
-    whether a scan period ends now."""
-    for e in prange(steps.shape[0]):
         if not active[e]:
             new_scan[e] = False
             continue
-        steps[e] += 1
-        time_s[e] = steps[e] * dt
-        tt_n[e] = true_track_append(tt_x[e], tt_y[e], tt_s[e], tt_n[e], poses[e, 0, 0], poses[e, 0, 1])
-        for r in range(poses.shape[1]):
-            ix, _, ith = relative1(odom_prev[e, r, 0], odom_prev[e, r, 1], odom_prev[e, r, 2], odom[e, r, 0],
-                                   odom[e, r, 1], odom[e, r, 2])
-            own_vel[e, r, 0] = ix / dt
-            own_vel[e, r, 1] = ith / dt
-            for q in range(3):
-                odom_prev[e, r, q] = odom[e, r, q]
-        setpoints_kernel(ph_start[e], ph_d1[e], ph_d2[e], ph_n[e], ph_rates[e, 0], ph_rates[e, 1], time_s[e], d1[e],
-                         d2[e])
-        new_scan[e] = steps[e] % steps_per_scan == 0
+        _commands(e, live, actions, routes[e], leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
+                  max_speed, max_yaw_rate, cmds)
+        moving = ~collided[e]
+        _advance(poses[e], vels[e], odom[e], cmds[e], moving, collided[e], sub_dt, noise[e], odo[0], odo[1], odo[2],
+                 robot[0], robot[1], robot[2], robot[3], robot[4], robot[5], blocked[e], res[e], ox[e], oy[e], radii[e])
+        _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
+                      ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan)
 
 
-@njit(parallel=True, cache=True)
+@world_kernel
 def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collided, own_vel, d1, d2, time_s, steps,
                    max_steps, leader_finished, pose_at_scan, odom_at_scan, leader_est, leader_speed, track_time,
                    track_seq, track_n, leader_truth, nav_target, nav_leader, nav_nt, nav_nl, nav_same, lookahead_s,

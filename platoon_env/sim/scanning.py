@@ -1,7 +1,7 @@
 """The scans of every robot of every world in one kernel call, with the sensor's range noise.
 
 :func:`scan_worlds` casts, for each active world and each robot that scans, one scan with the
-per-beam caster of :mod:`platoon_env.sim.lidar` against that world's map and the other robots'
+caster of :mod:`platoon_env.sim.raycast` against that world's map and the other robots'
 discs, then applies the range noise as :meth:`platoon_env.sim.lidar.Lidar.add_noise` does (Gaussian
 noise on returns from pre-drawn standard normals; no-returns and returns closer than the minimum
 range read the maximum range). Parallel over (world, robot) pairs.
@@ -12,24 +12,27 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
-from platoon_env.sim.lidar import cast_rays
+from platoon_env._kernels import world_kernel
+from platoon_env.sim.raycast import cast_scan
 
 __all__ = ["scan_worlds"]
 
 
-@njit(parallel=True, cache=True)
-def scan_worlds(active, scans_robot, poses, radii, dist, res, ox, oy, mount_x_m, cos_b, sin_b, max_range_m,
-                min_range_m, noise_std_m, normals, out_ranges, out_hits, out_poses):
+@world_kernel
+def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_start, dist, sweep_limit, res, ox, oy,
+                mount_x_m, cos_b, sin_b, max_range_m, min_range_m, noise_std_m, normals, out_ranges, out_hits,
+                out_poses):
     """Scans of robot ``r`` of world ``e`` for every ``active[e]`` and ``scans_robot[r]``.
 
-    ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; ``dist`` a typed list of each
-    world's distance field (:func:`platoon_env.sim.lidar.distance_field`) and ``res``, ``ox``, ``oy``
-    ``(E,)`` its geometry; the sensor sits ``mount_x_m`` ahead of the robot centre; beam directions
-    ``cos_b``, ``sin_b`` ``(B,)`` in the sensor frame. ``normals`` ``(E, R, B)`` are standard normal
-    draws (unused when ``noise_std_m == 0``). Writes the noisy ranges, the robot hit by each beam
-    (-1: wall or nothing) and the true poses at the scan."""
+    ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; ``opaque``, ``segments``,
+    ``family_start``, ``dist`` typed lists and ``sweep_limit``, ``res``, ``ox``, ``oy`` ``(E,)`` arrays
+    of each world's :class:`~platoon_env.sim.raycast.Caster` fields; the sensor sits ``mount_x_m``
+    ahead of the robot centre; beam directions ``cos_b``, ``sin_b`` ``(B,)`` in the sensor frame.
+    ``normals`` ``(E, R, B)`` are standard normal draws (unused when ``noise_std_m == 0``). Writes
+    the noisy ranges, the robot hit by each beam (-1: wall or nothing) and the true poses at the
+    scan."""
     n_worlds, n_robots, n_beams = out_ranges.shape
     for idx in prange(n_worlds * n_robots):
         e = np.int64(idx) // n_robots  # typed-list index: signed
@@ -46,17 +49,11 @@ def scan_worlds(active, scans_robot, poses, radii, dist, res, ox, oy, mount_x_m,
             circles[m, 1] = poses[e, m, 1]
             circles[m, 2] = radii[e, m]
         th = poses[e, r, 2]
-        ct = math.cos(th)
-        st = math.sin(th)
-        sx = poses[e, r, 0] + mount_x_m * ct
-        sy = poses[e, r, 1] + mount_x_m * st
-        cos_a = np.empty(n_beams)
-        sin_a = np.empty(n_beams)
-        for k in range(n_beams):
-            cos_a[k] = ct * cos_b[k] - st * sin_b[k]
-            sin_a[k] = st * cos_b[k] + ct * sin_b[k]
+        sx = poses[e, r, 0] + mount_x_m * math.cos(th)
+        sy = poses[e, r, 1] + mount_x_m * math.sin(th)
         ranges = out_ranges[e, r]
-        cast_rays(dist[e], res[e], ox[e], oy[e], sx, sy, cos_a, sin_a, max_range_m, circles, r, ranges, out_hits[e, r])
+        cast_scan(opaque[e], segments[e], family_start[e], dist[e], sweep_limit[e], res[e], ox[e], oy[e], sx, sy, th,
+                  cos_b, sin_b, max_range_m, circles, r, ranges, out_hits[e, r])
         top = np.nextafter(max_range_m, 0.0)
         for k in range(n_beams):
             true_r = ranges[k]
