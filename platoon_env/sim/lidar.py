@@ -74,7 +74,10 @@ class Lidar:
         self.spec = spec
         self.map = occ_map
         self.beam_angles_rad = spec.beam_angles_rad
-        self._caster = build_caster(occ_map.blocked, occ_map.resolution_m, occ_map.origin_xy_m)
+        # the map's cached distance transform gives the caster's distance field (the same as
+        # build_caster would compute from the blocked cells)
+        self._caster = build_caster(occ_map.blocked, occ_map.resolution_m, occ_map.origin_xy_m,
+                                    dist=distance_field(occ_map))
         self._cos_b = np.cos(self.beam_angles_rad)
         self._sin_b = np.sin(self.beam_angles_rad)
 

@@ -195,14 +195,17 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, first, end
 
 
-def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m, sweep_limit: float = SWEEP_LIMIT) -> Caster:
+def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m, sweep_limit: float = SWEEP_LIMIT,
+                 dist: np.ndarray | None = None) -> Caster:
     """Extract and sort the boundary segments of ``opaque`` (``(H, W)`` bool, True where beams stop)
     and its distance field.
 
     Only the opaque grid matters (pass ``blocked & ~glass`` for laser-transparent obstacles). Edges
     on the outer border of the grid are dropped: a beam from inside never enters a cell through them,
     and a sensor outside the grid sees no walls. Takes ~25 ms for a 540 x 680 map (most of it the
-    distance transform).
+    distance transform; pass ``dist`` = :func:`distance_field_of(opaque) <distance_field_of>` when it
+    is already known, e.g. :func:`platoon_env.sim.lidar.distance_field` of a map whose blocked cells
+    are ``opaque``, which reuses the map's cached distance transform).
     """
     op = np.asarray(opaque, dtype=bool)
     if op.ndim != 2 or op.shape[0] < 1 or op.shape[1] < 1:
@@ -221,7 +224,8 @@ def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m, sweep_lim
     family_start[1:] = np.cumsum([p.shape[1] for p in parts])
     return Caster(np.ascontiguousarray(op, dtype=np.uint8),
                   np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float64),
-                  family_start, distance_field_of(op), float(sweep_limit), float(resolution_m),
+                  family_start, distance_field_of(op) if dist is None else np.ascontiguousarray(dist, dtype=np.uint8),
+                  float(sweep_limit), float(resolution_m),
                   float(origin_xy_m[0]), float(origin_xy_m[1]))
 
 
