@@ -14,7 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec
+from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec, SafetySpec
 from platoon_env.control.controller import PaperControlLaw
 
 __all__ = ["PaperController"]
@@ -34,13 +34,16 @@ class PaperController:
     the new error would bring it back from saturation), and is clamped to
     ``gains.integral_limit_m_s``. Yaw-rate saturation: when eq. (8) asks for more than the robot's
     yaw-rate limit, speed and yaw rate are scaled down together, so the robot still turns on the
-    curvature the law wants (far from the path this means turning almost in place).
+    curvature the law wants (far from the path this means turning almost in place). Speed
+    governor (:mod:`platoon_env.control.safety`, when the observation carries its inputs): the
+    speed never exceeds what lets the robot stop before the end of its known track and short of
+    what its own laser sees ahead.
     """
 
     def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
                  control_period_s: float = 0.1, observation: ObservationConfig | None = None,
-                 allow_reverse: bool = False) -> None:
-        self.law = PaperControlLaw(gains, robot, control_period_s, observation, allow_reverse)
+                 allow_reverse: bool = False, safety: SafetySpec | None = None) -> None:
+        self.law = PaperControlLaw(gains, robot, control_period_s, observation, allow_reverse, safety=safety)
         self.gains, self.robot, self.layout = self.law.gains, self.law.robot, self.law.layout
         self.dt = self.law.dt
         self.allow_reverse = self.law.allow_reverse
@@ -49,7 +52,8 @@ class PaperController:
     @classmethod
     def for_config(cls, config: EnvConfig, **kwargs) -> PaperController:
         """The controller matching an env configuration (its gains, robot limits, period, layout)."""
-        return cls(config.gains, config.robot, config.control_period_s, config.observation, **kwargs)
+        return cls(config.gains, config.robot, config.control_period_s, config.observation, safety=config.safety,
+                   **kwargs)
 
     @classmethod
     def for_env(cls, env, **kwargs) -> PaperController:

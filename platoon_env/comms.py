@@ -72,9 +72,12 @@ class ChannelBatch:
 
     Message ``j`` of world ``e`` (sent at its ``j``-th scan) sits in slot ``j % S`` of the ring
     buffers (``S = latency_scans + 1``): ``ranges`` ``(E, S, B)``, ``odom`` ``(E, S, 3)``, ``speed``,
-    ``stamp`` ``(E, S)``, ``seq`` ``(E, S)`` and ``lost`` ``(E, S, F)``. At scan ``j`` follower ``f``
-    receives message ``j - latency_scans`` unless its copy is lost: exactly what
-    :class:`BroadcastChannel` does with one queue per follower.
+    ``stamp`` ``(E, S)``, ``seq`` ``(E, S)``, ``lost`` ``(E, S, F)`` (the copy on each follower's link)
+    and ``relay_lost`` ``(E, S, F)`` (the copy follower ``f - 1`` forwards to ``f``). At scan ``j``
+    follower ``f`` receives message ``j - latency_scans`` unless its copy is lost and, with relays,
+    no copy reached it through the followers ahead: with independent loss only, exactly what
+    :class:`BroadcastChannel` does with one queue per follower. ``bad`` ``(E, F)`` is each link's
+    Gilbert-Elliott state.
     """
 
     def __init__(self, spec: CommsSpec, n_worlds: int, n_followers: int, n_beams: int) -> None:
@@ -87,19 +90,39 @@ class ChannelBatch:
         self.stamp = np.zeros((n_worlds, s))
         self.seq = np.zeros((n_worlds, s), dtype=np.int64)
         self.lost = np.zeros((n_worlds, s, n_followers), dtype=bool)
+        self.relay_lost = np.ones((n_worlds, s, n_followers), dtype=bool)
+        self.bad = np.zeros((n_worlds, n_followers), dtype=bool)
         self.delivered = np.zeros((n_worlds, n_followers), dtype=bool)
         self.slot = np.zeros((n_worlds, n_followers), dtype=np.int64)
 
+    def reset_world(self, e: int) -> None:
+        """A new episode: every link starts in the good state."""
+        self.bad[e] = False
+
     def send(self, e: int, seq: int, ranges_m: np.ndarray, odom_pose: np.ndarray, speed_mps: float, stamp_s: float,
-             rng: np.random.Generator) -> None:
-        """World ``e``'s leader broadcasts message ``seq``."""
+             rng: np.random.Generator, rng_faults: np.random.Generator | None = None) -> None:
+        """World ``e``'s leader broadcasts message ``seq``: independent losses from ``rng`` (as the
+        one-world channel draws them), bursts and relays from ``rng_faults``."""
+        spec = self.spec
         k = seq % self.n_slots
         self.ranges[e, k] = ranges_m
         self.odom[e, k] = odom_pose
         self.speed[e, k] = speed_mps
         self.stamp[e, k] = stamp_s
         self.seq[e, k] = seq
-        self.lost[e, k] = draw_losses(self.spec, self.lost.shape[2], rng)
+        n = self.lost.shape[2]
+        if spec.bursty:
+            u = rng_faults.random((2, n))
+            bad = self.bad[e]
+            np.copyto(bad, np.where(bad, u[0] >= spec.p_bad_to_good, u[0] < spec.p_good_to_bad))
+            self.lost[e, k] = u[1] < np.where(bad, spec.burst_loss_probability, spec.loss_probability)
+        else:
+            self.lost[e, k] = draw_losses(spec, n, rng)
+        if spec.relay:
+            self.relay_lost[e, k] = rng_faults.random(n) < spec.loss_probability
+        if spec.outages and spec.in_outage(stamp_s):
+            self.lost[e, k] = True
+            self.relay_lost[e, k] = True
 
     def receive(self, e: int, seq: int) -> None:
         """Fill ``delivered[e]`` and ``slot[e]`` for world ``e``'s scan ``seq``."""
@@ -109,4 +132,9 @@ class ChannelBatch:
             return
         k = due % self.n_slots
         self.slot[e] = k
-        np.logical_not(self.lost[e, k], out=self.delivered[e])
+        got = self.delivered[e]
+        np.logical_not(self.lost[e, k], out=got)
+        if self.spec.relay:  # down the platoon: follower f gets it from f - 1 if that copy survives
+            for f in range(1, got.shape[0]):
+                if not got[f] and got[f - 1] and not self.relay_lost[e, k, f]:
+                    got[f] = True

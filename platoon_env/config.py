@@ -17,6 +17,7 @@ import numpy as np
 
 from platoon_env import _validate as v
 from platoon_env._validate import ConfigError
+from platoon_env.faults import Kidnapping, LaserFaults, MotionNoise, PeopleSpec, SafetySpec
 from platoon_env.slam.config import SlamConfig
 
 __all__ = [
@@ -31,11 +32,17 @@ __all__ = [
     "ObservationConfig",
     "EnvConfig",
     "SlamConfig",
+    "MotionNoise",
+    "LaserFaults",
+    "PeopleSpec",
+    "Kidnapping",
+    "SafetySpec",
     "LOCALIZATION_MODES",
     "replace",
 ]
 
 LOCALIZATION_MODES = ("ground_truth", "odometry", "slam")
+MAX_LATENCY_SCANS = 1000  # [scan periods] the channel keeps this many messages in flight at most
 
 
 @dataclass(frozen=True)
@@ -119,16 +126,57 @@ class OdometryNoise:
 
 @dataclass(frozen=True)
 class CommsSpec:
-    """The leader's wireless broadcast channel (scan + odometry + velocity every scan period)."""
+    """The leader's wireless broadcast channel (scan + odometry + velocity every scan period).
 
-    loss_probability: float = 0.0  # [-] each message is dropped independently with this probability
+    Every follower has its own link to the leader. A message reaches a follower after
+    ``latency_scans`` scan periods unless its copy is lost on that link:
+
+    - **independent loss**: each copy with probability ``loss_probability`` (up to 1: nothing arrives);
+    - **bursty loss** (``p_good_to_bad > 0``): a two-state Gilbert-Elliott chain per link, stepped
+      once per scan period — good to bad with ``p_good_to_bad``, bad to good with ``p_bad_to_good``
+      (a burst lasts ``1 / p_bad_to_good`` scans on average) — losing copies with
+      ``loss_probability`` in the good state and ``burst_loss_probability`` in the bad one;
+    - **outages**: ``(start_s, duration_s)`` windows in which every message sent is lost;
+    - **relay** (a mesh): follower ``k`` forwards the leader message it received to follower
+      ``k + 1`` over a link with the same loss model, so a copy lost on the direct link can still
+      arrive through the platoon.
+    """
+
+    loss_probability: float = 0.0  # [-] each copy is dropped with this probability (good state)
     latency_scans: int = 0  # [scan periods] delivery delay
+    p_good_to_bad: float = 0.0  # [-] per scan period and link: a burst of losses starts (0: no bursts)
+    p_bad_to_good: float = 0.25  # [-] per scan period and link: the burst ends
+    burst_loss_probability: float = 1.0  # [-] loss probability of a copy during a burst
+    outages: tuple[tuple[float, float], ...] = ()  # [s] (start, duration) windows with no delivery
+    relay: bool = False  # followers forward the leader's messages down the platoon
 
     def __post_init__(self) -> None:
-        v.in_range("CommsSpec", "loss_probability", self.loss_probability, 0.0, 1.0, hi_open=True)
+        o = "CommsSpec"
+        v.in_range(o, "loss_probability", self.loss_probability, 0.0, 1.0)
         if isinstance(self.latency_scans, bool) or not isinstance(self.latency_scans, int) \
-                or self.latency_scans < 0:
-            raise ConfigError(f"CommsSpec.latency_scans must be an integer >= 0, got {self.latency_scans!r}")
+                or not 0 <= self.latency_scans <= MAX_LATENCY_SCANS:
+            raise ConfigError(f"{o}.latency_scans must be an integer in [0, {MAX_LATENCY_SCANS}], got "
+                              f"{self.latency_scans!r}")
+        v.in_range(o, "p_good_to_bad", self.p_good_to_bad, 0.0, 1.0)
+        v.in_range(o, "p_bad_to_good", self.p_bad_to_good, 0.0, 1.0, lo_open=True)
+        v.in_range(o, "burst_loss_probability", self.burst_loss_probability, 0.0, 1.0)
+        try:
+            windows = tuple((float(a), float(b)) for a, b in self.outages)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{o}.outages must be (start_s, duration_s) pairs, got {self.outages!r}") from None
+        for k, (start, dur) in enumerate(windows):
+            v.non_negative(o, f"outages[{k}].start_s", start)
+            v.non_negative(o, f"outages[{k}].duration_s", dur)
+        object.__setattr__(self, "outages", windows)
+        v.boolean(o, "relay", self.relay)
+
+    @property
+    def bursty(self) -> bool:
+        return self.p_good_to_bad > 0.0
+
+    def in_outage(self, t_s: float) -> bool:
+        """Whether a message sent at ``t_s`` falls in an outage."""
+        return any(start <= t_s < start + dur for start, dur in self.outages)
 
 
 @dataclass(frozen=True)
@@ -208,8 +256,10 @@ class ObservationConfig:
     lookahead_spacing_m: float = 0.5  # [m] arc length between them
     include_scan: bool = False  # append the follower's own (decimated, normalised) laser scan
     scan_sectors: int = 54  # the scan is reduced to this many sectors (min range per sector)
+    safety: bool = True  # path_remaining, forward_clearance and leader_age (the speed governor's inputs)
 
     def __post_init__(self) -> None:
+        v.boolean("ObservationConfig", "safety", self.safety)
         v.positive_int("ObservationConfig", "lookahead_points", self.lookahead_points, minimum=0)
         v.positive("ObservationConfig", "lookahead_spacing_m", self.lookahead_spacing_m)
         v.boolean("ObservationConfig", "include_scan", self.include_scan)
@@ -237,6 +287,11 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     slam: SlamConfig = field(default_factory=SlamConfig)
+    motion: MotionNoise = field(default_factory=MotionNoise)
+    laser_faults: LaserFaults = field(default_factory=LaserFaults)
+    people: PeopleSpec = field(default_factory=PeopleSpec)
+    kidnappings: tuple[Kidnapping, ...] = ()
+    safety: SafetySpec = field(default_factory=SafetySpec)
 
     def __post_init__(self) -> None:
         from platoon_env.scenarios import SCENARIOS  # local: scenarios imports config
@@ -261,11 +316,31 @@ class EnvConfig:
         for name, cls in (("robot", RobotSpec), ("laser", LaserSpec), ("odometry", OdometryNoise),
                           ("comms", CommsSpec), ("gains", ControllerGains), ("path", PathConfig),
                           ("reward", RewardConfig), ("observation", ObservationConfig),
-                          ("slam", SlamConfig)):
+                          ("slam", SlamConfig), ("motion", MotionNoise), ("laser_faults", LaserFaults),
+                          ("people", PeopleSpec), ("safety", SafetySpec)):
             v.instance("EnvConfig", name, getattr(self, name), cls)
+        try:
+            kids = tuple(self.kidnappings)
+        except TypeError:
+            raise ConfigError(f"EnvConfig.kidnappings must be a tuple of Kidnapping, got "
+                              f"{self.kidnappings!r}") from None
+        for k, kid in enumerate(kids):
+            v.instance("EnvConfig", f"kidnappings[{k}]", kid, Kidnapping)
+        object.__setattr__(self, "kidnappings", kids)
         if self.observation.include_scan and self.observation.scan_sectors > self.laser.n_beams:
             raise ConfigError(f"ObservationConfig.scan_sectors must be <= LaserSpec.n_beams "
                               f"({self.laser.n_beams}), got {self.observation.scan_sectors!r}")
+
+    @classmethod
+    def v0(cls, **fields) -> EnvConfig:
+        """This configuration with everything platoon_v0 (the per-world simulator before the
+        batched core) did not have turned off, so its episodes are v0's: no actuation noise in the
+        true motion, the v0 observation (no governor inputs, so the paper's controller does not
+        govern its speed). ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
+        fields.setdefault("motion", MotionNoise.off())
+        obs = fields.get("observation", ObservationConfig())
+        fields["observation"] = replace(obs, safety=False)
+        return cls(**fields)
 
     @property
     def steps_per_scan(self) -> int:

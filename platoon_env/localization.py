@@ -150,6 +150,12 @@ class LocalizationBatch:
         self.track_s_m = np.zeros((e, f, capacity))
         self.track_seq = np.zeros((e, f, capacity), dtype=np.int64)
         self.track_n = np.zeros((e, f), dtype=np.int64)
+        # what the follower measured at its latest scan: forward clearance [m] and its odometry
+        # distance then [m] (the observation subtracts what it drove since)
+        self.clearance_at_scan = np.zeros((e, f))
+        self.travelled_at_scan = np.zeros((e, f))
+        # [m] position uncertainty (1 sigma) of the own-pose and the newest leader-pose estimate
+        self.sigma = np.zeros((e, f, 2))
         self.slam: list[list] = [[None] * f for _ in range(e)]
         self.last_result: list[list] = [[None] * f for _ in range(e)]
         self._geometry = None
@@ -186,6 +192,9 @@ class LocalizationBatch:
             self.odom_at_scan[e, f] = own_poses0[f]
             self.leader_estimate[e, f] = leader_pose0
             self.last_result[e][f] = None
+            self.sigma[e, f] = 0.0
+            self.clearance_at_scan[e, f] = 0.0
+            self.travelled_at_scan[e, f] = 0.0
             if self.mode == 2:
                 from platoon_env.slam import FollowerSLAM
 
@@ -198,13 +207,24 @@ class LocalizationBatch:
 
     def on_scan(self, parallel: bool, worlds: np.ndarray, process: np.ndarray, delivered: np.ndarray,
                 slot: np.ndarray, channel, poses: np.ndarray, odom: np.ndarray, own_ranges: np.ndarray,
-                time_s: np.ndarray, scan_seq: np.ndarray) -> None:
+                time_s: np.ndarray, scan_seq: np.ndarray, travelled: np.ndarray, clearance: np.ndarray) -> None:
         """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``own_ranges``
         ``(E, R, B)`` are the latest scans; the leader message delivered to follower ``(e, f)`` (if
-        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``. ``parallel``: run the
-        dead-reckoning kernel parallel over worlds."""
+        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``; ``travelled`` and
+        ``clearance`` ``(E, R)`` are every robot's odometry distance and its scan's forward clearance.
+        ``parallel``: run the dead-reckoning kernel parallel over worlds."""
         self.ensure_capacity(int(self.track_n.max()) + 1)
         ch = channel
+        sel = process[worlds]
+        self.clearance_at_scan[worlds] = np.where(sel, clearance[worlds, 1:], self.clearance_at_scan[worlds])
+        self.travelled_at_scan[worlds] = np.where(sel, travelled[worlds, 1:], self.travelled_at_scan[worlds])
+        if self.mode == 1:  # dead reckoning: a first-order bound from the encoder model
+            od = self.config.odometry
+            scale = 0.5 * (abs(od.left_scale_error) + abs(od.right_scale_error))
+            s_own = travelled[worlds, 1:]
+            self.sigma[worlds, :, 0] = np.sqrt(od.wheel_noise_var_per_m * s_own) + scale * s_own
+            s_lead = travelled[worlds, :1]
+            self.sigma[worlds, :, 1] = np.sqrt(od.wheel_noise_var_per_m * s_lead) + scale * s_lead
         if self.mode != 2:
             _dead_reckoning_scan(
                 parallel, worlds, process, delivered, slot, self.mode, poses, odom, ch.odom, ch.speed, ch.stamp, ch.seq,
@@ -220,10 +240,13 @@ class LocalizationBatch:
                 if delivered[e, f]:
                     k = slot[e, f]
                     res = slam.update(ch.ranges[e, k], ch.odom[e, k], own_ranges[e, r], odom[e, r])
-                    self.last_result[e][f] = res
                     own, leader = res.own_pose, res.leader_pose
                 else:
                     own, leader = slam.update_own(own_ranges[e, r], odom[e, r]), None
+                    res = slam.last_update
+                self.last_result[e][f] = res
+                self.sigma[e, f, 0] = getattr(res, "own_uncertainty_m", np.nan)
+                self.sigma[e, f, 1] = getattr(res, "leader_uncertainty_m", np.nan)
                 self.pose_at_scan[e, f] = own
                 self.odom_at_scan[e, f] = odom[e, r]
                 if leader is None:

@@ -13,7 +13,7 @@ import numpy as np
 
 from platoon_env.config import ObservationConfig, RobotSpec
 
-__all__ = ["ObservationLayout", "ActionScaler", "BASE_FIELDS"]
+__all__ = ["ObservationLayout", "ActionScaler", "BASE_FIELDS", "SAFETY_FIELDS"]
 
 #: (name, low, high, unit, description) of the fixed part of the observation. Bounds given as
 #: None scale with the configuration (see :meth:`ObservationLayout.bounds`).
@@ -28,6 +28,14 @@ BASE_FIELDS: tuple[tuple[str, float | None, float | None, str, str], ...] = (
     ("path_curvature", -5.0, 5.0, "1/m", "target-path curvature at the projection (1/rho_d)"),
     ("gap_error", None, None, "m", "l_t - d2: gap along the leader's track minus the set-point"),
 )
+#: the speed governor's inputs (``ObservationConfig.safety``), after the base fields
+SAFETY_FIELDS: tuple[tuple[str, float | None, float | None, str, str], ...] = (
+    ("path_remaining", 0.0, None, "m", "known target path ahead of the projection, to the newest leader pose"),
+    ("forward_clearance", 0.0, None, "m", "free distance straight ahead before the disc touches a return of the "
+                                          "own latest scan"),
+    ("leader_age", 0.0, 60.0, "s", "age of the newest leader pose on the track (since its scan was taken)"),
+)
+MAX_LEADER_AGE_S = 60.0  # [s] upper bound of leader_age (older is clipped)
 MIN_GAP_BOUND_M = 10.0  # [m] smallest bound of the gap set-point and gap error
 MIN_LOOKAHEAD_BOUND_M = 10.0  # [m] smallest bound of the lookahead point coordinates
 
@@ -38,19 +46,26 @@ class ObservationLayout:
 
     Bounds: speeds ``±2 · robot.max_speed_mps``, yaw rate ``±2 · robot.max_yaw_rate_radps`` (odometry
     noise and the leader's broadcast stay inside), gap set-point ``[0, gap_bound_m]`` and gap error
-    ``±gap_bound_m``, lookahead coordinates ``±max(10 m, 2 · lookahead_points · spacing)``."""
+    ``±gap_bound_m``, remaining path ``[0, gap_bound_m]``, forward clearance ``[0, max_range_m]``,
+    leader age ``[0, 60 s]``, lookahead coordinates ``±max(10 m, 2 · lookahead_points · spacing)``."""
 
     config: ObservationConfig
     robot: RobotSpec = RobotSpec()
     gap_bound_m: float = MIN_GAP_BOUND_M
+    max_range_m: float = 30.0  # [m] the laser's (bound of forward_clearance)
+
+    @property
+    def fields(self) -> tuple[tuple[str, float | None, float | None, str, str], ...]:
+        """``(name, low, high, unit, description)`` of the named entries, in order."""
+        return BASE_FIELDS + (SAFETY_FIELDS if self.config.safety else ())
 
     @property
     def index(self) -> dict[str, int]:
-        return {name: i for i, (name, *_rest) in enumerate(BASE_FIELDS)}
+        return {name: i for i, (name, *_rest) in enumerate(self.fields)}
 
     @property
     def lookahead_slice(self) -> slice:
-        n = len(BASE_FIELDS)
+        n = len(self.fields)
         return slice(n, n + 2 * self.config.lookahead_points)
 
     @property
@@ -67,8 +82,9 @@ class ObservationLayout:
         high = np.empty(self.size, dtype=np.float32)
         scaled = {"own_speed": 2.0 * self.robot.max_speed_mps, "own_yaw_rate": 2.0 * self.robot.max_yaw_rate_radps,
                   "leader_speed": 2.0 * self.robot.max_speed_mps, "gap_setpoint": self.gap_bound_m,
-                  "gap_error": self.gap_bound_m}
-        for i, (name, lo, hi, *_r) in enumerate(BASE_FIELDS):
+                  "gap_error": self.gap_bound_m, "path_remaining": self.gap_bound_m,
+                  "forward_clearance": self.max_range_m}
+        for i, (name, lo, hi, *_r) in enumerate(self.fields):
             low[i] = -scaled[name] if lo is None else lo
             high[i] = scaled[name] if hi is None else hi
         c = self.config

@@ -77,6 +77,14 @@ class Renderer:
                 p = nav.target_path
                 col = ROBOT_COLORS[(k + 1) % len(ROBOT_COLORS)]
                 draw.line([tuple(q) for q in self.to_px(np.column_stack([p.x, p.y]))[::2]], fill=col, width=1)
+        # pedestrians
+        core = getattr(env, "core", None)
+        if core is not None:
+            for x, y, rad in core.faults.people[0]:
+                if np.isfinite(x):
+                    c = self.to_px(np.array([x, y]))
+                    rp = rad * k_m
+                    draw.ellipse([c[0] - rp, c[1] - rp, c[0] + rp, c[1] + rp], outline=(90, 60, 0), fill=(230, 180, 60))
         # robots: footprint disc and heading
         for r in range(world.n_robots):
             x, y, th = world.poses[r]

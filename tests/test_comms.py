@@ -44,10 +44,17 @@ def test_loss_rate_matches_configuration():
 
 
 def test_invalid_comms_spec():
+    CommsSpec(loss_probability=1.0)  # everything lost is a valid (if hopeless) channel
     with pytest.raises(ConfigError, match="loss_probability"):
-        CommsSpec(loss_probability=1.0)
+        CommsSpec(loss_probability=1.5)
     with pytest.raises(ConfigError, match="latency_scans"):
         CommsSpec(latency_scans=-1)
+    with pytest.raises(ConfigError, match="latency_scans"):
+        CommsSpec(latency_scans=10**6)
+    with pytest.raises(ConfigError, match="p_bad_to_good"):
+        CommsSpec(p_good_to_bad=0.1, p_bad_to_good=0.0)
+    with pytest.raises(ConfigError, match=r"outages\[0\].duration_s"):
+        CommsSpec(outages=((10.0, -1.0),))
 
 
 @pytest.mark.parametrize("localization", ["odometry", "slam"])

@@ -48,7 +48,7 @@ def test_observation_table_in_layout():
     env = platoon_env.parallel_env(observation=platoon_env.config.ObservationConfig(include_scan=True))
     obs, _ = env.reset(seed=0)
     lay = env.layout
-    assert lay.size == 9 + 10 + 54 == env.observation_space("follower_1").shape[0]
+    assert lay.size == 12 + 10 + 54 == env.observation_space("follower_1").shape[0]
     o = obs["follower_1"]
     assert lay.get(o, "gap_setpoint") == pytest.approx(1.5)
     assert lay.get(obs["follower_2"], "gap_setpoint") == pytest.approx(3.0)

@@ -5,7 +5,8 @@ seeded episodes (and one unseeded follow-up episode) with recorded actions. Repl
 seed and actions through today's env must give the same episode: positions, odometry, estimates
 and float64 infos within 1e-9 (compiled kernels evaluate the spline and a few sums in a
 different order than numpy/scipy did: agreement is to ~1e-15 in practice), float32 observations
-within one unit in the last place, flags and rewards the same.
+within one unit in the last place, flags and rewards the same. The env runs in its v0
+configuration (:meth:`EnvConfig.v0`: the realism added since, e.g. actuation noise, off).
 """
 
 from pathlib import Path
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 
 import platoon_env
+from platoon_env.config import EnvConfig
 
 GOLDEN = Path(__file__).parent / "golden"
 ATOL_M = 1e-9
@@ -59,7 +61,7 @@ def _check_step(ref, ep, t, obs, rew, term, trunc, infos, env, agents):
 def test_replay_matches_v0(name):
     kwargs, seed, _steps, _mode = CASES[name]
     ref = np.load(GOLDEN / f"v0_{name}.npz")
-    env = platoon_env.parallel_env(**kwargs)
+    env = platoon_env.parallel_env(config=EnvConfig.v0(**kwargs))
     agents = env.possible_agents
     for ep_i in range(2):
         ep = f"ep{ep_i}"
@@ -79,7 +81,7 @@ def test_single_agent_view_matches_v0():
     from platoon_env.envs.single import PlatoonFollowerEnv
 
     ref = np.load(GOLDEN / "v0_single_residual.npz")
-    env = PlatoonFollowerEnv(agent="follower_2", residual_scale=0.3, scenario="random")
+    env = PlatoonFollowerEnv(agent="follower_2", residual_scale=0.3, config=EnvConfig.v0(scenario="random"))
     obs, info = env.reset(seed=int(ref["seed"]))
     np.testing.assert_allclose(obs, ref["ep0_obs"][0], rtol=2e-7, atol=1e-6)
     for t, a in enumerate(ref["ep0_act"], start=1):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -269,9 +270,11 @@ def test_shipped_policy_loads_and_drives():
     assert (SHIPPED / "model.zip").stat().st_size < 5_000_000
     # one whole held-out episode (120 s, a formation change and turns), against the baseline on it:
     # the measured advantage of the residual policy is in the transients (training/RESULTS.md)
-    env = PlatoonParallelEnv(scenario="random")
+    # in the environment the policy was trained in (its config.json; the evaluation reward)
+    config = replace(loaded.env_config, scenario="random", max_cycles=None, reward=EnvConfig().reward)
+    env = PlatoonParallelEnv(config=config)
     log = run_episode(env, LearnedPolicy(loaded, env), seed=2_000_000)
-    base_env = PlatoonParallelEnv(scenario="random")
+    base_env = PlatoonParallelEnv(config=config)
     base = run_episode(base_env, PaperController.for_env(base_env), seed=2_000_000)
     for agent in log.agents:
         s, b = follower_summary(log, agent), follower_summary(base, agent)

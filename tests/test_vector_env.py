@@ -145,7 +145,7 @@ def test_sb3_vec_env_entries_seeds_and_autoreset():
     assert isinstance(venv, VecEnv) and venv.num_envs == 6 and venv.slots[3] == (1, "follower_2")
     venv.seed(40)
     obs = venv.reset()
-    assert obs.shape == (6, 19) and obs.dtype == np.float32
+    assert obs.shape == (6, venv.observation_space.shape[0]) and obs.dtype == np.float32
     assert [i["episode_seed"] for i in venv.reset_infos] == [40, 40, 41, 41, 42, 42]
     alone = platoon_env.parallel_env(scenario="random", max_cycles=25)
     a_obs, _ = alone.reset(seed=41)

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from platoon_env.config import LOCALIZATION_MODES, EnvConfig, RewardConfig
+from platoon_env.config import LOCALIZATION_MODES, EnvConfig, MotionNoise, RewardConfig
 
 __all__ = ["TrainConfig", "ALGOS", "TRAIN_REWARD_OVERRIDES", "DEFAULT_RESIDUAL_SCALE", "default_hparams",
            "env_config_to_dict", "env_config_from_dict", "save_json", "load_run_config", "CONFIG_FILE"]
@@ -156,16 +156,29 @@ def _from_dict(cls: type, data: dict[str, Any], where: str, strict: bool) -> Any
         if dataclasses.is_dataclass(hint) and isinstance(value, dict):
             value = _from_dict(hint, value, f"{where}.{name}", strict)
         elif isinstance(value, list) and typing.get_origin(hint) is tuple:
-            value = tuple(value)
+            item = typing.get_args(hint)[0] if typing.get_args(hint) else None
+            if dataclasses.is_dataclass(item):
+                value = tuple(_from_dict(item, v, f"{where}.{name}[{i}]", strict) if isinstance(v, dict) else v
+                              for i, v in enumerate(value))
+            else:
+                value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
         kwargs[name] = value
     return cls(**kwargs)
 
 
 def env_config_from_dict(data: dict[str, Any], where: str = "env_config", strict: bool = True) -> EnvConfig:
-    """Rebuild an :class:`EnvConfig` from :func:`env_config_to_dict` output (missing fields: defaults).
-    ``strict=False`` drops, with a warning, fields the current version no longer has (a model saved
-    by an older version still loads)."""
-    return _from_dict(EnvConfig, data, where, strict)
+    """Rebuild an :class:`EnvConfig` from :func:`env_config_to_dict` output. Missing fields take the
+    value of the version that wrote the file: a configuration saved before the realism of
+    platoon_v1 (no ``motion`` field) runs as it was trained — no actuation noise and the v0
+    observation (:meth:`EnvConfig.v0`) — otherwise today's defaults. ``strict=False`` drops, with
+    a warning, fields the current version no longer has (a model saved by an older version still
+    loads)."""
+    config = _from_dict(EnvConfig, data, where, strict)
+    if "motion" not in data:
+        observation = data.get("observation", {})
+        config = dataclasses.replace(config, motion=MotionNoise.off(), observation=dataclasses.replace(
+            config.observation, safety=bool(observation.get("safety", False))))
+    return config
 
 
 def save_json(path: Path, data: Any) -> None:

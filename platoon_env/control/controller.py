@@ -16,21 +16,28 @@ from numba import njit
 
 from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec
 from platoon_env.control.laws import gap_speed, tracking_yaw_rate
+from platoon_env.control.safety import governed_speed
+from platoon_env.faults import SafetySpec
 from platoon_env.observation import ObservationLayout
 
 __all__ = ["PaperControlLaw", "paper_law_kernel"]
 
+NO_SAFETY = np.zeros(4)
+
 
 @njit(cache=True)
 def paper_law_kernel(obs, slots, integrals, i_vt, i_y, i_th, i_k, i_e, k1, k2, k3, k4, integral_limit, dt, v_lo, v_hi,
-                     w_max, max_speed, max_yaw_rate, out):
+                     w_max, max_speed, max_yaw_rate, out, i_rem=-1, i_clear=-1, safety=NO_SAFETY):
     """Actions ``out (N, 2)`` (float32, normalised) from observations ``obs (N, D)``; row ``i`` is
     slot ``slots[i]`` (skipped if negative), whose gap integral ``integrals[slots[i]]`` [m s] is
     updated in place.
 
     Eq. (9) with anti-windup: the integral accumulates ``e * dt`` (clamped to
     ``±integral_limit``) only while the speed command is not saturated in the direction the error
-    pushes it. Eq. (8) at that speed; if it asks for more than the yaw-rate limit, speed and yaw
+    pushes it. With the governor's inputs in the observation (``i_rem``, ``i_clear`` >= 0) the
+    speed is also capped by :func:`platoon_env.control.safety.governed_speed` (``safety`` =
+    ``(brake deceleration, standoff, time to collision, track-end margin)``), which counts as
+    saturation. Eq. (8) at that speed; if it asks for more than the yaw-rate limit, speed and yaw
     rate are scaled down together (the robot keeps the curvature the law wants)."""
     for i in range(obs.shape[0]):
         slot = slots[i]
@@ -42,14 +49,18 @@ def paper_law_kernel(obs, slots, integrals, i_vt, i_y, i_th, i_k, i_e, k1, k2, k
         kappa = np.float64(obs[i, i_k])
         e = np.float64(obs[i, i_e])
         integral = integrals[slot]
+        hi = v_hi
+        if i_rem >= 0:
+            hi = min(hi, governed_speed(np.float64(obs[i, i_rem]), np.float64(obs[i, i_clear]), safety[0], safety[1],
+                                        safety[2], safety[3]))
         candidate = min(max(integral + e * dt, -integral_limit), integral_limit)
         v_raw = gap_speed(v_t, e, candidate, k3, k4)
-        saturated_high = v_raw > v_hi and e > 0
+        saturated_high = v_raw > hi and e > 0
         saturated_low = v_raw < v_lo and e < 0
         if not (saturated_high or saturated_low):
             integral = candidate
         integrals[slot] = integral
-        v = min(max(gap_speed(v_t, e, integral, k3, k4), v_lo), v_hi)
+        v = min(max(gap_speed(v_t, e, integral, k3, k4), v_lo), hi)
         omega = tracking_yaw_rate(v, y_d, th_d, kappa, k1, k2)
         if abs(omega) > w_max:
             k = w_max / abs(omega)
@@ -69,11 +80,13 @@ class PaperControlLaw:
         observation: the env's observation configuration (to find the entries by name).
         allow_reverse: if False (default, as in the paper) the target speed is kept >= 0.
         n_slots: followers driven (one integral each).
+        safety: the speed governor's parameters (applied when the observation has its inputs,
+            ``ObservationConfig.safety``).
     """
 
     def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
                  control_period_s: float = 0.1, observation: ObservationConfig | None = None,
-                 allow_reverse: bool = False, n_slots: int = 1) -> None:
+                 allow_reverse: bool = False, n_slots: int = 1, safety: SafetySpec | None = None) -> None:
         self.gains = gains or ControllerGains()
         self.robot = robot or RobotSpec()
         if not control_period_s > 0:
@@ -86,12 +99,17 @@ class PaperControlLaw:
         idx = self.layout.index
         self._i = (idx["leader_speed"], idx["lateral_error"], idx["heading_error"], idx["path_curvature"],
                    idx["gap_error"])
+        self.safety = safety or SafetySpec()
+        sf = self.safety
+        self._safety = (idx.get("path_remaining", -1), idx.get("forward_clearance", -1),
+                        np.array([sf.brake_decel_mps2, sf.standoff_m, sf.ttc_s, sf.track_end_margin_m]))
         self.integrals = np.zeros(int(n_slots))
 
     @classmethod
     def for_config(cls, config: EnvConfig, n_slots: int = 1, **kwargs) -> PaperControlLaw:
         """The law matching an env configuration (its gains, robot limits, period, layout)."""
-        return cls(config.gains, config.robot, config.control_period_s, config.observation, n_slots=n_slots, **kwargs)
+        return cls(config.gains, config.robot, config.control_period_s, config.observation, n_slots=n_slots,
+                   safety=config.safety, **kwargs)
 
     @property
     def n_slots(self) -> int:
@@ -132,5 +150,5 @@ class PaperControlLaw:
         v_lo = -r.max_speed_mps if self.allow_reverse else 0.0
         paper_law_kernel(obs, slots, self.integrals, *self._i, g.k1_per_m2, g.k2_per_m, g.k3_per_s, g.k4_per_s2,
                          g.integral_limit_m_s, self.dt, v_lo, r.max_speed_mps, r.max_yaw_rate_radps, r.max_speed_mps,
-                         r.max_yaw_rate_radps, out)
+                         r.max_yaw_rate_radps, out, *self._safety)
         return out

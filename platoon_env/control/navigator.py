@@ -127,9 +127,10 @@ def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, pt
                 out_lookahead):
     """Errors of the pose ``(px, py, ptheta)`` on the target path ``t*`` (``tn`` samples) and the
     leader path ``l*`` (``ln`` samples; the target path itself when ``same``): returns ``(lateral,
-    heading error, curvature, gap)`` and writes the lookahead points ``(K, 2)`` in the pose's
-    frame. The gap is the leader path's length minus the arc length of the projection, plus
-    ``advance_m`` (how far the leader went since its last track pose)."""
+    heading error, curvature, gap, remaining)`` and writes the lookahead points ``(K, 2)`` in the
+    pose's frame. The gap is the leader path's length minus the arc length of the projection, plus
+    ``advance_m`` (how far the leader went since its last track pose); ``remaining`` is the target
+    path ahead of the projection (to the newest leader pose, offset)."""
     _, s_t, lateral, dth, kappa, _ = project_pose(tx, ty, ts, th, tk, px, py, ptheta, 0, tn - 1)
     if same:
         s_l = s_t
@@ -148,7 +149,7 @@ def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, pt
         dy = ay - py
         out_lookahead[q, 0] = c * dx + s * dy
         out_lookahead[q, 1] = -s * dx + c * dy
-    return lateral, dth, kappa, gap
+    return lateral, dth, kappa, gap, ts[tn - 1] - s_t
 
 
 @world_kernel
@@ -319,10 +320,10 @@ class PathBatch:
             raise RuntimeError("errors called before the first path update")
         t, lp = self.target[e, f], self.leader[e, f]
         look = np.empty((self.lookahead_s.shape[0], 2))
-        lat, dth, kappa, gap = path_errors(t[0], t[1], t[2], t[3], t[4], int(self.n_target[e, f]), lp[0], lp[1], lp[2],
-                                           lp[3], lp[4], int(self.n_leader[e, f]), bool(self.same[e, f]),
-                                           float(own_pose[0]), float(own_pose[1]), float(own_pose[2]),
-                                           float(leader_advance_m), self.lookahead_s, look)
+        lat, dth, kappa, gap, _ = path_errors(
+            t[0], t[1], t[2], t[3], t[4], int(self.n_target[e, f]), lp[0], lp[1], lp[2], lp[3], lp[4],
+            int(self.n_leader[e, f]), bool(self.same[e, f]), float(own_pose[0]), float(own_pose[1]),
+            float(own_pose[2]), float(leader_advance_m), self.lookahead_s, look)
         return PathErrors(float(lat), float(dth), float(kappa), float(gap), look)
 
     def path_samples(self, e: int, f: int, which: str = "target") -> PathSamples | None:

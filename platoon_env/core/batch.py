@@ -32,10 +32,12 @@ from platoon_env.comms import ChannelBatch
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
 from platoon_env.core.kernels import INFO_FIELDS, motion_kernel, observe_kernel
+from platoon_env.core.realism import WorldFaults, glass_cells
 from platoon_env.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
 from platoon_env.metrics import true_track_seed
 from platoon_env.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
 from platoon_env.scenarios import Scenario, make_scenario
+from platoon_env.sim.raycast import build_caster
 from platoon_env.sim.scanning import scan_worlds
 from platoon_env.sim.world import World
 
@@ -92,7 +94,7 @@ class BatchSim:
         # "random": at most 2.5 m + 2 m per further follower)
         max_d2 = max(max(p.d2_m) for p in probe.schedule.phases)
         gap_bound = max(MIN_GAP_BOUND_M, 2.0 * max_d2, 2.5 * f_n + 2.0)
-        self.layout = ObservationLayout(cfg.observation, cfg.robot, gap_bound)
+        self.layout = ObservationLayout(cfg.observation, cfg.robot, gap_bound, cfg.laser.max_range_m)
         self.scaler = ActionScaler(cfg.robot)
         self.obs_low, self.obs_high = self.layout.bounds()
         self.leader_scans = bool(leader_scans) or cfg.localization == "slam"
@@ -156,6 +158,8 @@ class BatchSim:
         self.odom_prev = np.zeros((e_n, r_n, 3))
         self.own_vel = np.zeros((e_n, r_n, 2))
         self.new_scan = np.zeros(e_n, dtype=bool)
+        self.travelled = np.zeros((e_n, r_n))  # [m] odometry distance since the reset, per robot
+        self.clearance = np.zeros((e_n, r_n))  # [m] forward clearance on each robot's latest scan
         # ---- the leader's truth: its track every control step, its pose at every broadcast
         self.tt_x = np.zeros((e_n, 1))
         self.tt_y = np.zeros((e_n, 1))
@@ -167,6 +171,8 @@ class BatchSim:
         self.channel = ChannelBatch(cfg.comms, e_n, f_n, b_n)
         self.loc = LocalizationBatch(cfg, e_n, f_n)
         self.paths = PathBatch(e_n, f_n, cfg.path, cfg.observation)
+        self.faults = WorldFaults(cfg, e_n, r_n, b_n)
+        self._glass_casters: dict[int, tuple] = {}
         self.live = np.zeros((e_n, f_n), dtype=bool)
         self.prev_action = np.zeros((e_n, f_n, 2))
         self._own_xy = np.zeros((e_n, f_n, 2))
@@ -179,6 +185,47 @@ class BatchSim:
         rc = cfg.reward
         self._reward_weights = np.array([rc.alive_bonus, rc.tracking_weight_per_m2, rc.gap_weight_per_m2,
                                          rc.effort_weight, rc.rate_weight, rc.collision_penalty, rc.error_clip_m])
+
+    # ------------------------------------------------------------------ global state
+    @property
+    def state_size(self) -> int:
+        return 6 * self.n_robots + 4 * self.n_followers + 2 * self.config.people.count + 1
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of :meth:`state` (positions within ±1000 m; speeds, rates, errors as the observation)."""
+        rb = self.config.robot
+        g = self.layout.gap_bound_m
+        robot_hi = [1000.0, 1000.0, 1.0, 1.0, 2.0 * rb.max_speed_mps, 2.0 * rb.max_yaw_rate_radps]
+        hi = np.array(robot_hi * self.n_robots + [g, g, 3.0, g] * self.n_followers
+                      + [1000.0, 1000.0] * self.config.people.count + [1.0], dtype=np.float32)
+        return -hi, hi
+
+    def state(self, e: int) -> np.ndarray:
+        """The whole world ``e`` as one float32 vector, for centralised critics (MAPPO, TorchRL's
+        ``return_state=True``) — the *true* state, not any follower's estimate:
+
+        - per robot (leader first): ``x, y`` [m] (map frame), ``cos θ, sin θ``, speed [m/s], yaw
+          rate [rad/s] (true);
+        - per follower: true signed lateral offset minus ``d1`` [m], true gap error [m], ``d1``,
+          ``d2`` [m] (the latest step's; zeros after a follower left the episode);
+        - per pedestrian: ``x, y`` [m];
+        - the episode's elapsed fraction ``t / duration``.
+        """
+        out = []
+        for r in range(self.n_robots):
+            x, y, th = self.poses[e, r]
+            out += [x, y, math.cos(th), math.sin(th), self.velocities[e, r, 0], self.velocities[e, r, 1]]
+        info = self.out.info[e]
+        lat, gap = INFO_FIELDS.index("lateral_offset_m"), INFO_FIELDS.index("gap_error_m")
+        for f in range(self.n_followers):
+            if self.live[e, f]:
+                out += [info[f, lat] - self.d1[e, f], info[f, gap], self.d1[e, f], self.d2[e, f]]
+            else:
+                out += [0.0, 0.0, 0.0, 0.0]
+        out += self.faults.people[e, :, :2].reshape(-1).tolist()
+        out.append(min(self.steps[e] / max(self.max_steps[e], 1), 1.0))
+        low, high = self.state_bounds()
+        return np.clip(np.nan_to_num(np.array(out, dtype=np.float32)), low, high)
 
     # ------------------------------------------------------------------ introspection
     def memory_bytes(self) -> int:
@@ -275,12 +322,29 @@ class BatchSim:
         active[arr] = True
         self._observe(active, with_reward=False)
 
+    def _caster_of(self, world: World):
+        """The ray caster of a world's map: the world's own, or with glass (laser faults) a caster
+        of the map without its glass cells (built once per map)."""
+        lf = self.config.laser_faults
+        if lf.glass_fraction <= 0.0:
+            return world.lidar._caster
+        occ = world.map
+        cached = self._glass_casters.get(id(occ))
+        if cached is None or cached[0] is not occ:
+            glass = glass_cells(occ.blocked, occ.resolution_m, lf.glass_fraction, lf.glass_seed)
+            caster = build_caster(occ.blocked & ~glass, occ.resolution_m, occ.origin_xy_m)
+            cached = self._glass_casters[id(occ)] = (occ, caster, glass)
+        return cached[1]
+
     def _reset_world(self, e: int, seed) -> None:
         cfg = self.config
         if seed is not None or self.np_random[e] is None:
             self.np_random[e] = make_generator(seed)
         rng_scenario, rng_motion, rng_laser, rng_comms, rng_slam = self.np_random[e].spawn(5)
-        self._streams[e] = (rng_motion, rng_laser, rng_comms)
+        # the realism and fault models draw from children of these streams (spawning draws nothing)
+        extra = {"motion": rng_motion.spawn(1)[0], "laser": rng_laser.spawn(1)[0], "people": rng_scenario.spawn(1)[0],
+                 "comms": rng_comms.spawn(1)[0]}
+        self._streams[e] = (rng_motion, rng_laser, rng_comms, extra["comms"])
         if self.static_scenario:
             sc = self._probe
         else:
@@ -294,7 +358,7 @@ class BatchSim:
                        self.scan_hits, self.scan_poses, self.scan_time, self.has_scan, e)
             self.worlds[e] = view
             self._blocked[e] = view._blocked
-            caster = view.lidar._caster
+            caster = self._caster_of(view)
             self._opaque[e], self._segments[e], self._families[e], self._dist[e] = caster[:4]
             self._sweep[e] = caster.sweep_limit
             self._res[e] = sc.occ_map.resolution_m
@@ -327,11 +391,14 @@ class BatchSim:
         self.tt_n[e] = true_track_seed(self.tt_x[e], self.tt_y[e], self.tt_s[e], float(poses0[0, 0]),
                                        float(poses0[0, 1]), float(poses0[0, 2]), prehistory, PREHISTORY_SPACING_M)
         self.loc.reset_world(e, poses0[1:], poses0[0], prehistory, rng_slam.spawn(self.n_followers))
+        self.faults.reset_world(e, extra, sc.occ_map, np.column_stack([route.x, route.y]), poses0, self.n_robots)
+        self.channel.reset_world(e)
         self.paths.reset(e)
         self.truth_hint[e] = 0
         self.prev_action[e] = 0.0
         self.odom_prev[e] = self.odometry[e]
         self.own_vel[e] = 0.0
+        self.travelled[e] = 0.0
         self.d1[e], self.d2[e] = d1_0, d2_0
         self.live[e] = True
         self.new_scan[e] = True
@@ -350,16 +417,20 @@ class BatchSim:
         # 1-3. commands (the scripted leader, every live follower's action) -> robots move (exact arcs
         # over sub-steps, collisions, odometry) -> clock, the leader's true track, speeds from
         # odometry, set-points
+        par = use_parallel(act_idx.size)
         for e in act_idx:
             self._motion_noise[e] = self._streams[e][0].standard_normal(self._motion_noise.shape[1:])
+        fl = self.faults
+        fl.before_motion(par, act_idx, active, self.time_s, cfg.control_period_s, self.poses, self.radii, self.worlds)
         motion_kernel(
-            use_parallel(act_idx.size), active, stepped, actions, self._routes, self.leader_hint, self.leader_s,
+            par, active, stepped, actions, self._routes, self.leader_hint, self.leader_s,
             self.leader_finished, self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m, cfg.robot.max_speed_mps,
             cfg.robot.max_yaw_rate_radps, self._cmds, self.poses, self.velocities, self.odometry, self.collided,
             cfg.control_period_s / cfg.physics_substeps, self._motion_noise, self._odo_params, self._robot_params,
             self._blocked, self._res, self._ox, self._oy, self.radii, self.steps, self.time_s, cfg.control_period_s,
             self.sps, self.odom_prev, self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start,
-            self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan)
+            self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan, fl.act, fl.gains,
+            fl.gm, fl.slip_u, fl.slip, fl.slip_par, fl.people, self.travelled)
         for e in act_idx:
             self.worlds[e].time_s = float(self.time_s[e])
         # 4. every scan period: scans, the leader's broadcast, localisation and target paths
@@ -380,10 +451,13 @@ class BatchSim:
             for e in worlds:
                 self._normals[e] = self._streams[e][1].standard_normal(shape)
         par = use_parallel(worlds.size)
+        fl = self.faults
+        fl.draw_laser(worlds)
         scan_worlds(par, scanning, self._scans_robot, self.poses, self.radii, self._opaque, self._segments,
                     self._families, self._dist, self._sweep, self._res, self._ox, self._oy, lsr.mount_x_m, self._cos_b,
                     self._sin_b, lsr.max_range_m, lsr.min_range_m, lsr.range_noise_std_m, self._normals,
-                    self.scan_ranges, self.scan_hits, self.scan_poses)
+                    self.scan_ranges, self.scan_hits, self.scan_poses, fl.people, fl.dead, fl.laser_params, fl.beam_u,
+                    self.clearance)
         self.has_scan[worlds] = True
         self.scan_time[worlds] = self.time_s[worlds]
         seqs = self.steps // self.sps
@@ -395,10 +469,10 @@ class BatchSim:
             seq = int(seqs[e])
             self.leader_truth[e, seq] = self.poses[e, 0]
             ch.send(e, seq, self.scan_ranges[e, 0], self.odometry[e, 0], float(self.own_vel[e, 0, 0]),
-                    float(self.time_s[e]), self._streams[e][2])
+                    float(self.time_s[e]), self._streams[e][2], self._streams[e][3])
             ch.receive(e, seq)
         self.loc.on_scan(par, worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
-                         self.time_s, seqs)
+                         self.time_s, seqs, self.travelled, self.clearance)
         loc = self.loc
         own_positions(process, loc.mode, self.poses, self.odometry, loc.pose_at_scan, loc.odom_at_scan, self._own_xy)
         self.paths.update(par, process, loc.track, loc.track_s_m, loc.track_n, self._own_xy, self.d1)
@@ -414,8 +488,9 @@ class BatchSim:
             self.leader_finished, loc.pose_at_scan, loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps,
             loc.track_time_s, loc.track_seq, loc.track_n, self.leader_truth, p.target, p.leader, p.n_target, p.n_leader,
             p.same, p.lookahead_s, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self.truth_hint, self.scan_ranges,
-            self.scan_hits, self.new_scan, cfg.observation.include_scan, self._sector_edges, cfg.laser.max_range_m,
-            self.obs_low, self.obs_high, self._reward_weights, with_reward, out.obs, out.reward, out.terminated,
+            self.scan_hits, self.new_scan, cfg.observation.include_scan, cfg.observation.safety, self._sector_edges,
+            cfg.laser.max_range_m, self.obs_low, self.obs_high, self._reward_weights, with_reward, self.travelled,
+            loc.clearance_at_scan, loc.travelled_at_scan, loc.sigma, out.obs, out.reward, out.terminated,
             out.truncated, out.info)
         if with_reward:
             stepped = out.stepped

@@ -14,6 +14,7 @@ from numba import njit, prange
 
 from platoon_env._kernels import world_kernel
 from platoon_env.control.navigator import path_errors
+from platoon_env.control.path import project_pose
 from platoon_env.formation import setpoints_kernel
 from platoon_env.geometry import relative1, wrap
 from platoon_env.leader import leader_command
@@ -26,8 +27,11 @@ __all__ = ["motion_kernel", "observe_kernel", "INFO_FIELDS", "BOOL_INFO_FIELDS"]
 #: columns of the per-follower info array written by :func:`observe_kernel` (floats; the flags are
 #: 0/1) — the keys of ``info[agent]``
 INFO_FIELDS = ("time_s", "tracking_error_m", "lateral_offset_m", "gap_error_m", "gap_m", "pose_error_m",
-               "heading_error_rad", "leader_pose_error_m", "leader_visible", "collided", "d1_m", "d2_m", "new_scan")
+               "heading_error_rad", "leader_pose_error_m", "leader_visible", "collided", "d1_m", "d2_m", "new_scan",
+               "path_tracking_error_m", "pose_uncertainty_m", "leader_pose_uncertainty_m", "leader_age_s",
+               "path_remaining_m", "forward_clearance_m", "time_to_collision_s")
 BOOL_INFO_FIELDS = ("leader_visible", "collided", "new_scan")
+TTC_CAP_S = 999.0  # [s] time to collision reported when not closing in on anything
 
 
 @njit(cache=True)
@@ -56,10 +60,10 @@ def _commands(e, live, actions, route, leader_hint, leader_s, leader_finished, l
 
 @njit(cache=True)
 def _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
-                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan):
+                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan, travelled):
     """After the motion of world ``e``: the clock, the leader's true track, every robot's speed and
     yaw rate from its odometry increment, the formation set-points at the new time and whether a
-    scan period ends now."""
+    scan period ends now; ``travelled`` accumulates each robot's odometry distance."""
     steps[e] += 1
     time_s[e] = steps[e] * dt
     tt_n[e] = true_track_append(tt_x[e], tt_y[e], tt_s[e], tt_n[e], poses[e, 0, 0], poses[e, 0, 1])
@@ -68,6 +72,7 @@ def _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, 
                                odom[e, r, 1], odom[e, r, 2])
         own_vel[e, r, 0] = ix / dt
         own_vel[e, r, 1] = ith / dt
+        travelled[e, r] += abs(ix)
         for q in range(3):
             odom_prev[e, r, q] = odom[e, r, q]
     setpoints_kernel(ph_start[e], ph_d1[e], ph_d2[e], ph_n[e], ph_rates[e, 0], ph_rates[e, 1], time_s[e], d1[e], d2[e])
@@ -78,12 +83,14 @@ def _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, 
 def motion_kernel(active, live, actions, routes, leader_hint, leader_s, leader_finished, leader_speed, k1, k2,
                   max_speed, max_yaw_rate, cmds, poses, vels, odom, collided, sub_dt, noise, odo, robot, blocked, res,
                   ox, oy, radii, steps, time_s, dt, steps_per_scan, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
-                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan):
+                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan, act, gains, gm, slip_u, slip, slip_par,
+                  people, travelled):
     """One control period of the motion of every ``active`` world, in parallel over worlds:
     commands, the exact-arc sub-steps with collisions and odometry
     (:func:`platoon_env.sim.world._advance`; ``odo`` = (variance per metre, left and right scale
     errors), ``robot`` = (track width, max speed, max yaw rate, max acceleration, max yaw
-    acceleration, max wheel speed)), then the bookkeeping of :func:`_after_motion`."""
+    acceleration, max wheel speed); the actuation noise, slip and pedestrian arguments as there,
+    per world), then the bookkeeping of :func:`_after_motion`."""
     for i_w in prange(poses.shape[0]):
         e = np.int64(i_w)  # typed-list index: signed
         if not active[e]:
@@ -93,25 +100,30 @@ def motion_kernel(active, live, actions, routes, leader_hint, leader_s, leader_f
                   max_speed, max_yaw_rate, cmds)
         moving = ~collided[e]
         _advance(poses[e], vels[e], odom[e], cmds[e], moving, collided[e], sub_dt, noise[e], odo[0], odo[1], odo[2],
-                 robot[0], robot[1], robot[2], robot[3], robot[4], robot[5], blocked[e], res[e], ox[e], oy[e], radii[e])
+                 robot[0], robot[1], robot[2], robot[3], robot[4], robot[5], blocked[e], res[e], ox[e], oy[e], radii[e],
+                 act[e], gains[e], gm, slip_u[e], slip[e], slip_par, people[e])
         _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
-                      ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan)
+                      ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan, travelled)
 
 
 @world_kernel
 def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collided, own_vel, d1, d2, time_s, steps,
                    max_steps, leader_finished, pose_at_scan, odom_at_scan, leader_est, leader_speed, track_time,
                    track_seq, track_n, leader_truth, nav_target, nav_leader, nav_nt, nav_nl, nav_same, lookahead_s,
-                   tt_x, tt_y, tt_s, tt_n, truth_hint, scan_ranges, scan_hits, new_scan, include_scan, sector_edges,
-                   max_range_m, obs_low, obs_high, rew, with_reward, out_obs, out_reward, out_term, out_trunc,
-                   out_info):
+                   tt_x, tt_y, tt_s, tt_n, truth_hint, scan_ranges, scan_hits, new_scan, include_scan, safety,
+                   sector_edges, max_range_m, obs_low, obs_high, rew, with_reward, travelled, clearance_at_scan,
+                   travelled_at_scan, sigma, out_obs, out_reward, out_term, out_trunc, out_info):
     """Observations, rewards, termination flags and infos of every live follower of the active
     worlds (see the env docstring for their definitions). ``rew`` holds the reward weights
     ``(alive, tracking, gap, effort, rate, collision penalty, error clip)``; ``out_info (E, F, K)``
-    the columns :data:`INFO_FIELDS`. Without ``with_reward`` (at reset) no reward or flag is
+    the columns :data:`INFO_FIELDS`. ``safety`` adds the governor's inputs to the observation: the
+    forward clearance is the one measured on the latest scan (``clearance_at_scan``) less what the
+    follower drove since (``travelled - travelled_at_scan``, odometry). ``sigma (E, F, 2)`` are
+    the own and leader pose uncertainties. Without ``with_reward`` (at reset) no reward or flag is
     written and the previous actions are left alone."""
     n_look = lookahead_s.shape[0]
     n_sectors = sector_edges.shape[0] - 1
+    n_named = 12 if safety else 9
     for e in prange(live.shape[0]):
         if not active[e]:
             continue
@@ -125,12 +137,14 @@ def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collid
             tx, ty, tth = poses[e, r, 0], poses[e, r, 1], poses[e, r, 2]
             ox, oy, oth = own_pose_estimate(mode, poses[e, r], odom[e, r], pose_at_scan[e, f], odom_at_scan[e, f])
             n = track_n[e, f]
-            advance = leader_speed[e, f] * max(time_s[e] - track_time[e, f, n - 1], 0.0)
+            age = max(time_s[e] - track_time[e, f, n - 1], 0.0)
+            advance = leader_speed[e, f] * age
             tp = nav_target[e, f]
             lp = nav_leader[e, f]
-            lat, dth, kap, gap = path_errors(tp[0], tp[1], tp[2], tp[3], tp[4], nav_nt[e, f], lp[0], lp[1], lp[2],
-                                             lp[3], lp[4], nav_nl[e, f], nav_same[e, f], ox, oy, oth, advance,
-                                             lookahead_s, look)
+            lat, dth, kap, gap, remaining = path_errors(tp[0], tp[1], tp[2], tp[3], tp[4], nav_nt[e, f], lp[0], lp[1],
+                                                        lp[2], lp[3], lp[4], nav_nl[e, f], nav_same[e, f], ox, oy, oth,
+                                                        advance, lookahead_s, look)
+            clearance = max(clearance_at_scan[e, f] - (travelled[e, r] - travelled_at_scan[e, f]), 0.0)
             obs[0] = own_vel[e, r, 0]
             obs[1] = own_vel[e, r, 1]
             obs[2] = leader_speed[e, f]
@@ -140,11 +154,15 @@ def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collid
             obs[6] = dth
             obs[7] = kap
             obs[8] = gap - d2[e, f]
+            if safety:
+                obs[9] = remaining
+                obs[10] = clearance
+                obs[11] = age
             for q in range(n_look):
-                obs[9 + 2 * q] = look[q, 0]
-                obs[10 + 2 * q] = look[q, 1]
+                obs[n_named + 2 * q] = look[q, 0]
+                obs[n_named + 1 + 2 * q] = look[q, 1]
             if include_scan:
-                base = 9 + 2 * n_look
+                base = n_named + 2 * n_look
                 for q in range(n_sectors):
                     lo = sector_edges[q]
                     hi = sector_edges[q + 1]
@@ -167,6 +185,8 @@ def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collid
                     visible = True
                     break
             hit = collided[e, r]
+            _, _, true_lat, _, _, _ = project_pose(tp[0], tp[1], tp[2], tp[3], tp[4], tx, ty, tth, 0, nav_nt[e, f] - 1)
+            speed = own_vel[e, r, 0]
             info = out_info[e, f]
             info[0] = time_s[e]
             info[1] = track_err
@@ -181,6 +201,13 @@ def observe_kernel(active, live, mode, actions, prev_action, poses, odom, collid
             info[10] = d1[e, f]
             info[11] = d2[e, f]
             info[12] = 1.0 if new_scan[e] else 0.0
+            info[13] = abs(true_lat)
+            info[14] = sigma[e, f, 0]
+            info[15] = sigma[e, f, 1]
+            info[16] = age
+            info[17] = remaining
+            info[18] = clearance
+            info[19] = min(clearance / speed, TTC_CAP_S) if speed > 1e-6 else TTC_CAP_S
             if not with_reward:
                 continue
             # reward (true errors, clipped)

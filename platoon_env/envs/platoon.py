@@ -146,6 +146,10 @@ class PlatoonParallelEnv(ParallelEnv):
         # spaces built once: PettingZoo wants the same object every call
         self._obs_space = self.layout.space()
         self._act_space = self.scaler.space()
+        from gymnasium import spaces
+
+        low, high = self.core.state_bounds()
+        self.state_space = spaces.Box(low, high, dtype=np.float32)
         self._actions = np.zeros((1, self.n_followers, 2))
         core = self.core
         agents = self.possible_agents
@@ -167,6 +171,13 @@ class PlatoonParallelEnv(ParallelEnv):
     def _check_agent_name(self, agent: str) -> None:
         if agent not in self.possible_agents:
             raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+
+    def state(self) -> np.ndarray:
+        """The global (true) state of the world for centralised critics (``state_space``); see
+        :meth:`platoon_env.core.BatchSim.state` for its layout."""
+        if self.core.worlds[0] is None:
+            raise RuntimeError("state() called before reset(); call reset()")
+        return self.core.state(0)
 
     # ------------------------------------------------------------------ the world's state
     @property

@@ -55,13 +55,14 @@ class PlatoonVecEnv(VecEnv):
         config: an :class:`~platoon_env.config.EnvConfig`, or its fields as keywords.
         residual_scale: None (direct control) or the residual scale.
         episode_seeds: per-world episode seeds.
+        safety_shield: cap every entry's speed by the governor (:mod:`platoon_env.wrappers`).
 
     ``slots[j] = (world, agent name)`` says which follower entry ``j`` is; ``batch`` is the
     underlying :class:`~platoon_env.envs.vector.FollowerBatch` (``batch.core`` the simulator).
     """
 
     def __init__(self, num_envs: int = 1, *, config: EnvConfig | None = None, residual_scale: float | None = None,
-                 episode_seeds: EpisodeSeeds = None, **kwargs: Any) -> None:
+                 episode_seeds: EpisodeSeeds = None, safety_shield: bool = False, **kwargs: Any) -> None:
         if config is not None and kwargs:
             raise TypeError(f"pass either config=EnvConfig(...) or keyword fields, not both (got {sorted(kwargs)})")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -69,7 +70,7 @@ class PlatoonVecEnv(VecEnv):
         cfg = config if config is not None else EnvConfig(**kwargs)
         self.config = cfg
         self.batch = FollowerBatch(cfg, int(num_envs), learner=None, residual_scale=residual_scale,
-                                   episode_seeds=episode_seeds)
+                                   episode_seeds=episode_seeds, safety_shield=safety_shield)
         b = self.batch
         self.n_worlds, self.n_followers = b.num_worlds, b.n_followers
         self.slots = [(e, a) for e in range(self.n_worlds) for a in b.agents]

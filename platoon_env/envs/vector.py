@@ -46,11 +46,12 @@ class FollowerBatch:
             action ``a`` becomes ``clip(a_law + s * a, -1, 1)``.
         episode_seeds: see :data:`EpisodeSeeds`.
         leader_scans: cast the leader's scan in ground-truth/odometry mode too (off: nothing uses it).
+        safety_shield: cap the learners' speed by the governor (:mod:`platoon_env.wrappers`).
     """
 
     def __init__(self, config: EnvConfig, num_worlds: int, *, learner: int | None = None,
                  residual_scale: float | None = None, episode_seeds: EpisodeSeeds = None,
-                 leader_scans: bool = False) -> None:
+                 leader_scans: bool = False, safety_shield: bool = False) -> None:
         if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale >= 0):
             raise ValueError(f"residual_scale must be None or a finite number >= 0, got {residual_scale!r}")
         if isinstance(episode_seeds, Sequence) and len(episode_seeds) == 0:
@@ -78,6 +79,11 @@ class FollowerBatch:
         self.final_obs = np.zeros_like(self.obs)
         self.final_info = np.zeros_like(core.out.info)
         self.final_mask = np.zeros((self.num_worlds, self.n_followers), dtype=bool)
+        self.shield = None
+        if safety_shield:
+            from platoon_env.wrappers import ActionShield
+
+            self.shield = ActionShield(config, core.layout)
 
     # ------------------------------------------------------------------ seeds and resets
     def _episode_seed(self, e: int, explicit: int | None) -> int | None:
@@ -142,6 +148,11 @@ class FollowerBatch:
         else:
             acts[:, learn] = learner_actions
         np.clip(acts, -1.0, 1.0, out=acts)
+        if self.shield is not None:
+            live_learners = core.live & learn[None, :]
+            flat = acts.reshape(-1, 2)
+            sel = np.flatnonzero(live_learners.reshape(-1))
+            flat[sel] = self.shield.apply_batch(self.obs.reshape(-1, self.obs.shape[2])[sel], flat[sel])
         out = core.step(acts)
         stepped = out.stepped
         self.obs[stepped] = out.obs[stepped]
@@ -194,13 +205,15 @@ class PlatoonFollowerVectorEnv(VectorEnv):
         agent: the learning follower (``"follower_1"`` ...).
         residual_scale: None (direct control) or the residual scale (see the single env).
         episode_seeds: per-world episode seeds (see :data:`EpisodeSeeds`).
+        safety_shield: cap the learner's speed by the governor (:mod:`platoon_env.wrappers`).
         config: an :class:`~platoon_env.config.EnvConfig`, or its fields as keywords.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 1, agent: str = "follower_1", residual_scale: float | None = None,
-                 episode_seeds: EpisodeSeeds = None, config: EnvConfig | None = None, **kwargs: Any) -> None:
+                 episode_seeds: EpisodeSeeds = None, safety_shield: bool = False, config: EnvConfig | None = None,
+                 **kwargs: Any) -> None:
         if config is not None and kwargs:
             raise TypeError(f"pass either config=EnvConfig(...) or keyword fields, not both (got {sorted(kwargs)})")
         cfg = config if config is not None else EnvConfig(**kwargs)
@@ -213,7 +226,7 @@ class PlatoonFollowerVectorEnv(VectorEnv):
             if k is None:
                 raise ValueError
             batch = FollowerBatch(cfg, self.num_envs, learner=k, residual_scale=residual_scale,
-                                  episode_seeds=episode_seeds)
+                                  episode_seeds=episode_seeds, safety_shield=safety_shield)
         except ValueError as exc:
             if k is not None and "learner" not in str(exc):
                 raise

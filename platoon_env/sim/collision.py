@@ -6,7 +6,7 @@ import math
 
 from numba import njit
 
-__all__ = ["disc_hits_grid", "disc_hits_discs"]
+__all__ = ["disc_hits_grid", "disc_hits_discs", "disc_hits_circles"]
 
 
 @njit(cache=True)
@@ -54,3 +54,15 @@ def disc_hits_discs(poses, radii, k):
         if dx * dx + dy * dy < rr * rr:
             return m
     return -1
+
+
+@njit(cache=True)
+def disc_hits_circles(circles, cx, cy, radius_m):
+    """True if the disc ``(cx, cy, radius_m)`` overlaps one of ``circles (m, 3)`` rows ``(x, y, r)``."""
+    for m in range(circles.shape[0]):
+        dx = circles[m, 0] - cx
+        dy = circles[m, 1] - cy
+        rr = circles[m, 2] + radius_m
+        if dx * dx + dy * dy < rr * rr:
+            return True
+    return False

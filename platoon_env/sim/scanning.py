@@ -12,27 +12,59 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
+from numba import njit, prange
 
 from platoon_env._kernels import world_kernel
 from platoon_env.sim.raycast import cast_scan
 
-__all__ = ["scan_worlds"]
+__all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M"]
+
+CLEARANCE_MARGIN_M = 0.05  # [m] widening of the swept disc when measuring the forward clearance
+
+
+@njit(cache=True)
+def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
+    """How far [m] a disc of ``radius_m`` (+ :data:`CLEARANCE_MARGIN_M`) centred on the robot can
+    move straight ahead before touching a return of the scan ``ranges`` (beam directions
+    ``cos_b, sin_b`` in the sensor frame, sensor ``mount_x_m`` ahead of the centre); ``max_range_m``
+    when nothing is in the way. No-returns (``>= max_range_m``) are free space."""
+    r_lat = radius_m + CLEARANCE_MARGIN_M
+    best = max_range_m
+    for k in range(ranges.shape[0]):
+        r = ranges[k]
+        if r >= max_range_m:
+            continue
+        py = r * sin_b[k]
+        if abs(py) >= r_lat:
+            continue
+        px = mount_x_m + r * cos_b[k]
+        if px <= 0.0:
+            continue
+        d = px - math.sqrt(r_lat * r_lat - py * py)
+        if d < best:
+            best = d
+    return max(best, 0.0)
+
 
 
 @world_kernel
 def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_start, dist, sweep_limit, res, ox, oy,
                 mount_x_m, cos_b, sin_b, max_range_m, min_range_m, noise_std_m, normals, out_ranges, out_hits,
-                out_poses):
+                out_poses, people, dead, fault_params, beam_u, out_clearance):
     """Scans of robot ``r`` of world ``e`` for every ``active[e]`` and ``scans_robot[r]``.
 
     ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; ``opaque``, ``segments``,
     ``family_start``, ``dist`` typed lists and ``sweep_limit``, ``res``, ``ox``, ``oy`` ``(E,)`` arrays
     of each world's :class:`~platoon_env.sim.raycast.Caster` fields; the sensor sits ``mount_x_m``
     ahead of the robot centre; beam directions ``cos_b``, ``sin_b`` ``(B,)`` in the sensor frame.
-    ``normals`` ``(E, R, B)`` are standard normal draws (unused when ``noise_std_m == 0``). Writes
-    the noisy ranges, the robot hit by each beam (-1: wall or nothing) and the true poses at the
-    scan."""
+    ``normals`` ``(E, R, B)`` are standard normal draws (unused when ``noise_std_m == 0``).
+    ``people (E, P, 3)`` are further discs ``(x, y, r)`` the beams hit (hit ids ``R + p``). Laser
+    faults (:class:`platoon_env.faults.LaserFaults`): beams with ``dead[k]`` read no return; with
+    per-beam uniforms ``beam_u (E, R, B, 3)`` (no columns: no draws), a beam reads no return if
+    ``u0 < fault_params[0]`` and a spurious return ``min_range + u2 (fault_params[2] - min_range)``
+    if ``u1 < fault_params[1]`` and that is nearer. Writes the ranges, the robot hit by each beam
+    (-1: wall, nothing, a dropped or spurious reading), the true poses at the scan and each robot's
+    forward clearance (:func:`forward_clearance`) on its noisy scan."""
     n_worlds, n_robots, n_beams = out_ranges.shape
     for idx in prange(n_worlds * n_robots):
         e = np.int64(idx) // n_robots  # typed-list index: signed
@@ -43,11 +75,15 @@ def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_star
             out_poses[e, r, q] = poses[e, r, q]
         if not scans_robot[r]:
             continue
-        circles = np.empty((n_robots, 3))
+        n_people = people.shape[1]
+        circles = np.empty((n_robots + n_people, 3))
         for m in range(n_robots):
             circles[m, 0] = poses[e, m, 0]
             circles[m, 1] = poses[e, m, 1]
             circles[m, 2] = radii[e, m]
+        for p in range(n_people):
+            for q in range(3):
+                circles[n_robots + p, q] = people[e, p, q]
         th = poses[e, r, 2]
         sx = poses[e, r, 0] + mount_x_m * math.cos(th)
         sy = poses[e, r, 1] + mount_x_m * math.sin(th)
@@ -55,6 +91,8 @@ def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_star
         cast_scan(opaque[e], segments[e], family_start[e], dist[e], sweep_limit[e], res[e], ox[e], oy[e], sx, sy, th,
                   cos_b, sin_b, max_range_m, circles, r, ranges, out_hits[e, r])
         top = np.nextafter(max_range_m, 0.0)
+        hits = out_hits[e, r]
+        per_beam = beam_u.shape[2] > 0
         for k in range(n_beams):
             true_r = ranges[k]
             noisy = true_r + (0.0 + noise_std_m * normals[e, r, k]) if noise_std_m > 0.0 else true_r
@@ -62,3 +100,12 @@ def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_star
                 ranges[k] = max_range_m
             else:
                 ranges[k] = min(max(noisy, 0.0), top)
+            if dead[k] or (per_beam and beam_u[e, r, k, 0] < fault_params[0]):
+                ranges[k] = max_range_m
+                hits[k] = -1
+            elif per_beam and beam_u[e, r, k, 1] < fault_params[1]:
+                spurious = min_range_m + beam_u[e, r, k, 2] * (fault_params[2] - min_range_m)
+                if spurious < ranges[k]:
+                    ranges[k] = spurious
+                    hits[k] = -1
+        out_clearance[e, r] = forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radii[e, r])

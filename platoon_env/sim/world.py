@@ -15,22 +15,40 @@ from numba import njit, prange
 
 from platoon_env.config import LaserSpec, OdometryNoise, RobotSpec
 from platoon_env.maps.grid import OccupancyMap
-from platoon_env.sim.collision import disc_hits_discs, disc_hits_grid
+from platoon_env.sim.collision import disc_hits_circles, disc_hits_discs, disc_hits_grid
 from platoon_env.sim.kinematics import arc_step, limit_velocity, odometry_step
 from platoon_env.sim.lidar import Lidar
 
 __all__ = ["World", "ScanRecord", "advance_worlds", "step_physics"]
 
+# empty defaults of _advance's realism arguments (no actuation noise, no slip, no people)
+NO_DRAWS = np.zeros((0, 0, 2))
+NO_STATE = np.zeros((0, 2))
+NO_PARAMS = np.zeros(3)
+NO_DISCS = np.zeros((0, 3))
+
 
 @njit(cache=True)
 def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, scale_l, scale_r, track,
              max_speed, max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, blocked, res, ox, oy,
-             radii):
-    """Integrate all robots over ``noise.shape[0]`` sub-steps of ``dt`` [s] (in place)."""
+             radii, act=NO_DRAWS, gains=NO_STATE, gm=NO_PARAMS, slip_u=NO_DRAWS, slip=NO_STATE, slip_par=NO_PARAMS,
+             people=NO_DISCS):
+    """Integrate all robots over ``noise.shape[0]`` sub-steps of ``dt`` [s] (in place).
+
+    Encoders: ``noise (substeps, n, 2)`` standard normals of the wheel-encoder noise. Actuation
+    noise (:class:`platoon_env.faults.MotionNoise`), used when ``act`` has rows: each wheel's ground
+    speed is its rim speed times ``1 + g``, ``g`` the Gauss-Markov gains ``gains (n, 2)`` updated
+    ``g <- gm[0] g + gm[1] z`` per sub-step with the normals ``act (substeps, n, 2)``. Slip, used
+    when ``slip_u`` has rows: with uniforms ``slip_u (substeps, n, 2)`` an event starts with
+    probability ``slip_par[0]`` per sub-step and lasts ``slip_par[1]`` s, one wheel (chosen by the
+    second uniform) losing ``slip_par[2]`` of its travel; ``slip (n, 2)`` = (time left [s], wheel).
+    ``people (P, 3)`` are discs ``(x, y, r)`` the robots collide with."""
     n = poses.shape[0]
     prev = np.empty((n, 3))
     hit = np.zeros(n, dtype=np.bool_)
     half = 0.5 * track
+    noisy = act.shape[0] > 0
+    slipping = slip_u.shape[0] > 0
     for sub in range(noise.shape[0]):
         prev[:, :] = poses
         for k in range(n):
@@ -40,15 +58,39 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
                                   max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, half)
             vels[k, 0] = v
             vels[k, 1] = w
-            x, y, th = arc_step(poses[k, 0], poses[k, 1], poses[k, 2], v, w, dt)
+            if noisy or slipping:
+                f_l = 1.0
+                f_r = 1.0
+                if noisy:
+                    gains[k, 0] = gm[0] * gains[k, 0] + gm[1] * act[sub, k, 0]
+                    gains[k, 1] = gm[0] * gains[k, 1] + gm[1] * act[sub, k, 1]
+                    f_l += gains[k, 0]
+                    f_r += gains[k, 1]
+                if slipping:
+                    if slip[k, 0] > 0.0:
+                        slip[k, 0] -= dt
+                    elif slip_u[sub, k, 0] < slip_par[0]:
+                        slip[k, 0] = slip_par[1]
+                        slip[k, 1] = 0.0 if slip_u[sub, k, 1] < 0.5 else 1.0
+                    if slip[k, 0] > 0.0:
+                        if slip[k, 1] == 0.0:
+                            f_l *= 1.0 - slip_par[2]
+                        else:
+                            f_r *= 1.0 - slip_par[2]
+                v_l = (v - w * half) * f_l
+                v_r = (v + w * half) * f_r
+                x, y, th = arc_step(poses[k, 0], poses[k, 1], poses[k, 2], 0.5 * (v_l + v_r), (v_r - v_l) / track,
+                                    dt)
+            else:
+                x, y, th = arc_step(poses[k, 0], poses[k, 1], poses[k, 2], v, w, dt)
             poses[k, 0] = x
             poses[k, 1] = y
             poses[k, 2] = th
-        # collisions: every moving robot whose disc now overlaps a wall or another robot is an
-        # offender — both robots of a contact, whichever moved into whom (checked on the moved
-        # poses of all robots at once, so the result does not depend on robot numbering); the
-        # offenders go back to their pose before this sub-step and stop. Going back can make a new
-        # contact with a robot that moved into the freed space: repeat until none is new.
+        # collisions: every moving robot whose disc now overlaps a wall, another robot or a person
+        # is an offender — both robots of a contact, whichever moved into whom (checked on the
+        # moved poses of all robots at once, so the result does not depend on robot numbering);
+        # the offenders go back to their pose before this sub-step and stop. Going back can make a
+        # new contact with a robot that moved into the freed space: repeat until none is new.
         new_hit = np.zeros(n, dtype=np.bool_)
         for _ in range(n):
             any_new = False
@@ -57,7 +99,8 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
                 if hit[k] or not moving[k]:
                     continue
                 if disc_hits_grid(blocked, res, ox, oy, poses[k, 0], poses[k, 1], radii[k]) \
-                        or disc_hits_discs(poses, radii, k) >= 0:
+                        or disc_hits_discs(poses, radii, k) >= 0 \
+                        or disc_hits_circles(people, poses[k, 0], poses[k, 1], radii[k]):
                     new_hit[k] = True
                     any_new = True
             if not any_new:

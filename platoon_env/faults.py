@@ -1,0 +1,178 @@
+"""Realism and faults as configuration: actuation noise and wheel slip in the true motion, laser
+faults, glass, pedestrians, kidnapping — and the speed governor that keeps a follower safe under
+them (:class:`SafetySpec`, see :mod:`platoon_env.control.safety`). (Channel faults — bursty loss,
+outages, relays — are part of :class:`platoon_env.config.CommsSpec`.)
+
+Every spec is a frozen dataclass validated at construction (a bad value raises
+:class:`~platoon_env.config.ConfigError` naming the field and the value); units are in the names.
+Every random draw comes from the episode's generators (children of the streams the env already
+splits per episode), so a fault is seeded like everything else, and a fault that is off draws
+nothing (episodes without it are unchanged).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from platoon_env import _validate as v
+from platoon_env._validate import ConfigError
+
+__all__ = ["MotionNoise", "LaserFaults", "PeopleSpec", "Kidnapping", "SafetySpec", "MAX_PEOPLE"]
+
+MAX_PEOPLE = 32  # pedestrians per world (each is a disc every laser beam is tested against)
+
+
+@dataclass(frozen=True)
+class MotionNoise:
+    """What the wheel encoders do not see: the ground moves each wheel a little more or less than
+    it turned.
+
+    **Actuation noise** (speed-proportional): each wheel's ground speed is its rim speed times
+    ``1 + g``, where ``g`` is a Gauss-Markov process (std ``wheel_speed_noise``, correlation time
+    ``noise_correlation_s``) per wheel and robot — a floor that is a bit slippery here and grippier
+    there, tyres that deform with load. The encoders count the rim, so odometry does not see it;
+    the robot's true path wanders off its commanded one by an amount that grows with speed.
+
+    **Wheel slip events**: a Poisson process of rate ``slip_rate_per_s`` per robot; during an event
+    (``slip_duration_s``) one wheel, chosen at random, loses ``slip_loss`` of its travel: the robot
+    yaws towards that wheel while the odometry says it went straight.
+
+    The default (2 % actuation noise with a 0.5 s correlation time, no slip events) is the realistic
+    level the README justifies: on it the paper controller's steady-state errors stay within the
+    paper's reported maxima. ``MotionNoise.off()`` is the noise-free motion of platoon_v0.
+    """
+
+    wheel_speed_noise: float = 0.02  # [-] std of each wheel's ground-speed gain error
+    noise_correlation_s: float = 0.5  # [s] correlation time of that error
+    slip_rate_per_s: float = 0.0  # [1/s] wheel-slip events per robot and second
+    slip_duration_s: float = 0.5  # [s] length of one event
+    slip_loss: float = 0.5  # [-] fraction of the slipping wheel's travel lost during an event
+
+    def __post_init__(self) -> None:
+        o = "MotionNoise"
+        v.in_range(o, "wheel_speed_noise", self.wheel_speed_noise, 0.0, 0.5)
+        v.in_range(o, "noise_correlation_s", self.noise_correlation_s, 0.0, 3600.0, lo_open=True)
+        v.in_range(o, "slip_rate_per_s", self.slip_rate_per_s, 0.0, 10.0)
+        v.in_range(o, "slip_duration_s", self.slip_duration_s, 0.0, 60.0, lo_open=True)
+        v.in_range(o, "slip_loss", self.slip_loss, 0.0, 1.0)
+
+    @classmethod
+    def off(cls) -> MotionNoise:
+        """No actuation noise, no slip (the true motion is exactly the commanded one)."""
+        return cls(wheel_speed_noise=0.0, slip_rate_per_s=0.0)
+
+    @property
+    def active(self) -> bool:
+        return self.wheel_speed_noise > 0.0 or self.slip_rate_per_s > 0.0
+
+
+@dataclass(frozen=True)
+class LaserFaults:
+    """Sensor faults of every robot's laser (the leader's included), applied to each scan.
+
+    - ``dropout_probability``: each beam independently reads no return;
+    - a dead sector of ``dead_sector_width_rad`` centred on ``dead_sector_center_rad`` (sensor frame,
+      0 = ahead) reads no return (dirt on the window, a broken mirror segment);
+    - ``spurious_probability``: each beam independently reads a spurious short return, uniform in
+      ``(min range, spurious_max_range_m)``, if that is nearer than what it would have measured
+      (dust, reflections);
+    - ``glass_fraction`` of the map's wall runs (chosen with ``glass_seed``, fixed per map) are
+      glass: solid to robots, transparent to the laser.
+    """
+
+    dropout_probability: float = 0.0  # [-] per beam and scan
+    dead_sector_width_rad: float = 0.0  # [rad]
+    dead_sector_center_rad: float = 0.0  # [rad] sensor frame
+    spurious_probability: float = 0.0  # [-] per beam and scan
+    spurious_max_range_m: float = 2.0  # [m]
+    glass_fraction: float = 0.0  # [-] of the map's wall runs
+    glass_seed: int = 0
+
+    def __post_init__(self) -> None:
+        o = "LaserFaults"
+        v.in_range(o, "dropout_probability", self.dropout_probability, 0.0, 1.0)
+        v.in_range(o, "dead_sector_width_rad", self.dead_sector_width_rad, 0.0, 2.0 * math.pi)
+        v.in_range(o, "dead_sector_center_rad", self.dead_sector_center_rad, -math.pi, math.pi)
+        v.in_range(o, "spurious_probability", self.spurious_probability, 0.0, 1.0)
+        v.in_range(o, "spurious_max_range_m", self.spurious_max_range_m, 0.0, 1000.0, lo_open=True)
+        v.in_range(o, "glass_fraction", self.glass_fraction, 0.0, 1.0)
+        v.positive_int(o, "glass_seed", self.glass_seed, minimum=0)
+
+    @property
+    def per_beam(self) -> bool:
+        """Whether scans need per-beam random draws."""
+        return self.dropout_probability > 0.0 or self.spurious_probability > 0.0
+
+    @property
+    def active(self) -> bool:
+        return self.per_beam or self.dead_sector_width_rad > 0.0
+
+
+@dataclass(frozen=True)
+class PeopleSpec:
+    """Pedestrians walking the corridors: discs the lasers see and the robots can hit.
+
+    Each person walks at ``speed_mps`` in straight lines between random free points near the
+    leader's route (so they cross and walk along the platoon's corridors), pausing ``pause_s`` on
+    average at each; a person who has a robot within ``keep_clear_m`` ahead of them waits (people
+    do not walk into robots; robots that drive into people collide).
+    """
+
+    count: int = 0
+    speed_mps: float = 1.0  # [m/s]
+    radius_m: float = 0.25  # [m] body disc
+    pause_s: float = 2.0  # [s] mean pause at a waypoint
+    keep_clear_m: float = 0.5  # [m] a person waits while a robot is this close in front
+    spread_m: float = 3.0  # [m] waypoints lie within this distance of the route
+
+    def __post_init__(self) -> None:
+        o = "PeopleSpec"
+        v.positive_int(o, "count", self.count, minimum=0)
+        if self.count > MAX_PEOPLE:
+            raise ConfigError(f"{o}.count must be <= {MAX_PEOPLE}, got {self.count!r}")
+        v.in_range(o, "speed_mps", self.speed_mps, 0.0, 5.0, lo_open=True)
+        v.in_range(o, "radius_m", self.radius_m, 0.05, 1.0)
+        v.in_range(o, "pause_s", self.pause_s, 0.0, 600.0)
+        v.in_range(o, "keep_clear_m", self.keep_clear_m, 0.0, 10.0)
+        v.in_range(o, "spread_m", self.spread_m, 0.0, 50.0)
+
+
+@dataclass(frozen=True)
+class Kidnapping:
+    """At ``time_s`` robot ``robot`` (0 the leader, ``k`` follower ``k``) is picked up and set down
+    ``(dx_m, dy_m)`` away (map frame) and turned by ``dtheta_rad``: its true pose jumps, its
+    odometry does not. If the new footprint overlaps a wall or a robot the displacement is
+    shortened until it does not."""
+
+    time_s: float
+    robot: int = 1
+    dx_m: float = 0.0
+    dy_m: float = 0.0
+    dtheta_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        o = "Kidnapping"
+        v.non_negative(o, "time_s", self.time_s)
+        v.positive_int(o, "robot", self.robot, minimum=0)
+        for name in ("dx_m", "dy_m"):
+            v.in_range(o, name, getattr(self, name), -100.0, 100.0)
+        v.in_range(o, "dtheta_rad", self.dtheta_rad, -math.pi, math.pi)
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """Parameters of the speed governor (:mod:`platoon_env.control.safety`): the baseline applies it
+    to its own speed, :class:`platoon_env.wrappers.SafetyShield` to any policy's."""
+
+    brake_decel_mps2: float = 0.4  # [m/s^2] deceleration the limits plan with (below the robot's 0.5)
+    standoff_m: float = 0.3  # [m] distance kept from what the scan sees ahead
+    ttc_s: float = 1.0  # [s] minimum time to collision with what the scan sees ahead
+    track_end_margin_m: float = 0.6  # [m] the follower stops this far before the end of its known track
+
+    def __post_init__(self) -> None:
+        o = "SafetySpec"
+        v.in_range(o, "brake_decel_mps2", self.brake_decel_mps2, 0.0, 100.0, lo_open=True)
+        v.in_range(o, "standoff_m", self.standoff_m, 0.0, 10.0)
+        v.in_range(o, "ttc_s", self.ttc_s, 0.0, 60.0)
+        v.in_range(o, "track_end_margin_m", self.track_end_margin_m, 0.0, 10.0)

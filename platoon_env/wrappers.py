@@ -1,0 +1,107 @@
+"""Wrappers: the speed governor as an action shield for any policy.
+
+The paper's controller never asks for more speed than lets it stop before the end of its known
+track and short of what its own laser sees (:mod:`platoon_env.control.safety`). A learned policy
+can be given the same guarantee by wrapping its env: the shield lowers the speed part of each
+action to the governor's limit computed from the agent's latest observation (so it uses only what
+the agent knows) and leaves the yaw-rate part alone.
+
+- :class:`SafetyShield` — PettingZoo parallel env;
+- :class:`SafetyShieldWrapper` — Gymnasium env (the single-agent view);
+- the vector envs take ``safety_shield=True`` (``platoon_env.vector_env``).
+
+The observation must carry the governor's inputs (``ObservationConfig.safety``, on by default).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from platoon_env.config import EnvConfig
+from platoon_env.control.safety import governed_speed
+from platoon_env.observation import ObservationLayout
+
+__all__ = ["ActionShield", "SafetyShield", "SafetyShieldWrapper"]
+
+
+class ActionShield:
+    """The governor's cap on normalised actions, from observations of one env configuration."""
+
+    def __init__(self, config: EnvConfig, layout: ObservationLayout) -> None:
+        idx = layout.index
+        if "path_remaining" not in idx:
+            raise ValueError("the safety shield needs the governor's inputs in the observation: "
+                             "ObservationConfig(safety=True)")
+        self._i_rem, self._i_clear = idx["path_remaining"], idx["forward_clearance"]
+        s = config.safety
+        self._params = (s.brake_decel_mps2, s.standoff_m, s.ttc_s, s.track_end_margin_m)
+        self._max_speed = config.robot.max_speed_mps
+
+    def limit(self, obs: np.ndarray) -> float:
+        """The highest normalised forward speed ``a[0]`` the governor allows for this observation."""
+        v = governed_speed(float(obs[self._i_rem]), float(obs[self._i_clear]), *self._params)
+        return min(v / self._max_speed, 1.0)
+
+    def apply(self, obs: np.ndarray, action) -> np.ndarray:
+        """``action`` with its speed part capped (float32 copy)."""
+        a = np.array(action, dtype=np.float32).reshape(-1)
+        if a.shape == (2,) and np.all(np.isfinite(a)):
+            a[0] = min(a[0], np.float32(self.limit(obs)))
+        return a
+
+    def apply_batch(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Actions ``(N, 2)`` for observations ``(N, D)``, speed parts capped."""
+        out = np.array(actions, dtype=np.float64, copy=True)
+        for i in range(out.shape[0]):
+            out[i, 0] = min(out[i, 0], self.limit(obs[i]))
+        return out
+
+
+class SafetyShield(BaseParallelWrapper):
+    """A PettingZoo parallel env whose agents' actions pass the speed governor first."""
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        self.shield = ActionShield(base.config, base.layout)
+        self._obs: dict[str, np.ndarray] = {}
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self._obs = dict(obs)
+        return obs, infos
+
+    def step(self, actions: dict[str, Any]):
+        shielded = {a: (self.shield.apply(self._obs[a], act) if a in self._obs else act) for a, act in actions.items()}
+        obs, rew, term, trunc, infos = self.env.step(shielded)
+        self._obs.update(obs)
+        return obs, rew, term, trunc, infos
+
+
+class SafetyShieldWrapper(gymnasium.ActionWrapper):
+    """A Gymnasium env (the single-agent view) whose action passes the speed governor first."""
+
+    def __init__(self, env: gymnasium.Env) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        cfg = base.config
+        layout = base.parallel_env.layout if hasattr(base, "parallel_env") else base.layout
+        self.shield = ActionShield(cfg, layout)
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        obs, rew, term, trunc, info = self.env.step(self.action(action))
+        self._obs = obs
+        return obs, rew, term, trunc, info
+
+    def action(self, action):
+        return action if self._obs is None else self.shield.apply(self._obs, action)
