@@ -53,7 +53,7 @@ def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "r
     ``figures`` it also writes ``tracks.png``, ``errors.png`` and ``demo.gif``."""
     import platoon_env
     from baselines import PaperController
-    from platoon_env.experiment import follower_summary, run_episode
+    from platoon_env.experiment import follower_summary, platoon_summary, run_episode
 
     env = platoon_env.parallel_env(scenario=scenario, localization=localization,
                                    render_mode="rgb_array" if figures else None)
@@ -70,6 +70,7 @@ def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "r
         "real_time_factor": log.sim_time_s / max(log.wall_time_s, 1e-9),
         "paper": {"max_tracking_error_m": PAPER_MAX_TRACKING_M, "max_gap_error_m": PAPER_MAX_GAP_M},
         "followers": followers,
+        "platoon": platoon_summary(log),
         "config": _config_dict(env.config),
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
     }
@@ -122,6 +123,8 @@ def format_table(summary: dict[str, Any]) -> str:
         f"{mm(v['tracking_error_m']['overall']['rms'])}", f"{PAPER_MAX_TRACKING_M:.2f}")
     row("  steady state [m]", lambda v: f"{mm(v['tracking_error_m']['steady_state']['max'])} / "
         f"{mm(v['tracking_error_m']['steady_state']['rms'])}", f"{PAPER_MAX_TRACKING_M:.2f}")
+    row("  own target path, steady [m]", lambda v: f"{mm(v['path_tracking_error_m']['steady_state']['max'])} / "
+        f"{mm(v['path_tracking_error_m']['steady_state']['rms'])}", f"{PAPER_MAX_TRACKING_M:.2f}")
     row("gap max / RMS [m]", lambda v: f"{mm(v['gap_error_m']['overall']['max'])} / "
         f"{mm(v['gap_error_m']['overall']['rms'])}", f"{PAPER_MAX_GAP_M:.2f}")
     row("  steady state [m]", lambda v: f"{mm(v['gap_error_m']['steady_state']['max'])} / "
@@ -130,6 +133,7 @@ def format_table(summary: dict[str, Any]) -> str:
     row("leader pose max / RMS [m]", lambda v: f"{mm(v['leader_pose_error_m']['max'])} / "
         f"{mm(v['leader_pose_error_m']['rms'])}")
     row("leader hidden [% of time]", lambda v: f"{100 * v['leader_hidden_fraction']:.1f}")
+    row("min time to collision [s]", lambda v: f"{v['min_time_to_collision_s']:.1f}")
     row("collisions", lambda v: "yes" if v["collided"] else "none")
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
@@ -144,9 +148,16 @@ def _cmd(args: argparse.Namespace) -> int:
           f"({summary['real_time_factor']:.0f}x real time)")
     print("steady state: 20 s after the start and after each set-point change left out\n")
     print(format_table(summary))
+    ss = summary["platoon"]["string_stability"]
+    print(f"string stability (follower k+1 / k, steady state): gap RMS {_ratios(ss['gap_rms_ratio'])}, "
+          f"gap max {_ratios(ss['gap_max_ratio'])}, tracking RMS {_ratios(ss['tracking_rms_ratio'])}")
     written = ["summary.json"] + ([] if args.no_figures else ["tracks.png", "errors.png", "demo.gif"])
     print(f"\nwrote {', '.join(str(Path(args.out) / f) for f in written)}")
     return 0
+
+
+def _ratios(values) -> str:
+    return ", ".join(f"{v:.2f}" for v in values) or "-"
 
 
 def _seed(text: str) -> int:

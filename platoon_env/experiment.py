@@ -9,14 +9,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from platoon_env.core.kernels import INFO_FIELDS
 from platoon_env.metrics import STEADY_STATE_EXCLUDE_S, ErrorSummary, steady_state_mask
 
-__all__ = ["Policy", "EpisodeLog", "run_episode", "follower_summary", "INFO_KEYS"]
+__all__ = ["Policy", "EpisodeLog", "run_episode", "follower_summary", "platoon_summary", "INFO_KEYS"]
 
-#: per-step info entries recorded for every follower
-INFO_KEYS = ("time_s", "tracking_error_m", "lateral_offset_m", "gap_error_m", "gap_m", "pose_error_m",
-             "heading_error_rad", "leader_pose_error_m", "leader_visible", "collided", "d1_m", "d2_m",
-             "new_scan")
+#: per-step info entries recorded for every follower (every key of ``info[agent]``)
+INFO_KEYS = INFO_FIELDS
 
 
 class Policy(Protocol):
@@ -114,14 +113,57 @@ def follower_summary(log: EpisodeLog, agent: str) -> dict[str, Any]:
 
     visible = inf["leader_visible"].astype(bool)
     lead = inf["leader_pose_error_m"]
+
+    def extreme(key: str, fn) -> float:
+        v = inf[key]
+        v = v[np.isfinite(v)]
+        return float(fn(v)) if v.size else float("nan")
+
     return {
         "tracking_error_m": both("tracking_error_m"),
+        "path_tracking_error_m": both("path_tracking_error_m"),
         "gap_error_m": both("gap_error_m"),
         "pose_error_m": ErrorSummary.of(inf["pose_error_m"]).as_dict(),
         "leader_pose_error_m": ErrorSummary.of(lead[np.isfinite(lead)]).as_dict(),
         "leader_hidden_fraction": float(1.0 - visible.mean()) if visible.size else float("nan"),
+        "min_time_to_collision_s": extreme("time_to_collision_s", np.min),
+        "min_forward_clearance_m": extreme("forward_clearance_m", np.min),
+        "max_pose_uncertainty_m": extreme("pose_uncertainty_m", np.max),
+        "max_leader_age_s": extreme("leader_age_s", np.max),
         "collided": bool(inf["collided"].any()),
         "return": float(log.returns[agent]),
         "steps": int(inf["time_s"].size),
         "steady_state_exclude_s": STEADY_STATE_EXCLUDE_S,
+    }
+
+
+def platoon_summary(log: EpisodeLog) -> dict[str, Any]:
+    """Platoon-level figures of an episode: **string stability** — how the errors grow from follower
+    ``k`` to ``k + 1`` along the platoon: per consecutive pair the ratio of the followers' steady-state
+    RMS and max gap errors and RMS tracking errors (a string-stable platoon has ratios <= 1), their
+    maxima, and the time-to-collision minimum over the platoon."""
+    rows = [follower_summary(log, a) for a in log.agents]
+
+    def ratios(get) -> list[float]:
+        out = []
+        for a, b in zip(rows[:-1], rows[1:]):
+            x, y = get(a), get(b)
+            out.append(float(y / x) if x > 0 and np.isfinite(x) and np.isfinite(y) else float("nan"))
+        return out
+
+    gap_rms = ratios(lambda r: r["gap_error_m"]["steady_state"]["rms"])
+    gap_max = ratios(lambda r: r["gap_error_m"]["steady_state"]["max"])
+    track_rms = ratios(lambda r: r["tracking_error_m"]["steady_state"]["rms"])
+
+    def worst(v: list[float]) -> float:
+        f = [x for x in v if np.isfinite(x)]
+        return max(f) if f else float("nan")
+
+    ttc = [r["min_time_to_collision_s"] for r in rows if np.isfinite(r["min_time_to_collision_s"])]
+    return {
+        "string_stability": {"gap_rms_ratio": gap_rms, "gap_max_ratio": gap_max, "tracking_rms_ratio": track_rms,
+                             "worst_gap_rms_ratio": worst(gap_rms), "worst_gap_max_ratio": worst(gap_max),
+                             "worst_tracking_rms_ratio": worst(track_rms)},
+        "min_time_to_collision_s": min(ttc) if ttc else float("nan"),
+        "collisions": int(sum(r["collided"] for r in rows)),
     }

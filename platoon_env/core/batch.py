@@ -131,6 +131,8 @@ class BatchSim:
         self._motion_noise = np.zeros((e_n, cfg.physics_substeps, r_n, 2))
         self._normals = np.zeros((e_n, r_n, b_n))
         self._cmds = np.zeros((e_n, r_n, 2))
+        sf = cfg.safety
+        self._safety_params = np.array([sf.brake_decel_mps2, sf.standoff_m, sf.ttc_s, sf.track_end_margin_m])
         o, rb = cfg.odometry, cfg.robot
         self._odo_params = np.array([o.wheel_noise_var_per_m, o.left_scale_error, o.right_scale_error])
         self._robot_params = np.array([rb.track_width_m, rb.max_speed_mps, rb.max_yaw_rate_radps, rb.max_accel_mps2,
@@ -430,7 +432,7 @@ class BatchSim:
             self._blocked, self._res, self._ox, self._oy, self.radii, self.steps, self.time_s, cfg.control_period_s,
             self.sps, self.odom_prev, self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start,
             self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan, fl.act, fl.gains,
-            fl.gm, fl.slip_u, fl.slip, fl.slip_par, fl.people, self.travelled)
+            fl.gm, fl.slip_u, fl.slip, fl.slip_par, fl.people, self.travelled, self._safety_params)
         for e in act_idx:
             self.worlds[e].time_s = float(self.time_s[e])
         # 4. every scan period: scans, the leader's broadcast, localisation and target paths

@@ -15,11 +15,13 @@ from numba import njit, prange
 from platoon_env._kernels import world_kernel
 from platoon_env.control.navigator import path_errors
 from platoon_env.control.path import project_pose
+from platoon_env.control.safety import governed_speed
 from platoon_env.formation import setpoints_kernel
 from platoon_env.geometry import relative1, wrap
 from platoon_env.leader import leader_command
 from platoon_env.localization import own_pose_estimate
 from platoon_env.metrics import true_track_append, true_track_errors
+from platoon_env.sim.scanning import CLEARANCE_MARGIN_M
 from platoon_env.sim.world import _advance
 
 __all__ = ["motion_kernel", "observe_kernel", "INFO_FIELDS", "BOOL_INFO_FIELDS"]
@@ -36,12 +38,30 @@ TTC_CAP_S = 999.0  # [s] time to collision reported when not closing in on anyth
 
 @njit(cache=True)
 def _commands(e, live, actions, route, leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
-              max_speed_mps, max_yaw_rate_radps, cmds):
+              max_speed_mps, max_yaw_rate_radps, cmds, people, radii, safety):
     """Body-velocity commands of world ``e``: the scripted leader's (eq. 8 on its route, see
-    :func:`platoon_env.leader.leader_command`) and each live follower's action ``a`` in [-1, 1]^2
+    :func:`platoon_env.leader.leader_command`, slowed for pedestrians in its way by the speed
+    governor, ``safety`` = its parameters) and each live follower's action ``a`` in [-1, 1]^2
     scaled to ``(a0 * max speed, a1 * max yaw rate)``; followers no longer in the episode get 0."""
     v, w, hint, s, fin = leader_command(route[0], route[1], route[2], route[3], route[4], leader_hint[e],
                                         poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], leader_speed[e], k1, k2)
+    if people.shape[0] and v > 0.0:  # the leader stops for pedestrians (it is part of the world: truth)
+        c = math.cos(poses[e, 0, 2])
+        sn = math.sin(poses[e, 0, 2])
+        clear = 1e9
+        for p in range(people.shape[0]):
+            dx = people[p, 0] - poses[e, 0, 0]
+            dy = people[p, 1] - poses[e, 0, 1]
+            px = c * dx + sn * dy
+            py = -sn * dx + c * dy
+            reach = radii[e, 0] + people[p, 2] + CLEARANCE_MARGIN_M
+            if px > 0.0 and abs(py) < reach:
+                clear = min(clear, px - math.sqrt(reach * reach - py * py))
+        allowed = governed_speed(1e9, max(clear, 0.0), safety[0], safety[1], safety[2], safety[3])
+        if allowed < v:
+            scale = allowed / v
+            v *= scale
+            w *= scale
     leader_hint[e] = hint
     leader_s[e] = s
     leader_finished[e] = fin
@@ -84,7 +104,7 @@ def motion_kernel(active, live, actions, routes, leader_hint, leader_s, leader_f
                   max_speed, max_yaw_rate, cmds, poses, vels, odom, collided, sub_dt, noise, odo, robot, blocked, res,
                   ox, oy, radii, steps, time_s, dt, steps_per_scan, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
                   ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan, act, gains, gm, slip_u, slip, slip_par,
-                  people, travelled):
+                  people, travelled, safety):
     """One control period of the motion of every ``active`` world, in parallel over worlds:
     commands, the exact-arc sub-steps with collisions and odometry
     (:func:`platoon_env.sim.world._advance`; ``odo`` = (variance per metre, left and right scale
@@ -97,7 +117,7 @@ def motion_kernel(active, live, actions, routes, leader_hint, leader_s, leader_f
             new_scan[e] = False
             continue
         _commands(e, live, actions, routes[e], leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
-                  max_speed, max_yaw_rate, cmds)
+                  max_speed, max_yaw_rate, cmds, people[e], radii, safety)
         moving = ~collided[e]
         _advance(poses[e], vels[e], odom[e], cmds[e], moving, collided[e], sub_dt, noise[e], odo[0], odo[1], odo[2],
                  robot[0], robot[1], robot[2], robot[3], robot[4], robot[5], blocked[e], res[e], ox[e], oy[e], radii[e],

@@ -23,6 +23,7 @@ __all__ = ["WorldFaults", "glass_cells", "people_kernel"]
 
 _PEOPLE_MARGIN_M = 0.1  # [m] clearance a pedestrian keeps from walls
 _GOAL_TRIES = 30  # attempts at a free, visible waypoint before a pedestrian waits where it is
+PATIENCE_S = 3.0  # [s] a pedestrian kept waiting by a robot this long walks elsewhere
 
 
 def glass_cells(blocked: np.ndarray, resolution_m: float, fraction: float, seed: int,
@@ -56,10 +57,11 @@ def glass_cells(blocked: np.ndarray, resolution_m: float, fraction: float, seed:
 
 
 @world_kernel
-def people_kernel(active, people, goal, pause, need_goal, speed_mps, dt, keep_clear_m, poses, radii):
+def people_kernel(active, people, goal, pause, waited, need_goal, speed_mps, dt, keep_clear_m, poses, radii):
     """Move every pedestrian of the active worlds for ``dt``: a pausing one counts down, one with a
-    robot within ``keep_clear_m`` in front of it waits, the others walk towards their waypoint at
-    ``speed_mps``; ``need_goal`` is set for those that arrived. ``people (E, P, 3)`` = (x, y, r)."""
+    robot within ``keep_clear_m`` in front of it waits (and after ``PATIENCE_S`` of waiting picks
+    another way: ``need_goal``), the others walk towards their waypoint at ``speed_mps``;
+    ``need_goal`` is set for those that arrived. ``people (E, P, 3)`` = (x, y, r)."""
     for e in prange(people.shape[0]):
         if not active[e]:
             continue
@@ -84,7 +86,12 @@ def people_kernel(active, people, goal, pause, need_goal, speed_mps, dt, keep_cl
                     blocked = True
                     break
             if blocked:
+                waited[e, p] += dt
+                if waited[e, p] > PATIENCE_S:
+                    waited[e, p] = 0.0
+                    need_goal[e, p] = True
                 continue
+            waited[e, p] = 0.0
             step = min(speed_mps * dt, dist)
             people[e, p, 0] += ux * step
             people[e, p, 1] += uy * step
@@ -105,6 +112,15 @@ def _segment_clear(clearance, res, ox, oy, x0, y0, x1, y1, min_cells):
         if i < 0 or j < 0 or i >= h or j >= w or clearance[i, j] < min_cells:
             return False
     return True
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> float:
+    """Smallest distance [m] from the segment ``a -> b`` to ``points (n, 2)``."""
+    d = b - a
+    ll = float(d @ d)
+    t = np.clip(((points - a) @ d) / ll, 0.0, 1.0) if ll > 0 else np.zeros(points.shape[0])
+    foot = a + t[:, None] * d
+    return float(np.min(np.hypot(*(points - foot).T)))
 
 
 class WorldFaults:
@@ -130,6 +146,7 @@ class WorldFaults:
         self.people[:, :, 2] = ps.radius_m
         self.people_goal = np.zeros((e, ps.count, 2))
         self.people_pause = np.zeros((e, ps.count))
+        self.people_waited = np.zeros((e, ps.count))
         self._need_goal = np.zeros((e, ps.count), dtype=bool)
         # laser faults: per-beam uniforms (dropout, spurious, spurious range)
         lf = cfg.laser_faults
@@ -172,13 +189,15 @@ class WorldFaults:
             self.people[e, p, :2] = xy if xy is not None else (np.nan, np.nan)
             self.people_goal[e, p] = self.people[e, p, :2]
             self.people_pause[e, p] = 0.0
+            self.people_waited[e, p] = 0.0
             self._need_goal[e, p] = True
-        self._pick_goals(e)
+        self._pick_goals(e, poses0)
 
     def _free_point(self, e: int, away_from: np.ndarray | None = None, min_dist_m: float = 0.0,
-                    visible_from: np.ndarray | None = None) -> np.ndarray | None:
+                    visible_from: np.ndarray | None = None, robots: np.ndarray | None = None) -> np.ndarray | None:
         """A random point within ``spread_m`` of the route with room for a pedestrian (and, if given,
-        at least ``min_dist_m`` from every pose of ``away_from`` and in sight of ``visible_from``)."""
+        at least ``min_dist_m`` from every pose of ``away_from``, in sight of ``visible_from`` and
+        reachable from there without passing a robot of ``robots`` closer than ``keep_clear_m``)."""
         occ, route, rng, ps = self._maps[e], self._routes[e], self._rng[e]["people"], self.config.people
         clearance = occ.free_distance_cells
         min_cells = (ps.radius_m + _PEOPLE_MARGIN_M) / occ.resolution_m
@@ -196,17 +215,20 @@ class WorldFaults:
             if visible_from is not None and not _segment_clear(clearance, occ.resolution_m, ox, oy, visible_from[0],
                                                                visible_from[1], x, y, min_cells):
                 continue
+            if visible_from is not None and robots is not None and robots.shape[0] and \
+                    _segment_distance(visible_from, np.array([x, y]), robots[:, :2]) < ps.keep_clear_m + 2 * ps.radius_m:
+                continue
             return np.array([x, y])
         return None
 
-    def _pick_goals(self, e: int) -> None:
+    def _pick_goals(self, e: int, robots: np.ndarray | None = None) -> None:
         ps = self.config.people
         rng = self._rng[e]["people"]
         for p in np.flatnonzero(self._need_goal[e]):
             here = self.people[e, p, :2]
             if not np.isfinite(here).all():
                 continue
-            goal = self._free_point(e, visible_from=here)
+            goal = self._free_point(e, visible_from=here, robots=robots)
             self._need_goal[e, p] = False
             if goal is None:
                 self.people_pause[e, p] = ps.pause_s + 1.0
@@ -228,14 +250,14 @@ class WorldFaults:
                 self.slip_u[e] = rng.random(self.slip_u.shape[1:])
         if self.people.shape[1]:
             ps = self.config.people
-            people_kernel(parallel, active, self.people, self.people_goal, self.people_pause, self._need_goal,
-                          ps.speed_mps, dt, ps.keep_clear_m, poses, radii)
+            people_kernel(parallel, active, self.people, self.people_goal, self.people_pause, self.people_waited,
+                          self._need_goal, ps.speed_mps, dt, ps.keep_clear_m, poses, radii)
             for e in active_idx:
                 if self._need_goal[e].any():
-                    self._pick_goals(e)
+                    self._pick_goals(e, poses[e])
         for e in active_idx:
             due = self._pending[e]
-            while due and due[0].time_s <= time_s[e] + 1e-9:
+            while due and due[0].time_s <= time_s[e] + dt + 1e-9:  # during the step that reaches it
                 self._kidnap(due.pop(0), worlds[e])
 
     def _kidnap(self, k, world) -> None:

@@ -20,6 +20,8 @@ from platoon_env.sim.raycast import cast_scan
 __all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M"]
 
 CLEARANCE_MARGIN_M = 0.05  # [m] widening of the swept disc when measuring the forward clearance
+CONSISTENT_RANGE_M = 0.05  # [m] a return counts as an obstacle only if a neighbouring beam reads within
+CONSISTENT_RANGE_FRACTION = 0.03  # [-] ... max(this distance, this fraction of its range) of it
 
 
 @njit(cache=True)
@@ -27,10 +29,13 @@ def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
     """How far [m] a disc of ``radius_m`` (+ :data:`CLEARANCE_MARGIN_M`) centred on the robot can
     move straight ahead before touching a return of the scan ``ranges`` (beam directions
     ``cos_b, sin_b`` in the sensor frame, sensor ``mount_x_m`` ahead of the centre); ``max_range_m``
-    when nothing is in the way. No-returns (``>= max_range_m``) are free space."""
+    when nothing is in the way. No-returns (``>= max_range_m``) are free space, and so is an
+    isolated return — one whose neighbouring beams both read more than ``CONSISTENT_RANGE`` away
+    from it (a speck of dust, a reflection: a real obstacle spans several beams)."""
     r_lat = radius_m + CLEARANCE_MARGIN_M
     best = max_range_m
-    for k in range(ranges.shape[0]):
+    n = ranges.shape[0]
+    for k in range(n):
         r = ranges[k]
         if r >= max_range_m:
             continue
@@ -40,11 +45,13 @@ def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
         px = mount_x_m + r * cos_b[k]
         if px <= 0.0:
             continue
+        tol = max(CONSISTENT_RANGE_M, CONSISTENT_RANGE_FRACTION * r)
+        if not ((k > 0 and abs(ranges[k - 1] - r) <= tol) or (k + 1 < n and abs(ranges[k + 1] - r) <= tol)):
+            continue
         d = px - math.sqrt(r_lat * r_lat - py * py)
         if d < best:
             best = d
     return max(best, 0.0)
-
 
 
 @world_kernel
