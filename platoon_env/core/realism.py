@@ -215,8 +215,9 @@ class WorldFaults:
             if visible_from is not None and not _segment_clear(clearance, occ.resolution_m, ox, oy, visible_from[0],
                                                                visible_from[1], x, y, min_cells):
                 continue
+            near = ps.keep_clear_m + 2 * ps.radius_m
             if visible_from is not None and robots is not None and robots.shape[0] and \
-                    _segment_distance(visible_from, np.array([x, y]), robots[:, :2]) < ps.keep_clear_m + 2 * ps.radius_m:
+                    _segment_distance(visible_from, np.array([x, y]), robots[:, :2]) < near:
                 continue
             return np.array([x, y])
         return None
