@@ -8,13 +8,34 @@ Formats (metres, radians)::
 In a raw log the FLASER poses are wheel odometry. The front laser covers 180°, beam 0 at -90°
 (right of the heading); readings of 50 m or more are no-returns. Lines starting with ``#`` and
 other record types are skipped; a malformed ODOM or FLASER line raises ValueError naming the
-file, the line number and the problem. Files ending in ``.gz`` are read through gzip.
+file, the line number and the problem. Files ending in ``.gz`` are read through gzip; a truncated
+or corrupt gzip file raises ValueError (one line, naming the file and the last line read).
+
+**Implausible lines are skipped** (with one :class:`CarmenLogWarning` per file giving the count,
+and listed in :attr:`CarmenLog.skipped_lines`): a FLASER line with a negative range reading, and
+an ODOM or FLASER line whose odometry (or FLASER laser pose) is farther from the last accepted
+line's than a robot can drive in the time between them::
+
+    |Δxy| > (k + 1) · CARMEN_JUMP_FLOOR_M + CARMEN_MAX_SPEED_MPS · min(max(Δt, 0), (k + 1) · CARMEN_MAX_GAP_S)
+
+with ``Δt`` the difference of the ipc timestamps and ``k`` the lines of that record type skipped
+since the last accepted one (so one corrupt line does not make its good neighbours look far off).
+5 m/s is several times what the robots of the public CARMEN data sets drive (at most ~1 m/s, 2.8 m/s
+between two scans of edmonton with timestamp jitter); the 3 m floor covers logs whose timestamps are
+all zero or repeated (freiburg-campus, csail: up to 1.66 m between scans with Δt = 0); ``Δt`` is
+capped at 10 s so a corrupt or wrapped timestamp (infinite-corridor has a jump of 4.3e9 s) does not
+lift the bound. On the nine logs of the shared data sets no line is skipped. A single corrupt value
+(x = 1e4) is thus skipped instead of growing the SLAM map by kilometres; when more than
+``CARMEN_MAX_CONSECUTIVE_SKIPS`` lines in a row are implausible (the odometry was reset, or the last
+accepted line was the corrupt one) the log is rejected with ValueError.
 """
 
 from __future__ import annotations
 
 import gzip
 import math
+import warnings
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,9 +44,18 @@ import numpy as np
 from platoon_env.slam.scan import ScanGeometry
 
 __all__ = ["CarmenLog", "read_carmen_log", "carmen_scan_geometry", "read_reference_poses",
-           "CARMEN_NO_RETURN_M"]
+           "CARMEN_NO_RETURN_M", "CarmenLogWarning", "CARMEN_MAX_SPEED_MPS", "CARMEN_JUMP_FLOOR_M",
+           "CARMEN_MAX_GAP_S", "CARMEN_MAX_CONSECUTIVE_SKIPS"]
 
 CARMEN_NO_RETURN_M = 50.0  # [m] readings >= this are no-returns
+CARMEN_MAX_SPEED_MPS = 5.0  # [m/s] fastest plausible robot between two records (see the module docstring)
+CARMEN_JUMP_FLOOR_M = 3.0  # [m] jump always allowed between two records (logs with zero or repeated stamps)
+CARMEN_MAX_GAP_S = 10.0  # [s] time between two records counted at most (corrupt or wrapped timestamps)
+CARMEN_MAX_CONSECUTIVE_SKIPS = 10  # more implausible lines in a row: the log is rejected
+
+
+class CarmenLogWarning(UserWarning):
+    """Lines of a CARMEN log were skipped as implausible (the message gives the count)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +69,7 @@ class CarmenLog:
         odom_poses: ``(n_scans, 3)`` FLASER ``odom_x odom_y odom_theta`` (dead reckoning at the scan).
         scan_times_s: ``(n_scans,)`` FLASER ipc timestamps [s].
         odom_records: ``(n_odom, 7)`` ODOM ``x y theta tv rv accel ipc_timestamp``.
+        skipped_lines: ``(line number, reason)`` of the implausible lines left out (module docstring).
     """
 
     path: Path
@@ -47,6 +78,7 @@ class CarmenLog:
     odom_poses: np.ndarray
     scan_times_s: np.ndarray
     odom_records: np.ndarray
+    skipped_lines: tuple[tuple[int, str], ...] = ()  # (line number, why) of every skipped line
 
     @property
     def n_scans(self) -> int:
@@ -117,38 +149,108 @@ def _parse_odom(tok: list[str], path: Path, lineno: int):
     return _floats(tok[1:8], path, lineno, "ODOM", "field")
 
 
+class _JumpCheck:
+    """Odometry of one record stream against its last accepted record (module docstring)."""
+
+    def __init__(self, path: Path, what: str) -> None:
+        self.path = path
+        self.what = what
+        self.last_xy: list[tuple[float, float]] = []  # positions of the last accepted record
+        self.last_stamp = 0.0
+        self.last_line = 0
+        self.skipped_since = 0  # records skipped since then
+
+    def implausible(self, xy: list[tuple[str, float, float]], stamp: float) -> str | None:
+        """Why the record is implausible (None: plausible). ``xy``: (name, x, y) of each position checked."""
+        if not self.last_xy:
+            return None
+        k = self.skipped_since
+        elapsed = stamp - self.last_stamp
+        counted = min(max(elapsed, 0.0), (k + 1) * CARMEN_MAX_GAP_S)
+        allowed = (k + 1) * CARMEN_JUMP_FLOOR_M + CARMEN_MAX_SPEED_MPS * counted
+        for (name, x, y), (lx, ly) in zip(xy, self.last_xy):
+            d = math.hypot(x - lx, y - ly)
+            if not d <= allowed:
+                return (f"{self.what} {name} moves {d:.4g} m in {elapsed:.4g} s from line {self.last_line}, more than "
+                        f"the {allowed:.4g} m a robot can drive ({CARMEN_MAX_SPEED_MPS:g} m/s x time + "
+                        f"{CARMEN_JUMP_FLOOR_M:g} m)")
+        return None
+
+    def accept(self, xy: list[tuple[str, float, float]], stamp: float, lineno: int) -> None:
+        self.last_xy = [(x, y) for _, x, y in xy]
+        self.last_stamp = stamp
+        self.last_line = lineno
+        self.skipped_since = 0
+
+    def skip(self, lineno: int, why: str) -> None:
+        self.skipped_since += 1
+        if self.skipped_since > CARMEN_MAX_CONSECUTIVE_SKIPS:
+            raise ValueError(f"{self.path}:{lineno}: {self.skipped_since} {self.what} lines in a row are implausible "
+                             f"({why}): the odometry was reset or line {self.last_line} is corrupt; the log cannot "
+                             f"be used")
+
+
 def read_carmen_log(path) -> CarmenLog:
-    """Read the ODOM and FLASER records of a CARMEN log (plain or ``.gz``)."""
+    """Read the ODOM and FLASER records of a CARMEN log (plain or ``.gz``); implausible lines are
+    skipped with a :class:`CarmenLogWarning` (see the module docstring)."""
     path = Path(path)
     ranges: list[list[float]] = []
     laser: list[list[float]] = []
     odom_p: list[list[float]] = []
     stamps: list[float] = []
     odom: list[list[float]] = []
+    skipped: list[tuple[int, str]] = []
     n_beams = None
-    with _open_text(path) as fh:
-        for lineno, line in enumerate(fh, start=1):
-            tok = line.split()
-            if not tok or tok[0].startswith("#"):
-                continue
-            if tok[0] == "FLASER":
-                r, p, t = _parse_flaser(tok, path, lineno)
-                if n_beams is None:
-                    n_beams = len(r)
-                elif len(r) != n_beams:
-                    raise ValueError(f"{path}:{lineno}: FLASER has {len(r)} readings, earlier scans "
-                                     f"have {n_beams}")
-                ranges.append(r)
-                laser.append(p[:3])
-                odom_p.append(p[3:])
-                stamps.append(t)
-            elif tok[0] == "ODOM":
-                odom.append(_parse_odom(tok, path, lineno))
+    lineno = 0
+    flaser_check, odom_check = _JumpCheck(path, "FLASER"), _JumpCheck(path, "ODOM")
+    try:
+        with _open_text(path) as fh:
+            for lineno, line in enumerate(fh, start=1):
+                tok = line.split()
+                if not tok or tok[0].startswith("#"):
+                    continue
+                if tok[0] == "FLASER":
+                    r, p, t = _parse_flaser(tok, path, lineno)
+                    if n_beams is None:
+                        n_beams = len(r)
+                    elif len(r) != n_beams:
+                        raise ValueError(f"{path}:{lineno}: FLASER has {len(r)} readings, earlier scans "
+                                         f"have {n_beams}")
+                    xy = [("odometry", p[3], p[4]), ("laser pose", p[0], p[1])]
+                    why = next((f"FLASER has a negative range reading {x!r}" for x in r if x < 0.0), None)
+                    why = why or flaser_check.implausible(xy, t)
+                    if why is not None:
+                        skipped.append((lineno, why))
+                        flaser_check.skip(lineno, why)
+                        continue
+                    flaser_check.accept(xy, t, lineno)
+                    ranges.append(r)
+                    laser.append(p[:3])
+                    odom_p.append(p[3:])
+                    stamps.append(t)
+                elif tok[0] == "ODOM":
+                    rec = _parse_odom(tok, path, lineno)
+                    xy = [("odometry", rec[0], rec[1])]
+                    why = odom_check.implausible(xy, rec[6])
+                    if why is not None:
+                        skipped.append((lineno, why))
+                        odom_check.skip(lineno, why)
+                        continue
+                    odom_check.accept(xy, rec[6], lineno)
+                    odom.append(rec)
+    except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
+        raise ValueError(f"{path}: truncated or corrupt gzip file ({exc}; {lineno} lines read)") from None
     if not ranges:
         raise ValueError(f"{path}: no FLASER records")
+    if skipped:
+        n_fl = sum(why.startswith("FLASER") for _, why in skipped)
+        first = skipped[0]
+        warnings.warn(f"{path}: skipped {n_fl} of {n_fl + len(ranges)} FLASER and {len(skipped) - n_fl} of "
+                      f"{len(skipped) - n_fl + len(odom)} ODOM lines with implausible values (first: line "
+                      f"{first[0]}: {first[1]})", CarmenLogWarning, stacklevel=2)
     return CarmenLog(path, np.array(ranges, dtype=np.float64), np.array(laser, dtype=np.float64),
                      np.array(odom_p, dtype=np.float64), np.array(stamps, dtype=np.float64),
-                     np.array(odom, dtype=np.float64).reshape(-1, 7))
+                     np.array(odom, dtype=np.float64).reshape(-1, 7), tuple(skipped))
 
 
 def read_reference_poses(path) -> np.ndarray:

@@ -1,0 +1,129 @@
+"""Implausible inputs are refused early, naming what is wrong: CARMEN log lines (skipped with a
+warning and a count, or a one-line error)."""
+
+from __future__ import annotations
+
+import gzip
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from platoon_env.slam.carmen import (
+    CARMEN_JUMP_FLOOR_M,
+    CARMEN_MAX_CONSECUTIVE_SKIPS,
+    CARMEN_MAX_SPEED_MPS,
+    CarmenLogWarning,
+    read_carmen_log,
+)
+
+DATA = Path("/work/shared/data")
+LOGS = sorted(DATA.glob("*.log.gz")) if DATA.is_dir() else []
+
+
+def _flaser(ranges, odom=(0.0, 0.0, 0.0), t=1.0, pose=None):
+    pose = odom if pose is None else pose
+    r = " ".join(str(v) for v in ranges)
+    return f"FLASER {len(ranges)} {r} {' '.join(map(str, pose))} {' '.join(map(str, odom))} {t} host {t}\n"
+
+
+def _walk(n=20, step_m=0.5, dt_s=0.5, corrupt=None):
+    """A log of ``n`` scans driving along x; ``corrupt``: {index: odom x} to overwrite."""
+    lines = []
+    for k in range(n):
+        x = (corrupt or {}).get(k, k * step_m)
+        lines.append(_flaser([1.0, 2.0, 3.0], (x, 0.0, 0.0), t=100.0 + k * dt_s))
+        lines.append(f"ODOM {x} 0.0 0.0 0.5 0 0 {100.0 + k * dt_s} host 0\n")
+    return "".join(lines)
+
+
+# ---------------------------------------------------------------------- CARMEN reader
+@pytest.mark.parametrize("bad_x", [1e4, 1e6, -3e3])
+def test_one_corrupt_odometry_value_is_skipped_with_a_warning(tmp_path, bad_x):
+    path = tmp_path / "x.log"
+    text = _walk()
+    lines = text.splitlines(True)
+    lines[10] = _flaser([1.0, 2.0, 3.0], (bad_x, 0.0, 0.0), t=102.5)  # scan 5
+    lines[13] = f"ODOM {bad_x} 0.0 0.0 0.5 0 0 103.0 host 0\n"  # odometry record 6
+    path.write_text("".join(lines))
+    with pytest.warns(CarmenLogWarning, match=r"skipped 1 of 20 FLASER and 1 of 20 ODOM lines") as rec:
+        log = read_carmen_log(path)
+    assert len(rec) == 1 and "line 11" in str(rec[0].message)
+    assert log.n_scans == 19 and len(log.odom_records) == 19
+    assert [n for n, _ in log.skipped_lines] == [11, 14]
+    assert np.abs(log.odom_poses[:, 0]).max() <= 9.5  # the map stays the size of the walk
+
+
+def test_the_bound_follows_the_timestamps_and_has_a_floor(tmp_path):
+    path = tmp_path / "x.log"
+    # 8 m in 1 s: under 5 m/s x 1 s + 3 m; 8 m with no time at all: over the floor
+    ok = _flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (7.9, 0.0, 0.0), t=2.0)
+    path.write_text(ok)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_carmen_log(path).n_scans == 2
+    path.write_text(_flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (7.9, 0.0, 0.0), t=1.0))
+    with pytest.warns(CarmenLogWarning, match=f"more than the {CARMEN_JUMP_FLOOR_M:g} m"):
+        assert read_carmen_log(path).n_scans == 1
+    # a corrupt (wrapped) timestamp does not open the bound: at most 10 s are counted
+    path.write_text(_flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (100.0, 0.0, 0.0), t=4.3e9))
+    with pytest.warns(CarmenLogWarning, match=f"{CARMEN_MAX_SPEED_MPS:g} m/s"):
+        assert read_carmen_log(path).n_scans == 1
+
+
+def test_the_laser_pose_is_checked_too(tmp_path):
+    path = tmp_path / "x.log"
+    path.write_text(_flaser([1.0], t=1.0) + _flaser([1.0], (0.1, 0, 0), t=1.1, pose=(1e5, 0.0, 0.0))
+                    + _flaser([1.0], (0.2, 0, 0), t=1.2))
+    with pytest.warns(CarmenLogWarning, match="laser pose moves"):
+        assert read_carmen_log(path).n_scans == 2
+
+
+def test_negative_ranges_are_skipped(tmp_path):
+    path = tmp_path / "x.log"
+    path.write_text(_flaser([1.0, 2.0]) + _flaser([1.0, -0.5]) + _flaser([1.0, 3.0]))
+    with pytest.warns(CarmenLogWarning, match=r"line 2: FLASER has a negative range reading -0\.5"):
+        log = read_carmen_log(path)
+    np.testing.assert_array_equal(log.ranges_m, [[1.0, 2.0], [1.0, 3.0]])
+
+
+def test_an_odometry_reset_rejects_the_log(tmp_path):
+    path = tmp_path / "x.log"
+    n = CARMEN_MAX_CONSECUTIVE_SKIPS + 5
+    path.write_text(_walk(n, corrupt={k: 1e4 + k for k in range(3, n)}))
+    with pytest.raises(ValueError, match=r"x\.log:\d+: 11 FLASER lines in a row are implausible .* cannot be used"):
+        read_carmen_log(path)
+
+
+def test_structural_errors_are_still_errors(tmp_path):
+    path = tmp_path / "x.log"
+    path.write_text(_flaser([1.0]) + "FLASER 1 1.0 0 0 inf 0 0 0 1.0 h 1.0\n")
+    with pytest.raises(ValueError, match=r"x\.log:2: FLASER has a non-finite pose value"):
+        read_carmen_log(path)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "corrupt", "not_gzip"])
+def test_truncated_or_corrupt_gzip_is_a_one_line_error(tmp_path, damage):
+    data = gzip.compress(_walk(400).encode())
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "corrupt":
+        data = data[:40] + bytes(200) + data[240:]
+    else:
+        data = b"this is not gzip" * 10
+    path = tmp_path / "x.log.gz"
+    path.write_bytes(data)
+    with pytest.raises(ValueError, match=r"x\.log\.gz: truncated or corrupt gzip file") as exc:
+        read_carmen_log(path)
+    assert "\n" not in str(exc.value)
+
+
+@pytest.mark.skipif(not LOGS, reason="shared data sets not available")
+@pytest.mark.parametrize("path", LOGS, ids=[p.name for p in LOGS])
+def test_no_line_of_the_shared_logs_is_skipped(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CarmenLogWarning)
+        log = read_carmen_log(path)
+    assert log.skipped_lines == ()
+    assert len(log.odom_records) == log.n_scans  # every ODOM record of these logs kept too
