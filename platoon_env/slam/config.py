@@ -229,6 +229,32 @@ class SlamConfig:
                 f"{o}.logodds_max must exceed logit(occupied_threshold) = "
                 f"{logit(self.occupied_threshold):.4g} or no cell can ever be occupied, got {self.logodds_max!r}")
         v.positive_int(o, "em_margin_cells", self.em_margin_cells, minimum=0)
+        # upper bounds: far beyond any sensible use, short of exhausting memory or time (a 2000 x 2000
+        # window is 32 MB a map; a candidate spread of 100 m already needs 136 MB and 60 ms a scan;
+        # 10,000 candidates take 7 ms a scan). The recovery search's config (base + recovery spread,
+        # n_candidates x factor, recovery off) must pass them too.
+        if not 0.01 <= self.cell_size_m <= 5.0:
+            raise ConfigError(f"{o}.cell_size_m must be in [0.01, 5] m, got {self.cell_size_m!r}")
+        for name, bound in (("window_cells", 2000), ("n_candidates", 100_000), ("rounds", 10),
+                            ("readout_k", 100_000), ("recovery_history", 100_000),
+                            ("recovery_candidates_factor", 100), ("refine_iterations", 1000),
+                            ("refine_search_cells", 20), ("em_margin_cells", 2000),
+                            ("spread_xy_base_m", 10.0), ("spread_xy_per_m", 2.0), ("spread_xy_per_rad", 5.0),
+                            ("spread_theta_base_rad", 2 * math.pi), ("spread_theta_per_rad", 5.0),
+                            ("spread_theta_per_m", 5.0), ("recovery_spread_xy_m", 10.0),
+                            ("recovery_spread_theta_rad", 2 * math.pi)):
+            if getattr(self, name) > bound:
+                raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
+        if self.recovery_lambda_ratio > 0.0:
+            if self.n_candidates * self.recovery_candidates_factor > 100_000:
+                raise ConfigError(f"{o}.recovery_candidates_factor x n_candidates must be <= 100000, got "
+                                  f"{self.recovery_candidates_factor!r} x {self.n_candidates}")
+            if self.spread_xy_base_m + self.recovery_spread_xy_m > 10.0:
+                raise ConfigError(f"{o}.spread_xy_base_m + recovery_spread_xy_m must be <= 10, got "
+                                  f"{self.spread_xy_base_m!r} + {self.recovery_spread_xy_m!r}")
+            if self.spread_theta_base_rad + self.recovery_spread_theta_rad > 2 * math.pi:
+                raise ConfigError(f"{o}.spread_theta_base_rad + recovery_spread_theta_rad must be <= 2 pi, got "
+                                  f"{self.spread_theta_base_rad!r} + {self.recovery_spread_theta_rad!r}")
 
     # ------------------------------------------------------------------ derived values
     @property
