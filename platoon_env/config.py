@@ -36,6 +36,7 @@ __all__ = [
 ]
 
 LOCALIZATION_MODES = ("ground_truth", "odometry", "slam")
+MAX_CYCLES = 1_000_000  # largest EnvConfig.max_cycles (see EnvConfig.__post_init__)
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,11 @@ class LaserSpec:
         v.in_range("LaserSpec", "fov_rad", self.fov_rad, 0.0, 2 * math.pi, lo_open=True)
         v.positive_int("LaserSpec", "n_beams", self.n_beams, minimum=2)
         v.positive("LaserSpec", "max_range_m", self.max_range_m)
+        # upper bounds no real scanner reaches (every beam is cast every scan for every robot)
+        if self.n_beams > 10_000:
+            raise ConfigError(f"LaserSpec.n_beams must be <= 10000, got {self.n_beams!r}")
+        if self.max_range_m > 1000.0:
+            raise ConfigError(f"LaserSpec.max_range_m must be <= 1000 m, got {self.max_range_m!r}")
         v.non_negative("LaserSpec", "min_range_m", self.min_range_m)
         if self.min_range_m >= self.max_range_m:
             raise ConfigError(f"LaserSpec.min_range_m must be < max_range_m, got {self.min_range_m!r}")
@@ -171,6 +177,14 @@ class PathConfig:
             raise ConfigError(
                 f"PathConfig.sample_spacing_m must be <= knot_spacing_m ({self.knot_spacing_m}),"
                 f" got {self.sample_spacing_m!r}")
+        # lower/upper bounds: the target path holds (track length / spacing) points; 1 mm samples and
+        # 1 cm knots are far below the robots' 0.25 m footprint
+        if self.sample_spacing_m < 1e-3:
+            raise ConfigError(f"PathConfig.sample_spacing_m must be >= 0.001 m, got {self.sample_spacing_m!r}")
+        if not 0.01 <= self.knot_spacing_m <= 100.0:
+            raise ConfigError(f"PathConfig.knot_spacing_m must be in [0.01, 100] m, got {self.knot_spacing_m!r}")
+        if self.behind_m > 1000.0:
+            raise ConfigError(f"PathConfig.behind_m must be <= 1000 m, got {self.behind_m!r}")
 
 
 @dataclass(frozen=True)
@@ -214,6 +228,10 @@ class ObservationConfig:
         v.positive("ObservationConfig", "lookahead_spacing_m", self.lookahead_spacing_m)
         v.boolean("ObservationConfig", "include_scan", self.include_scan)
         v.positive_int("ObservationConfig", "scan_sectors", self.scan_sectors)
+        if self.lookahead_points > 1000:
+            raise ConfigError(f"ObservationConfig.lookahead_points must be <= 1000, got {self.lookahead_points!r}")
+        if self.scan_sectors > 10_000:
+            raise ConfigError(f"ObservationConfig.scan_sectors must be <= 10000, got {self.scan_sectors!r}")
 
 
 @dataclass(frozen=True)
@@ -258,6 +276,16 @@ class EnvConfig:
         v.positive_int("EnvConfig", "physics_substeps", self.physics_substeps)
         if self.max_cycles is not None:
             v.positive_int("EnvConfig", "max_cycles", self.max_cycles)
+        # upper bounds: an episode is recorded step by step (experiment.run_episode); 1e6 steps of
+        # 0.1 s are 28 h simulated, several times the longest scenario at the finest sensible period
+        if self.max_cycles is not None and self.max_cycles > MAX_CYCLES:
+            raise ConfigError(f"EnvConfig.max_cycles must be <= {MAX_CYCLES}, got {self.max_cycles!r}")
+        if not 1e-3 <= self.control_period_s <= 10.0:
+            raise ConfigError(f"EnvConfig.control_period_s must be in [0.001, 10] s, got {self.control_period_s!r}")
+        if self.scan_period_s > 60.0:
+            raise ConfigError(f"EnvConfig.scan_period_s must be <= 60 s, got {self.scan_period_s!r}")
+        if self.physics_substeps > 1000:
+            raise ConfigError(f"EnvConfig.physics_substeps must be <= 1000, got {self.physics_substeps!r}")
         for name, cls in (("robot", RobotSpec), ("laser", LaserSpec), ("odometry", OdometryNoise),
                           ("comms", CommsSpec), ("gains", ControllerGains), ("path", PathConfig),
                           ("reward", RewardConfig), ("observation", ObservationConfig),

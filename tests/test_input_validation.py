@@ -1,15 +1,19 @@
 """Implausible inputs are refused early, naming what is wrong: CARMEN log lines (skipped with a
-warning and a count, or a one-line error)."""
+warning and a count, or a one-line error) and config values that would exhaust memory or time."""
 
 from __future__ import annotations
 
 import gzip
+import math
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from platoon_env._validate import ConfigError
+from platoon_env.config import EnvConfig, LaserSpec, ObservationConfig, PathConfig
 from platoon_env.slam.carmen import (
     CARMEN_JUMP_FLOOR_M,
     CARMEN_MAX_CONSECUTIVE_SKIPS,
@@ -17,6 +21,7 @@ from platoon_env.slam.carmen import (
     CarmenLogWarning,
     read_carmen_log,
 )
+from platoon_env.slam.config import SlamConfig
 
 DATA = Path("/work/shared/data")
 LOGS = sorted(DATA.glob("*.log.gz")) if DATA.is_dir() else []
@@ -127,3 +132,55 @@ def test_no_line_of_the_shared_logs_is_skipped(path):
         log = read_carmen_log(path)
     assert log.skipped_lines == ()
     assert len(log.odom_records) == log.n_scans  # every ODOM record of these logs kept too
+
+
+# ---------------------------------------------------------------------- config bounds
+@pytest.mark.parametrize("make, field, value", [
+    (lambda: SlamConfig(cell_size_m=1e-4), "SlamConfig.cell_size_m", "0.0001"),
+    (lambda: SlamConfig(cell_size_m=50.0), "SlamConfig.cell_size_m", "50.0"),
+    (lambda: SlamConfig().with_cell_size(1e-4), "SlamConfig.cell_size_m", "0.0001"),
+    (lambda: SlamConfig(window_cells=100_000), "SlamConfig.window_cells", "100000"),
+    (lambda: SlamConfig(n_candidates=10**9), "SlamConfig.n_candidates", "1000000000"),
+    (lambda: SlamConfig(rounds=1000), "SlamConfig.rounds", "1000"),
+    (lambda: SlamConfig(spread_xy_base_m=1e9), "SlamConfig.spread_xy_base_m", "1000000000.0"),
+    (lambda: SlamConfig(spread_xy_per_m=1e9), "SlamConfig.spread_xy_per_m", "1000000000.0"),
+    (lambda: SlamConfig(spread_theta_base_rad=1e9), "SlamConfig.spread_theta_base_rad", "1000000000.0"),
+    (lambda: SlamConfig(recovery_spread_xy_m=1e9), "SlamConfig.recovery_spread_xy_m", "1000000000.0"),
+    (lambda: SlamConfig(em_margin_cells=10**6), "SlamConfig.em_margin_cells", "1000000"),
+    (lambda: SlamConfig(refine_search_cells=1000), "SlamConfig.refine_search_cells", "1000"),
+    (lambda: SlamConfig(recovery_lambda_ratio=0.5, n_candidates=50_000), "recovery_candidates_factor x n_candidates",
+     "4 x 50000"),
+    (lambda: SlamConfig(recovery_lambda_ratio=0.5, spread_xy_base_m=8.0, recovery_spread_xy_m=5.0),
+     "spread_xy_base_m + recovery_spread_xy_m", "8.0 + 5.0"),
+    (lambda: PathConfig(sample_spacing_m=1e-9), "PathConfig.sample_spacing_m", "1e-09"),
+    (lambda: PathConfig(knot_spacing_m=1e-6, sample_spacing_m=1e-6), "PathConfig.sample_spacing_m", "1e-06"),
+    (lambda: PathConfig(knot_spacing_m=1e4), "PathConfig.knot_spacing_m", "10000.0"),
+    (lambda: LaserSpec(n_beams=10**7), "LaserSpec.n_beams", "10000000"),
+    (lambda: LaserSpec(max_range_m=1e9), "LaserSpec.max_range_m", "1000000000.0"),
+    (lambda: ObservationConfig(lookahead_points=10**6), "ObservationConfig.lookahead_points", "1000000"),
+    (lambda: EnvConfig(max_cycles=10**9), "EnvConfig.max_cycles", "1000000000"),
+    (lambda: EnvConfig(control_period_s=1e-6, scan_period_s=3e-6), "EnvConfig.control_period_s", "1e-06"),
+    (lambda: EnvConfig(physics_substeps=10**6), "EnvConfig.physics_substeps", "1000000"),
+])
+def test_values_that_would_exhaust_memory_or_time_are_refused(make, field, value):
+    with pytest.raises(ConfigError) as exc:
+        make()
+    msg = str(exc.value)
+    assert field in msg and value in msg and ("<=" in msg or ">=" in msg or " in [" in msg), msg
+
+
+def test_the_bounds_leave_the_presets_and_their_recovery_search_alone():
+    for cfg in (SlamConfig.paper(), SlamConfig.improved(), SlamConfig.improved().with_cell_size(0.05)):
+        assert cfg.recovery_search.n_candidates <= 100_000
+    # the largest values the bounds allow still run (fast): one scan each
+    from platoon_env.slam.estimators import ScanMatcherSLAM
+    from platoon_env.slam.scan import ScanGeometry
+
+    geom = ScanGeometry(np.linspace(-math.pi / 2, math.pi / 2, 181), 30.0, 0.0)
+    ranges = np.full(181, 5.0)
+    for cfg in (replace(SlamConfig(), spread_xy_base_m=10.0, spread_xy_per_m=2.0, spread_xy_per_rad=5.0),
+                replace(SlamConfig(), window_cells=2000)):
+        slam = ScanMatcherSLAM(cfg, geom, rng=np.random.default_rng(0))
+        slam.reset(np.zeros(3))
+        slam.update(ranges, np.zeros(3))
+        slam.update(ranges, np.array([0.5, 0.0, 0.1]))
