@@ -17,6 +17,16 @@ always written in the map's frame (it then starts at ``(0, 0, -yaw)``).
 The command-line entry is ``platoon slam-log LOG --out DIR [--preset paper|improved] [--cell M]``.
 The default preset is the paper's; on the three real logs only ``--preset improved`` keeps the max
 position error within a tenth of dead reckoning's (``benchmarks/bench_slam_logs.py``).
+
+Every file is written under a temporary name and renamed into place when complete (the map's
+``.pgm`` before the ``.yaml`` that names it). The command also checks ``--out`` before reading the
+log (a folder or nothing; a non-empty one only with ``--overwrite``, and only if it holds an earlier
+slam-log output), writes into a staging folder beside it and swaps that in at the end, so Ctrl-C
+(exit status 130) or an error (one line, exit status 2) leaves ``--out`` as it was. Implausible log
+lines (odometry jumps no robot can drive, negative ranges) are skipped with a one-line warning and
+their count (:mod:`platoon_env.slam.carmen`); a truncated gzip log is a one-line error. A map that
+would exceed ``MAX_MAP_CELLS`` cells (the log's odometry extent plus the window, at the cell size)
+is refused before the run.
 """
 
 from __future__ import annotations
@@ -36,7 +46,13 @@ from platoon_env.slam.config import PRESETS, SlamConfig, preset
 from platoon_env.slam.estimators import ScanMatcherSLAM
 
 __all__ = ["TrajectoryErrors", "LogRunResult", "compare_trajectories", "reference_path_for", "run_log",
-           "write_trajectory_tsv", "read_trajectory_tsv", "register_cli"]
+           "write_trajectory_tsv", "read_trajectory_tsv", "register_cli", "MAX_MAP_CELLS", "OUTPUT_FILES"]
+
+#: largest EM run_log builds [cells] (the paper preset stores 4 bytes a cell, the improved one 28):
+#: freiburg-campus, the largest shared log (283 m x 381 m), needs 1.5e7 at 0.1 m cells
+MAX_MAP_CELLS = 20_000_000
+#: files of a slam-log output (an existing --out holding one of them may be replaced with --overwrite)
+OUTPUT_FILES = ("summary.yaml", "trajectory.tsv", "map.yaml", "map.pgm", "map.png")
 
 
 @dataclass(frozen=True)
@@ -86,9 +102,11 @@ def reference_path_for(log_path) -> Path | None:
 
 def write_trajectory_tsv(path, poses) -> Path:
     """Write ``(n, 3)`` poses as ``index x y theta`` rows with a header line."""
+    from platoon_env.cli_support import atomic_path
+
     path = Path(path)
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    with open(path, "w", encoding="ascii") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii") as fh:
         fh.write("index\tx\ty\ttheta\n")
         for k, (x, y, th) in enumerate(poses):
             fh.write(f"{k}\t{x:.6f}\t{y:.6f}\t{th:.6f}\n")
@@ -130,10 +148,13 @@ class LogRunResult:
     slam_errors: TrajectoryErrors | None = None
     odometry_errors: TrajectoryErrors | None = None
     files: dict[str, Path] = field(default_factory=dict)
+    skipped_lines: tuple[tuple[int, str], ...] = ()  # implausible log lines left out by the reader
 
     def summary_lines(self) -> list[str]:
         lines = [f"{self.log_path.name}: {self.trajectory.shape[0]} scans, preset {self.preset}, "
                  f"{self.runtime_s:.1f} s, {100 * self.accepted_fraction:.0f}% matches accepted"]
+        if self.skipped_lines:
+            lines[0] += f", {len(self.skipped_lines)} implausible log lines skipped"
         if self.slam_errors is not None and self.odometry_errors is not None:
             lines.append(f"  SLAM           {self.slam_errors.line()}")
             lines.append(f"  dead reckoning {self.odometry_errors.line()}")
@@ -169,6 +190,12 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
         cfg = cfg.with_cell_size(float(cell_m))
     log_path = Path(log_path)
     log = read_carmen_log(log_path)
+    span = np.ptp(log.odom_poses[:, :2], axis=0) + cfg.window_m
+    cells = float(np.prod(span / cfg.cell_size_m + 2 * cfg.em_margin_cells))
+    if cells > MAX_MAP_CELLS:
+        raise ConfigError(f"{log_path.name} spans {span[0] - cfg.window_m:.0f} m x {span[1] - cfg.window_m:.0f} m: "
+                          f"its map at cell_size_m={cfg.cell_size_m:g} would have {cells:.3g} cells, more than "
+                          f"{MAX_MAP_CELLS:.3g}; use larger cells")
     ref_path = reference_path_for(log_path) if reference_path == "auto" else reference_path
     reference = None
     if ref_path is not None:
@@ -194,19 +221,36 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
     from platoon_env.maps.ros import save_probability_map
 
     em = slam.env_map
-    files["map_yaml"] = Path(save_probability_map(em.probability(), cfg.cell_size_m, em.origin_xy_m,
-                                                  out / "map.yaml"))
-    files["map_pgm"] = out / "map.pgm"
+    files["map_pgm"], files["map_yaml"] = _save_map(em, cfg.cell_size_m, out / "map.yaml", save_probability_map)
     slam_err = odo_err = None
     if reference is not None:
         slam_err = compare_trajectories(traj, reference)
         odo_err = compare_trajectories(log.odom_poses, reference)
     result = LogRunResult(log_path, out, preset, cfg, traj, log.odom_poses.copy(), slam.grid_frame.yaw_rad,
-                          accepted / max(1, log.n_scans - 1), runtime, reference, slam_err, odo_err, files)
+                          accepted / max(1, log.n_scans - 1), runtime, reference, slam_err, odo_err, files,
+                          log.skipped_lines)
     if write_png:
         files["map_png"] = _save_png(out / "map.png", result, em)
     files["summary"] = _save_summary(out / "summary.yaml", result)
     return result
+
+
+def _save_map(em, cell_size_m: float, yaml_path: Path, save) -> tuple[Path, Path]:
+    """``map.pgm`` and ``map.yaml`` written in a temporary folder beside them, the image renamed into
+    place before the YAML that names it."""
+    import os
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{yaml_path.stem}.tmp-", dir=yaml_path.parent))
+    try:
+        save(em.probability(), cell_size_m, em.origin_xy_m, tmp / yaml_path.name)
+        pgm = yaml_path.with_suffix(".pgm")
+        os.replace(tmp / pgm.name, pgm)
+        os.replace(tmp / yaml_path.name, yaml_path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return pgm, yaml_path
 
 
 def _save_png(path: Path, result: LogRunResult, em) -> Path:
@@ -237,7 +281,10 @@ def _save_png(path: Path, result: LogRunResult, em) -> Path:
         ax.set_aspect("equal")
         ax.legend(loc="best")
         fig.tight_layout()
-        fig.savefig(path, dpi=110)
+        from platoon_env.cli_support import atomic_path
+
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
     return path
@@ -255,37 +302,54 @@ def _save_summary(path: Path, result: LogRunResult) -> Path:
     if result.slam_errors is not None:
         data["slam_errors"] = asdict(result.slam_errors)
         data["dead_reckoning_errors"] = asdict(result.odometry_errors)
-    with open(path, "w", encoding="utf-8") as fh:
-        yaml.safe_dump(data, fh, sort_keys=False)
+    if result.skipped_lines:
+        data["skipped_log_lines"] = [{"line": n, "reason": why} for n, why in result.skipped_lines]
+    from platoon_env.cli_support import atomic_write_text
+
+    atomic_write_text(path, yaml.safe_dump(data, sort_keys=False))
     return path
 
 
 # ---------------------------------------------------------------------------------------------- CLI
 def register_cli(subparsers) -> argparse.ArgumentParser:
-    """Add ``slam-log LOG --out DIR [--preset paper|improved] [--cell M] [--seed N]`` to an argparse
-    subparsers object; the handler (``args.func``) returns the exit code."""
+    """Add ``slam-log LOG --out DIR [--preset paper|improved] [--cell M] [--seed N] [--overwrite]`` to an
+    argparse subparsers object; the handler (``args.func``) returns the exit code."""
+    from platoon_env.cli_support import EXIT_STATUS_HELP
+
     p = subparsers.add_parser(
         "slam-log", help="run the paper's SLAM on a CARMEN laser log (writes trajectory, ROS map, PNG)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXIT_STATUS_HELP)
     p.add_argument("log", metavar="LOG", help="CARMEN log (.log or .log.gz)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (checked before the log is read, "
+                                                                 "written only when complete)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing non-empty --out that holds an earlier slam-log output")
     p.add_argument("--preset", default="paper", metavar="NAME",
                    help=f"SLAM preset, one of {', '.join(PRESETS)} (default: %(default)s, as in the env; on "
                         "real logs with a scan per metre use improved, see the README)")
-    p.add_argument("--cell", default=None, metavar="M", help="cell size [m] (default: the preset's)")
+    p.add_argument("--cell", default=None, metavar="M", help="cell size [m] (default: the preset's; bounds: "
+                                                             "SlamConfig.cell_size_m)")
     p.add_argument("--seed", default="0", metavar="N", help="candidate generator seed (default: 0)")
     p.set_defaults(func=_cmd_slam_log)
     return p
 
 
-def _fail(message: str) -> int:
-    import sys
+PROG = "platoon slam-log"
 
-    print(f"platoon slam-log: error: {message}", file=sys.stderr)
-    return 2
+
+def _fail(message: str) -> int:
+    from platoon_env.cli_support import fail
+
+    return fail(PROG, message)
 
 
 def _cmd_slam_log(args) -> int:
+    import sys
+    import warnings
+
+    from platoon_env.cli_support import OutputDir, run_command
+    from platoon_env.slam.carmen import CarmenLogWarning
+
     if args.preset not in PRESETS:
         return _fail(f"--preset must be one of {', '.join(PRESETS)}, got {args.preset!r}")
     cell = None
@@ -296,6 +360,10 @@ def _cmd_slam_log(args) -> int:
             cell = float("nan")
         if not (math.isfinite(cell) and cell > 0):
             return _fail(f"--cell must be a positive number of metres, got {args.cell!r}")
+        try:
+            preset(args.preset).with_cell_size(cell)
+        except ConfigError as exc:
+            return _fail(f"--cell {args.cell}: {exc}")
     try:
         seed = int(args.seed)
         if seed < 0:
@@ -304,11 +372,24 @@ def _cmd_slam_log(args) -> int:
         return _fail(f"--seed must be a non-negative integer, got {args.seed!r}")
     if not Path(args.log).is_file():
         return _fail(f"no such log file: {args.log}")
-    try:
-        result = run_log(args.log, args.out, preset=args.preset, cell_m=cell, seed=seed)
-    except (ValueError, OSError) as exc:
-        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-    for line in result.summary_lines():
-        print(line)
-    print(f"  wrote {', '.join(str(v) for v in result.files.values())}")
-    return 0
+
+    def work(_args) -> int:
+        guard = OutputDir(args.out, overwrite=getattr(args, "overwrite", False), signature=OUTPUT_FILES,
+                          command=PROG)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CarmenLogWarning)
+            with guard as folder:
+                result = run_log(args.log, folder, preset=args.preset, cell_m=cell, seed=seed)
+        for w in caught:
+            if issubclass(w.category, CarmenLogWarning):
+                print(f"{PROG}: warning: {w.message}", file=sys.stderr)
+            else:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        for line in result.summary_lines():
+            print(line)
+        written = [Path(args.out) / Path(v).name for v in result.files.values()]
+        print(f"  wrote {', '.join(str(v) for v in written)}")
+        return 0
+
+    # the guard turns Ctrl-C into "interrupted: nothing written to DIR" (exit status 130)
+    return run_command(PROG, work, args)
