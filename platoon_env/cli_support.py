@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["ArgumentParser", "fail", "run_command", "CliError", "Interrupted", "OutputDir", "atomic_path",
-           "atomic_write_text", "atomic_write_bytes", "atomic_save_json", "GracefulInterrupt",
+           "atomic_write_text", "atomic_write_bytes", "temp_path", "atomic_save_json", "GracefulInterrupt",
            "deferred_interrupt", "EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_STATUS_HELP", "int_arg", "float_arg"]
 
 EXIT_ERROR = 2
@@ -153,7 +153,9 @@ def float_arg(option: str, minimum: float | None = None, maximum: float | None =
 
 
 # ---------------------------------------------------------------------- single files
-def _temp_name(path: Path) -> Path:
+def temp_path(path: str | os.PathLike) -> Path:
+    """The temporary name :func:`atomic_path` writes ``path`` under (same folder and suffix)."""
+    path = Path(path)
     return path.with_name(f".{path.stem}.tmp-{os.getpid()}-{secrets.token_hex(3)}{path.suffix}")
 
 
@@ -162,7 +164,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path beside ``path`` (same suffix, so writers that look at it still work);
     renames it to ``path`` when the block ends normally, deletes it when the block raises."""
     final = Path(path)
-    tmp = _temp_name(final)
+    tmp = temp_path(final)
     try:
         yield tmp
     except BaseException:
