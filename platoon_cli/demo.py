@@ -12,6 +12,15 @@ tracking, 0.16 m gap) and writes to the output folder:
   errors.png     tracking and gap errors of both followers against time, phases shaded
   demo.gif       an animation of the run from the env's rgb_array frames
 
+Output folder: --out is checked before the simulation starts (it must be a folder or not exist;
+an existing non-empty folder is refused unless --overwrite is given, and --overwrite only replaces
+an earlier demo output). Everything is written into a hidden staging folder next to --out and
+swapped in when complete, so --out never holds a mix of two runs or a partial file.
+
+Ctrl-C: stops at once with "platoon demo: interrupted: nothing written to DIR" and exit status
+130; DIR keeps what it held before. Bad options: one line "platoon demo: error: ..." and exit
+status 2, before any work.
+
 Set-point changes: when a phase of Table 1 begins, d1 and d2 move to the new values at 0.1 m/s
 (a rate-limited ramp, see platoon_env.formation). Steady state leaves out 20 s after the start
 and after each change.
@@ -47,10 +56,32 @@ GIF_FRAMES = 120  # frames in demo.gif (the run is sub-sampled to this many)
 GIF_FPS = 12
 
 
+#: files of a demo output (an existing --out holding one of them may be replaced with --overwrite)
+OUTPUT_FILES = ("summary.json", "tracks.png", "errors.png", "demo.gif")
+
+
 def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "runs/demo",
-             progress: bool = True, scenario: str = "paper", figures: bool = True) -> dict[str, Any]:
+             progress: bool = True, scenario: str = "paper", figures: bool = True,
+             overwrite: bool = False) -> dict[str, Any]:
     """Run the experiment; returns (and writes to ``out_dir/summary.json``) the summary. With
-    ``figures`` it also writes ``tracks.png``, ``errors.png`` and ``demo.gif``."""
+    ``figures`` it also writes ``tracks.png``, ``errors.png`` and ``demo.gif``.
+
+    ``out_dir`` is checked first (:class:`platoon_env.cli_support.OutputDir`: ValueError if it is a
+    file, not writable, or not empty without ``overwrite``); the files are written into a staging
+    folder swapped in when all are complete, so an exception or Ctrl-C leaves ``out_dir`` as it was.
+    """
+    from platoon_env.cli_support import OutputDir
+
+    guard = OutputDir(out_dir, overwrite=overwrite, signature=OUTPUT_FILES, command="platoon demo")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    with guard as folder:
+        summary = _run_demo(localization, seed, Path(out_dir), folder, progress, scenario, figures)
+    return summary
+
+
+def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: bool, scenario: str,
+              figures: bool) -> dict[str, Any]:
     import platoon_env
     from baselines import PaperController
     from platoon_env.experiment import follower_summary, run_episode
@@ -73,12 +104,11 @@ def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "r
         "config": _config_dict(env.config),
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if figures:
-        summary["files"], summary["figures_wall_time_s"] = _figures(env, log, out)
+        files, summary["figures_wall_time_s"] = _figures(env, log, folder)
+        summary["files"] = {k: str(out / Path(v).name) for k, v in files.items()}  # where they end up
     summary["total_wall_time_s"] = log.wall_time_s + summary.get("figures_wall_time_s", 0.0)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
     summary["_log"] = log
     return summary
 
@@ -138,7 +168,8 @@ def format_table(summary: dict[str, Any]) -> str:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    summary = run_demo(args.localization, args.seed, args.out, progress=not args.quiet, figures=not args.no_figures)
+    summary = run_demo(args.localization, args.seed, args.out, progress=not args.quiet, figures=not args.no_figures,
+                       overwrite=args.overwrite)
     print(f"\n{summary['scenario']} scenario, localization={summary['localization']}, seed={summary['seed']}: "
           f"{summary['sim_time_s']:.0f} s simulated in {summary['wall_time_s']:.1f} s "
           f"({summary['real_time_factor']:.0f}x real time)")
@@ -160,14 +191,19 @@ def _seed(text: str) -> int:
 
 
 def register_cli(sub) -> None:
+    from platoon_env.cli_support import EXIT_STATUS_HELP
     from platoon_env.config import LOCALIZATION_MODES
 
     p = sub.add_parser("demo", help="run the paper's three-robot experiment with the paper's controller",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog=EXIT_STATUS_HELP)
     p.add_argument("--localization", choices=LOCALIZATION_MODES, default="slam",
                    help="how followers localise themselves and the leader (default: %(default)s)")
     p.add_argument("--seed", type=_seed, default=0, help="episode seed (default: %(default)s)")
-    p.add_argument("--out", default="runs/demo", help="output folder (default: %(default)s)")
+    p.add_argument("--out", default="runs/demo", help="output folder (default: %(default)s); checked before the "
+                   "run, written only when complete")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing non-empty --out that holds an earlier demo output")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="write summary.json only (no PNGs, no GIF)")
     p.set_defaults(func=_cmd)
