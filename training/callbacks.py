@@ -1,29 +1,51 @@
-"""SB3 callbacks of ``platoon train``: a tqdm progress bar (SB3's own needs ``rich``), saving the
-VecNormalize statistics with each new best model, and a throughput meter."""
+"""SB3 callbacks of ``platoon train``: a tqdm progress bar (SB3's own needs ``rich``), checkpoints
+and periodic evaluations written atomically (a temporary name renamed into place, so Ctrl-C never
+leaves a half-written zip), a graceful stop on Ctrl-C, and a throughput meter."""
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
+from typing import Any
 
-from stable_baselines3.common.callbacks import BaseCallback
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-__all__ = ["TqdmCallback", "SaveVecNormalizeCallback", "ThroughputCallback"]
+from platoon_env.cli_support import atomic_path, temp_path
+
+__all__ = ["TqdmCallback", "SaveVecNormalizeCallback", "ThroughputCallback", "StopOnRequestCallback",
+           "AtomicCheckpointCallback", "AtomicEvalCallback", "save_model", "save_vecnormalize"]
+
+
+def save_model(model: Any, path: Path) -> Path:
+    """``model.save`` to a temporary ``.zip`` renamed to ``path``."""
+    with atomic_path(path) as tmp:
+        model.save(tmp)
+    return Path(path)
+
+
+def save_vecnormalize(vec_normalize: Any, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        vec_normalize.save(str(tmp))
+    return Path(path)
 
 
 class TqdmCallback(BaseCallback):
-    """Progress bar over the total timesteps of ``learn``."""
+    """Progress bar over the total timesteps of the run (``initial``: timesteps already done)."""
 
-    def __init__(self, total: int, desc: str = "train") -> None:
+    def __init__(self, total: int, desc: str = "train", initial: int = 0) -> None:
         super().__init__()
         self.total = total
         self.desc = desc
+        self.initial = initial
         self._bar = None
 
     def _on_training_start(self) -> None:
         from tqdm import tqdm
 
-        self._bar = tqdm(total=self.total, desc=self.desc, unit="step", mininterval=1.0, dynamic_ncols=True)
+        self._bar = tqdm(total=self.total, initial=self.initial, desc=self.desc, unit="step", mininterval=1.0,
+                         dynamic_ncols=True)
 
     def _on_step(self) -> bool:
         if self._bar is not None:
@@ -31,9 +53,24 @@ class TqdmCallback(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
+        self.close()
+
+    def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+class StopOnRequestCallback(BaseCallback):
+    """Ends ``learn`` at the next step once ``stop.requested`` (a
+    :class:`platoon_env.cli_support.GracefulInterrupt`: the first Ctrl-C)."""
+
+    def __init__(self, stop: Any) -> None:
+        super().__init__()
+        self.stop = stop
+
+    def _on_step(self) -> bool:
+        return not self.stop.requested
 
 
 class SaveVecNormalizeCallback(BaseCallback):
@@ -47,8 +84,80 @@ class SaveVecNormalizeCallback(BaseCallback):
         vec_normalize = self.model.get_vec_normalize_env()
         if vec_normalize is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            vec_normalize.save(str(self.path))
+            save_vecnormalize(vec_normalize, self.path)
         return True
+
+
+class AtomicCheckpointCallback(BaseCallback):
+    """Saves ``folder/model_<N>_steps.zip`` (+ ``model_vecnormalize_<N>_steps.pkl``) whenever the
+    timesteps cross a multiple of ``every`` (so a resumed run keeps the schedule), each file written
+    atomically. Names as SB3's ``CheckpointCallback`` (``training.policy`` finds the statistics)."""
+
+    def __init__(self, every: int, folder: Path, save_vecnormalize: bool = False) -> None:
+        super().__init__()
+        self.every = int(every)
+        self.folder = Path(folder)
+        self.save_vecnormalize = save_vecnormalize
+        self._done = 0
+
+    def _on_training_start(self) -> None:
+        self._done = self.num_timesteps // self.every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps // self.every > self._done:
+            self._done = self.num_timesteps // self.every
+            self.folder.mkdir(parents=True, exist_ok=True)
+            save_model(self.model, self.folder / f"model_{self.num_timesteps}_steps.zip")
+            vec_normalize = self.model.get_vec_normalize_env()
+            if self.save_vecnormalize and vec_normalize is not None:
+                save_vecnormalize(vec_normalize, self.folder / f"model_vecnormalize_{self.num_timesteps}_steps.pkl")
+        return True
+
+
+class AtomicEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` writing ``folder/evaluations.npz``, ``folder/best_model.zip`` and (with
+    ``save_vecnormalize``) ``folder/vecnormalize.pkl`` atomically; :meth:`restore` continues the
+    evaluations of an interrupted run (their history and best mean reward)."""
+
+    def __init__(self, eval_env: Any, folder: Path, save_vecnormalize: bool = False, **kwargs: Any) -> None:
+        super().__init__(eval_env, best_model_save_path=None, log_path=str(folder), **kwargs)
+        self.folder = Path(folder)
+        self.final_npz = self.folder / "evaluations.npz"
+        self.save_vecnormalize = save_vecnormalize
+
+    def restore(self) -> None:
+        if not self.final_npz.is_file():
+            return
+        with np.load(self.final_npz) as data:
+            self.evaluations_timesteps = [int(t) for t in data["timesteps"]]
+            self.evaluations_results = [list(r) for r in data["results"]]
+            self.evaluations_length = [list(r) for r in data["ep_lengths"]]
+        if self.evaluations_results:
+            self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
+
+    def _on_step(self) -> bool:
+        best = self.best_mean_reward
+        tmp = temp_path(self.final_npz)
+        self.log_path = str(tmp)  # SB3 np.savez-es the evaluations here (the name ends in .npz: kept)
+        try:
+            cont = super()._on_step()
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        finally:
+            self.log_path = str(self.final_npz)
+        if tmp.exists():
+            os.replace(tmp, self.final_npz)
+        if self.best_mean_reward > best:
+            self._save_best()
+        return cont
+
+    def _save_best(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        save_model(self.model, self.folder / "best_model.zip")
+        vec_normalize = self.model.get_vec_normalize_env()
+        if self.save_vecnormalize and vec_normalize is not None:
+            save_vecnormalize(vec_normalize, self.folder / "vecnormalize.pkl")
 
 
 class ThroughputCallback(BaseCallback):
@@ -68,7 +177,7 @@ class ThroughputCallback(BaseCallback):
         self.steps0 = self.num_timesteps
 
     def _on_rollout_end(self) -> None:
-        self._update()
+        self.update()
         if self.wall_s > 0:
             self.logger.record("time/env_steps_per_s", self.env_steps_per_s)
 
@@ -76,9 +185,9 @@ class ThroughputCallback(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
-        self._update()
+        self.update()
 
-    def _update(self) -> None:
+    def update(self) -> None:
         self.wall_s = time.perf_counter() - self.t0
         self.timesteps = self.num_timesteps - self.steps0
 

@@ -20,8 +20,9 @@ def _guard(run: Any) -> Any:
         try:
             import stable_baselines3  # noqa: F401
         except ImportError as exc:
-            print(f"platoon {args.command}: error: {_MISSING} ({exc})", file=sys.stderr)
-            return 2
+            from platoon_env.cli_support import fail
+
+            return fail(f"platoon {args.command}", f"{_MISSING} ({exc})")
         return run(args)
 
     return func
@@ -30,7 +31,7 @@ def _guard(run: Any) -> Any:
 def _train(args: argparse.Namespace) -> int:
     from training.train import run_from_args
 
-    return run_from_args(args, ["platoon", *sys.argv[1:]])
+    return run_from_args(args, ["platoon", *getattr(args, "argv", sys.argv[1:])])
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -40,19 +41,19 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def register_cli(subparsers: Any) -> None:
+    import training.train as train_module
     from training.evaluate import add_evaluate_arguments
     from training.train import add_train_arguments
 
     p = subparsers.add_parser("train", help="train a policy shared by all followers (SB3 PPO or SAC)",
-                              description="Train a policy shared by all followers with stable-baselines3; "
-                                          "writes model.zip, vecnormalize.pkl, config.json, TensorBoard logs "
-                                          "(tb/), checkpoints/ and eval/ in --out.")
+                              description=train_module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_train_arguments(p)
     p.set_defaults(func=_guard(_train))
+    import training.evaluate as evaluate_module
+
     p = subparsers.add_parser("evaluate", help="compare policies (baseline, random, saved models) on held-out "
                                                "episodes",
-                              description="Run every policy on the same held-out episodes (paper scenario and "
-                                          "random procedural maps, test seeds from 2000000) and write "
-                                          "results.md, results.json and errors.png in --out.")
+                              description=evaluate_module.__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     add_evaluate_arguments(p)
     p.set_defaults(func=_guard(_evaluate))

@@ -1,9 +1,16 @@
-"""The training configuration and its JSON form (saved as ``config.json`` beside the model)."""
+"""The training configuration and its JSON form (saved as ``config.json`` beside the model).
+
+:class:`TrainConfig` is frozen and validated: every option of ``platoon train`` is checked (type,
+range, and upper bounds no sensible run reaches — ``MAX_TIMESTEPS``, ``MAX_N_ENVS``...) and every
+``--hparam`` by name and, for the hyper-parameters listed in ``HPARAM_RULES``, by type and range,
+before any file or env is created; the message names the option and the value.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 import warnings
 from dataclasses import dataclass, field
@@ -13,7 +20,8 @@ from typing import Any
 from platoon_env.config import LOCALIZATION_MODES, EnvConfig, RewardConfig
 
 __all__ = ["TrainConfig", "ALGOS", "TRAIN_REWARD_OVERRIDES", "DEFAULT_RESIDUAL_SCALE", "default_hparams",
-           "env_config_to_dict", "env_config_from_dict", "save_json", "load_run_config", "CONFIG_FILE"]
+           "env_config_to_dict", "env_config_from_dict", "save_json", "load_run_config", "CONFIG_FILE",
+           "HPARAM_RULES", "MAX_TIMESTEPS", "MAX_N_ENVS", "MAX_ROLLOUT_STEPS"]
 
 ALGOS = ("ppo", "sac")
 DEFAULT_RESIDUAL_SCALE = 0.3  # [-] a = clip(a_baseline + 0.3 * a_policy): +-0.15 m/s, +-0.45 rad/s at most
@@ -22,6 +30,30 @@ CONFIG_FILE = "config.json"
 #: formation change with large errors, so a direct-control policy learned to crash on purpose; 1000
 #: removes that incentive (now also the env's default; kept here so old runs stay reproducible).
 TRAIN_REWARD_OVERRIDES: dict[str, Any] = {"collision_penalty": 1000.0}
+
+MAX_TIMESTEPS = 10_000_000_000  # ~3 years at the measured ~100k follower steps/s
+MAX_N_ENVS = 1024  # worlds stepped together (the default is 16)
+MAX_EVAL_EPISODES = 1000
+MAX_TORCH_THREADS = 256
+MAX_ROLLOUT_STEPS = 10_000_000  # PPO n_steps x VecEnv entries (the rollout buffer is held in memory)
+
+#: type and range of the hyper-parameters checked before anything runs: (kind, low, high); kinds:
+#: "int", "posfloat" (finite, in (low, high]), "float" (finite, in [low, high]), "bool",
+#: "gradient_steps" (int in [1, high] or -1), "train_freq" (int or [int, "step"|"episode"]),
+#: "ent_coef" (float or "auto" / "auto_<initial value>"), "dict"
+HPARAM_RULES: dict[str, tuple[str, float, float]] = {
+    "n_steps": ("int", 1, 1_000_000), "batch_size": ("int", 2, 10_000_000), "n_epochs": ("int", 1, 10_000),
+    "buffer_size": ("int", 1, 10_000_000), "learning_starts": ("int", 0, MAX_TIMESTEPS),
+    "target_update_interval": ("int", 1, MAX_TIMESTEPS), "stats_window_size": ("int", 1, 1_000_000),
+    "sde_sample_freq": ("int", -1, 1_000_000), "gradient_steps": ("gradient_steps", 1, 100_000),
+    "train_freq": ("train_freq", 1, 1_000_000),
+    "learning_rate": ("posfloat", 0.0, 1.0), "gamma": ("posfloat", 0.0, 1.0), "gae_lambda": ("float", 0.0, 1.0),
+    "clip_range": ("posfloat", 0.0, 10.0), "vf_coef": ("float", 0.0, 1000.0),
+    "max_grad_norm": ("posfloat", 0.0, 1e6), "tau": ("posfloat", 0.0, 1.0), "target_kl": ("posfloat", 0.0, 1e6),
+    "ent_coef": ("ent_coef", 0.0, 1000.0),
+    "normalize_advantage": ("bool", 0, 1), "use_sde": ("bool", 0, 1), "optimize_memory_usage": ("bool", 0, 1),
+    "policy_kwargs": ("dict", 0, 0),
+}
 
 
 def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
@@ -56,7 +88,7 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
     raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything ``platoon train`` needs; saved (with the command line) as ``config.json``."""
 
@@ -84,18 +116,31 @@ class TrainConfig:
             raise ValueError(f"--algo must be one of {ALGOS}, got {self.algo!r}")
         if self.localization not in LOCALIZATION_MODES:
             raise ValueError(f"--localization must be one of {LOCALIZATION_MODES}, got {self.localization!r}")
-        for name in ("timesteps", "n_envs", "eval_episodes", "torch_threads"):
+        if not isinstance(self.out, str) or not self.out.strip():
+            raise ValueError(f"--out must be a folder name, got {self.out!r}")
+        for name, high in (("timesteps", MAX_TIMESTEPS), ("n_envs", MAX_N_ENVS), ("eval_episodes", MAX_EVAL_EPISODES),
+                           ("torch_threads", MAX_TORCH_THREADS)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
+                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1 and <= {high}, got {value!r}")
         for name in ("eval_freq", "checkpoint_freq"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
-        if self.residual_scale is not None and not 0 < self.residual_scale <= 2:
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_TIMESTEPS:
+                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 0 and <= {MAX_TIMESTEPS}, "
+                                 f"got {value!r}")
+        if self.residual_scale is not None and (isinstance(self.residual_scale, bool)
+                                                or not isinstance(self.residual_scale, (int, float))
+                                                or not 0 < self.residual_scale <= 2):
             raise ValueError(f"--residual scale must be in (0, 2], got {self.residual_scale!r}")
-        self.env_config()  # validates scenario and max_cycles (ConfigError is a ValueError)
+        for name in ("normalize", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"TrainConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.hparams, dict) or not isinstance(self.reward, dict):
+            raise ValueError("TrainConfig.hparams and TrainConfig.reward must be dicts")
+        self.env_config()  # validates scenario, max_cycles and the reward (ConfigError is a ValueError)
         _check_hparam_names(self.algo, self.hparams)
+        for key, value in self.hparams.items():
+            _check_hparam_value(key, value)
 
     @property
     def residual(self) -> bool:
@@ -117,6 +162,57 @@ class TrainConfig:
             hp["policy_kwargs"] = {**hp["policy_kwargs"], **extra.pop("policy_kwargs")}
         hp.update(extra)
         return hp
+
+
+def _check_hparam_value(key: str, value: Any) -> None:
+    """Type and range of one ``--hparam`` (those of :data:`HPARAM_RULES`; others are left to SB3)."""
+    rule = HPARAM_RULES.get(key)
+    if rule is None:
+        return
+    kind, low, high = rule
+    shown = value if isinstance(value, str) else json.dumps(value)
+    bad = f"--hparam {key}={shown}"
+    low_s, high_s = (f"{int(x):_}" if float(x).is_integer() else f"{x:g}" for x in (low, high))
+
+    def is_int(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def in_range(v: Any, open_low: bool = False) -> bool:
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            return False
+        return (v > low if open_low else v >= low) and v <= high
+
+    if kind == "int":
+        if not (is_int(value) and in_range(value)):
+            raise ValueError(f"{bad}: must be an integer in [{low_s}, {high_s}]")
+    elif kind == "gradient_steps":
+        if not (is_int(value) and (value == -1 or in_range(value))):
+            raise ValueError(f"{bad}: must be an integer in [{low_s}, {high_s}] or -1 (as many as steps collected)")
+    elif kind == "train_freq":
+        n = value[0] if isinstance(value, list) and len(value) == 2 and value[1] in ("step", "episode") else value
+        if not (is_int(n) and in_range(n)):
+            raise ValueError(f'{bad}: must be an integer in [{low_s}, {high_s}] or [N, "step"|"episode"]')
+    elif kind == "posfloat":
+        if not in_range(value, open_low=True):
+            raise ValueError(f"{bad}: must be a number in ({low_s}, {high_s}]")
+    elif kind == "float":
+        if not in_range(value):
+            raise ValueError(f"{bad}: must be a number in [{low_s}, {high_s}]")
+    elif kind == "ent_coef":
+        if isinstance(value, str):
+            try:
+                ok = value == "auto" or (value.startswith("auto_") and float(value[5:]) > 0)
+            except ValueError:
+                ok = False
+        else:
+            ok = in_range(value)
+        if not ok:
+            raise ValueError(f'{bad}: must be a number in [{low_s}, {high_s}], "auto" or "auto_<initial value>"')
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{bad}: must be true or false")
+    elif kind == "dict" and not isinstance(value, dict):
+        raise ValueError(f"{bad}: must be a JSON object, e.g. '{{\"net_arch\": [64, 64]}}'")
 
 
 def _check_hparam_names(algo: str, hparams: dict[str, Any]) -> None:
@@ -169,7 +265,10 @@ def env_config_from_dict(data: dict[str, Any], where: str = "env_config", strict
 
 
 def save_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
+    """Write ``data`` as JSON under a temporary name renamed to ``path`` when complete."""
+    from platoon_env.cli_support import atomic_write_text
+
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
 
 
 def load_run_config(model_path: Path) -> tuple[Path, dict[str, Any]] | None:

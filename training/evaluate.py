@@ -8,6 +8,14 @@ with the test seeds ``2_000_000 + k`` (disjoint from the training and validation
 
 Each figure is a mean ± std over *follower-episodes* (every follower of every episode is one
 sample), computed with :func:`platoon_env.experiment.follower_summary`.
+
+Every option is checked, every ``--policy`` loaded and ``--out`` checked before the first episode
+(bad input: one line ``platoon evaluate: error: ...``, exit status 2). An existing non-empty
+``--out`` is refused unless ``--overwrite`` (and then only if it holds an earlier evaluation); the
+results are written into a staging folder beside ``--out`` and swapped in when all three files are
+complete. Ctrl-C stops at once with ``platoon evaluate: interrupted: nothing written to DIR`` and
+exit status 130; ``--out`` keeps what it held (partial tables of some policies are not kept: a
+results table is only meaningful complete).
 """
 
 from __future__ import annotations
@@ -22,12 +30,18 @@ from typing import Any
 
 import numpy as np
 
-from platoon_env.config import EnvConfig, ObservationConfig
+from platoon_env.cli_support import EXIT_STATUS_HELP, float_arg, int_arg
+from platoon_env.config import MAX_CYCLES, EnvConfig, ObservationConfig
 from platoon_env.metrics import STEADY_STATE_EXCLUDE_S
 from training.config import DEFAULT_RESIDUAL_SCALE, env_config_to_dict, save_json
 from training.seeds import TEST_SEED_START
 
-__all__ = ["PolicySpec", "parse_policy_specs", "evaluate", "add_evaluate_arguments", "METRICS"]
+__all__ = ["PolicySpec", "parse_policy_specs", "evaluate", "add_evaluate_arguments", "METRICS", "OUTPUT_FILES"]
+
+#: files of an evaluation output (an existing --out holding one of them may be replaced with --overwrite)
+OUTPUT_FILES = ("results.json", "results.md", "errors.png")
+MAX_EPISODES = 100_000
+MAX_SEED = 2**63 - 1
 
 #: (key, label, unit) of the table columns; values come from follower_summary
 METRICS: tuple[tuple[str, str, str], ...] = (
@@ -99,22 +113,39 @@ def _mean_std(values: list[float]) -> dict[str, float]:
 def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20, paper_episodes: int = 1,
              localization: str = "ground_truth", residual_scale: float | None = None,
              max_cycles: int | None = None, seed_start: int = TEST_SEED_START,
-             progress: bool = True) -> dict[str, Any]:
-    """Run every policy on the same episodes (seeds ``seed_start + k``); write and return the comparison."""
+             progress: bool = True, overwrite: bool = False) -> dict[str, Any]:
+    """Run every policy on the same episodes (seeds ``seed_start + k``); write and return the comparison.
+
+    Everything is checked first (ValueError naming the option); the files are written into a staging
+    folder swapped in when complete, so an exception or Ctrl-C leaves ``out`` as it was."""
+    from platoon_env.cli_support import OutputDir
+    from training.policy import load_model
+
+    for name, value, low, high in (("episodes", episodes, 0, MAX_EPISODES),
+                                   ("paper_episodes", paper_episodes, 0, MAX_EPISODES),
+                                   ("seed_start", seed_start, 0, MAX_SEED - MAX_EPISODES),
+                                   ("max_cycles", max_cycles if max_cycles is not None else 1, 1, MAX_CYCLES)):
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            raise ValueError(f"--{name.replace('_', '-')} must be an integer >= {low} and <= {high}, got {value!r}")
+    if episodes + paper_episodes == 0:
+        raise ValueError("nothing to evaluate: --episodes and --paper-episodes are both 0")
+    if residual_scale is not None and not 0 < residual_scale <= 2:
+        raise ValueError(f"--residual scale must be in (0, 2], got {residual_scale!r}")
+    guard = OutputDir(out, overwrite=overwrite, signature=OUTPUT_FILES, command="platoon evaluate")
+    loaded = {s.name: load_model(s.path, residual_scale) for s in specs if s.kind == "learned"}
+    with guard as folder:
+        return _evaluate(specs, folder, loaded, episodes=episodes, paper_episodes=paper_episodes,
+                         localization=localization, max_cycles=max_cycles, seed_start=seed_start, progress=progress)
+
+
+def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *, episodes: int, paper_episodes: int,
+              localization: str, max_cycles: int | None, seed_start: int, progress: bool) -> dict[str, Any]:
     from baselines import PaperController, RandomPolicy
     from platoon_env.envs.platoon import PlatoonParallelEnv
     from platoon_env.experiment import follower_summary, run_episode
-    from training.policy import LearnedPolicy, load_model
+    from training.policy import LearnedPolicy
 
-    for name, value, low in (("episodes", episodes, 0), ("paper_episodes", paper_episodes, 0)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}")
-    if episodes + paper_episodes == 0:
-        raise ValueError("nothing to evaluate: --episodes and --paper-episodes are both 0")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     plan = [(sc, n) for sc, n in (("paper", paper_episodes), ("random", episodes)) if n > 0]
-    loaded = {s.name: load_model(s.path, residual_scale) for s in specs if s.kind == "learned"}
     results: dict[str, Any] = {"scenarios": {}, "policies": {}}
     samples: dict[str, dict[str, dict[str, list[np.ndarray]]]] = {}
     for scenario, n in plan:
@@ -236,31 +267,36 @@ def plot_errors(samples: dict[str, dict[str, dict[str, list[np.ndarray]]]], path
 
 
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = EXIT_STATUS_HELP
     p.add_argument("--policy", action="append", required=True, metavar="baseline|random|PATH.zip",
                    help="a policy to evaluate (repeat; PATH.zip or a run folder of `platoon train`)")
-    p.add_argument("--episodes", type=int, default=20, help="random-scenario episodes (default 20)")
-    p.add_argument("--paper-episodes", type=int, default=1, help="paper-scenario episodes, 722 s each (default 1)")
-    p.add_argument("--out", required=True, help="output folder (results.md, results.json, errors.png)")
+    p.add_argument("--episodes", type=int_arg("--episodes", 0, MAX_EPISODES), default=20,
+                   help="random-scenario episodes (default 20)")
+    p.add_argument("--paper-episodes", type=int_arg("--paper-episodes", 0, MAX_EPISODES), default=1,
+                   help="paper-scenario episodes, 722 s each (default 1)")
+    p.add_argument("--out", required=True, help="output folder (results.md, results.json, errors.png); checked "
+                                                "before the first episode, written only when complete")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing non-empty --out that holds an earlier evaluation")
     p.add_argument("--localization", choices=("ground_truth", "odometry", "slam"), default="ground_truth")
-    p.add_argument("--residual", nargs="?", type=float, const=DEFAULT_RESIDUAL_SCALE, default=None,
+    p.add_argument("--residual", nargs="?", type=float_arg("--residual", 0.0, 2.0, min_open=True),
+                   const=DEFAULT_RESIDUAL_SCALE, default=None,
                    metavar="SCALE", help="run learned policies in residual mode with this scale (default "
                    f"{DEFAULT_RESIDUAL_SCALE}); not needed for models of `platoon train`: their config.json says")
-    p.add_argument("--max-cycles", type=int, default=None, help="cap every episode at this many steps")
-    p.add_argument("--seed-start", type=int, default=TEST_SEED_START,
+    p.add_argument("--max-cycles", type=int_arg("--max-cycles", 1, MAX_CYCLES), default=None,
+                   help="cap every episode at this many steps")
+    p.add_argument("--seed-start", type=int_arg("--seed-start", 0, MAX_SEED - MAX_EPISODES), default=TEST_SEED_START,
                    help=f"first episode seed (default {TEST_SEED_START}: the test seeds, disjoint from training)")
     p.add_argument("--quiet", action="store_true", help="no per-policy progress lines")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
     residual = args.residual
-    if residual is not None and not 0 < residual <= 2:
-        raise ValueError(f"--residual scale must be in (0, 2], got {residual!r}")
-    if args.max_cycles is not None and args.max_cycles < 1:
-        raise ValueError(f"--max-cycles must be >= 1, got {args.max_cycles!r}")
     specs = parse_policy_specs(args.policy)
     results = evaluate(specs, args.out, episodes=args.episodes, paper_episodes=args.paper_episodes,
                        localization=args.localization, residual_scale=residual, max_cycles=args.max_cycles,
-                       seed_start=args.seed_start, progress=not args.quiet)
+                       seed_start=args.seed_start, progress=not args.quiet,
+                       overwrite=getattr(args, "overwrite", False))
     print(markdown_report(results))
     print(f"wrote {Path(args.out) / 'results.md'}, results.json, errors.png")
     return 0
@@ -272,11 +308,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m training.evaluate", description=__doc__.splitlines()[0])
     add_evaluate_arguments(parser)
     args = parser.parse_args(argv)
-    try:
-        return run_from_args(args)
-    except (ValueError, FileNotFoundError, KeyError, ImportError) as exc:
-        print(f"training.evaluate: error: {exc}", file=sys.stderr)
-        return 2
+    from platoon_env.cli_support import run_command
+
+    return run_command("training.evaluate", run_from_args, args)
 
 
 if __name__ == "__main__":  # pragma: no cover
