@@ -7,6 +7,7 @@ Ctrl-C is simulated by raising ``KeyboardInterrupt`` from a monkeypatched step, 
 from __future__ import annotations
 
 import gzip
+import json
 import os
 from pathlib import Path
 
@@ -242,3 +243,271 @@ def test_slam_log_help_documents_the_behaviour(capsys):
     text = capsys.readouterr().out
     for needle in ("--overwrite", "exit status", "130", "temporary name", "skipped"):
         assert needle in text, needle
+
+
+# ---------------------------------------------------------------------- demo
+@pytest.fixture
+def short_demo(monkeypatch):
+    """``platoon demo`` on 30 steps of the paper scenario (the figures and the GIF are still made)."""
+    import platoon_env
+
+    real = platoon_env.parallel_env
+    monkeypatch.setattr(platoon_env, "parallel_env", lambda **kw: real(max_cycles=30, **kw))
+
+
+def test_demo_checks_out_before_the_simulation(tmp_path, capsys, monkeypatch):
+    import platoon_env
+
+    monkeypatch.setattr(platoon_env, "parallel_env", lambda **kw: pytest.fail("the simulation started"))
+    (tmp_path / "file").write_text("precious")
+    code, _, err = run(["demo", "--out", tmp_path / "file", "--quiet"], capsys)
+    assert code == 2 and (tmp_path / "file").read_text() == "precious"
+    assert_one_line(err, "platoon demo: error: --out", "exists and is not a folder")
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "summary.json").write_text('{"old": true}')
+    code, _, err = run(["demo", "--out", old, "--quiet"], capsys)
+    assert code == 2
+    assert_one_line(err, "is not empty", "--overwrite")
+
+
+def test_demo_ctrl_c_while_writing_the_gif_leaves_the_older_run_alone(tmp_path, capsys, monkeypatch, short_demo):
+    from platoon_env import plots
+
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "summary.json").write_text('{"old": true}')
+
+    def half_gif(frames, path, fps=12):
+        Path(path).write_bytes(b"GIF89a" + bytes(100))  # a well-formed start ...
+        raise KeyboardInterrupt  # ... and Ctrl-C before the last frame
+
+    monkeypatch.setattr(plots, "write_animation", half_gif)
+    code, _, err = run(["demo", "--localization", "ground_truth", "--out", out, "--quiet", "--overwrite"], capsys)
+    assert code == EXIT_INTERRUPTED
+    assert_one_line(err, "platoon demo: interrupted: nothing written to", "previous contents are kept")
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert (out / "summary.json").read_text() == '{"old": true}' and leftovers(tmp_path) == []
+
+
+def test_demo_overwrite_replaces_the_older_run_as_a_whole(tmp_path, capsys, short_demo):
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "summary.json").write_text('{"old": true}')
+    (out / "demo.gif").write_bytes(b"GIF89a old")
+    code, stdout, err = run(["demo", "--localization", "ground_truth", "--out", out, "--quiet", "--overwrite",
+                             "--no-figures"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]  # the old GIF is gone
+    assert "\"old\"" not in (out / "summary.json").read_text() and f"wrote {out / 'summary.json'}" in stdout
+    assert leftovers(tmp_path) == []
+
+
+def test_demo_help_documents_the_behaviour(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    text = capsys.readouterr().out
+    for needle in ("--overwrite", "exit status", "130", "Ctrl-C", "staging folder"):
+        assert needle in text, needle
+
+
+# ---------------------------------------------------------------------- train
+sb3 = pytest.importorskip  # (train and evaluate need the train extra)
+TRAIN = ["--timesteps", "1024", "--max-cycles", "40", "--n-envs", "1", "--eval-freq", "512", "--eval-episodes", "1",
+         "--checkpoint-freq", "256", "--no-progress", "--hparam", "n_steps=128", "--hparam", "batch_size=64",
+         "--hparam", "n_epochs=1"]
+
+
+@pytest.fixture
+def no_envs(monkeypatch):
+    """Fails the test if a VecEnv is built (the command must stop before any work)."""
+    sb3("stable_baselines3")
+    import platoon_env
+
+    monkeypatch.setattr(platoon_env, "vector_env", lambda *a, **k: pytest.fail("an env was built"))
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--hparam", "n_steps=abc"], "--hparam n_steps=abc: must be an integer in [1, 1_000_000]"),
+    (["--hparam", "learning_rate=-1"], "--hparam learning_rate=-1: must be a number in (0, 1]"),
+    (["--hparam", "policy_kwargs=3"], "--hparam policy_kwargs=3: must be a JSON object"),
+    (["--timesteps", "abc"], "--timesteps must be an integer"),
+    (["--n-envs", "100000"], "--n-envs must be an integer >= 1 and <= 1024"),
+    (["--max-cycles", "1000000000"], "EnvConfig.max_cycles must be <= 1000000"),
+    (["--seed", "-1"], "--seed must be an integer >= 0"),
+    (["--reward", "collision_penalty=abc"], "RewardConfig.collision_penalty must be a finite number"),
+])
+def test_train_bad_values_are_one_line_before_any_work(tmp_path, capsys, no_envs, argv, needle):
+    code, _, err = run(["train", "--out", tmp_path / "run", *argv], capsys)
+    assert code == 2
+    assert_one_line(err, needle)
+    assert not (tmp_path / "run").exists()
+
+
+def test_train_checks_out_before_building_envs(tmp_path, capsys, no_envs):
+    (tmp_path / "file").write_text("precious")
+    code, _, err = run(["train", "--out", tmp_path / "file"], capsys)
+    assert code == 2 and (tmp_path / "file").read_text() == "precious"
+    assert_one_line(err, "platoon train: error: --out", "exists and is not a folder")
+    code, _, err = run(["train"], capsys)
+    assert code == 2
+    assert_one_line(err, "--out DIR is required (or --resume DIR)")
+
+
+def test_train_ctrl_c_saves_a_resumable_run(tmp_path, capsys, monkeypatch):
+    sb3("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from training import callbacks
+    from training.policy import load_model
+
+    out = tmp_path / "run"
+    real = callbacks.ThroughputCallback._on_step
+
+    def ctrl_c(self):  # Ctrl-C in the middle of the second rollout
+        if self.num_timesteps >= 300:
+            raise KeyboardInterrupt
+        return True
+
+    monkeypatch.setattr(callbacks.ThroughputCallback, "_on_step", ctrl_c)
+    code, _, err = run(["train", "--out", out, *TRAIN], capsys)
+    assert code == EXIT_INTERRUPTED
+    assert_one_line(err, "platoon train: interrupted: saved", "after 300 of 1024 timesteps",
+                    f"continue with: platoon train --resume {out}")
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["interrupted"] is True and summary["timesteps"] == 300 and summary["target_timesteps"] == 1024
+    for name in ("model.zip", "vecnormalize.pkl", "resume_state.pkl", "config.json"):
+        assert (out / name).is_file(), name
+    assert PPO.load(out / "model.zip", device="cpu").num_timesteps == 300
+    assert load_model(out).normalizer is not None
+    assert leftovers(tmp_path) == []
+
+    monkeypatch.setattr(callbacks.ThroughputCallback, "_on_step", real)
+    code, stdout, err = run(["train", "--resume", out, "--no-progress"], capsys)
+    assert code == 0, err
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["interrupted"] is False and summary["timesteps"] == 1024  # as an uninterrupted run
+    assert [s["interrupted"] for s in summary["segments"]] == [True, False]
+    assert not (out / "resume_state.pkl").exists()
+    evals = np.load(out / "eval" / "evaluations.npz")
+    assert list(evals["timesteps"]) == [512, 1024]
+    steps = sorted(int(p.name.split("_")[1]) for p in (out / "checkpoints").glob("model_*_steps.zip"))
+    assert steps == [256, 512, 768, 1024]
+    assert leftovers(tmp_path) == []
+
+    code, _, err = run(["train", "--resume", out], capsys)
+    assert code == 2
+    assert_one_line(err, "the run is complete (1024 of 1024 timesteps); nothing to resume")
+    code, _, err = run(["train", "--resume", out, "--algo", "sac", "--timesteps", "5"], capsys)
+    assert code == 2
+    assert_one_line(err, "--algo, --timesteps cannot be given with it")
+    (tmp_path / "notarun").mkdir()
+    code, _, err = run(["train", "--resume", tmp_path / "notarun"], capsys)
+    assert code == 2
+    assert_one_line(err, "not a run folder of `platoon train` (no config.json, train_summary.json, model.zip)")
+
+
+def test_train_first_ctrl_c_stops_at_the_next_step(tmp_path, capsys, monkeypatch):
+    """The SIGINT handler (called directly, no signal) only requests a stop; learning ends at the
+    next step and the run is saved as interrupted."""
+    sb3("stable_baselines3")
+    from training import callbacks
+
+    def press_once(self):
+        if self.num_timesteps >= 600 and not self.stop.requested:
+            self.stop.handle()
+        return not self.stop.requested
+
+    monkeypatch.setattr(callbacks.StopOnRequestCallback, "_on_step", press_once)
+    out = tmp_path / "run"
+    code, _, err = run(["train", "--out", out, *TRAIN], capsys)
+    assert code == EXIT_INTERRUPTED and "Traceback" not in err
+    assert "Ctrl-C: stopping at the next step" in err
+    assert "platoon train: interrupted: saved" in err.strip().splitlines()[-1]
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["interrupted"] is True and summary["timesteps"] == 600
+
+
+def test_train_rerun_into_the_same_out_needs_overwrite_and_does_not_mix_runs(tmp_path, capsys, monkeypatch):
+    sb3("stable_baselines3")
+    import platoon_env
+
+    out = tmp_path / "run"
+    assert run(["train", "--out", out, *TRAIN], capsys)[0] == 0
+    assert len(list((out / "checkpoints").glob("*.zip"))) == 4
+    code, _, err = run(["train", "--out", out, *TRAIN], capsys)
+    assert code == 2
+    assert_one_line(err, "is not empty", "--overwrite")
+    # Ctrl-C before the new run has a model: the old run is put back untouched
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    real = platoon_env.vector_env
+
+    def ctrl_c(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(platoon_env, "vector_env", ctrl_c)
+    code, _, err = run(["train", "--out", out, *TRAIN, "--overwrite"], capsys)
+    assert code == EXIT_INTERRUPTED
+    assert_one_line(err, "interrupted: nothing written to", "previous contents are kept")
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+    monkeypatch.setattr(platoon_env, "vector_env", real)
+    code, _, err = run(["train", "--out", out, *TRAIN, "--overwrite", "--checkpoint-freq", "0", "--seed", "5"],
+                       capsys)
+    assert code == 0, err
+    assert not (out / "checkpoints").exists()  # no old checkpoint beside the new config.json
+    assert json.loads((out / "config.json").read_text())["train"]["seed"] == 5
+    assert leftovers(tmp_path) == []
+
+
+# ---------------------------------------------------------------------- evaluate
+@pytest.mark.parametrize("argv, needle", [
+    (["--seed-start", "-5"], "--seed-start must be an integer >= 0"),
+    (["--episodes", "-1"], "--episodes must be an integer >= 0"),
+    (["--episodes", "x"], "--episodes must be an integer, got 'x'"),
+    (["--max-cycles", "0"], "--max-cycles must be an integer >= 1"),
+    (["--residual", "5"], "--residual must be a number > 0 and <= 2"),
+])
+def test_evaluate_bad_values_are_one_line(tmp_path, capsys, argv, needle):
+    sb3("stable_baselines3")
+    code, _, err = run(["evaluate", "--policy", "baseline", "--out", tmp_path / "ev", *argv], capsys)
+    assert code == 2
+    assert_one_line(err, needle)
+    assert not (tmp_path / "ev").exists()
+
+
+def test_evaluate_checks_out_first_and_ctrl_c_keeps_it(tmp_path, capsys, monkeypatch):
+    sb3("stable_baselines3")
+    import platoon_env.experiment as experiment
+
+    (tmp_path / "file").write_text("precious")
+    monkeypatch.setattr(experiment, "run_episode", lambda *a, **k: pytest.fail("an episode ran"))
+    code, _, err = run(["evaluate", "--policy", "baseline", "--out", tmp_path / "file"], capsys)
+    assert code == 2 and (tmp_path / "file").read_text() == "precious"
+    assert_one_line(err, "platoon evaluate: error: --out", "exists and is not a folder")
+
+    out = tmp_path / "ev"
+    out.mkdir()
+    (out / "results.json").write_text("{}")
+    calls = []
+
+    def ctrl_c(*a, **k):
+        calls.append(1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment, "run_episode", ctrl_c)
+    code, _, err = run(["evaluate", "--policy", "baseline", "--out", out, "--episodes", "1", "--paper-episodes",
+                        "0", "--max-cycles", "20", "--quiet", "--overwrite"], capsys)
+    assert code == EXIT_INTERRUPTED and calls
+    assert_one_line(err, "platoon evaluate: interrupted: nothing written to", "previous contents are kept")
+    assert sorted(p.name for p in out.iterdir()) == ["results.json"] and leftovers(tmp_path) == []
+
+
+def test_train_and_evaluate_help_document_the_behaviour(capsys):
+    sb3("stable_baselines3")
+    for cmd, needles in (("train", ("--resume", "--overwrite", "interrupted", "130", "temporary name")),
+                         ("evaluate", ("--overwrite", "130", "staging folder", "exit status"))):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        text = capsys.readouterr().out
+        for needle in needles:
+            assert needle in text, (cmd, needle)
