@@ -31,7 +31,7 @@ CONFIG_FILE = "config.json"
 #: removes that incentive (now also the env's default; kept here so old runs stay reproducible).
 TRAIN_REWARD_OVERRIDES: dict[str, Any] = {"collision_penalty": 1000.0}
 
-MAX_TIMESTEPS = 10_000_000_000  # ~3 years at the measured ~100k follower steps/s
+MAX_TIMESTEPS = 10_000_000_000  # 6,700 x the shipped policy's 1.5 M; months at the measured ~1000 steps/s
 MAX_N_ENVS = 1024  # worlds stepped together (the default is 16)
 MAX_EVAL_EPISODES = 1000
 MAX_TORCH_THREADS = 256

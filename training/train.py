@@ -25,9 +25,7 @@ episodes in progress are not saved: the resumed run starts new episodes, the nex
 world's seed stream; PPO's partial rollout at the interruption, never trained on, is collected
 again, so the resumed run ends at the same timesteps as an uninterrupted one). ``--resume``
 refuses a folder that is not a run folder, a run that is complete, and any option that would
-change the run (only ``--no-progress`` and ``--torch-threads`` may be given). A file that is
-complete but belongs to no complete run (a checkpoint of an interrupted run) is never renamed
-into a name another run uses.
+change the run (only ``--no-progress`` and ``--torch-threads`` may be given).
 """
 
 from __future__ import annotations
