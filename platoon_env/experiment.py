@@ -9,10 +9,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from platoon_env.core.kernels import INFO_FIELDS
+from platoon_env.core.kernels import BOOL_INFO_FIELDS, INFO_FIELDS
 from platoon_env.metrics import STEADY_STATE_EXCLUDE_S, ErrorSummary, steady_state_mask
 
-__all__ = ["Policy", "EpisodeLog", "run_episode", "follower_summary", "platoon_summary", "INFO_KEYS"]
+__all__ = ["Policy", "EpisodeLog", "run_episode", "run_batch", "follower_summary", "platoon_summary", "INFO_KEYS"]
 
 #: per-step info entries recorded for every follower (every key of ``info[agent]``)
 INFO_KEYS = INFO_FIELDS
@@ -97,6 +97,72 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, *, progress: 
         wall_time_s=wall,
         frames=frames,
     )
+
+
+def run_batch(config, seeds, *, progress: bool = False) -> list[EpisodeLog]:
+    """The paper's controller on ``len(seeds)`` episodes of ``config`` stepped together by the
+    batched simulator (one world per seed; each world as it would run alone). Returns one
+    :class:`EpisodeLog` per seed (no frames; ``est_poses`` holds the own-pose estimates)."""
+    from platoon_env.control.controller import PaperControlLaw
+    from platoon_env.core import BatchSim
+    from platoon_env.localization import own_pose_estimate
+
+    seeds = [int(s) for s in seeds]
+    core = BatchSim(config, len(seeds))
+    e_n, f_n = core.num_worlds, core.n_followers
+    law = PaperControlLaw.for_config(config, n_slots=e_n * f_n)
+    core.reset(seeds=seeds)
+    agents = [f"follower_{k + 1}" for k in range(f_n)]
+    infos, stepped, rewards, poses, est = [], [], [], [core.poses.copy()], []
+
+    def own_estimates() -> np.ndarray:
+        loc = core.loc
+        return np.array([[own_pose_estimate(loc.mode, core.poses[e, f + 1], core.odometry[e, f + 1],
+                                            loc.pose_at_scan[e, f], loc.odom_at_scan[e, f]) for f in range(f_n)]
+                         for e in range(e_n)])
+
+    est.append(own_estimates())
+    obs = core.out.obs.copy()
+    slots = np.arange(e_n * f_n)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(core.max_steps.max()), unit="step", desc=f"{config.scenario} x{e_n}", mininterval=0.5)
+    t0 = time.perf_counter()
+    while core.live.any():
+        live = core.live.reshape(-1)
+        actions = law.act_slots(obs.reshape(e_n * f_n, -1), np.where(live, slots, -1)).reshape(e_n, f_n, 2)
+        out = core.step(actions.astype(np.float64))
+        obs = np.where(out.stepped[..., None], out.obs, obs)
+        infos.append(out.info.copy())
+        stepped.append(out.stepped.copy())
+        rewards.append(np.where(out.stepped, out.reward, 0.0))
+        poses.append(core.poses.copy())
+        est.append(own_estimates())
+        if bar is not None:
+            bar.update(1)
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    info_t, stepped_t, rew_t = np.array(infos), np.array(stepped), np.array(rewards)
+    poses_t, est_t = np.array(poses), np.array(est)
+    logs = []
+    for e in range(e_n):
+        n_steps = int(np.flatnonzero(stepped_t[:, e].any(axis=1)).max()) + 1 if stepped_t[:, e].any() else 0
+        per_agent = {}
+        for f, a in enumerate(agents):
+            mask = stepped_t[:n_steps, e, f]
+            rows = info_t[:n_steps, e, f][mask]
+            per_agent[a] = {k: (rows[:, i].astype(bool) if k in BOOL_INFO_FIELDS else rows[:, i])
+                            for i, k in enumerate(INFO_FIELDS)}
+        sc = core.scenarios[e]
+        logs.append(EpisodeLog(
+            agents=agents, infos=per_agent, returns={a: float(rew_t[:, e, f].sum()) for f, a in enumerate(agents)},
+            true_poses=poses_t[: n_steps + 1, e], est_poses={a: est_t[: n_steps + 1, e, f] for f, a in enumerate(agents)},
+            leader_tracks={a: core.loc.track[e, f, :, : core.loc.track_n[e, f]].T.copy() for f, a in enumerate(agents)},
+            change_times_s=tuple(sc.schedule.change_times_s), sim_time_s=float(core.time_s[e]), wall_time_s=wall))
+    return logs
 
 
 def follower_summary(log: EpisodeLog, agent: str) -> dict[str, Any]:
