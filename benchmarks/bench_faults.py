@@ -96,7 +96,8 @@ def table(results: list[dict]) -> str:
         m = r["metrics"]
         ok = m["tracking_max_m"] <= PAPER_TRACKING_M and m["gap_max_m"] <= PAPER_GAP_M
         lines.append(f"| {r['fault']} | {r['level']} | {m['collisions']}/{m['follower_episodes']} | "
-                     f"{m['tracking_max_m']:.3f} / {m['tracking_rms_m']:.3f} | {m['gap_max_m']:.3f} / {m['gap_rms_m']:.3f}"
+                     f"{m['tracking_max_m']:.3f} / {m['tracking_rms_m']:.3f} | "
+                     f"{m['gap_max_m']:.3f} / {m['gap_rms_m']:.3f}"
                      f" | {m['pose_rms_worst_m']:.3f} / {m['pose_max_m']:.2f} | {m['max_leader_age_s']:.1f} | "
                      f"{m['min_ttc_s']:.1f} | {'yes' if ok else 'no'} |")
     return "\n".join(lines)

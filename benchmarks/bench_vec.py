@@ -192,7 +192,8 @@ def main() -> int:
     ap.add_argument("--worlds", type=int, default=64)
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--modes", nargs="+", default=["ground_truth", "slam"], choices=["ground_truth", "odometry", "slam"])
+    ap.add_argument("--modes", nargs="+", default=["ground_truth", "slam"],
+                    choices=["ground_truth", "odometry", "slam"])
     ap.add_argument("--v0-ref", default=V0_REF, help="git revision of the per-world simulator (default %(default)s)")
     ap.add_argument("--no-v0", action="store_true", help="skip the v0 reference")
     ap.add_argument("--scaling", action="store_true", help="print the cost table instead")

@@ -159,7 +159,8 @@ def run_batch(config, seeds, *, progress: bool = False) -> list[EpisodeLog]:
         sc = core.scenarios[e]
         logs.append(EpisodeLog(
             agents=agents, infos=per_agent, returns={a: float(rew_t[:, e, f].sum()) for f, a in enumerate(agents)},
-            true_poses=poses_t[: n_steps + 1, e], est_poses={a: est_t[: n_steps + 1, e, f] for f, a in enumerate(agents)},
+            true_poses=poses_t[: n_steps + 1, e],
+            est_poses={a: est_t[: n_steps + 1, e, f] for f, a in enumerate(agents)},
             leader_tracks={a: core.loc.track[e, f, :, : core.loc.track_n[e, f]].T.copy() for f, a in enumerate(agents)},
             change_times_s=tuple(sc.schedule.change_times_s), sim_time_s=float(core.time_s[e]), wall_time_s=wall))
     return logs
