@@ -27,8 +27,8 @@ def _register_gymnasium_ids() -> None:
     importing it here would cost every ``import platoon_env.sim``). ``import platoon_env.envs`` always
     registers; keep in sync with ``platoon_env/envs/registration.py`` (a test checks)."""
     gym = _sys.modules.get("gymnasium")
-    if gym is not None and hasattr(gym, "register") and "platoon_env/PlatoonFollower-v0" not in gym.registry:
-        gym.register(id="platoon_env/PlatoonFollower-v0", entry_point="platoon_env.envs.single:PlatoonFollowerEnv",
+    if gym is not None and hasattr(gym, "register") and "platoon_env/PlatoonFollower-v1" not in gym.registry:
+        gym.register(id="platoon_env/PlatoonFollower-v1", entry_point="platoon_env.envs.single:PlatoonFollowerEnv",
                      vector_entry_point="platoon_env.envs.vector:PlatoonFollowerVectorEnv")
 
 

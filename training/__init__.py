@@ -21,7 +21,7 @@ module                 what it holds
 =====================  ======================================================================
 
 The Gymnasium single-agent view is :class:`platoon_env.envs.single.PlatoonFollowerEnv`
-(``gymnasium.make("platoon_env/PlatoonFollower-v0")`` after ``import platoon_env.envs``).
+(``gymnasium.make("platoon_env/PlatoonFollower-v1")`` after ``import platoon_env.envs``).
 The shipped policy lives in ``policies/`` (see ``training/RESULTS.md``).
 """
 

@@ -12,7 +12,7 @@ from platoon_env.envs.spaces import ActionScaler, ObservationLayout
 __all__ = ["PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "ActionScaler", "ObservationLayout",
            "FOLLOWER_ENV_ID", "register_envs"]
 
-register_envs()  # gymnasium.make("platoon_env/PlatoonFollower-v0") works after `import platoon_env.envs`
+register_envs()  # gymnasium.make("platoon_env/PlatoonFollower-v1") works after `import platoon_env.envs`
 
 
 def parallel_env(**kwargs: Any) -> PlatoonParallelEnv:

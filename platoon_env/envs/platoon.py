@@ -74,13 +74,21 @@ class PlatoonParallelEnv(ParallelEnv):
     6      heading_error        rad     ``theta_d``, own heading minus path heading
     7      path_curvature       1/m     target-path curvature at the projection, ``1/rho_d``
     8      gap_error            m       ``l_t - d2``, gap along the leader's track minus ``d2``
-    9..    lookahead x, y       m       ``lookahead_points`` (5) target-path points every
+    9      path_remaining       m       known target path ahead of the projection (to the
+                                        newest leader pose it has)
+    10     forward_clearance    m       how far it can drive straight ahead before its disc
+                                        touches a return of its own latest scan (less what
+                                        it drove since that scan)
+    11     leader_age           s       age of the newest leader pose on its track
+    12..   lookahead x, y       m       ``lookahead_points`` (5) target-path points every
                                         ``lookahead_spacing_m`` (0.5 m) ahead, own frame
     ..     scan (optional)      -       ``observation.include_scan``: own scan reduced to
                                         ``scan_sectors`` minima, divided by the max range
     =====  ===================  ======  =====================================================
 
-    Values are clipped to the space's bounds. Names and slices: ``env.layout``.
+    Values are clipped to the space's bounds. Names and slices: ``env.layout``. Entries 9-11 are
+    the speed governor's inputs (``observation.safety``, on by default; without them the lookahead
+    starts at 9, the v0 layout).
 
     **Reward** (per agent, per step, from the *true* errors, see
     :class:`platoon_env.config.RewardConfig`)::
@@ -97,7 +105,26 @@ class PlatoonParallelEnv(ParallelEnv):
     ``pose_error_m`` and ``heading_error_rad`` (own estimate vs truth; 0 with ground truth);
     ``leader_pose_error_m`` (latest leader-track pose vs the leader's truth at that scan);
     ``leader_visible`` (the follower's latest scan has a beam on the leader's body); ``collided``;
-    ``d1_m``, ``d2_m`` (set-points); ``new_scan`` (a scan period ended this step).
+    ``d1_m``, ``d2_m`` (set-points); ``new_scan`` (a scan period ended this step);
+    ``path_tracking_error_m`` (the paper's path-tracking error: the *true* pose's lateral distance
+    from the follower's own target path); ``pose_uncertainty_m`` and ``leader_pose_uncertainty_m``
+    (1-sigma position uncertainty of the own and the newest leader estimate: 0 with ground truth,
+    a dead-reckoning bound with odometry, the SLAM's own figure with SLAM); ``leader_age_s``,
+    ``path_remaining_m``, ``forward_clearance_m`` (as in the observation) and
+    ``time_to_collision_s`` (forward clearance / own speed, 999 when not closing in).
+
+    **Faults and realism** (all configuration, seeded, see :mod:`platoon_env.faults` and
+    :class:`~platoon_env.config.CommsSpec`): actuation noise in the true motion (``motion``, 2 % on
+    by default) and wheel slip events; bursty (Gilbert-Elliott) loss, outages, latency and relays on
+    the broadcast channel (``comms``); laser dropouts, a dead sector, spurious returns and glass
+    (``laser_faults``); pedestrians the lasers see and robots can hit (``people``); kidnapping
+    (``kidnappings``). The paper's controller governs its speed (never past the end of its known
+    track, never into what its own laser sees, ``safety``); :class:`platoon_env.wrappers.SafetyShield`
+    gives any policy the same guard.
+
+    **Global state** (centralised critics: MAPPO, TorchRL ``return_state=True``): :meth:`state` and
+    ``state_space`` — the true poses and speeds of every robot, every follower's true errors and
+    set-points, the pedestrians, the elapsed fraction (:meth:`platoon_env.core.BatchSim.state`).
 
     **Timing**: one step is ``control_period_s`` (0.1 s), integrated in ``physics_substeps`` exact
     arc sub-steps; scans and broadcasts every ``scan_period_s`` (0.3 s), i.e. every third step. A
@@ -122,9 +149,20 @@ class PlatoonParallelEnv(ParallelEnv):
     **Seeding**: ``reset(seed=...)`` seeds the episode's generator (``env.np_random``); an unseeded
     ``reset`` continues it, or draws fresh entropy the first time (the generator is created at the
     first reset or access, not at construction, so copies of an unreset env do not share a stream).
+
+    **Versions** (``metadata["name"]``; the Gymnasium single-agent view is
+    ``platoon_env/PlatoonFollower-v<N>`` with the same number):
+
+    - ``platoon_v1`` (2026-12): one batched simulator behind every env (vector envs); actuation
+      noise on by default; the governor's inputs in the observation (22 entries by default, was
+      19) and the paper's controller governing its speed; faults, pedestrians and kidnapping;
+      new infos and ``state()``. ``EnvConfig.v0(...)`` gives v0's episodes bit for bit (tested on
+      recorded v0 episodes).
+    - ``platoon_v0``: the per-world simulator: paper's SLAM, controller and experiment, noise-free
+      true motion, broadcast loss and latency.
     """
 
-    metadata = {"name": "platoon_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
+    metadata = {"name": "platoon_v1", "render_modes": ["human", "rgb_array"], "render_fps": 10,
                 "is_parallelizable": True}
 
     def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **kwargs: Any) -> None:
