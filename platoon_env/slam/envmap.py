@@ -35,8 +35,7 @@ class EnvironmentalMap:
         self.offset_m = float(offset_m)
         self._logodds = np.zeros((0, 0), dtype=np.float32)
         self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if config.refine_iterations > 0 else None
-        self._row0 = 0
-        self._col0 = 0
+        self._origin = np.zeros(2, dtype=np.int64)  # global (row, col) of array cell (0, 0)
 
     # ------------------------------------------------------------------ state
     @property
@@ -57,11 +56,11 @@ class EnvironmentalMap:
 
     @property
     def row0(self) -> int:
-        return self._row0
+        return int(self._origin[0])
 
     @property
     def col0(self) -> int:
-        return self._col0
+        return int(self._origin[1])
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -71,7 +70,7 @@ class EnvironmentalMap:
     def origin_xy_m(self) -> tuple[float, float]:
         """Position [m] (map frame) of the lower-left corner of array cell ``(0, 0)``."""
         r, o = self.config.cell_size_m, self.offset_m
-        return (self._col0 * r + o, self._row0 * r + o)
+        return (self.col0 * r + o, self.row0 * r + o)
 
     @property
     def extent_m(self) -> tuple[float, float, float, float]:
@@ -79,7 +78,8 @@ class EnvironmentalMap:
         ``imshow(origin="lower")``)."""
         r, o = self.config.cell_size_m, self.offset_m
         h, w = self._logodds.shape
-        return (self._col0 * r + o, (self._col0 + w) * r + o, self._row0 * r + o, (self._row0 + h) * r + o)
+        c0, r0 = self.col0, self.row0
+        return (c0 * r + o, (c0 + w) * r + o, r0 * r + o, (r0 + h) * r + o)
 
     def probability(self) -> np.ndarray:
         """``(H, W)`` float64 occupancy probability p_E (0.5 = unknown)."""
@@ -93,41 +93,47 @@ class EnvironmentalMap:
         """p_E on the ``size x size`` global cells from ``(row0, col0)`` (0.5 outside the array)."""
         out = np.zeros((size, size), dtype=np.float32)
         h, w = self._logodds.shape
-        i0, i1 = max(row0, self._row0), min(row0 + size, self._row0 + h)
-        j0, j1 = max(col0, self._col0), min(col0 + size, self._col0 + w)
+        er0, ec0 = self.row0, self.col0
+        i0, i1 = max(row0, er0), min(row0 + size, er0 + h)
+        j0, j1 = max(col0, ec0), min(col0 + size, ec0 + w)
         if i0 < i1 and j0 < j1:
-            out[i0 - row0:i1 - row0, j0 - col0:j1 - col0] = \
-                self._logodds[i0 - self._row0:i1 - self._row0, j0 - self._col0:j1 - self._col0]
+            out[i0 - row0:i1 - row0, j0 - col0:j1 - col0] = self._logodds[i0 - er0:i1 - er0, j0 - ec0:j1 - ec0]
         return 1.0 / (1.0 + np.exp(-out.astype(np.float64)))
 
     # ------------------------------------------------------------------ update
     def ensure(self, row0: int, col0: int, height: int, width: int) -> None:
         """Grow the array (keeping cell alignment) so it covers the given global cell rectangle."""
         h, w = self._logodds.shape
-        if not self.is_empty and row0 >= self._row0 and col0 >= self._col0 \
-                and row0 + height <= self._row0 + h and col0 + width <= self._col0 + w:
+        er0, ec0 = self.row0, self.col0
+        if not self.is_empty and row0 >= er0 and col0 >= ec0 and row0 + height <= er0 + h \
+                and col0 + width <= ec0 + w:
             return
         m = self.config.em_margin_cells
         if self.is_empty:
             new_r0, new_c0 = row0 - m, col0 - m
             new_r1, new_c1 = row0 + height + m, col0 + width + m
         else:
-            new_r0 = min(self._row0, row0 - m) if row0 < self._row0 else self._row0
-            new_c0 = min(self._col0, col0 - m) if col0 < self._col0 else self._col0
-            new_r1 = max(self._row0 + h, row0 + height + m) if row0 + height > self._row0 + h \
-                else self._row0 + h
-            new_c1 = max(self._col0 + w, col0 + width + m) if col0 + width > self._col0 + w \
-                else self._col0 + w
+            new_r0 = min(er0, row0 - m) if row0 < er0 else er0
+            new_c0 = min(ec0, col0 - m) if col0 < ec0 else ec0
+            new_r1 = max(er0 + h, row0 + height + m) if row0 + height > er0 + h else er0 + h
+            new_c1 = max(ec0 + w, col0 + width + m) if col0 + width > ec0 + w else ec0 + w
         grown = np.zeros((new_r1 - new_r0, new_c1 - new_c0), dtype=np.float32)
         sums = None if self._sums is None else np.zeros((new_r1 - new_r0, new_c1 - new_c0, 3))
         if not self.is_empty:
-            oi, oj = self._row0 - new_r0, self._col0 - new_c0
+            oi, oj = er0 - new_r0, ec0 - new_c0
             grown[oi:oi + h, oj:oj + w] = self._logodds
             if sums is not None:
                 sums[oi:oi + h, oj:oj + w] = self._sums
         self._logodds = grown
         self._sums = sums
-        self._row0, self._col0 = new_r0, new_c0
+        self._origin[0], self._origin[1] = new_r0, new_c0
+
+    def _adopt(self, logodds: np.ndarray, sums: np.ndarray) -> None:
+        """Take over the arrays of a map grown by the fused kernel (:mod:`platoon_env.slam.fused`),
+        which has already updated the origin in place."""
+        self._logodds = logodds
+        if self._sums is not None:
+            self._sums = sums
 
     def merge(self, mm: MeasurementMap) -> None:
         """EM ← EM ⊕ measurement map by the binary Bayes filter, eqs. (6)-(7), on the overlapping
@@ -135,7 +141,7 @@ class EnvironmentalMap:
         size_i, size_j = mm.hits.shape
         self.ensure(mm.row0, mm.col0, size_i, size_j)
         cfg = self.config
-        merge_window(self._logodds, self._row0, self._col0, mm.row0, mm.col0, mm.hits, mm.free,
+        merge_window(self._logodds, self.row0, self.col0, mm.row0, mm.col0, mm.hits, mm.free,
                      mm.p_add, cfg.p_hit_max, cfg.p_min, np.float32(cfg.logodds_min),
                      np.float32(cfg.logodds_max))
 
@@ -156,4 +162,4 @@ class EnvironmentalMap:
         c0, c1 = int(np.floor(wx.min() / res)), int(np.floor(wx.max() / res))
         r0, r1 = int(np.floor(wy.min() / res)), int(np.floor(wy.max() / res))
         self.ensure(r0, c0, r1 - r0 + 1, c1 - c0 + 1)
-        accumulate_hit_sums(self._sums, self._row0, self._col0, pts, x, y, th, res)
+        accumulate_hit_sums(self._sums, self.row0, self.col0, pts, x, y, th, res)

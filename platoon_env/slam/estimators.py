@@ -5,14 +5,17 @@ Neither knows about the simulator: they take range arrays and cumulative dead-re
 
 from __future__ import annotations
 
+import math
+import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from platoon_env.slam import fused
 from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.matching import MatchResult
+from platoon_env.slam.matching import MatchResult, halton_points
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add
 from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
 from platoon_env.slam.tracker import PoseTracker, as_pose
@@ -52,6 +55,93 @@ def _check_geometry(geometry, what: str) -> ScanGeometry:
     return geometry
 
 
+def _odometry(value) -> np.ndarray:
+    """``value`` as a float64 ``(3,)`` pose for the fused kernel; ValueError as :func:`as_pose`."""
+    p = np.asarray(value, dtype=np.float64)
+    if p.shape != (3,) or not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+        raise ValueError(f"odometry pose must be a finite (x, y, theta) pose, got {value!r}")
+    return p
+
+
+def _match_result(row: np.ndarray) -> MatchResult:
+    """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (world frame)."""
+    v = row.tolist()
+    return MatchResult(np.array(v[1:4]), np.array(v[4:7]), v[fused.O_LAM], v[fused.O_LAM_PRED],
+                       v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]), int(v[fused.O_N_SCORED]),
+                       v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0)
+
+
+class _FusedCore:
+    """What :func:`fused.slam_update` needs besides the scans, preallocated per estimator: packed
+    parameters, Halton points, the two trackers' state, the output rows, the generator's C
+    interface (and its lock, held during the call) and per-scanner constants.
+
+    Used when ``config.sampling == "halton"`` (the default); :func:`fused_supported`."""
+
+    def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
+        self.fp, self.ip = fused.pack_params(config)
+        self.halton = halton_points(config.n_candidates - 1)
+        rec = config.recovery_search
+        self.halton_rec = halton_points(rec.n_candidates - 1) if config.recovery_lambda_ratio > 0.0 \
+            else self.halton
+        self.trk = np.zeros((2, 8))
+        self.recent = np.zeros((2, config.recovery_history))
+        self.rstate = np.zeros((2, 2), dtype=np.int64)
+        self.out = np.zeros((2, fused.N_OUT))
+        self.no_sums = np.zeros((0, 0, 3))
+        self.set_rng(rng)
+
+    def set_rng(self, rng: np.random.Generator) -> None:
+        self.rng = rng  # keeps the bit generator (whose state the addresses point into) alive
+        self.rng_fn, self.rng_state = fused.rng_addresses(rng)
+        lock = getattr(rng.bit_generator, "lock", None)
+        self.lock = lock if lock is not None else threading.Lock()
+
+    def set_frame(self, frame: GridFrame) -> None:
+        self.fp[fused.F_FRAME_OFFSET] = frame.offset_m
+        self.fp[fused.F_FRAME_YAW] = frame.yaw_rad
+        self.fp[fused.F_FRAME_COS] = frame._c
+        self.fp[fused.F_FRAME_SIN] = frame._s
+
+    def clear(self, frame: GridFrame) -> None:
+        self.trk[:] = 0.0
+        self.recent[:] = 0.0
+        self.rstate[:] = 0
+        self.out[:] = 0.0
+        self.set_frame(frame)
+
+    def initialised(self, t: int) -> bool:
+        return self.trk[t, 6] != 0.0
+
+    def run(self, em: EnvironmentalMap, merge_scan, m_geometry, m_geo, m_d_hit, m_ranges, m_odom, match_only,
+            o_geometry, o_geo, o_ranges, o_odom) -> None:
+        """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM."""
+        sums = em._sums if em._sums is not None else self.no_sums
+        with self.lock:
+            lo, sums, grew = fused.slam_update(
+                em._logodds, sums, em._origin, self.trk, self.recent, self.rstate, self.out, self.fp, self.ip,
+                self.halton, self.halton_rec, self.rng_fn, self.rng_state, fused.NDTRI_ADDRESS, merge_scan,
+                m_ranges, m_geometry.beam_cos, m_geometry.beam_sin, m_geo, m_d_hit, m_odom, match_only, o_ranges,
+                o_geometry.beam_cos, o_geometry.beam_sin, o_geo, o_odom)
+        if grew:
+            em._adopt(lo, sums)
+
+
+def fused_supported(config: SlamConfig) -> bool:
+    """Whether the estimators run an update as one compiled call (:mod:`platoon_env.slam.fused`):
+    every configuration with Halton candidates; ``sampling="gaussian"`` (numpy's ziggurat normals)
+    stays on the Python reference path."""
+    return config.sampling == "halton" or config.n_candidates == 1
+
+
+def _scanner_constants(config: SlamConfig, geometry: ScanGeometry, p_add: float):
+    return (fused.geometry_params(geometry, p_add),
+            fused.hit_logit_table(float(p_add), float(config.p_hit_max), geometry.n_beams))
+
+
+_NO_ODOM = np.zeros(3)
+
+
 @dataclass(frozen=True, eq=False)
 class SlamStep:
     """Result of :meth:`ScanMatcherSLAM.update`: the pose estimate and the match behind it
@@ -85,6 +175,9 @@ class ScanMatcherSLAM:
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
         self._p_add = effective_p_add(self.config, self.geometry)
+        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
+        if self._core is not None:
+            self._geo, self._d_hit = _scanner_constants(self.config, self.geometry, self._p_add)
         self._initial = np.zeros(3)
         self.reset(np.zeros(3))
 
@@ -93,17 +186,43 @@ class ScanMatcherSLAM:
         self._initial = as_pose(initial_pose, "initial_pose")
         if rng is not None:
             self._rng = _check_rng(rng)
+            if self._core is not None:
+                self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
         self._tracker: PoseTracker | None = None
+        if self._core is not None:
+            self._core.clear(self.grid_frame)
 
     @property
     def pose(self) -> np.ndarray:
         """Current estimate (the initial pose before the first scan)."""
+        core = self._core
+        if core is not None:
+            return self.grid_frame.to_world(core.trk[0, :3]) if core.initialised(0) else self._initial.copy()
         return self._initial.copy() if self._tracker is None else self.grid_frame.to_world(self._tracker.pose)
 
     def update(self, ranges_m, odom_pose) -> SlamStep:
         """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
+        core = self._core
+        if core is None:
+            return self._update_reference(ranges_m, odom_pose)
+        r = self.geometry.check_ranges(ranges_m)
+        odom = _odometry(odom_pose)
+        first = not core.initialised(0)
+        if first:
+            if self.config.align_grid:
+                self.grid_frame = _initial_frame(self._initial, scan_points(r, self.geometry, self.config).hits_xy_m,
+                                                 self.config)
+                core.set_frame(self.grid_frame)
+            core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
+        core.run(self.env_map, True, self.geometry, self._geo, self._d_hit, r, odom, False, self.geometry, self._geo,
+                 r, _NO_ODOM)
+        row = core.out[0]
+        return SlamStep(row[fused.O_TRACK:fused.O_TRACK + 3].copy(), None if first else _match_result(row))
+
+    def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
+        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
         pts = scan_points(ranges_m, self.geometry, self.config)
         match = None
         if self._tracker is None:
@@ -177,6 +296,11 @@ class FollowerSLAM:
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
         self._leader_p_add = effective_p_add(self.config, self.leader_geometry)
+        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
+        if self._core is not None:
+            self._leader_geo, self._d_hit = _scanner_constants(self.config, self.leader_geometry,
+                                                               self._leader_p_add)
+            self._own_geo = fused.geometry_params(self.own_geometry, 0.0)
         self.reset(np.zeros(3), np.zeros(3))
 
     def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
@@ -186,22 +310,32 @@ class FollowerSLAM:
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
         if rng is not None:
             self._rng = _check_rng(rng)
+            if self._core is not None:
+                self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
         self._leader: PoseTracker | None = None
         self._own: PoseTracker | None = None
         self._track: list[np.ndarray] = []
         self.last_update: FollowerUpdate | None = None
+        if self._core is not None:
+            self._core.clear(self.grid_frame)
+
+    def _pose_of(self, t: int, tracker: PoseTracker | None, pose0: np.ndarray) -> np.ndarray:
+        core = self._core
+        if core is not None:
+            return self.grid_frame.to_world(core.trk[t, :3]) if core.initialised(t) else pose0.copy()
+        return pose0.copy() if tracker is None else self.grid_frame.to_world(tracker.pose)
 
     @property
     def leader_pose(self) -> np.ndarray:
         """Leader pose estimate in the common frame."""
-        return self._leader0.copy() if self._leader is None else self.grid_frame.to_world(self._leader.pose)
+        return self._pose_of(0, self._leader, self._leader0)
 
     @property
     def own_pose(self) -> np.ndarray:
         """Own pose estimate in the common frame."""
-        return self._own0.copy() if self._own is None else self.grid_frame.to_world(self._own.pose)
+        return self._pose_of(1, self._own, self._own0)
 
     @property
     def leader_track(self) -> np.ndarray:
@@ -211,10 +345,49 @@ class FollowerSLAM:
     def update(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
         """Steps 2-5 for one scan period. Pass ``leader_ranges = leader_odom_pose = None`` when the
         leader's message was lost: steps 3-4 are skipped and the leader pose is kept."""
-        cfg = self.config
         have_leader = leader_ranges is not None
         if have_leader != (leader_odom_pose is not None):
             raise ValueError("leader_ranges and leader_odom_pose must be given together (or both None)")
+        core = self._core
+        if core is None:
+            return self._update_reference(leader_ranges, leader_odom_pose, own_ranges, own_odom_pose)
+        own_r = self.own_geometry.check_ranges(own_ranges)
+        trk = core.trk
+        if have_leader:
+            lead_r = self.leader_geometry.check_ranges(leader_ranges)
+            lead_odom = _odometry(leader_odom_pose)
+            if not core.initialised(0):
+                if not core.initialised(1) and self.config.align_grid:  # the very first update
+                    hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
+                    self.grid_frame = _initial_frame(self._leader0, hits, self.config)
+                    core.set_frame(self.grid_frame)
+                trk[0, :3] = self.grid_frame.to_grid(self._leader0)
+        else:
+            lead_r, lead_odom = own_r, _NO_ODOM
+        own_odom = _odometry(own_odom_pose)
+        leader_first = have_leader and not core.initialised(0)
+        own_first = not core.initialised(1)
+        if own_first:
+            trk[1, :3] = self.grid_frame.to_grid(self._own0)
+        core.run(self.env_map, have_leader, self.leader_geometry, self._leader_geo, self._d_hit, lead_r, lead_odom,
+                 True, self.own_geometry, self._own_geo, own_r, own_odom)
+        out = core.out
+        leader_match = own_match = None
+        if have_leader:
+            self._track.append(out[0, fused.O_TRACK:fused.O_TRACK + 3].copy())
+            if not leader_first:
+                leader_match = _match_result(out[0])
+        if not own_first:
+            own_match = _match_result(out[1])
+        leader_pose = out[0, fused.O_TRACK:fused.O_TRACK + 3].copy() if core.initialised(0) else self._leader0.copy()
+        self.last_update = FollowerUpdate(leader_pose, out[1, fused.O_TRACK:fused.O_TRACK + 3].copy(), leader_match,
+                                          own_match)
+        return self.last_update
+
+    def _update_reference(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
+        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
+        cfg = self.config
+        have_leader = leader_ranges is not None
         leader_match = own_match = None
         own_hits = scan_hits(own_ranges, self.own_geometry)  # FMM returns (b_M of eq. 3 only)
         if have_leader:

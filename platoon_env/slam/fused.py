@@ -1,0 +1,714 @@
+"""One compiled call per SLAM update: predict, sample, score, read out, recover, refine and merge.
+
+:class:`~platoon_env.slam.estimators.FollowerSLAM` and
+:class:`~platoon_env.slam.estimators.ScanMatcherSLAM` spend one call of :func:`slam_update` per
+update (``nogil=True``: the simulator can run the updates of different followers in threads).
+It does exactly what the Python reference path — :class:`~platoon_env.slam.tracker.PoseTracker`,
+:func:`~platoon_env.slam.matching.match_scan`, :meth:`EnvironmentalMap.merge
+<platoon_env.slam.envmap.EnvironmentalMap.merge>` / ``add_hits`` — does, operation for operation,
+so the results are the same bit for bit (``tests/test_slam_golden.py``):
+
+* the candidates' random numbers come from the follower's own ``numpy.random.Generator``, drawn
+  through its bit generator's C interface (``next_double`` of the state: exactly what
+  ``Generator.random`` returns, in the same order), mapped through scipy's ``ndtri`` (called
+  through its Cython C entry point);
+* the scalar helpers that Python computes with the standard library are replicated exactly:
+  :func:`_wrap` (``math.remainder`` by ``fmod``, exact) and :func:`_py_hypot` (CPython's
+  ``math.hypot`` algorithm, which differs from the C library's ``hypot`` in the last bit for about
+  one pair in 170); trigonometric functions, ``log`` and ``sqrt`` are the C library's in both.
+
+Only the halton candidate sampling is compiled (``SlamConfig.sampling == "gaussian"`` uses numpy's
+ziggurat normal generator and stays on the Python path). Function addresses are passed as integer
+arguments, never as globals, so every kernel can be cached (``cache=True``).
+
+State layout, all owned by one estimator (nothing shared between instances):
+
+* ``trk`` ``(2, 8)`` float64: per tracker (0 = leader / the single robot, 1 = own) the pose (grid
+  frame), the last odometry pose and whether it is initialised;
+* ``recent`` ``(2, recovery_history)`` and ``rstate`` ``(2, 2)`` int64 (count, next slot): the ring
+  buffer of recent accepted λ of the recovery search;
+* ``origin`` ``(2,)`` int64: the EM's global ``(row0, col0)``; the EM arrays are passed in and,
+  when the map grows, new ones are returned;
+* ``out`` ``(2, N_OUT)`` float64: what the Python side turns into :class:`MatchResult` objects.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import get_cython_function_address, intrinsic
+
+from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.kernels import (
+    candidates_region,
+    known_points_mask,
+    lambda_from_sums,
+    measurement_window,
+    scan_hits,
+    scan_to_points,
+    top_k_centroid,
+    window_origin,
+)
+from platoon_env.slam.refinement import accumulate_hit_sums, icp_to_centroids
+
+__all__ = ["NDTRI_ADDRESS", "rng_addresses", "pack_params", "geometry_params", "hit_logit_table",
+           "slam_update", "N_OUT"]
+
+_TWO_PI = 2.0 * math.pi
+
+#: address of ``double ndtri(double)`` of ``scipy.special.cython_special``
+NDTRI_ADDRESS = get_cython_function_address("scipy.special.cython_special", "ndtri")
+
+
+def rng_addresses(rng: np.random.Generator) -> tuple[int, int]:
+    """``(next_double, state)`` addresses of a generator's bit generator (numpy's ctypes interface):
+    ``next_double(state)`` is the next ``rng.random()``."""
+    iface = rng.bit_generator.ctypes
+    return int(ctypes.cast(iface.next_double, ctypes.c_void_p).value), int(iface.state_address)
+
+
+# ---------------------------------------------------------------------------- C calls by address
+@intrinsic
+def _call_double_of_ptr(typingctx, fn_addr, arg_addr):
+    """``((double (*)(void *)) fn_addr)((void *) arg_addr)``."""
+    sig = types.float64(types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.DoubleType(), [vp])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(fn, [builder.inttoptr(args[1], vp)])
+
+    return sig, codegen
+
+
+@intrinsic
+def _call_double_of_double(typingctx, fn_addr, x):
+    """``((double (*)(double)) fn_addr)(x)``."""
+    sig = types.float64(types.intp, types.float64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(fn, [args[1]])
+
+    return sig, codegen
+
+
+# ---------------------------------------------------------------------------- exact scalar helpers
+@njit(cache=True)
+def _wrap(a):
+    """``platoon_env.slam._se2.wrap``: ``math.remainder(a, 2π)`` (computed exactly from ``fmod``),
+    ``-π`` mapped to ``π``."""
+    r = np.fmod(a, _TWO_PI)  # exact, |r| < 2π, sign of a
+    ar = abs(r)
+    if ar > math.pi:  # math.pi == 2π / 2 exactly
+        r -= math.copysign(_TWO_PI, r)  # exact (Sterbenz)
+    elif ar == math.pi and abs(np.fmod(a, 2.0 * _TWO_PI)) >= _TWO_PI:
+        r = -r  # a tie with an odd quotient: round half to even
+    return math.pi if r == -math.pi else r
+
+
+@njit(cache=True, inline="always")
+def _dl_mul(x, y):
+    # Dekker's error-free product with Veltkamp splitting (CPython's dl_mul)
+    t = x * 134217729.0
+    xh = t - (t - x)
+    xl = x - xh
+    t = y * 134217729.0
+    yh = t - (t - y)
+    yl = y - yh
+    p = xh * yh
+    q = xh * yl + xl * yh
+    z = p + q
+    return z, p - z + q + xl * yl
+
+
+@njit(cache=True)
+def _py_hypot(a, b):
+    """CPython's ``math.hypot(a, b)`` (``vector_norm`` of Modules/mathmodule.c) bit for bit; the C
+    library's ``hypot`` differs from it in the last bit for about one pair in 170."""
+    ax = abs(a)
+    bx = abs(b)
+    if math.isinf(ax) or math.isinf(bx):
+        return math.inf
+    if math.isnan(ax) or math.isnan(bx):
+        return math.nan
+    mx = max(ax, bx)
+    if mx == 0.0:
+        return mx
+    _, e = math.frexp(mx)
+    if e < -1021:  # subnormal range: not reached by poses
+        return math.hypot(a, b)
+    scale = math.ldexp(1.0, -e)
+    csum = 1.0
+    frac1 = 0.0
+    frac2 = 0.0
+    for x in (ax * scale, bx * scale):
+        ph, pl = _dl_mul(x, x)
+        s = csum + ph
+        frac2 += (csum - s) + ph
+        csum = s
+        frac1 += pl
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    ph, pl = _dl_mul(-h, h)
+    s = csum + ph
+    frac2 += (csum - s) + ph
+    csum = s
+    frac1 += pl
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale
+
+
+# ---------------------------------------------------------------------------- parameters
+# float parameters (fp)
+F_RES, F_P_HIT_MAX, F_P_MIN, F_LO_MIN, F_LO_MAX, F_L_OCC, F_FREE_MARGIN, F_SURFACE_MARGIN, \
+    F_XY_BASE, F_XY_PER_M, F_XY_PER_RAD, F_TH_BASE, F_TH_PER_RAD, F_TH_PER_M, F_ROUND_SHRINK, \
+    F_REC_XY_BASE, F_REC_TH_BASE, F_REC_RATIO, F_REF_MAX_PAIR, F_REF_MAX_SHIFT, F_REF_MAX_ROT, \
+    F_MATCH_RANGE, F_KNOWN_FREE, F_FRAME_OFFSET, F_FRAME_YAW, F_FRAME_COS, F_FRAME_SIN = range(27)
+N_FP = 27
+# integer parameters (ip)
+I_SIZE, I_NCAND, I_ROUNDS, I_READOUT_K, I_TOP_MEAN, I_REC_ON, I_REC_HISTORY, I_REC_MIN_HISTORY, \
+    I_REC_NCAND, I_REF_ITERS, I_REF_SEARCH, I_REF_MIN_PAIRS, I_MIN_VALID, I_KNOWN_ONLY, I_FREE_NO_RETURN, \
+    I_EM_MARGIN, I_HAS_SUMS = range(17)
+N_IP = 17
+# geometry (g): mount x, mount y, min range, max range, p_add of eq. (1)
+G_MX, G_MY, G_MIN, G_MAX, G_P_ADD = range(5)
+# output row per tracker
+O_HAS, O_POSE, O_PRED, O_LAM, O_LAM_PRED, O_ACCEPTED, O_N_POINTS, O_N_SCORED, O_RECOVERED, O_REFINED, \
+    O_TRACK = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14
+N_OUT = 17
+
+
+def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(fp, ip)``: the configuration as the float64 / int64 arrays :func:`slam_update` reads, with
+    every derived value computed here exactly as the Python path computes it. The grid-frame slots
+    (``F_FRAME_*``) are filled by the caller."""
+    rec = cfg.recovery_search
+    fp = np.zeros(N_FP)
+    fp[F_RES] = cfg.cell_size_m
+    fp[F_P_HIT_MAX] = cfg.p_hit_max
+    fp[F_P_MIN] = cfg.p_min
+    fp[F_LO_MIN] = float(np.float32(cfg.logodds_min))
+    fp[F_LO_MAX] = float(np.float32(cfg.logodds_max))
+    fp[F_L_OCC] = float(np.float32(cfg.logodds_occupied))
+    fp[F_FREE_MARGIN] = float(cfg.free_margin_m)
+    fp[F_SURFACE_MARGIN] = float(cfg.free_surface_cells * cfg.cell_size_m)
+    fp[F_XY_BASE] = cfg.spread_xy_base_m
+    fp[F_XY_PER_M] = cfg.spread_xy_per_m
+    fp[F_XY_PER_RAD] = cfg.spread_xy_per_rad
+    fp[F_TH_BASE] = cfg.spread_theta_base_rad
+    fp[F_TH_PER_RAD] = cfg.spread_theta_per_rad
+    fp[F_TH_PER_M] = cfg.spread_theta_per_m
+    fp[F_ROUND_SHRINK] = cfg.round_shrink
+    fp[F_REC_XY_BASE] = rec.spread_xy_base_m
+    fp[F_REC_TH_BASE] = rec.spread_theta_base_rad
+    fp[F_REC_RATIO] = cfg.recovery_lambda_ratio
+    fp[F_REF_MAX_PAIR] = cfg.refine_max_pair_m
+    fp[F_REF_MAX_SHIFT] = cfg.refine_max_shift_cells * cfg.cell_size_m
+    fp[F_REF_MAX_ROT] = cfg.refine_max_rotation_rad
+    fp[F_MATCH_RANGE] = cfg.match_range_m
+    fp[F_KNOWN_FREE] = float(np.float32(-cfg.known_free_logodds))
+    ip = np.zeros(N_IP, dtype=np.int64)
+    ip[I_SIZE] = cfg.window_cells
+    ip[I_NCAND] = cfg.n_candidates
+    ip[I_ROUNDS] = cfg.rounds
+    ip[I_READOUT_K] = cfg.readout_k
+    ip[I_TOP_MEAN] = cfg.readout == "top_mean" and cfg.readout_k > 1
+    ip[I_REC_ON] = cfg.recovery_lambda_ratio > 0.0
+    ip[I_REC_HISTORY] = cfg.recovery_history
+    ip[I_REC_MIN_HISTORY] = cfg.recovery_min_history
+    ip[I_REC_NCAND] = rec.n_candidates
+    ip[I_REF_ITERS] = cfg.refine_iterations
+    ip[I_REF_SEARCH] = cfg.refine_search_cells
+    ip[I_REF_MIN_PAIRS] = cfg.refine_min_pairs
+    ip[I_MIN_VALID] = max(1, cfg.min_valid_points)
+    ip[I_KNOWN_ONLY] = cfg.match_known_only
+    ip[I_FREE_NO_RETURN] = cfg.free_on_no_return
+    ip[I_EM_MARGIN] = cfg.em_margin_cells
+    ip[I_HAS_SUMS] = cfg.refine_iterations > 0
+    return fp, ip
+
+
+def geometry_params(geometry, p_add: float) -> np.ndarray:
+    """``(5,)`` float64: mount x, mount y, min range, max range [m] and the scanner's p_add."""
+    return np.array([geometry.mount_x_m, geometry.mount_y_m, geometry.min_range_m, geometry.max_range_m,
+                     float(p_add)], dtype=np.float64)
+
+
+@njit(cache=True)
+def hit_logit_table(p_add, p_hit_max, n_max):
+    """``logit(min(0.5 + p_add·n, p_hit_max))`` for ``n = 0 .. n_max`` (entry 0 unused): the
+    log-odds increment of a cell with n returns, computed as :func:`kernels.merge_window` does."""
+    out = np.zeros(n_max + 1)
+    for n in range(1, n_max + 1):
+        p = 0.5 + p_add * n
+        if p > p_hit_max:
+            p = p_hit_max
+        out[n] = math.log(p / (1.0 - p))
+    return out
+
+
+# ---------------------------------------------------------------------------- EM storage
+@njit(cache=True)
+def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
+    """:meth:`EnvironmentalMap.ensure`: the EM arrays grown (new arrays, same growth rule) to cover
+    the global cells ``[row0, row0 + height) x [col0, col0 + width)``, or the same arrays."""
+    h, w = logodds.shape
+    er0 = origin[0]
+    ec0 = origin[1]
+    empty = logodds.size == 0
+    if not empty and row0 >= er0 and col0 >= ec0 and row0 + height <= er0 + h and col0 + width <= ec0 + w:
+        return logodds, sums, False
+    if empty:
+        nr0 = row0 - margin
+        nc0 = col0 - margin
+        nr1 = row0 + height + margin
+        nc1 = col0 + width + margin
+    else:
+        nr0 = min(er0, row0 - margin) if row0 < er0 else er0
+        nc0 = min(ec0, col0 - margin) if col0 < ec0 else ec0
+        nr1 = max(er0 + h, row0 + height + margin) if row0 + height > er0 + h else er0 + h
+        nc1 = max(ec0 + w, col0 + width + margin) if col0 + width > ec0 + w else ec0 + w
+    grown = np.zeros((nr1 - nr0, nc1 - nc0), dtype=np.float32)
+    new_sums = np.zeros((nr1 - nr0, nc1 - nc0, 3)) if has_sums else sums
+    if not empty:
+        oi = er0 - nr0
+        oj = ec0 - nc0
+        grown[oi:oi + h, oj:oj + w] = logodds
+        if has_sums:
+            new_sums[oi:oi + h, oj:oj + w] = sums
+    origin[0] = nr0
+    origin[1] = nc0
+    return grown, new_sums, True
+
+
+@njit(cache=True)
+def _merge_counts(logodds, em_row0, em_col0, win_row0, win_col0, hits, free, d_hit, p_add, p_hit_max, l_free,
+                  lo, hi):
+    """:func:`kernels.merge_window` with the per-count increments looked up in ``d_hit``
+    (:func:`hit_logit_table`, the same values) where the table reaches."""
+    size_i, size_j = hits.shape
+    oi = win_row0 - em_row0
+    oj = win_col0 - em_col0
+    for i in range(size_i):
+        row = logodds[oi + i]
+        for j in range(size_j):
+            n = hits[i, j]
+            if n > 0:
+                if n < d_hit.shape[0]:
+                    d = d_hit[n]
+                else:
+                    p = 0.5 + p_add * n
+                    if p > p_hit_max:
+                        p = p_hit_max
+                    d = math.log(p / (1.0 - p))
+            elif free[i, j]:
+                d = l_free
+            else:
+                continue
+            v = row[oj + j] + d
+            if v < lo:
+                v = lo
+            elif v > hi:
+                v = hi
+            row[oj + j] = v
+
+
+# ---------------------------------------------------------------------------- matching
+@njit(cache=True)
+def _occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr):
+    """:func:`kernels.occupied_region` (b_E with scratch tag bits, and its summed-area table)."""
+    h_em, w_em = logodds.shape
+    cells = np.zeros(hr * wr, dtype=np.int32)
+    sat = np.zeros((hr + 1, wr + 1), dtype=np.int32)
+    i_lo = max(0, em_row0 - rmin)
+    i_hi = min(hr, em_row0 + h_em - rmin)
+    j_lo = max(0, em_col0 - cmin)
+    j_hi = min(wr, em_col0 + w_em - cmin)
+    ej = cmin - em_col0
+    for i in range(hr):
+        acc = 0
+        if i_lo <= i < i_hi:
+            src = logodds[rmin + i - em_row0]
+            row = i * wr
+            for j in range(j_lo, j_hi):
+                b = 1 if src[ej + j] > l_occ else 0
+                cells[row + j] = b
+                acc += b
+                sat[i + 1, j + 1] = sat[i, j + 1] + acc
+            for j in range(j_hi, wr):
+                sat[i + 1, j + 1] = sat[i, j + 1] + acc
+        else:
+            for j in range(wr):
+                sat[i + 1, j + 1] = sat[i, j + 1]
+    return cells, sat
+
+
+@njit(cache=True)
+def _score(cells, sat, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tag0, lam):
+    """:func:`kernels.score_in_region` on points already in cell units (``px``, ``py``); λ of each
+    candidate into ``lam`` (``-inf`` when its window leaves the region)."""
+    n_cand = cand.shape[0]
+    half = size // 2
+    n_pts = px.shape[0]
+    n_cells = size * size
+    fsize = float(size)
+    for k in range(n_cand):
+        lam[k] = -np.inf
+        wr0, wc0 = window_origin(cand[k, 0], cand[k, 1], res, half)
+        oi = wr0 - rmin
+        oj = wc0 - cmin
+        if oi < 0 or oj < 0 or oi + size > hr or oj + size > wr:
+            continue
+        c = math.cos(cand[k, 2])
+        s = math.sin(cand[k, 2])
+        xs = cand[k, 0] / res - wc0
+        ys = cand[k, 1] / res - wr0
+        base = oi * wr + oj
+        for p in range(n_pts):
+            u = math.floor(xs + c * px[p] - s * py[p])
+            v = math.floor(ys + s * px[p] + c * py[p])
+            inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
+            qbuf[p] = base + int(v) * wr + int(u) if inside else -1
+        tag = (tag0 + k + 1) << 1
+        s_m = 0
+        s_me = 0
+        prev = -1
+        for p in range(n_pts):
+            q = qbuf[p]
+            if q == prev:  # same cell as the previous return (consecutive beams): already counted
+                continue
+            prev = q
+            if q >= 0:
+                cq = cells[q]
+                if (cq & -2) != tag:
+                    b = cq & 1
+                    cells[q] = tag | b
+                    s_m += 1
+                    s_me += b
+        s_e = sat[oi + size, oj + size] - sat[oi, oj + size] - sat[oi + size, oj] + sat[oi, oj]
+        lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
+
+
+@njit(cache=True)
+def _match(logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, xy_base, th_base,
+           n_cand, halton, fp, ip, rng_fn, rng_state, ndtri_fn, pose_out):
+    """:func:`matching.match_scan` with halton sampling. The pose goes to ``pose_out``; returns
+    ``(lam, lam_prediction, accepted, n_points, n_scored)``."""
+    pose_out[0] = pred_x
+    pose_out[1] = pred_y
+    pose_out[2] = pred_th
+    res = fp[F_RES]
+    size = ip[I_SIZE]
+    min_valid = ip[I_MIN_VALID]
+    n_in = hits.shape[0]
+    keep = np.ones(n_in, dtype=np.bool_)
+    mr = fp[F_MATCH_RANGE]
+    n_pts = n_in
+    if mr > 0.0:
+        r2 = mr * mr
+        n_pts = 0
+        for p in range(n_in):
+            keep[p] = hits[p, 0] * hits[p, 0] + hits[p, 1] * hits[p, 1] <= r2
+            n_pts += keep[p]
+    if n_pts < min_valid or logodds.size == 0:
+        return 0.0, 0.0, False, n_pts, 0
+    if ip[I_KNOWN_ONLY]:
+        sel = np.empty((n_pts, 2))
+        m = 0
+        for p in range(n_in):
+            if keep[p]:
+                sel[m, 0] = hits[p, 0]
+                sel[m, 1] = hits[p, 1]
+                m += 1
+        known = known_points_mask(logodds, em_row0, em_col0, sel, pred_x, pred_y, pred_th, res,
+                                  np.float32(fp[F_KNOWN_FREE]), np.float32(fp[F_L_OCC]))
+        n_known = 0
+        m = 0
+        for p in range(n_in):
+            if keep[p]:
+                keep[p] = known[m]
+                n_known += known[m]
+                m += 1
+        if n_known < min_valid:
+            return 0.0, 0.0, False, n_known, 0
+    # candidate spread (matching.candidate_spread)
+    d = _py_hypot(inc_x, inc_y)
+    a = abs(inc_th)
+    s_xy = xy_base + fp[F_XY_PER_M] * d + fp[F_XY_PER_RAD] * a
+    s_th = th_base + fp[F_TH_PER_RAD] * a + fp[F_TH_PER_M] * d
+    # points in cell units within reach of any window (as score_in_region filters them)
+    half = size // 2
+    r_max = (half + 1.0) * 1.4142135623730951
+    px = np.empty(n_in)
+    py = np.empty(n_in)
+    n_sc = 0
+    for p in range(n_in):
+        if keep[p]:
+            ux = hits[p, 0] / res
+            uy = hits[p, 1] / res
+            if ux * ux + uy * uy <= r_max * r_max:
+                px[n_sc] = ux
+                py[n_sc] = uy
+                n_sc += 1
+    px = px[:n_sc]
+    py = py[:n_sc]
+    qbuf = np.empty(n_sc, dtype=np.int64)
+    margin = int(math.ceil(4.0 * s_xy / res)) + 1
+    pred = np.empty((1, 3))
+    pred[0, 0] = pred_x
+    pred[0, 1] = pred_y
+    pred[0, 2] = pred_th
+    rmin, cmin, hr, wr = candidates_region(pred, res, size, margin)
+    cells, sat = _occupied_region(logodds, em_row0, em_col0, np.float32(fp[F_L_OCC]), rmin, cmin, hr, wr)
+    cand = np.empty((n_cand, 3))
+    lam = np.empty(n_cand)
+    bx = pred_x
+    by = pred_y
+    bth = pred_th
+    best_lam = -np.inf
+    lam_pred = 0.0
+    scored = 0
+    scale = 1.0
+    top_mean = ip[I_TOP_MEAN] != 0
+    n_h = halton.shape[0]
+    lo_u = 1e-12
+    hi_u = 1.0 - 1e-12
+    for r in range(ip[I_ROUNDS]):
+        # sample_candidates(best, s_xy * scale, s_th * scale, n, rng, "halton")
+        sx = s_xy * scale
+        sth = s_th * scale
+        cand[0, 0] = bx
+        cand[0, 1] = by
+        cand[0, 2] = bth
+        if n_cand > 1:
+            sh0 = _call_double_of_ptr(rng_fn, rng_state)
+            sh1 = _call_double_of_ptr(rng_fn, rng_state)
+            sh2 = _call_double_of_ptr(rng_fn, rng_state)
+            for i in range(n_h):
+                u0 = halton[i, 0] + sh0
+                u1 = halton[i, 1] + sh1
+                u2 = halton[i, 2] + sh2
+                u0 -= math.floor(u0)
+                u1 -= math.floor(u1)
+                u2 -= math.floor(u2)
+                u0 = min(max(u0, lo_u), hi_u)
+                u1 = min(max(u1, lo_u), hi_u)
+                u2 = min(max(u2, lo_u), hi_u)
+                cand[i + 1, 0] = bx + _call_double_of_double(ndtri_fn, u0) * sx
+                cand[i + 1, 1] = by + _call_double_of_double(ndtri_fn, u1) * sx
+                cand[i + 1, 2] = bth + _call_double_of_double(ndtri_fn, u2) * sth
+        _score(cells, sat, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, scored, lam)
+        scored += n_cand
+        if r == 0:
+            lam_pred = lam[0]
+            best_lam = lam_pred
+        k = 0
+        for i in range(1, n_cand):
+            if lam[i] > lam[k]:
+                k = i
+        if lam[k] > best_lam:
+            best_lam = lam[k]
+            bx = cand[k, 0]
+            by = cand[k, 1]
+            bth = cand[k, 2]
+        if top_mean:
+            pose, ok = top_k_centroid(cand, lam, ip[I_READOUT_K])
+            if ok:
+                bx = pose[0]
+                by = pose[1]
+                bth = pose[2]
+        bth = _wrap(bth)
+        scale *= fp[F_ROUND_SHRINK]
+    if not best_lam > 0.0:
+        return best_lam, lam_pred, False, n_pts, scored
+    pose_out[0] = bx
+    pose_out[1] = by
+    pose_out[2] = bth
+    return best_lam, lam_pred, True, n_pts, scored
+
+
+@njit(cache=True)
+def _median(values, n):
+    """``np.median`` of ``values[:n]``."""
+    s = np.sort(values[:n])
+    if n % 2:
+        return s[n // 2]
+    return (s[n // 2 - 1] + s[n // 2]) / 2.0
+
+
+@njit(cache=True)
+def _to_world(x, y, th, fp, out, j):
+    """:meth:`GridFrame.to_world` of a grid-frame pose into ``out[j:j + 3]``."""
+    x = x + fp[F_FRAME_OFFSET]
+    y = y + fp[F_FRAME_OFFSET]
+    if fp[F_FRAME_YAW] == 0.0:
+        out[j] = x
+        out[j + 1] = y
+        out[j + 2] = th
+    else:
+        c = fp[F_FRAME_COS]
+        s = fp[F_FRAME_SIN]
+        out[j] = c * x - s * y
+        out[j + 1] = s * x + c * y
+        out[j + 2] = _wrap(th + fp[F_FRAME_YAW])
+
+
+@njit(cache=True)
+def _track(t, hits, odom, logodds, sums, origin, trk, recent, rstate, fp, ip, halton, halton_rec, rng_fn,
+           rng_state, ndtri_fn, out):
+    """One :meth:`PoseTracker.step` of tracker ``t`` (or its initialisation: the pose in ``trk`` is
+    kept and the odometry stored); fills ``out[t]``."""
+    row = out[t]
+    row[:] = 0.0
+    st = trk[t]
+    if st[6] == 0.0:
+        st[3] = odom[0]
+        st[4] = odom[1]
+        st[5] = odom[2]
+        st[6] = 1.0
+        _to_world(st[0], st[1], st[2], fp, row, O_TRACK)
+        return
+    # increment = relative3(prev_odom, odom); prediction = compose3(pose, increment)
+    c = math.cos(st[5])
+    s = math.sin(st[5])
+    dx = odom[0] - st[3]
+    dy = odom[1] - st[4]
+    inc_x = c * dx + s * dy
+    inc_y = -s * dx + c * dy
+    inc_th = _wrap(odom[2] - st[5])
+    c = math.cos(st[2])
+    s = math.sin(st[2])
+    pred_x = st[0] + c * inc_x - s * inc_y
+    pred_y = st[1] + s * inc_x + c * inc_y
+    pred_th = _wrap(st[2] + inc_th)
+    em_row0 = origin[0]
+    em_col0 = origin[1]
+    pose = np.empty(3)
+    lam, lam_pred, accepted, n_points, n_scored = _match(
+        logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, fp[F_XY_BASE],
+        fp[F_TH_BASE], ip[I_NCAND], halton, fp, ip, rng_fn, rng_state, ndtri_fn, pose)
+    recovered = False
+    if ip[I_REC_ON]:
+        n_recent = rstate[t, 0]
+        if n_recent >= ip[I_REC_MIN_HISTORY] and lam < fp[F_REC_RATIO] * _median(recent[t], n_recent):
+            wide = np.empty(3)
+            w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
+                logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
+                fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton_rec, fp, ip, rng_fn, rng_state,
+                ndtri_fn, wide)
+            if w_lam > lam:
+                pose[:] = wide
+                lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
+                n_scored = w_n_scored + n_scored
+                recovered = True
+        if accepted:  # deque(maxlen=history) of accepted λ; order does not matter for the median
+            cap = ip[I_REC_HISTORY]
+            recent[t, rstate[t, 1]] = lam
+            rstate[t, 1] = (rstate[t, 1] + 1) % cap
+            if n_recent < cap:
+                rstate[t, 0] = n_recent + 1
+    refined = False
+    if accepted and ip[I_REF_ITERS] > 0 and ip[I_HAS_SUMS] and logodds.size > 0:
+        x, y, th, ok, _ = icp_to_centroids(logodds, sums, em_row0, em_col0, np.float32(fp[F_L_OCC]), hits,
+                                           pose[0], pose[1], pose[2], fp[F_RES], ip[I_REF_SEARCH],
+                                           fp[F_REF_MAX_PAIR], ip[I_REF_ITERS], ip[I_REF_MIN_PAIRS])
+        if ok and not (_py_hypot(x - pose[0], y - pose[1]) > fp[F_REF_MAX_SHIFT]
+                       or abs(_wrap(th - pose[2])) > fp[F_REF_MAX_ROT]):
+            pose[0] = x
+            pose[1] = y
+            pose[2] = _wrap(th)
+            refined = True
+    st[0] = pose[0]
+    st[1] = pose[1]
+    st[2] = pose[2]
+    st[3] = odom[0]
+    st[4] = odom[1]
+    st[5] = odom[2]
+    row[O_HAS] = 1.0
+    _to_world(pose[0], pose[1], pose[2], fp, row, O_POSE)
+    _to_world(pred_x, pred_y, pred_th, fp, row, O_PRED)
+    row[O_LAM] = lam
+    row[O_LAM_PRED] = lam_pred
+    row[O_ACCEPTED] = accepted
+    row[O_N_POINTS] = n_points
+    row[O_N_SCORED] = n_scored
+    row[O_RECOVERED] = recovered
+    row[O_REFINED] = refined
+    _to_world(pose[0], pose[1], pose[2], fp, row, O_TRACK)
+
+
+@njit(cache=True)
+def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, origin, fp, ip):
+    """EM ← EM ⊕ measurement map of the scan at ``pose`` (eqs. 1, 6-7) and, with hit sums, the
+    returns added to them (:meth:`EnvironmentalMap.merge`, ``add_hits``). Returns the EM arrays
+    (new ones if the map grew) and whether it grew."""
+    res = fp[F_RES]
+    size = ip[I_SIZE]
+    row0, col0, hits, free = measurement_window(pose[0], pose[1], pose[2], rays, is_hit, frac, g[G_MX], g[G_MY],
+                                                res, size)
+    has_sums = ip[I_HAS_SUMS] != 0
+    logodds, sums, grew = _ensure(logodds, sums, origin, has_sums, row0, col0, size, size, ip[I_EM_MARGIN])
+    p_min = fp[F_P_MIN]
+    _merge_counts(logodds, origin[0], origin[1], row0, col0, hits, free, d_hit, g[G_P_ADD], fp[F_P_HIT_MAX],
+                  math.log(p_min / (1.0 - p_min)), fp[F_LO_MIN], fp[F_LO_MAX])
+    if has_sums and n_hits > 0:
+        x = pose[0]
+        y = pose[1]
+        c = math.cos(pose[2])
+        s = math.sin(pose[2])
+        c_lo = 1 << 62
+        c_hi = -(1 << 62)
+        r_lo = 1 << 62
+        r_hi = -(1 << 62)
+        for p in range(n_hits):
+            j = int(math.floor((x + c * rays[p, 0] - s * rays[p, 1]) / res))
+            i = int(math.floor((y + s * rays[p, 0] + c * rays[p, 1]) / res))
+            c_lo = min(c_lo, j)
+            c_hi = max(c_hi, j)
+            r_lo = min(r_lo, i)
+            r_hi = max(r_hi, i)
+        logodds, sums, grew2 = _ensure(logodds, sums, origin, has_sums, r_lo, c_lo, r_hi - r_lo + 1,
+                                       c_hi - c_lo + 1, ip[I_EM_MARGIN])
+        grew = grew or grew2
+        accumulate_hit_sums(sums, origin[0], origin[1], rays[:n_hits], x, y, pose[2], res)
+    return logodds, sums, grew
+
+
+@njit(cache=True, nogil=True)
+def slam_update(logodds, sums, origin, trk, recent, rstate, out, fp, ip, halton, halton_rec, rng_fn, rng_state,
+                ndtri_fn, do_merge_scan, m_ranges, m_cos, m_sin, m_geo, m_d_hit, m_odom, do_match_only, o_ranges,
+                o_cos, o_sin, o_geo, o_odom):
+    """One update, GIL released.
+
+    With ``do_merge_scan``: tracker 0 (the leader of a follower, or the single robot) steps with the
+    returns of ``m_ranges`` (or is initialised), then that scan's measurement map is merged into
+    the EM at its pose (steps 3-4 of §3.1). With ``do_match_only``: tracker 1 (the follower itself)
+    steps with the returns of ``o_ranges`` against the updated EM, which it does not change
+    (step 5). Returns ``(logodds, sums, grew)``: the EM arrays, new ones if the map grew.
+    """
+    grew = False
+    out[:, O_HAS] = 0.0
+    if do_merge_scan:
+        rays, is_hit, frac, n_hits = scan_to_points(m_ranges, m_cos, m_sin, m_geo[G_MX], m_geo[G_MY],
+                                                    m_geo[G_MIN], m_geo[G_MAX], ip[I_FREE_NO_RETURN] != 0,
+                                                    fp[F_FREE_MARGIN], fp[F_SURFACE_MARGIN])
+        hits = rays[:n_hits]
+        _track(0, hits, m_odom, logodds, sums, origin, trk, recent, rstate, fp, ip, halton, halton_rec, rng_fn,
+               rng_state, ndtri_fn, out)
+        logodds, sums, grew = _merge_scan(rays, is_hit, frac, n_hits, m_geo, m_d_hit, trk[0, :3], logodds, sums,
+                                          origin, fp, ip)
+    if do_match_only:
+        hits = scan_hits(o_ranges, o_cos, o_sin, o_geo[G_MX], o_geo[G_MY], o_geo[G_MIN], o_geo[G_MAX])
+        _track(1, hits, o_odom, logodds, sums, origin, trk, recent, rstate, fp, ip, halton, halton_rec, rng_fn,
+               rng_state, ndtri_fn, out)
+    for t in range(2):  # the world pose of every initialised tracker, stepped or not
+        if trk[t, 6] != 0.0:
+            _to_world(trk[t, 0], trk[t, 1], trk[t, 2], fp, out[t], O_TRACK)
+    return logodds, sums, grew
