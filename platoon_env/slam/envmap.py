@@ -36,6 +36,7 @@ class EnvironmentalMap:
         self._logodds = np.zeros((0, 0), dtype=np.float32)
         self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if config.refine_iterations > 0 else None
         self._origin = np.zeros(2, dtype=np.int64)  # global (row, col) of array cell (0, 0)
+        self._version = 0  # bumped by every change made from Python (the fused kernel tracks its own)
 
     # ------------------------------------------------------------------ state
     @property
@@ -127,6 +128,7 @@ class EnvironmentalMap:
         self._logodds = grown
         self._sums = sums
         self._origin[0], self._origin[1] = new_r0, new_c0
+        self._version += 1
 
     def _adopt(self, logodds: np.ndarray, sums: np.ndarray) -> None:
         """Take over the arrays of a map grown by the fused kernel (:mod:`platoon_env.slam.fused`),
@@ -141,6 +143,7 @@ class EnvironmentalMap:
         size_i, size_j = mm.hits.shape
         self.ensure(mm.row0, mm.col0, size_i, size_j)
         cfg = self.config
+        self._version += 1
         merge_window(self._logodds, self.row0, self.col0, mm.row0, mm.col0, mm.hits, mm.free,
                      mm.p_add, cfg.p_hit_max, cfg.p_min, np.float32(cfg.logodds_min),
                      np.float32(cfg.logodds_max))

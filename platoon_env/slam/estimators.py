@@ -89,6 +89,10 @@ class _FusedCore:
         self.rstate = np.zeros((2, 2), dtype=np.int64)
         self.out = np.zeros((2, fused.N_OUT))
         self.no_sums = np.zeros((0, 0, 3))
+        self.work = np.zeros(fused.work_size(config.window_cells), dtype=np.int32)
+        self.kstate = np.zeros(fused.N_KSTATE, dtype=np.int64)
+        self.bits = np.zeros((0, 0), dtype=np.uint64)
+        self.em: EnvironmentalMap | None = None
         self.set_rng(rng)
 
     def set_rng(self, rng: np.random.Generator) -> None:
@@ -108,6 +112,7 @@ class _FusedCore:
         self.recent[:] = 0.0
         self.rstate[:] = 0
         self.out[:] = 0.0
+        self.kstate[fused.K_VERSION] = -1  # a new EM: the bitmap is rebuilt
         self.set_frame(frame)
 
     def initialised(self, t: int) -> bool:
@@ -117,12 +122,15 @@ class _FusedCore:
             o_geometry, o_geo, o_ranges, o_odom) -> None:
         """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM."""
         sums = em._sums if em._sums is not None else self.no_sums
+        if em is not self.em:  # not the map the bitmap was built for
+            self.em = em
+            self.kstate[fused.K_VERSION] = -1
         with self.lock:
-            lo, sums, grew = fused.slam_update(
-                em._logodds, sums, em._origin, self.trk, self.recent, self.rstate, self.out, self.fp, self.ip,
-                self.halton, self.halton_rec, self.rng_fn, self.rng_state, fused.NDTRI_ADDRESS, merge_scan,
-                m_ranges, m_geometry.beam_cos, m_geometry.beam_sin, m_geo, m_d_hit, m_odom, match_only, o_ranges,
-                o_geometry.beam_cos, o_geometry.beam_sin, o_geo, o_odom)
+            lo, sums, self.bits, grew = fused.slam_update(
+                em._logodds, sums, self.bits, em._version, em._origin, self.trk, self.recent, self.rstate, self.out,
+                self.fp, self.ip, self.halton, self.halton_rec, self.work, self.kstate, self.rng_fn, self.rng_state,
+                fused.NDTRI_ADDRESS, merge_scan, m_ranges, m_geometry.beam_cos, m_geometry.beam_sin, m_geo, m_d_hit,
+                m_odom, match_only, o_ranges, o_geometry.beam_cos, o_geometry.beam_sin, o_geo, o_odom)
         if grew:
             em._adopt(lo, sums)
 

@@ -44,10 +44,10 @@ from numba.extending import get_cython_function_address, intrinsic
 
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.kernels import (
+    _clip_segment,
     candidates_region,
     known_points_mask,
     lambda_from_sums,
-    measurement_window,
     scan_hits,
     scan_to_points,
     top_k_centroid,
@@ -56,7 +56,7 @@ from platoon_env.slam.kernels import (
 from platoon_env.slam.refinement import accumulate_hit_sums, icp_to_centroids
 
 __all__ = ["NDTRI_ADDRESS", "rng_addresses", "pack_params", "geometry_params", "hit_logit_table",
-           "slam_update", "N_OUT"]
+           "stride_shift", "work_size", "slam_update", "N_OUT", "N_KSTATE"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -95,6 +95,17 @@ def _call_double_of_double(typingctx, fn_addr, x):
         fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
         fn = builder.inttoptr(args[0], fnty.as_pointer())
         return builder.call(fn, [args[1]])
+
+    return sig, codegen
+
+
+@intrinsic
+def _popcount(typingctx, x):
+    """Number of set bits of a uint64 (``llvm.ctpop``)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.ctpop(args[0])
 
     return sig, codegen
 
@@ -183,6 +194,21 @@ G_MX, G_MY, G_MIN, G_MAX, G_P_ADD = range(5)
 O_HAS, O_POSE, O_PRED, O_LAM, O_LAM_PRED, O_ACCEPTED, O_N_POINTS, O_N_SCORED, O_RECOVERED, O_REFINED, \
     O_TRACK = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14
 N_OUT = 17
+# kernel state (kstate, int64): last scoring tag, EM version the bitmap reflects, last merge stamp
+K_TAG, K_VERSION, K_STAMP = range(3)
+N_KSTATE = 3
+
+
+def stride_shift(size: int) -> int:
+    """Smallest ``s`` with ``2**s >= size``: the row stride of the window scratch arrays."""
+    return max(0, int(size - 1).bit_length())
+
+
+def work_size(size: int) -> int:
+    """Length of the int32 ``work`` scratch of :func:`slam_update` for ``size x size`` windows:
+    scoring tags, free-cell stamps and hit counts (``size x 2**stride_shift(size)`` each), then the
+    free- and hit-cell lists (``size²`` each)."""
+    return 3 * (size << stride_shift(size)) + 2 * size * size
 
 
 def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -288,77 +314,94 @@ def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
     return grown, new_sums, True
 
 
+# ---------------------------------------------------------------------------- b_E bitmap
+# The fused path keeps, beside the EM, a bitmap of its occupied cells (b_E of eq. 4, one bit per
+# cell, ``bits[i, j >> 6] >> (j & 63)``, aligned with the EM array) that the merge keeps up to
+# date. Σb_E over a candidate's window is then a popcount over the window's rows (memoised per
+# window origin within a match) instead of a summed-area table over the whole search region, and
+# b_E of a hit cell is one bit. Same sums, same λ.
+_ONES = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
+@njit(cache=True, inline="always")
+def _stride_shift(size):
+    s = 0
+    while (1 << s) < size:
+        s += 1
+    return s
+
+
 @njit(cache=True)
-def _merge_counts(logodds, em_row0, em_col0, win_row0, win_col0, hits, free, d_hit, p_add, p_hit_max, l_free,
-                  lo, hi):
-    """:func:`kernels.merge_window` with the per-count increments looked up in ``d_hit``
-    (:func:`hit_logit_table`, the same values) where the table reaches."""
-    size_i, size_j = hits.shape
-    oi = win_row0 - em_row0
-    oj = win_col0 - em_col0
-    for i in range(size_i):
-        row = logodds[oi + i]
-        for j in range(size_j):
-            n = hits[i, j]
-            if n > 0:
-                if n < d_hit.shape[0]:
-                    d = d_hit[n]
-                else:
-                    p = 0.5 + p_add * n
-                    if p > p_hit_max:
-                        p = p_hit_max
-                    d = math.log(p / (1.0 - p))
-            elif free[i, j]:
-                d = l_free
-            else:
-                continue
-            v = row[oj + j] + d
-            if v < lo:
-                v = lo
-            elif v > hi:
-                v = hi
-            row[oj + j] = v
+def _rebuild_bits(logodds, l_occ):
+    """The b_E bitmap ``(H, ceil(W / 64))`` uint64 of the EM log-odds (``logodds > l_occ``)."""
+    h, w = logodds.shape
+    bits = np.zeros((h, (w + 63) >> 6), dtype=np.uint64)
+    for i in range(h):
+        row = logodds[i]
+        brow = bits[i]
+        for j in range(w):
+            if row[j] > l_occ:
+                brow[j >> 6] |= np.uint64(1) << np.uint64(j & 63)
+    return bits
+
+
+@njit(cache=True, inline="always")
+def _set_bit(bits, i, j, b):
+    m = np.uint64(1) << np.uint64(j & 63)
+    if b:
+        bits[i, j >> 6] |= m
+    else:
+        bits[i, j >> 6] &= ~m
+
+
+@njit(cache=True)
+def _window_occupied(bits, h, w, r0, c0, size):
+    """Σb_E over the EM-array cells ``[r0, r0 + size) x [c0, c0 + size)`` (clipped to the array)."""
+    i_lo = max(0, r0)
+    i_hi = min(h, r0 + size)
+    j_lo = max(0, c0)
+    j_hi = min(w, c0 + size)
+    if i_lo >= i_hi or j_lo >= j_hi:
+        return 0
+    w_lo = j_lo >> 6
+    w_hi = (j_hi - 1) >> 6
+    m_lo = _ONES << np.uint64(j_lo & 63)
+    m_hi = _ONES >> np.uint64(63 - ((j_hi - 1) & 63))
+    total = np.uint64(0)
+    if w_lo == w_hi:
+        m = m_lo & m_hi
+        for i in range(i_lo, i_hi):
+            total += _popcount(bits[i, w_lo] & m)
+    else:
+        for i in range(i_lo, i_hi):
+            row = bits[i]
+            t = _popcount(row[w_lo] & m_lo) + _popcount(row[w_hi] & m_hi)
+            for k in range(w_lo + 1, w_hi):
+                t += _popcount(row[k])
+            total += t
+    return int(total)
 
 
 # ---------------------------------------------------------------------------- matching
 @njit(cache=True)
-def _occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr):
-    """:func:`kernels.occupied_region` (b_E with scratch tag bits, and its summed-area table)."""
-    h_em, w_em = logodds.shape
-    cells = np.zeros(hr * wr, dtype=np.int32)
-    sat = np.zeros((hr + 1, wr + 1), dtype=np.int32)
-    i_lo = max(0, em_row0 - rmin)
-    i_hi = min(hr, em_row0 + h_em - rmin)
-    j_lo = max(0, em_col0 - cmin)
-    j_hi = min(wr, em_col0 + w_em - cmin)
-    ej = cmin - em_col0
-    for i in range(hr):
-        acc = 0
-        if i_lo <= i < i_hi:
-            src = logodds[rmin + i - em_row0]
-            row = i * wr
-            for j in range(j_lo, j_hi):
-                b = 1 if src[ej + j] > l_occ else 0
-                cells[row + j] = b
-                acc += b
-                sat[i + 1, j + 1] = sat[i, j + 1] + acc
-            for j in range(j_hi, wr):
-                sat[i + 1, j + 1] = sat[i, j + 1] + acc
-        else:
-            for j in range(wr):
-                sat[i + 1, j + 1] = sat[i, j + 1]
-    return cells, sat
+def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, shift, tags,
+           tag0, memo, lam):
+    """λ (eq. 2) of every candidate into ``lam``, as :func:`kernels.score_in_region` computes it
+    (``-inf`` for a candidate whose window leaves the search region ``rmin, cmin, hr, wr``).
 
-
-@njit(cache=True)
-def _score(cells, sat, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tag0, lam):
-    """:func:`kernels.score_in_region` on points already in cell units (``px``, ``py``); λ of each
-    candidate into ``lam`` (``-inf`` when its window leaves the region)."""
+    ``px``, ``py``: the returns in cell units. Per candidate, pass 1 maps every return to its
+    window cell ``(v << shift) | u`` (-1 outside the window; ``2**shift >= size``), pass 2 counts
+    the distinct cells (S_M; duplicates found by tagging ``tags`` with ``tag0 + k + 1``, the
+    consecutive ones by comparison with the previous return) and those occupied (S_ME, from the
+    bitmap); S_E is the popcount of the window (memoised per window origin in ``memo``)."""
     n_cand = cand.shape[0]
     half = size // 2
     n_pts = px.shape[0]
     n_cells = size * size
     fsize = float(size)
+    fstride = float(1 << shift)
+    mask = (1 << shift) - 1
+    n_oj = wr - size + 1
     for k in range(n_cand):
         lam[k] = -np.inf
         wr0, wc0 = window_origin(cand[k, 0], cand[k, 1], res, half)
@@ -368,37 +411,42 @@ def _score(cells, sat, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tag0, 
             continue
         c = math.cos(cand[k, 2])
         s = math.sin(cand[k, 2])
-        xs = cand[k, 0] / res - wc0
+        xs = cand[k, 0] / res - wc0  # window-local continuous coordinates (as measurement_window)
         ys = cand[k, 1] / res - wr0
-        base = oi * wr + oj
-        for p in range(n_pts):
-            u = math.floor(xs + c * px[p] - s * py[p])
-            v = math.floor(ys + s * px[p] + c * py[p])
+        for p in range(n_pts):  # pass 1, vectorised
+            u = np.floor(xs + c * px[p] - s * py[p])
+            v = np.floor(ys + s * px[p] + c * py[p])
             inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
-            qbuf[p] = base + int(v) * wr + int(u) if inside else -1
-        tag = (tag0 + k + 1) << 1
+            qbuf[p] = np.int32(v * fstride + u) if inside else np.int32(-1)
+        tag = np.int32(tag0 + k + 1)
+        di = wr0 - em_row0
+        dj = wc0 - em_col0
         s_m = 0
         s_me = 0
-        prev = -1
-        for p in range(n_pts):
+        prev = np.int32(-2)
+        for p in range(n_pts):  # pass 2
             q = qbuf[p]
-            if q == prev:  # same cell as the previous return (consecutive beams): already counted
+            if q == prev:
                 continue
             prev = q
-            if q >= 0:
-                cq = cells[q]
-                if (cq & -2) != tag:
-                    b = cq & 1
-                    cells[q] = tag | b
-                    s_m += 1
-                    s_me += b
-        s_e = sat[oi + size, oj + size] - sat[oi, oj + size] - sat[oi + size, oj] + sat[oi, oj]
+            if q >= 0 and tags[q] != tag:
+                tags[q] = tag
+                s_m += 1
+                ei = di + (q >> shift)
+                ej = dj + (q & mask)
+                if 0 <= ei < h_em and 0 <= ej < w_em:
+                    s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
+        mi = oi * n_oj + oj
+        s_e = memo[mi]
+        if s_e < 0:
+            s_e = _window_occupied(bits, h_em, w_em, di, dj, size)
+            memo[mi] = s_e
         lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
 
 
 @njit(cache=True)
-def _match(logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, xy_base, th_base,
-           n_cand, halton, fp, ip, rng_fn, rng_state, ndtri_fn, pose_out):
+def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, xy_base, th_base,
+           n_cand, halton, fp, ip, work, kstate, rng_fn, rng_state, ndtri_fn, pose_out):
     """:func:`matching.match_scan` with halton sampling. The pose goes to ``pose_out``; returns
     ``(lam, lam_prediction, accepted, n_points, n_scored)``."""
     pose_out[0] = pred_x
@@ -459,14 +507,17 @@ def _match(logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_
                 n_sc += 1
     px = px[:n_sc]
     py = py[:n_sc]
-    qbuf = np.empty(n_sc, dtype=np.int64)
+    qbuf = np.empty(n_sc, dtype=np.int32)
     margin = int(math.ceil(4.0 * s_xy / res)) + 1
     pred = np.empty((1, 3))
     pred[0, 0] = pred_x
     pred[0, 1] = pred_y
     pred[0, 2] = pred_th
     rmin, cmin, hr, wr = candidates_region(pred, res, size, margin)
-    cells, sat = _occupied_region(logodds, em_row0, em_col0, np.float32(fp[F_L_OCC]), rmin, cmin, hr, wr)
+    h_em, w_em = logodds.shape
+    memo = np.full((hr - size + 1) * (wr - size + 1), -1, dtype=np.int64)
+    shift = _stride_shift(size)
+    tags = work[:size << shift]
     cand = np.empty((n_cand, 3))
     lam = np.empty(n_cand)
     bx = pred_x
@@ -504,7 +555,13 @@ def _match(logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_
                 cand[i + 1, 0] = bx + _call_double_of_double(ndtri_fn, u0) * sx
                 cand[i + 1, 1] = by + _call_double_of_double(ndtri_fn, u1) * sx
                 cand[i + 1, 2] = bth + _call_double_of_double(ndtri_fn, u2) * sth
-        _score(cells, sat, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, scored, lam)
+        tag0 = kstate[K_TAG]
+        if tag0 + n_cand >= 2**31 - 2:  # tags must stay unique: start over
+            tags[:] = 0
+            tag0 = 0
+        kstate[K_TAG] = tag0 + n_cand
+        _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, shift, tags,
+               tag0, memo, lam)
         scored += n_cand
         if r == 0:
             lam_pred = lam[0]
@@ -561,8 +618,8 @@ def _to_world(x, y, th, fp, out, j):
 
 
 @njit(cache=True)
-def _track(t, hits, odom, logodds, sums, origin, trk, recent, rstate, fp, ip, halton, halton_rec, rng_fn,
-           rng_state, ndtri_fn, out):
+def _track(t, hits, odom, logodds, sums, bits, origin, trk, recent, rstate, fp, ip, halton, halton_rec, work, kstate,
+           rng_fn, rng_state, ndtri_fn, out):
     """One :meth:`PoseTracker.step` of tracker ``t`` (or its initialisation: the pose in ``trk`` is
     kept and the odometry stored); fills ``out[t]``."""
     row = out[t]
@@ -592,17 +649,17 @@ def _track(t, hits, odom, logodds, sums, origin, trk, recent, rstate, fp, ip, ha
     em_col0 = origin[1]
     pose = np.empty(3)
     lam, lam_pred, accepted, n_points, n_scored = _match(
-        logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, fp[F_XY_BASE],
-        fp[F_TH_BASE], ip[I_NCAND], halton, fp, ip, rng_fn, rng_state, ndtri_fn, pose)
+        logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, fp[F_XY_BASE],
+        fp[F_TH_BASE], ip[I_NCAND], halton, fp, ip, work, kstate, rng_fn, rng_state, ndtri_fn, pose)
     recovered = False
     if ip[I_REC_ON]:
         n_recent = rstate[t, 0]
         if n_recent >= ip[I_REC_MIN_HISTORY] and lam < fp[F_REC_RATIO] * _median(recent[t], n_recent):
             wide = np.empty(3)
             w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
-                logodds, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
-                fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton_rec, fp, ip, rng_fn, rng_state,
-                ndtri_fn, wide)
+                logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
+                fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton_rec, fp, ip, work, kstate, rng_fn,
+                rng_state, ndtri_fn, wide)
             if w_lam > lam:
                 pose[:] = wide
                 lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
@@ -644,25 +701,162 @@ def _track(t, hits, odom, logodds, sums, origin, trk, recent, rstate, fp, ip, ha
     _to_world(pose[0], pose[1], pose[2], fp, row, O_TRACK)
 
 
+@njit(cache=True, inline="always")
+def _mark(stamps, free_list, n_free, idx, stamp):
+    if stamps[idx] != stamp:
+        stamps[idx] = stamp
+        free_list[n_free] = idx
+        return n_free + 1
+    return n_free
+
+
+@njit(cache=True, inline="always")
+def _bayes(logodds, bits, i, j, d, lo, hi, l_occ):
+    # eqs. (6)-(7) in log-odds, clamped (kernels.merge_window), and the cell's b_E bit
+    v = logodds[i, j] + d
+    if v < lo:
+        v = lo
+    elif v > hi:
+        v = hi
+    logodds[i, j] = v
+    _set_bit(bits, i, j, logodds[i, j] > l_occ)
+
+
 @njit(cache=True)
-def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, origin, fp, ip):
+def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits, origin, work, kstate, fp, ip):
     """EM ← EM ⊕ measurement map of the scan at ``pose`` (eqs. 1, 6-7) and, with hit sums, the
-    returns added to them (:meth:`EnvironmentalMap.merge`, ``add_hits``). Returns the EM arrays
-    (new ones if the map grew) and whether it grew."""
+    returns added to them: :func:`kernels.measurement_window` + :meth:`EnvironmentalMap.merge`
+    (+ ``add_hits``), with the same ray traversal and the same cells, but the window's hit and
+    free cells collected in lists (``work`` scratch, stamped instead of cleared) so that only
+    they are visited, and the b_E bitmap updated with them. Returns ``(logodds, sums, bits,
+    grew)``: the EM arrays, new ones if the map grew."""
     res = fp[F_RES]
     size = ip[I_SIZE]
-    row0, col0, hits, free = measurement_window(pose[0], pose[1], pose[2], rays, is_hit, frac, g[G_MX], g[G_MY],
-                                                res, size)
+    shift = _stride_shift(size)
+    mask = (1 << shift) - 1
+    n_s = size << shift
+    stamps = work[n_s:2 * n_s]
+    counts = work[2 * n_s:3 * n_s]
+    free_list = work[3 * n_s:3 * n_s + size * size]
+    hit_list = work[3 * n_s + size * size:3 * n_s + 2 * size * size]
+    x = pose[0]
+    y = pose[1]
+    theta = pose[2]
+    half = size // 2
+    row0, col0 = window_origin(x, y, res, half)
     has_sums = ip[I_HAS_SUMS] != 0
+    l_occ = np.float32(fp[F_L_OCC])
     logodds, sums, grew = _ensure(logodds, sums, origin, has_sums, row0, col0, size, size, ip[I_EM_MARGIN])
+    if grew:
+        bits = _rebuild_bits(logodds, l_occ)
+    stamp = kstate[K_STAMP] + 1
+    if stamp >= 2**31 - 2:
+        stamps[:] = 0
+        stamp = 1
+    kstate[K_STAMP] = stamp
+    # --- free cells: kernels.measurement_window, operation for operation
+    c = math.cos(theta)
+    s = math.sin(theta)
+    xs = x / res - col0
+    ys = y / res - row0
+    su = xs + (c * g[G_MX] - s * g[G_MY]) / res
+    sv = ys + (s * g[G_MX] + c * g[G_MY]) / res
+    n_free = 0
+    for k in range(rays.shape[0]):
+        px = rays[k, 0] / res
+        py = rays[k, 1] / res
+        eu = xs + c * px - s * py
+        ev = ys + s * px + c * py
+        f = frac[k]
+        if f <= 0.0:
+            continue
+        if f < 1.0:
+            eu = su + f * (eu - su)
+            ev = sv + f * (ev - sv)
+        ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
+        if not ok:
+            continue
+        du = eu - su
+        dv = ev - sv
+        au = su + t0 * du
+        av = sv + t0 * dv
+        bu = su + t1 * du
+        bv = sv + t1 * dv
+        end_inside = t1 >= 1.0
+        ends_in_return = is_hit[k] and f >= 1.0
+        j = int(math.floor(au))
+        i = int(math.floor(av))
+        je = int(math.floor(bu))
+        ie = int(math.floor(bv))
+        n_steps = abs(je - j) + abs(ie - i)
+        step_j = 1 if du > 0.0 else -1
+        step_i = 1 if dv > 0.0 else -1
+        if du != 0.0:
+            t_delta_u = abs(1.0 / du)
+            t_max_u = ((j + 1 - su) / du) if du > 0.0 else ((j - su) / du)
+        else:
+            t_delta_u = np.inf
+            t_max_u = np.inf
+        if dv != 0.0:
+            t_delta_v = abs(1.0 / dv)
+            t_max_v = ((i + 1 - sv) / dv) if dv > 0.0 else ((i - sv) / dv)
+        else:
+            t_delta_v = np.inf
+            t_max_v = np.inf
+        for _ in range(n_steps):
+            if 0 <= i < size and 0 <= j < size:
+                n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
+            if t_max_u < t_max_v:
+                j += step_j
+                t_max_u += t_delta_u
+            else:
+                i += step_i
+                t_max_v += t_delta_v
+        if not (end_inside and ends_in_return) and 0 <= i < size and 0 <= j < size:
+            n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
+    # --- hit counts
+    n_hit_cells = 0
+    for k in range(rays.shape[0]):
+        if not is_hit[k]:
+            continue
+        px = rays[k, 0] / res
+        py = rays[k, 1] / res
+        j = int(math.floor(xs + c * px - s * py))
+        i = int(math.floor(ys + s * px + c * py))
+        if 0 <= i < size and 0 <= j < size:
+            idx = (i << shift) | j
+            if counts[idx] == 0:
+                hit_list[n_hit_cells] = idx
+                n_hit_cells += 1
+            counts[idx] += 1
+    # --- eqs. (6)-(7) on the hit cells, then on the free cells without a hit
+    oi = row0 - origin[0]
+    oj = col0 - origin[1]
+    lo = fp[F_LO_MIN]
+    hi = fp[F_LO_MAX]
+    p_add = g[G_P_ADD]
+    p_hit_max = fp[F_P_HIT_MAX]
+    for t in range(n_hit_cells):
+        idx = hit_list[t]
+        n = counts[idx]
+        if n < d_hit.shape[0]:
+            d = d_hit[n]
+        else:
+            p = 0.5 + p_add * n
+            if p > p_hit_max:
+                p = p_hit_max
+            d = math.log(p / (1.0 - p))
+        _bayes(logodds, bits, oi + (idx >> shift), oj + (idx & mask), d, lo, hi, l_occ)
     p_min = fp[F_P_MIN]
-    _merge_counts(logodds, origin[0], origin[1], row0, col0, hits, free, d_hit, g[G_P_ADD], fp[F_P_HIT_MAX],
-                  math.log(p_min / (1.0 - p_min)), fp[F_LO_MIN], fp[F_LO_MAX])
+    l_free = math.log(p_min / (1.0 - p_min))
+    for t in range(n_free):
+        idx = free_list[t]
+        if counts[idx] == 0:
+            _bayes(logodds, bits, oi + (idx >> shift), oj + (idx & mask), l_free, lo, hi, l_occ)
+    for t in range(n_hit_cells):
+        counts[hit_list[t]] = 0
+    # --- hit sums (EnvironmentalMap.add_hits)
     if has_sums and n_hits > 0:
-        x = pose[0]
-        y = pose[1]
-        c = math.cos(pose[2])
-        s = math.sin(pose[2])
         c_lo = 1 << 62
         c_hi = -(1 << 62)
         r_lo = 1 << 62
@@ -676,39 +870,48 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, origi
             r_hi = max(r_hi, i)
         logodds, sums, grew2 = _ensure(logodds, sums, origin, has_sums, r_lo, c_lo, r_hi - r_lo + 1,
                                        c_hi - c_lo + 1, ip[I_EM_MARGIN])
-        grew = grew or grew2
-        accumulate_hit_sums(sums, origin[0], origin[1], rays[:n_hits], x, y, pose[2], res)
-    return logodds, sums, grew
+        if grew2:
+            bits = _rebuild_bits(logodds, l_occ)
+            grew = True
+        accumulate_hit_sums(sums, origin[0], origin[1], rays[:n_hits], x, y, theta, res)
+    return logodds, sums, bits, grew
 
 
 @njit(cache=True, nogil=True)
-def slam_update(logodds, sums, origin, trk, recent, rstate, out, fp, ip, halton, halton_rec, rng_fn, rng_state,
-                ndtri_fn, do_merge_scan, m_ranges, m_cos, m_sin, m_geo, m_d_hit, m_odom, do_match_only, o_ranges,
-                o_cos, o_sin, o_geo, o_odom):
+def slam_update(logodds, sums, bits, em_version, origin, trk, recent, rstate, out, fp, ip, halton, halton_rec, work,
+                kstate, rng_fn, rng_state, ndtri_fn, do_merge_scan, m_ranges, m_cos, m_sin, m_geo, m_d_hit, m_odom,
+                do_match_only, o_ranges, o_cos, o_sin, o_geo, o_odom):
     """One update, GIL released.
 
     With ``do_merge_scan``: tracker 0 (the leader of a follower, or the single robot) steps with the
     returns of ``m_ranges`` (or is initialised), then that scan's measurement map is merged into
     the EM at its pose (steps 3-4 of §3.1). With ``do_match_only``: tracker 1 (the follower itself)
     steps with the returns of ``o_ranges`` against the updated EM, which it does not change
-    (step 5). Returns ``(logodds, sums, grew)``: the EM arrays, new ones if the map grew.
+    (step 5). ``bits`` is the b_E bitmap of the EM, rebuilt when ``em_version`` (bumped by every
+    change of the EM from Python) differs from the one it was built for. Returns
+    ``(logodds, sums, bits, grew)``: the EM arrays, new ones if the map grew, and the bitmap.
     """
     grew = False
     out[:, O_HAS] = 0.0
+    l_occ = np.float32(fp[F_L_OCC])
+    if kstate[K_VERSION] != em_version or bits.shape[0] != logodds.shape[0] \
+            or bits.shape[1] != (logodds.shape[1] + 63) >> 6:
+        bits = _rebuild_bits(logodds, l_occ)
+        kstate[K_VERSION] = em_version
     if do_merge_scan:
         rays, is_hit, frac, n_hits = scan_to_points(m_ranges, m_cos, m_sin, m_geo[G_MX], m_geo[G_MY],
                                                     m_geo[G_MIN], m_geo[G_MAX], ip[I_FREE_NO_RETURN] != 0,
                                                     fp[F_FREE_MARGIN], fp[F_SURFACE_MARGIN])
         hits = rays[:n_hits]
-        _track(0, hits, m_odom, logodds, sums, origin, trk, recent, rstate, fp, ip, halton, halton_rec, rng_fn,
-               rng_state, ndtri_fn, out)
-        logodds, sums, grew = _merge_scan(rays, is_hit, frac, n_hits, m_geo, m_d_hit, trk[0, :3], logodds, sums,
-                                          origin, fp, ip)
+        _track(0, hits, m_odom, logodds, sums, bits, origin, trk, recent, rstate, fp, ip, halton, halton_rec, work,
+               kstate, rng_fn, rng_state, ndtri_fn, out)
+        logodds, sums, bits, grew = _merge_scan(rays, is_hit, frac, n_hits, m_geo, m_d_hit, trk[0, :3], logodds,
+                                                sums, bits, origin, work, kstate, fp, ip)
     if do_match_only:
         hits = scan_hits(o_ranges, o_cos, o_sin, o_geo[G_MX], o_geo[G_MY], o_geo[G_MIN], o_geo[G_MAX])
-        _track(1, hits, o_odom, logodds, sums, origin, trk, recent, rstate, fp, ip, halton, halton_rec, rng_fn,
-               rng_state, ndtri_fn, out)
+        _track(1, hits, o_odom, logodds, sums, bits, origin, trk, recent, rstate, fp, ip, halton, halton_rec, work,
+               kstate, rng_fn, rng_state, ndtri_fn, out)
     for t in range(2):  # the world pose of every initialised tracker, stepped or not
         if trk[t, 6] != 0.0:
             _to_world(trk[t, 0], trk[t, 1], trk[t, 2], fp, out[t], O_TRACK)
-    return logodds, sums, grew
+    return logodds, sums, bits, grew
