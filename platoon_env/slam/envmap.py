@@ -165,4 +165,5 @@ class EnvironmentalMap:
         c0, c1 = int(np.floor(wx.min() / res)), int(np.floor(wx.max() / res))
         r0, r1 = int(np.floor(wy.min() / res)), int(np.floor(wy.max() / res))
         self.ensure(r0, c0, r1 - r0 + 1, c1 - c0 + 1)
+        self._version += 1
         accumulate_hit_sums(self._sums, self.row0, self.col0, pts, x, y, th, res)

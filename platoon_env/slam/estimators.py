@@ -63,41 +63,44 @@ def _odometry(value) -> np.ndarray:
     return p
 
 
-def _match_result(row: np.ndarray) -> MatchResult:
-    """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (world frame)."""
-    v = row.tolist()
-    return MatchResult(np.array(v[1:4]), np.array(v[4:7]), v[fused.O_LAM], v[fused.O_LAM_PRED],
-                       v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]), int(v[fused.O_N_SCORED]),
-                       v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0)
+def _match_result(v: list) -> MatchResult:
+    """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (as a list; world
+    frame)."""
+    return MatchResult._of(np.array(v[fused.O_POSE:fused.O_POSE + 3]), np.array(v[fused.O_PRED:fused.O_PRED + 3]),
+                           v[fused.O_LAM], v[fused.O_LAM_PRED], v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]),
+                           int(v[fused.O_N_SCORED]), v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0)
 
 
 class _FusedCore:
     """What :func:`fused.slam_update` needs besides the scans, preallocated per estimator: packed
-    parameters, Halton points, the two trackers' state, the output rows, the generator's C
-    interface (and its lock, held during the call) and per-scanner constants.
+    parameters, Halton points, the two trackers' state and output rows, scratch, the generator's C
+    interface (and its lock, held during the call). See :mod:`platoon_env.slam.fused`.
 
-    Used when ``config.sampling == "halton"`` (the default); :func:`fused_supported`."""
+    Used when :func:`fused_supported` (Halton candidates, the default)."""
 
     def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
         self.fp, self.ip = fused.pack_params(config)
-        self.halton = halton_points(config.n_candidates - 1)
-        rec = config.recovery_search
-        self.halton_rec = halton_points(rec.n_candidates - 1) if config.recovery_lambda_ratio > 0.0 \
-            else self.halton
-        self.trk = np.zeros((2, 8))
-        self.recent = np.zeros((2, config.recovery_history))
-        self.rstate = np.zeros((2, 2), dtype=np.int64)
-        self.out = np.zeros((2, fused.N_OUT))
+        halton = [halton_points(config.n_candidates - 1)]
+        if config.recovery_lambda_ratio > 0.0:
+            halton.append(halton_points(config.recovery_search.n_candidates - 1))
+        self.halton = np.ascontiguousarray(np.concatenate(halton))
+        self.tstate = np.zeros((2, fused.T_REC + config.recovery_history))
+        self.trk = self.tstate[:, :fused.T_OUT]  # views
+        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
+        self.istate = np.zeros(fused.N_ISTATE, dtype=np.int64)
+        self.addr = np.zeros(3, dtype=np.int64)
+        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
         self.no_sums = np.zeros((0, 0, 3))
         self.work = np.zeros(fused.work_size(config.window_cells), dtype=np.int32)
-        self.kstate = np.zeros(fused.N_KSTATE, dtype=np.int64)
         self.bits = np.zeros((0, 0), dtype=np.uint64)
+        self.cent = np.zeros((0, 0, 2))
         self.em: EnvironmentalMap | None = None
+        self.init = [False, False]  # trackers initialised (mirrors tstate[:, 6])
         self.set_rng(rng)
 
     def set_rng(self, rng: np.random.Generator) -> None:
         self.rng = rng  # keeps the bit generator (whose state the addresses point into) alive
-        self.rng_fn, self.rng_state = fused.rng_addresses(rng)
+        self.addr[fused.A_RNG_FN], self.addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
         lock = getattr(rng.bit_generator, "lock", None)
         self.lock = lock if lock is not None else threading.Lock()
 
@@ -108,31 +111,32 @@ class _FusedCore:
         self.fp[fused.F_FRAME_SIN] = frame._s
 
     def clear(self, frame: GridFrame) -> None:
-        self.trk[:] = 0.0
-        self.recent[:] = 0.0
-        self.rstate[:] = 0
-        self.out[:] = 0.0
-        self.kstate[fused.K_VERSION] = -1  # a new EM: the bitmap is rebuilt
+        self.tstate[:] = 0.0
+        self.istate[fused.R_COUNT:] = 0  # the scratch tags and stamps keep counting up (never reused)
+        self.istate[fused.K_VERSION] = -1  # a new EM: the bitmap is rebuilt
+        self.init = [False, False]
         self.set_frame(frame)
 
-    def initialised(self, t: int) -> bool:
-        return self.trk[t, 6] != 0.0
-
-    def run(self, em: EnvironmentalMap, merge_scan, m_geometry, m_geo, m_d_hit, m_ranges, m_odom, match_only,
-            o_geometry, o_geo, o_ranges, o_odom) -> None:
-        """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM."""
+    def run(self, em: EnvironmentalMap, merge_scan: bool, m_scan, m_ranges, m_odom, match_only: bool, o_scan,
+            o_ranges, o_odom) -> list:
+        """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM; returns the
+        two output rows as lists."""
         sums = em._sums if em._sums is not None else self.no_sums
         if em is not self.em:  # not the map the bitmap was built for
             self.em = em
-            self.kstate[fused.K_VERSION] = -1
+            self.istate[fused.K_VERSION] = -1
         with self.lock:
-            lo, sums, self.bits, grew = fused.slam_update(
-                em._logodds, sums, self.bits, em._version, em._origin, self.trk, self.recent, self.rstate, self.out,
-                self.fp, self.ip, self.halton, self.halton_rec, self.work, self.kstate, self.rng_fn, self.rng_state,
-                fused.NDTRI_ADDRESS, merge_scan, m_ranges, m_geometry.beam_cos, m_geometry.beam_sin, m_geo, m_d_hit,
-                m_odom, match_only, o_ranges, o_geometry.beam_cos, o_geometry.beam_sin, o_geo, o_odom)
+            lo, sums, self.bits, self.cent, grew = fused.slam_update(
+                em._logodds, sums, self.bits, self.cent, em._origin, em._version, self.tstate, self.istate,
+                self.fp, self.ip, self.halton, self.work, self.addr, merge_scan, m_scan, m_ranges, m_odom,
+                match_only, o_scan, o_ranges, o_odom)
         if grew:
             em._adopt(lo, sums)
+        if merge_scan:
+            self.init[0] = True
+        if match_only:
+            self.init[1] = True
+        return self.out.tolist()
 
 
 def fused_supported(config: SlamConfig) -> bool:
@@ -140,11 +144,6 @@ def fused_supported(config: SlamConfig) -> bool:
     every configuration with Halton candidates; ``sampling="gaussian"`` (numpy's ziggurat normals)
     stays on the Python reference path."""
     return config.sampling == "halton" or config.n_candidates == 1
-
-
-def _scanner_constants(config: SlamConfig, geometry: ScanGeometry, p_add: float):
-    return (fused.geometry_params(geometry, p_add),
-            fused.hit_logit_table(float(p_add), float(config.p_hit_max), geometry.n_beams))
 
 
 _NO_ODOM = np.zeros(3)
@@ -185,7 +184,7 @@ class ScanMatcherSLAM:
         self._p_add = effective_p_add(self.config, self.geometry)
         self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
         if self._core is not None:
-            self._geo, self._d_hit = _scanner_constants(self.config, self.geometry, self._p_add)
+            self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.p_hit_max)
         self._initial = np.zeros(3)
         self.reset(np.zeros(3))
 
@@ -207,7 +206,7 @@ class ScanMatcherSLAM:
         """Current estimate (the initial pose before the first scan)."""
         core = self._core
         if core is not None:
-            return self.grid_frame.to_world(core.trk[0, :3]) if core.initialised(0) else self._initial.copy()
+            return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
         return self._initial.copy() if self._tracker is None else self.grid_frame.to_world(self._tracker.pose)
 
     def update(self, ranges_m, odom_pose) -> SlamStep:
@@ -217,17 +216,15 @@ class ScanMatcherSLAM:
             return self._update_reference(ranges_m, odom_pose)
         r = self.geometry.check_ranges(ranges_m)
         odom = _odometry(odom_pose)
-        first = not core.initialised(0)
+        first = not core.init[0]
         if first:
             if self.config.align_grid:
                 self.grid_frame = _initial_frame(self._initial, scan_points(r, self.geometry, self.config).hits_xy_m,
                                                  self.config)
                 core.set_frame(self.grid_frame)
             core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
-        core.run(self.env_map, True, self.geometry, self._geo, self._d_hit, r, odom, False, self.geometry, self._geo,
-                 r, _NO_ODOM)
-        row = core.out[0]
-        return SlamStep(row[fused.O_TRACK:fused.O_TRACK + 3].copy(), None if first else _match_result(row))
+        row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+        return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row))
 
     def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
         """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
@@ -306,9 +303,8 @@ class FollowerSLAM:
         self._leader_p_add = effective_p_add(self.config, self.leader_geometry)
         self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
         if self._core is not None:
-            self._leader_geo, self._d_hit = _scanner_constants(self.config, self.leader_geometry,
-                                                               self._leader_p_add)
-            self._own_geo = fused.geometry_params(self.own_geometry, 0.0)
+            self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.p_hit_max)
+            self._own_scan = fused.scanner_params(self.own_geometry, 0.0, self.config.p_hit_max)
         self.reset(np.zeros(3), np.zeros(3))
 
     def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
@@ -332,7 +328,7 @@ class FollowerSLAM:
     def _pose_of(self, t: int, tracker: PoseTracker | None, pose0: np.ndarray) -> np.ndarray:
         core = self._core
         if core is not None:
-            return self.grid_frame.to_world(core.trk[t, :3]) if core.initialised(t) else pose0.copy()
+            return self.grid_frame.to_world(core.trk[t, :3]) if core.init[t] else pose0.copy()
         return pose0.copy() if tracker is None else self.grid_frame.to_world(tracker.pose)
 
     @property
@@ -360,36 +356,33 @@ class FollowerSLAM:
         if core is None:
             return self._update_reference(leader_ranges, leader_odom_pose, own_ranges, own_odom_pose)
         own_r = self.own_geometry.check_ranges(own_ranges)
-        trk = core.trk
+        leader_first = own_first = False
         if have_leader:
             lead_r = self.leader_geometry.check_ranges(leader_ranges)
             lead_odom = _odometry(leader_odom_pose)
-            if not core.initialised(0):
-                if not core.initialised(1) and self.config.align_grid:  # the very first update
+            if not core.init[0]:
+                leader_first = True
+                if not core.init[1] and self.config.align_grid:  # the very first update
                     hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
                     self.grid_frame = _initial_frame(self._leader0, hits, self.config)
                     core.set_frame(self.grid_frame)
-                trk[0, :3] = self.grid_frame.to_grid(self._leader0)
+                core.trk[0, :3] = self.grid_frame.to_grid(self._leader0)
         else:
             lead_r, lead_odom = own_r, _NO_ODOM
         own_odom = _odometry(own_odom_pose)
-        leader_first = have_leader and not core.initialised(0)
-        own_first = not core.initialised(1)
-        if own_first:
-            trk[1, :3] = self.grid_frame.to_grid(self._own0)
-        core.run(self.env_map, have_leader, self.leader_geometry, self._leader_geo, self._d_hit, lead_r, lead_odom,
-                 True, self.own_geometry, self._own_geo, own_r, own_odom)
-        out = core.out
-        leader_match = own_match = None
+        if not core.init[1]:
+            own_first = True
+            core.trk[1, :3] = self.grid_frame.to_grid(self._own0)
+        lead, own = core.run(self.env_map, have_leader, self._leader_scan, lead_r, lead_odom, True, self._own_scan,
+                             own_r, own_odom)
+        t0, t1 = fused.O_TRACK, fused.O_TRACK + 3
         if have_leader:
-            self._track.append(out[0, fused.O_TRACK:fused.O_TRACK + 3].copy())
-            if not leader_first:
-                leader_match = _match_result(out[0])
-        if not own_first:
-            own_match = _match_result(out[1])
-        leader_pose = out[0, fused.O_TRACK:fused.O_TRACK + 3].copy() if core.initialised(0) else self._leader0.copy()
-        self.last_update = FollowerUpdate(leader_pose, out[1, fused.O_TRACK:fused.O_TRACK + 3].copy(), leader_match,
-                                          own_match)
+            self._track.append(np.array(lead[t0:t1]))
+        leader_pose = np.array(lead[t0:t1]) if core.init[0] else self._leader0.copy()
+        self.last_update = FollowerUpdate(
+            leader_pose, np.array(own[t0:t1]),
+            None if not have_leader or leader_first else _match_result(lead),
+            None if own_first else _match_result(own))
         return self.last_update
 
     def _update_reference(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:

@@ -21,15 +21,19 @@ Only the halton candidate sampling is compiled (``SlamConfig.sampling == "gaussi
 ziggurat normal generator and stays on the Python path). Function addresses are passed as integer
 arguments, never as globals, so every kernel can be cached (``cache=True``).
 
-State layout, all owned by one estimator (nothing shared between instances):
+State layout, all owned by one estimator (nothing shared between instances, so updates of
+different estimators can run concurrently):
 
-* ``trk`` ``(2, 8)`` float64: per tracker (0 = leader / the single robot, 1 = own) the pose (grid
-  frame), the last odometry pose and whether it is initialised;
-* ``recent`` ``(2, recovery_history)`` and ``rstate`` ``(2, 2)`` int64 (count, next slot): the ring
-  buffer of recent accepted λ of the recovery search;
-* ``origin`` ``(2,)`` int64: the EM's global ``(row0, col0)``; the EM arrays are passed in and,
-  when the map grows, new ones are returned;
-* ``out`` ``(2, N_OUT)`` float64: what the Python side turns into :class:`MatchResult` objects.
+* ``tstate`` ``(2, T_REC + recovery_history)`` float64, one row per tracker (0 = the leader of a
+  follower or the single robot, 1 = the follower itself): pose (grid frame), last odometry pose,
+  initialised flag; the output row that the Python side turns into a :class:`MatchResult`; the
+  ring buffer of recent accepted λ of the recovery search;
+* ``istate`` int64: scratch counters and the ring buffers' count and next slot;
+* ``work`` int32: window-sized scratch (scoring tags, free-cell stamps, hit counts and lists),
+  never cleared (tags and stamps only grow);
+* beside the EM (``logodds``, hit ``sums``, ``origin``, changed in place; new arrays are returned
+  when the map grows): the b_E bitmap ``bits`` and the hit centroids ``cent``, kept up to date by
+  the merges and rebuilt when the EM was changed from Python.
 """
 
 from __future__ import annotations
@@ -53,10 +57,10 @@ from platoon_env.slam.kernels import (
     top_k_centroid,
     window_origin,
 )
-from platoon_env.slam.refinement import accumulate_hit_sums, icp_to_centroids
+from platoon_env.slam.refinement import accumulate_hit_sums
 
-__all__ = ["NDTRI_ADDRESS", "rng_addresses", "pack_params", "geometry_params", "hit_logit_table",
-           "stride_shift", "work_size", "slam_update", "N_OUT", "N_KSTATE"]
+__all__ = ["NDTRI_ADDRESS", "rng_addresses", "pack_params", "scanner_params", "hit_logit_table",
+           "stride_shift", "work_size", "slam_update"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -106,6 +110,17 @@ def _popcount(typingctx, x):
 
     def codegen(context, builder, signature, args):
         return builder.ctpop(args[0])
+
+    return sig, codegen
+
+
+@intrinsic
+def _ctz(typingctx, x):
+    """Number of trailing zero bits of a non-zero uint64 (``llvm.cttz``)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.cttz(args[0], ir.Constant(ir.IntType(1), 1))
 
     return sig, codegen
 
@@ -188,15 +203,24 @@ I_SIZE, I_NCAND, I_ROUNDS, I_READOUT_K, I_TOP_MEAN, I_REC_ON, I_REC_HISTORY, I_R
     I_REC_NCAND, I_REF_ITERS, I_REF_SEARCH, I_REF_MIN_PAIRS, I_MIN_VALID, I_KNOWN_ONLY, I_FREE_NO_RETURN, \
     I_EM_MARGIN, I_HAS_SUMS = range(17)
 N_IP = 17
-# geometry (g): mount x, mount y, min range, max range, p_add of eq. (1)
+# scanner constants (g): mount x, mount y, min range, max range, p_add of eq. (1), then the beams'
+# cos and sin (robot frame) and the hit log-odds table (scanner_params)
 G_MX, G_MY, G_MIN, G_MAX, G_P_ADD = range(5)
+G_N = 5
 # output row per tracker
 O_HAS, O_POSE, O_PRED, O_LAM, O_LAM_PRED, O_ACCEPTED, O_N_POINTS, O_N_SCORED, O_RECOVERED, O_REFINED, \
     O_TRACK = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14
 N_OUT = 17
-# kernel state (kstate, int64): last scoring tag, EM version the bitmap reflects, last merge stamp
-K_TAG, K_VERSION, K_STAMP = range(3)
-N_KSTATE = 3
+# tracker state (tstate, float64, one row per tracker): pose (grid frame), last odometry,
+# initialised flag, spare; then the output row; then the ring buffer of recent accepted λ
+T_OUT = 8
+T_REC = T_OUT + N_OUT
+# integer state (istate, int64): last scoring tag, EM version the bitmap reflects, last merge
+# stamp, then per tracker the count and next slot of the ring buffer
+K_TAG, K_VERSION, K_STAMP, R_COUNT, R_HEAD = 0, 1, 2, 3, 4
+N_ISTATE = 7
+# C addresses (addr, int64)
+A_RNG_FN, A_RNG_STATE, A_NDTRI = range(3)
 
 
 def stride_shift(size: int) -> int:
@@ -261,10 +285,14 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     return fp, ip
 
 
-def geometry_params(geometry, p_add: float) -> np.ndarray:
-    """``(5,)`` float64: mount x, mount y, min range, max range [m] and the scanner's p_add."""
-    return np.array([geometry.mount_x_m, geometry.mount_y_m, geometry.min_range_m, geometry.max_range_m,
+def scanner_params(geometry, p_add: float, p_hit_max: float) -> np.ndarray:
+    """One scanner's constants as :func:`slam_update` reads them, float64: mount x, mount y, min
+    range, max range [m], p_add of eq. (1); the ``n`` beams' cos, then sin (robot frame); the
+    log-odds increment of a cell with 0 .. n returns (:func:`hit_logit_table`)."""
+    head = np.array([geometry.mount_x_m, geometry.mount_y_m, geometry.min_range_m, geometry.max_range_m,
                      float(p_add)], dtype=np.float64)
+    table = hit_logit_table(float(p_add), float(p_hit_max), geometry.n_beams)
+    return np.concatenate([head, geometry.beam_cos, geometry.beam_sin, table])
 
 
 @njit(cache=True)
@@ -345,6 +373,29 @@ def _rebuild_bits(logodds, l_occ):
     return bits
 
 
+@njit(cache=True)
+def _rebuild_centroids(sums):
+    """``(H, W, 2)`` hit centroid ``(Σx / n, Σy / n)`` of every cell of the EM's hit sums, NaN where
+    ``n = 0`` (what :func:`refinement.icp_to_centroids` divides out per visit, once per cell)."""
+    h, w = sums.shape[0], sums.shape[1]
+    cent = np.empty((h, w, 2))
+    for i in range(h):
+        for j in range(w):
+            _set_centroid(cent, sums, i, j)
+    return cent
+
+
+@njit(cache=True, inline="always")
+def _set_centroid(cent, sums, i, j):
+    cnt = sums[i, j, 2]
+    if cnt > 0.0:
+        cent[i, j, 0] = sums[i, j, 0] / cnt
+        cent[i, j, 1] = sums[i, j, 1] / cnt
+    else:
+        cent[i, j, 0] = np.nan
+        cent[i, j, 1] = np.nan
+
+
 @njit(cache=True, inline="always")
 def _set_bit(bits, i, j, b):
     m = np.uint64(1) << np.uint64(j & 63)
@@ -402,6 +453,9 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     fstride = float(1 << shift)
     mask = (1 << shift) - 1
     n_oj = wr - size + 1
+    n_words = (n_pts + 7) >> 3
+    chg_words = np.zeros(n_words, dtype=np.uint64)  # byte p: return p starts a new cell
+    chg = chg_words.view(np.uint8)
     for k in range(n_cand):
         lam[k] = -np.inf
         wr0, wc0 = window_origin(cand[k, 0], cand[k, 1], res, half)
@@ -418,24 +472,30 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
             v = np.floor(ys + s * px[p] + c * py[p])
             inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
             qbuf[p] = np.int32(v * fstride + u) if inside else np.int32(-1)
+        # pass 2: only the returns whose cell differs from the previous return's (consecutive beams
+        # mostly share cells) -- flagged in a vectorised loop, then found eight flags at a time
+        if n_pts > 0:
+            chg[0] = 1
+        for p in range(1, n_pts):
+            chg[p] = qbuf[p] != qbuf[p - 1]
         tag = np.int32(tag0 + k + 1)
         di = wr0 - em_row0
         dj = wc0 - em_col0
         s_m = 0
         s_me = 0
-        prev = np.int32(-2)
-        for p in range(n_pts):  # pass 2
-            q = qbuf[p]
-            if q == prev:
-                continue
-            prev = q
-            if q >= 0 and tags[q] != tag:
-                tags[q] = tag
-                s_m += 1
-                ei = di + (q >> shift)
-                ej = dj + (q & mask)
-                if 0 <= ei < h_em and 0 <= ej < w_em:
-                    s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
+        for wi in range(n_words):
+            wv = chg_words[wi]
+            while wv:
+                p = (wi << 3) + (int(_ctz(wv)) >> 3)
+                wv &= wv - np.uint64(1)  # each flag is one byte 0/1: clears exactly that flag
+                q = qbuf[p]
+                if q >= 0 and tags[q] != tag:
+                    tags[q] = tag
+                    s_m += 1
+                    ei = di + (q >> shift)
+                    ej = dj + (q & mask)
+                    if 0 <= ei < h_em and 0 <= ej < w_em:
+                        s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
         mi = oi * n_oj + oj
         s_e = memo[mi]
         if s_e < 0:
@@ -446,7 +506,7 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
 
 @njit(cache=True)
 def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, xy_base, th_base,
-           n_cand, halton, fp, ip, work, kstate, rng_fn, rng_state, ndtri_fn, pose_out):
+           n_cand, halton, fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, pose_out):
     """:func:`matching.match_scan` with halton sampling. The pose goes to ``pose_out``; returns
     ``(lam, lam_prediction, accepted, n_points, n_scored)``."""
     pose_out[0] = pred_x
@@ -555,11 +615,11 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
                 cand[i + 1, 0] = bx + _call_double_of_double(ndtri_fn, u0) * sx
                 cand[i + 1, 1] = by + _call_double_of_double(ndtri_fn, u1) * sx
                 cand[i + 1, 2] = bth + _call_double_of_double(ndtri_fn, u2) * sth
-        tag0 = kstate[K_TAG]
+        tag0 = istate[K_TAG]
         if tag0 + n_cand >= 2**31 - 2:  # tags must stay unique: start over
             tags[:] = 0
             tag0 = 0
-        kstate[K_TAG] = tag0 + n_cand
+        istate[K_TAG] = tag0 + n_cand
         _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, shift, tags,
                tag0, memo, lam)
         scored += n_cand
@@ -591,6 +651,99 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     return best_lam, lam_pred, True, n_pts, scored
 
 
+@njit(cache=True, inline="always")
+def _row_bits(bits, i, j_lo, j_hi):
+    """Bits ``j_lo .. j_hi - 1`` (at most 64) of row ``i`` of the bitmap, bit 0 = column ``j_lo``."""
+    w0 = j_lo >> 6
+    off = j_lo & 63
+    m = bits[i, w0] >> np.uint64(off)
+    span = j_hi - j_lo
+    if off + span > 64:
+        m |= bits[i, w0 + 1] << np.uint64(64 - off)
+    if span < 64:
+        m &= (np.uint64(1) << np.uint64(span)) - np.uint64(1)
+    return m
+
+
+@njit(cache=True)
+def _icp(logodds, cent, bits, em_row0, em_col0, points, x0, y0, th0, res, search, max_pair_m, iterations, min_pairs):
+    """:func:`refinement.icp_to_centroids` with the occupied cells of each return's neighbourhood
+    found in the b_E bitmap (visited in the same order: rows, then columns, ascending) instead of
+    testing every cell, and their centroids read from ``cent`` (:func:`_rebuild_centroids`: the
+    same quotients, NaN for a cell without hits, which never pairs); same pairs, same result."""
+    h, w = logodds.shape
+    x, y, th = x0, y0, th0
+    max2 = max_pair_m * max_pair_m
+    n_pairs = 0
+    for _ in range(iterations):
+        c = math.cos(th)
+        s = math.sin(th)
+        n = 0
+        spx = 0.0
+        spy = 0.0
+        sqx = 0.0
+        sqy = 0.0
+        sxx = 0.0
+        sxy = 0.0
+        syx = 0.0
+        syy = 0.0
+        for p in range(points.shape[0]):
+            wx = x + c * points[p, 0] - s * points[p, 1]
+            wy = y + s * points[p, 0] + c * points[p, 1]
+            j0 = int(math.floor(wx / res)) - em_col0
+            i0 = int(math.floor(wy / res)) - em_row0
+            best = max2
+            qx = 0.0
+            qy = 0.0
+            found = False
+            j_lo = max(0, j0 - search)
+            j_hi = min(w, j0 + search + 1)
+            if j_lo < j_hi:
+                for i in range(max(0, i0 - search), min(h, i0 + search + 1)):
+                    m = _row_bits(bits, i, j_lo, j_hi)
+                    while m:
+                        j = j_lo + int(_ctz(m))
+                        m &= m - np.uint64(1)
+                        cx = cent[i, j, 0]
+                        cy = cent[i, j, 1]
+                        d2 = (cx - wx) * (cx - wx) + (cy - wy) * (cy - wy)
+                        if d2 < best:  # False for NaN (no hits)
+                            best = d2
+                            qx = cx
+                            qy = cy
+                            found = True
+            if found:
+                n += 1
+                spx += wx
+                spy += wy
+                sqx += qx
+                sqy += qy
+                sxx += wx * qx
+                sxy += wx * qy
+                syx += wy * qx
+                syy += wy * qy
+        n_pairs = n
+        if n < min_pairs or n == 0:
+            return x0, y0, th0, False, n
+        mpx, mpy, mqx, mqy = spx / n, spy / n, sqx / n, sqy / n
+        a00 = sxx - n * mpx * mqx
+        a01 = sxy - n * mpx * mqy
+        a10 = syx - n * mpy * mqx
+        a11 = syy - n * mpy * mqy
+        ang = math.atan2(a01 - a10, a00 + a11)
+        ca = math.cos(ang)
+        sa = math.sin(ang)
+        tx = mqx - (ca * mpx - sa * mpy)
+        ty = mqy - (sa * mpx + ca * mpy)
+        nx = ca * x - sa * y + tx
+        ny = sa * x + ca * y + ty
+        step = math.hypot(nx - x, ny - y)
+        x, y, th = nx, ny, th + ang
+        if abs(ang) < 1e-6 and step < 1e-5:
+            break
+    return x, y, th, True, n_pairs
+
+
 @njit(cache=True)
 def _median(values, n):
     """``np.median`` of ``values[:n]``."""
@@ -618,13 +771,16 @@ def _to_world(x, y, th, fp, out, j):
 
 
 @njit(cache=True)
-def _track(t, hits, odom, logodds, sums, bits, origin, trk, recent, rstate, fp, ip, halton, halton_rec, work, kstate,
-           rng_fn, rng_state, ndtri_fn, out):
+def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr):
     """One :meth:`PoseTracker.step` of tracker ``t`` (or its initialisation: the pose in ``trk`` is
-    kept and the odometry stored); fills ``out[t]``."""
-    row = out[t]
+    kept and the odometry stored); fills its output row."""
+    row = tstate[t, T_OUT:T_OUT + N_OUT]
     row[:] = 0.0
-    st = trk[t]
+    st = tstate[t, :T_OUT]
+    rng_fn = addr[A_RNG_FN]
+    rng_state = addr[A_RNG_STATE]
+    ndtri_fn = addr[A_NDTRI]
+    n_base = ip[I_NCAND] - 1
     if st[6] == 0.0:
         st[3] = odom[0]
         st[4] = odom[1]
@@ -650,16 +806,17 @@ def _track(t, hits, odom, logodds, sums, bits, origin, trk, recent, rstate, fp, 
     pose = np.empty(3)
     lam, lam_pred, accepted, n_points, n_scored = _match(
         logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, fp[F_XY_BASE],
-        fp[F_TH_BASE], ip[I_NCAND], halton, fp, ip, work, kstate, rng_fn, rng_state, ndtri_fn, pose)
+        fp[F_TH_BASE], ip[I_NCAND], halton[:n_base], fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, pose)
     recovered = False
     if ip[I_REC_ON]:
-        n_recent = rstate[t, 0]
-        if n_recent >= ip[I_REC_MIN_HISTORY] and lam < fp[F_REC_RATIO] * _median(recent[t], n_recent):
+        recent = tstate[t, T_REC:]
+        n_recent = istate[R_COUNT + 2 * t]
+        if n_recent >= ip[I_REC_MIN_HISTORY] and lam < fp[F_REC_RATIO] * _median(recent, n_recent):
             wide = np.empty(3)
             w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
                 logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
-                fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton_rec, fp, ip, work, kstate, rng_fn,
-                rng_state, ndtri_fn, wide)
+                fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton[n_base:n_base + ip[I_REC_NCAND] - 1],
+                fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, wide)
             if w_lam > lam:
                 pose[:] = wide
                 lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
@@ -667,15 +824,15 @@ def _track(t, hits, odom, logodds, sums, bits, origin, trk, recent, rstate, fp, 
                 recovered = True
         if accepted:  # deque(maxlen=history) of accepted λ; order does not matter for the median
             cap = ip[I_REC_HISTORY]
-            recent[t, rstate[t, 1]] = lam
-            rstate[t, 1] = (rstate[t, 1] + 1) % cap
+            head = istate[R_HEAD + 2 * t]
+            recent[head] = lam
+            istate[R_HEAD + 2 * t] = (head + 1) % cap
             if n_recent < cap:
-                rstate[t, 0] = n_recent + 1
+                istate[R_COUNT + 2 * t] = n_recent + 1
     refined = False
     if accepted and ip[I_REF_ITERS] > 0 and ip[I_HAS_SUMS] and logodds.size > 0:
-        x, y, th, ok, _ = icp_to_centroids(logodds, sums, em_row0, em_col0, np.float32(fp[F_L_OCC]), hits,
-                                           pose[0], pose[1], pose[2], fp[F_RES], ip[I_REF_SEARCH],
-                                           fp[F_REF_MAX_PAIR], ip[I_REF_ITERS], ip[I_REF_MIN_PAIRS])
+        x, y, th, ok, _ = _icp(logodds, cent, bits, em_row0, em_col0, hits, pose[0], pose[1], pose[2], fp[F_RES],
+                               ip[I_REF_SEARCH], fp[F_REF_MAX_PAIR], ip[I_REF_ITERS], ip[I_REF_MIN_PAIRS])
         if ok and not (_py_hypot(x - pose[0], y - pose[1]) > fp[F_REF_MAX_SHIFT]
                        or abs(_wrap(th - pose[2])) > fp[F_REF_MAX_ROT]):
             pose[0] = x
@@ -723,13 +880,14 @@ def _bayes(logodds, bits, i, j, d, lo, hi, l_occ):
 
 
 @njit(cache=True)
-def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits, origin, work, kstate, fp, ip):
+def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits, cent, origin, work, istate, fp,
+                ip):
     """EM ← EM ⊕ measurement map of the scan at ``pose`` (eqs. 1, 6-7) and, with hit sums, the
     returns added to them: :func:`kernels.measurement_window` + :meth:`EnvironmentalMap.merge`
     (+ ``add_hits``), with the same ray traversal and the same cells, but the window's hit and
     free cells collected in lists (``work`` scratch, stamped instead of cleared) so that only
-    they are visited, and the b_E bitmap updated with them. Returns ``(logodds, sums, bits,
-    grew)``: the EM arrays, new ones if the map grew."""
+    they are visited, and the b_E bitmap (and the hit centroids) updated with them. Returns
+    ``(logodds, sums, bits, cent, grew)``: the EM arrays, new ones if the map grew."""
     res = fp[F_RES]
     size = ip[I_SIZE]
     shift = _stride_shift(size)
@@ -749,11 +907,13 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
     logodds, sums, grew = _ensure(logodds, sums, origin, has_sums, row0, col0, size, size, ip[I_EM_MARGIN])
     if grew:
         bits = _rebuild_bits(logodds, l_occ)
-    stamp = kstate[K_STAMP] + 1
+        if has_sums:
+            cent = _rebuild_centroids(sums)
+    stamp = istate[K_STAMP] + 1
     if stamp >= 2**31 - 2:
         stamps[:] = 0
         stamp = 1
-    kstate[K_STAMP] = stamp
+    istate[K_STAMP] = stamp
     # --- free cells: kernels.measurement_window, operation for operation
     c = math.cos(theta)
     s = math.sin(theta)
@@ -872,46 +1032,62 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
                                        c_hi - c_lo + 1, ip[I_EM_MARGIN])
         if grew2:
             bits = _rebuild_bits(logodds, l_occ)
+            cent = _rebuild_centroids(sums)
             grew = True
         accumulate_hit_sums(sums, origin[0], origin[1], rays[:n_hits], x, y, theta, res)
-    return logodds, sums, bits, grew
+        h_em, w_em = logodds.shape
+        for p in range(n_hits):  # the centroids of the cells accumulate_hit_sums changed
+            j = int(math.floor((x + c * rays[p, 0] - s * rays[p, 1]) / res)) - origin[1]
+            i = int(math.floor((y + s * rays[p, 0] + c * rays[p, 1]) / res)) - origin[0]
+            if 0 <= i < h_em and 0 <= j < w_em:
+                _set_centroid(cent, sums, i, j)
+    return logodds, sums, bits, cent, grew
 
 
 @njit(cache=True, nogil=True)
-def slam_update(logodds, sums, bits, em_version, origin, trk, recent, rstate, out, fp, ip, halton, halton_rec, work,
-                kstate, rng_fn, rng_state, ndtri_fn, do_merge_scan, m_ranges, m_cos, m_sin, m_geo, m_d_hit, m_odom,
-                do_match_only, o_ranges, o_cos, o_sin, o_geo, o_odom):
+def slam_update(logodds, sums, bits, cent, origin, em_version, tstate, istate, fp, ip, halton, work, addr,
+                do_merge_scan, m_scan, m_ranges, m_odom, do_match_only, o_scan, o_ranges, o_odom):
     """One update, GIL released.
 
     With ``do_merge_scan``: tracker 0 (the leader of a follower, or the single robot) steps with the
     returns of ``m_ranges`` (or is initialised), then that scan's measurement map is merged into
     the EM at its pose (steps 3-4 of §3.1). With ``do_match_only``: tracker 1 (the follower itself)
     steps with the returns of ``o_ranges`` against the updated EM, which it does not change
-    (step 5). ``bits`` is the b_E bitmap of the EM, rebuilt when ``em_version`` (bumped by every
-    change of the EM from Python) differs from the one it was built for. Returns
-    ``(logodds, sums, bits, grew)``: the EM arrays, new ones if the map grew, and the bitmap.
+    (step 5). ``m_scan`` / ``o_scan`` are the scanners' constants (:func:`scanner_params`),
+    ``halton`` the Halton points of the search and then those of the recovery search, ``addr``
+    the generator's and ``ndtri``'s C addresses (:data:`A_RNG_FN` ...). ``bits`` is the b_E
+    bitmap of the EM and ``cent`` the hit centroids of its cells (with hit sums), both rebuilt when
+    ``em_version`` (bumped by every change of the EM from Python) differs from the one they were
+    built for. Returns ``(logodds, sums, bits, cent, grew)``: the EM arrays, new ones if the map
+    grew, the bitmap and the centroids.
     """
     grew = False
-    out[:, O_HAS] = 0.0
+    tstate[:, T_OUT + O_HAS] = 0.0
     l_occ = np.float32(fp[F_L_OCC])
-    if kstate[K_VERSION] != em_version or bits.shape[0] != logodds.shape[0] \
+    if istate[K_VERSION] != em_version or bits.shape[0] != logodds.shape[0] \
             or bits.shape[1] != (logodds.shape[1] + 63) >> 6:
         bits = _rebuild_bits(logodds, l_occ)
-        kstate[K_VERSION] = em_version
+        if ip[I_HAS_SUMS]:
+            cent = _rebuild_centroids(sums)
+        istate[K_VERSION] = em_version
     if do_merge_scan:
-        rays, is_hit, frac, n_hits = scan_to_points(m_ranges, m_cos, m_sin, m_geo[G_MX], m_geo[G_MY],
-                                                    m_geo[G_MIN], m_geo[G_MAX], ip[I_FREE_NO_RETURN] != 0,
+        n = m_ranges.shape[0]
+        m_cos = m_scan[G_N:G_N + n]
+        m_sin = m_scan[G_N + n:G_N + 2 * n]
+        rays, is_hit, frac, n_hits = scan_to_points(m_ranges, m_cos, m_sin, m_scan[G_MX], m_scan[G_MY],
+                                                    m_scan[G_MIN], m_scan[G_MAX], ip[I_FREE_NO_RETURN] != 0,
                                                     fp[F_FREE_MARGIN], fp[F_SURFACE_MARGIN])
         hits = rays[:n_hits]
-        _track(0, hits, m_odom, logodds, sums, bits, origin, trk, recent, rstate, fp, ip, halton, halton_rec, work,
-               kstate, rng_fn, rng_state, ndtri_fn, out)
-        logodds, sums, bits, grew = _merge_scan(rays, is_hit, frac, n_hits, m_geo, m_d_hit, trk[0, :3], logodds,
-                                                sums, bits, origin, work, kstate, fp, ip)
+        _track(0, hits, m_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
+        logodds, sums, bits, cent, grew = _merge_scan(rays, is_hit, frac, n_hits, m_scan, m_scan[G_N + 2 * n:],
+                                                      tstate[0, :3], logodds, sums, bits, cent, origin, work,
+                                                      istate, fp, ip)
     if do_match_only:
-        hits = scan_hits(o_ranges, o_cos, o_sin, o_geo[G_MX], o_geo[G_MY], o_geo[G_MIN], o_geo[G_MAX])
-        _track(1, hits, o_odom, logodds, sums, bits, origin, trk, recent, rstate, fp, ip, halton, halton_rec, work,
-               kstate, rng_fn, rng_state, ndtri_fn, out)
+        n = o_ranges.shape[0]
+        hits = scan_hits(o_ranges, o_scan[G_N:G_N + n], o_scan[G_N + n:G_N + 2 * n], o_scan[G_MX], o_scan[G_MY],
+                         o_scan[G_MIN], o_scan[G_MAX])
+        _track(1, hits, o_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
     for t in range(2):  # the world pose of every initialised tracker, stepped or not
-        if trk[t, 6] != 0.0:
-            _to_world(trk[t, 0], trk[t, 1], trk[t, 2], fp, out[t], O_TRACK)
-    return logodds, sums, bits, grew
+        if tstate[t, 6] != 0.0:
+            _to_world(tstate[t, 0], tstate[t, 1], tstate[t, 2], fp, tstate[t], T_OUT + O_TRACK)
+    return logodds, sums, bits, cent, grew

@@ -168,6 +168,17 @@ class MatchResult:
     recovered: bool = False
     refined: bool = False
 
+    @classmethod
+    def _of(cls, pose, prediction, lam, lam_prediction, accepted, n_points, n_scored, recovered,
+            refined) -> MatchResult:
+        """The same as the constructor, without the frozen dataclass's per-field ``__setattr__``
+        (the fused estimators build two per update)."""
+        m = object.__new__(cls)
+        m.__dict__.update(pose=pose, prediction=prediction, lam=lam, lam_prediction=lam_prediction,
+                          accepted=accepted, n_points=n_points, n_scored=n_scored, recovered=recovered,
+                          refined=refined)
+        return m
+
 
 def match_scan(em: EnvironmentalMap, hits_xy_m: np.ndarray, prediction, increment, config: SlamConfig,
                rng: np.random.Generator) -> MatchResult:
