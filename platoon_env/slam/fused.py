@@ -921,10 +921,17 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
     ys = y / res - row0
     su = xs + (c * g[G_MX] - s * g[G_MY]) / res
     sv = ys + (s * g[G_MX] + c * g[G_MY]) / res
+    n_rays = rays.shape[0]
+    pxs = np.empty(n_rays)  # the end points in cell units, once for the free and the hit pass
+    pys = np.empty(n_rays)
+    for k in range(n_rays):
+        pxs[k] = rays[k, 0] / res
+        pys[k] = rays[k, 1] / res
+    hi_edge = size - 1e-9  # _clip_segment's window edge
     n_free = 0
-    for k in range(rays.shape[0]):
-        px = rays[k, 0] / res
-        py = rays[k, 1] / res
+    for k in range(n_rays):
+        px = pxs[k]
+        py = pys[k]
         eu = xs + c * px - s * py
         ev = ys + s * px + c * py
         f = frac[k]
@@ -933,9 +940,13 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
         if f < 1.0:
             eu = su + f * (eu - su)
             ev = sv + f * (ev - sv)
-        ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
-        if not ok:
-            continue
+        if 0.0 <= su <= hi_edge and 0.0 <= eu <= hi_edge and 0.0 <= sv <= hi_edge and 0.0 <= ev <= hi_edge:
+            t0 = 0.0  # the segment lies inside the window: what _clip_segment returns, without its divisions
+            t1 = 1.0
+        else:
+            ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
+            if not ok:
+                continue
         du = eu - su
         dv = ev - sv
         au = su + t0 * du
@@ -976,11 +987,11 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
             n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
     # --- hit counts
     n_hit_cells = 0
-    for k in range(rays.shape[0]):
+    for k in range(n_rays):
         if not is_hit[k]:
             continue
-        px = rays[k, 0] / res
-        py = rays[k, 1] / res
+        px = pxs[k]
+        py = pys[k]
         j = int(math.floor(xs + c * px - s * py))
         i = int(math.floor(ys + s * px + c * py))
         if 0 <= i < size and 0 <= j < size:
