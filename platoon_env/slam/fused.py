@@ -230,9 +230,10 @@ def stride_shift(size: int) -> int:
 
 def work_size(size: int) -> int:
     """Length of the int32 ``work`` scratch of :func:`slam_update` for ``size x size`` windows:
-    scoring tags, free-cell stamps and hit counts (``size x 2**stride_shift(size)`` each), then the
-    free- and hit-cell lists (``size²`` each)."""
-    return 3 * (size << stride_shift(size)) + 2 * size * size
+    free-cell stamps and hit counts (``size x 2**stride_shift(size)`` each), the free- and
+    hit-cell lists (``size²`` each), then the scoring tags (:func:`_tag_layout`)."""
+    _, tag_shift, tag_rows = _tag_layout(size)
+    return 2 * (size << stride_shift(size)) + 2 * size * size + (tag_rows << tag_shift)
 
 
 def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -351,6 +352,22 @@ def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
 _ONES = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
+@njit(cache=True)
+def _tag_layout(size):
+    """``(pad, shift, rows)`` of the scoring scratch: a return's window cell ``(u, v)`` is stored as
+    ``((v + pad) << shift) | (u + pad)``, which covers every cell a return within the window's
+    half-diagonal (+1 cell, the range :func:`_match` keeps) can reach from any pose:
+    ``-pad <= u, v < size + pad = rows - pad``."""
+    half = size // 2
+    rm = int(math.ceil((half + 1.0) * 1.4142135623730951))
+    pad = rm - half + 2
+    rows = size + 2 * pad
+    shift = 0
+    while (1 << shift) < rows:
+        shift += 1
+    return pad, shift, rows
+
+
 @njit(cache=True, inline="always")
 def _stride_shift(size):
     s = 0
@@ -435,23 +452,27 @@ def _window_occupied(bits, h, w, r0, c0, size):
 
 # ---------------------------------------------------------------------------- matching
 @njit(cache=True)
-def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, shift, tags,
-           tag0, memo, lam):
+def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, memo,
+           lam):
     """λ (eq. 2) of every candidate into ``lam``, as :func:`kernels.score_in_region` computes it
     (``-inf`` for a candidate whose window leaves the search region ``rmin, cmin, hr, wr``).
 
-    ``px``, ``py``: the returns in cell units. Per candidate, pass 1 maps every return to its
-    window cell ``(v << shift) | u`` (-1 outside the window; ``2**shift >= size``), pass 2 counts
-    the distinct cells (S_M; duplicates found by tagging ``tags`` with ``tag0 + k + 1``, the
-    consecutive ones by comparison with the previous return) and those occupied (S_ME, from the
-    bitmap); S_E is the popcount of the window (memoised per window origin in ``memo``)."""
+    ``px``, ``py``: the returns in cell units. Per candidate, pass 1 (vectorised) maps every return
+    to its window cell, stored as ``((v + pad) << shift) | (u + pad)`` (:func:`_tag_layout`), whether
+    inside the window or not; then the returns whose cell differs from the previous return's are
+    flagged (consecutive beams mostly share cells), and pass 2 visits only those, eight flags at a
+    time: a cell inside the window not yet tagged with ``tag0 + k + 1`` counts for S_M, and for
+    S_ME if occupied (bitmap). S_E is the popcount of the window (memoised per window origin in
+    ``memo``). The same cells as the reference kernel, so the same sums."""
     n_cand = cand.shape[0]
     half = size // 2
     n_pts = px.shape[0]
     n_cells = size * size
-    fsize = float(size)
+    pad, shift, rows = _tag_layout(size)
+    fpad = float(pad)
     fstride = float(1 << shift)
     mask = (1 << shift) - 1
+    q_end = rows << shift
     n_oj = wr - size + 1
     n_words = (n_pts + 7) >> 3
     chg_words = np.zeros(n_words, dtype=np.uint64)  # byte p: return p starts a new cell
@@ -467,39 +488,41 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
         s = math.sin(cand[k, 2])
         xs = cand[k, 0] / res - wc0  # window-local continuous coordinates (as measurement_window)
         ys = cand[k, 1] / res - wr0
-        for p in range(n_pts):  # pass 1, vectorised
+        for p in range(n_pts):  # pass 1
             u = np.floor(xs + c * px[p] - s * py[p])
             v = np.floor(ys + s * px[p] + c * py[p])
-            inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
-            qbuf[p] = np.int32(v * fstride + u) if inside else np.int32(-1)
-        # pass 2: only the returns whose cell differs from the previous return's (consecutive beams
-        # mostly share cells) -- flagged in a vectorised loop, then found eight flags at a time
+            qbuf[p] = np.int32((v + fpad) * fstride + (u + fpad))
         if n_pts > 0:
             chg[0] = 1
         for p in range(1, n_pts):
             chg[p] = qbuf[p] != qbuf[p - 1]
         tag = np.int32(tag0 + k + 1)
-        di = wr0 - em_row0
-        dj = wc0 - em_col0
+        di = wr0 - em_row0 - pad  # EM-array row of stored row index 0
+        dj = wc0 - em_col0 - pad
         s_m = 0
         s_me = 0
-        for wi in range(n_words):
+        for wi in range(n_words):  # pass 2
             wv = chg_words[wi]
             while wv:
                 p = (wi << 3) + (int(_ctz(wv)) >> 3)
                 wv &= wv - np.uint64(1)  # each flag is one byte 0/1: clears exactly that flag
                 q = qbuf[p]
-                if q >= 0 and tags[q] != tag:
-                    tags[q] = tag
-                    s_m += 1
-                    ei = di + (q >> shift)
-                    ej = dj + (q & mask)
-                    if 0 <= ei < h_em and 0 <= ej < w_em:
-                        s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
+                if q < 0 or q >= q_end:  # unreachable for finite poses; keeps tags in bounds
+                    continue
+                qv = q >> shift
+                qu = q & mask
+                if qu < pad or qu >= pad + size or qv < pad or qv >= pad + size or tags[q] == tag:
+                    continue  # outside the window, or a cell already counted
+                tags[q] = tag
+                s_m += 1
+                ei = di + qv
+                ej = dj + qu
+                if 0 <= ei < h_em and 0 <= ej < w_em:
+                    s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
         mi = oi * n_oj + oj
         s_e = memo[mi]
         if s_e < 0:
-            s_e = _window_occupied(bits, h_em, w_em, di, dj, size)
+            s_e = _window_occupied(bits, h_em, w_em, wr0 - em_row0, wc0 - em_col0, size)
             memo[mi] = s_e
         lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
 
@@ -576,8 +599,9 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     rmin, cmin, hr, wr = candidates_region(pred, res, size, margin)
     h_em, w_em = logodds.shape
     memo = np.full((hr - size + 1) * (wr - size + 1), -1, dtype=np.int64)
-    shift = _stride_shift(size)
-    tags = work[:size << shift]
+    _, tag_shift, tag_rows = _tag_layout(size)
+    n_m = size << _stride_shift(size)
+    tags = work[2 * n_m + 2 * size * size:2 * n_m + 2 * size * size + (tag_rows << tag_shift)]
     cand = np.empty((n_cand, 3))
     lam = np.empty(n_cand)
     bx = pred_x
@@ -620,8 +644,8 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
             tags[:] = 0
             tag0 = 0
         istate[K_TAG] = tag0 + n_cand
-        _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, shift, tags,
-               tag0, memo, lam)
+        _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, memo,
+               lam)
         scored += n_cand
         if r == 0:
             lam_pred = lam[0]
@@ -893,10 +917,10 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
     shift = _stride_shift(size)
     mask = (1 << shift) - 1
     n_s = size << shift
-    stamps = work[n_s:2 * n_s]
-    counts = work[2 * n_s:3 * n_s]
-    free_list = work[3 * n_s:3 * n_s + size * size]
-    hit_list = work[3 * n_s + size * size:3 * n_s + 2 * size * size]
+    stamps = work[:n_s]
+    counts = work[n_s:2 * n_s]
+    free_list = work[2 * n_s:2 * n_s + size * size]
+    hit_list = work[2 * n_s + size * size:2 * n_s + 2 * size * size]
     x = pose[0]
     y = pose[1]
     theta = pose[2]
