@@ -261,3 +261,18 @@ def test_two_followers_in_two_threads_equal_sequential_runs(preset_name):
     assert not errors, errors
     for i in range(2):
         _assert_same_runs(sequential[i], results[i])
+
+
+def test_top_k_centroid_equals_the_reference_kernel():
+    from platoon_env.slam.kernels import top_k_centroid
+
+    rng = np.random.default_rng(9)
+    for case in range(3000):
+        n = int(rng.integers(1, 60))
+        cand = rng.normal(0.0, 1.0, (n, 3)) * [1.0, 1.0, 3.0]
+        lam = rng.choice([0.1, 0.2, 0.3, 0.5], n) if case % 3 == 0 else rng.random(n)  # ties too
+        lam[rng.random(n) < 0.2] = -np.inf
+        k = int(rng.integers(1, 15))
+        pose, ok = top_k_centroid(cand, lam, k)
+        ok2, x, y, th = fused._top_k_centroid(cand, lam, k, np.empty(n, dtype=np.int64))
+        assert ok == ok2 and np.array_equal(pose, [x, y, th]), case

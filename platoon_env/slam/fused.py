@@ -54,7 +54,6 @@ from platoon_env.slam.kernels import (
     lambda_from_sums,
     scan_hits,
     scan_to_points,
-    top_k_centroid,
     window_origin,
 )
 from platoon_env.slam.refinement import accumulate_hit_sums
@@ -139,7 +138,7 @@ def _wrap(a):
     return math.pi if r == -math.pi else r
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dl_mul(x, y):
     # Dekker's error-free product with Veltkamp splitting (CPython's dl_mul)
     t = x * 134217729.0
@@ -335,9 +334,14 @@ def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
     if not empty:
         oi = er0 - nr0
         oj = ec0 - nc0
-        grown[oi:oi + h, oj:oj + w] = logodds
+        for i in range(h):  # explicit loops: slice assignment costs seconds of compile time
+            for j in range(w):
+                grown[oi + i, oj + j] = logodds[i, j]
         if has_sums:
-            new_sums[oi:oi + h, oj:oj + w] = sums
+            for i in range(h):
+                for j in range(w):
+                    for m in range(3):
+                        new_sums[oi + i, oj + j, m] = sums[i, j, m]
     origin[0] = nr0
     origin[1] = nc0
     return grown, new_sums, True
@@ -368,7 +372,7 @@ def _tag_layout(size):
     return pad, shift, rows
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _stride_shift(size):
     s = 0
     while (1 << s) < size:
@@ -402,7 +406,7 @@ def _rebuild_centroids(sums):
     return cent
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _set_centroid(cent, sums, i, j):
     cnt = sums[i, j, 2]
     if cnt > 0.0:
@@ -413,7 +417,7 @@ def _set_centroid(cent, sums, i, j):
         cent[i, j, 1] = np.nan
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _set_bit(bits, i, j, b):
     m = np.uint64(1) << np.uint64(j & 63)
     if b:
@@ -598,12 +602,14 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     pred[0, 2] = pred_th
     rmin, cmin, hr, wr = candidates_region(pred, res, size, margin)
     h_em, w_em = logodds.shape
-    memo = np.full((hr - size + 1) * (wr - size + 1), -1, dtype=np.int64)
+    memo = np.empty((hr - size + 1) * (wr - size + 1), dtype=np.int64)
+    memo.fill(-1)
     _, tag_shift, tag_rows = _tag_layout(size)
     n_m = size << _stride_shift(size)
     tags = work[2 * n_m + 2 * size * size:2 * n_m + 2 * size * size + (tag_rows << tag_shift)]
     cand = np.empty((n_cand, 3))
     lam = np.empty(n_cand)
+    order = np.empty(n_cand, dtype=np.int64)
     bx = pred_x
     by = pred_y
     bth = pred_th
@@ -641,7 +647,7 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
                 cand[i + 1, 2] = bth + _call_double_of_double(ndtri_fn, u2) * sth
         tag0 = istate[K_TAG]
         if tag0 + n_cand >= 2**31 - 2:  # tags must stay unique: start over
-            tags[:] = 0
+            tags.fill(0)
             tag0 = 0
         istate[K_TAG] = tag0 + n_cand
         _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, memo,
@@ -660,11 +666,11 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
             by = cand[k, 1]
             bth = cand[k, 2]
         if top_mean:
-            pose, ok = top_k_centroid(cand, lam, ip[I_READOUT_K])
+            ok, tx, ty, tth = _top_k_centroid(cand, lam, ip[I_READOUT_K], order)
             if ok:
-                bx = pose[0]
-                by = pose[1]
-                bth = pose[2]
+                bx = tx
+                by = ty
+                bth = tth
         bth = _wrap(bth)
         scale *= fp[F_ROUND_SHRINK]
     if not best_lam > 0.0:
@@ -675,7 +681,7 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     return best_lam, lam_pred, True, n_pts, scored
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _row_bits(bits, i, j_lo, j_hi):
     """Bits ``j_lo .. j_hi - 1`` (at most 64) of row ``i`` of the bitmap, bit 0 = column ``j_lo``."""
     w0 = j_lo >> 6
@@ -769,9 +775,70 @@ def _icp(logodds, cent, bits, em_row0, em_col0, points, x0, y0, th0, res, search
 
 
 @njit(cache=True)
+def _top_k_centroid(cand, lam, k, order):
+    """:func:`kernels.top_k_centroid` as ``(ok, x, y, theta)``, with the stable descending order of
+    the scores (``np.argsort(-lam, kind="mergesort")``) built only as far as it is used: the
+    ``k + 1`` best, by repeated selection of the first maximum (``order`` is scratch)."""
+    n = lam.shape[0]
+    m = 0
+    fmin = np.inf
+    for i in range(n):
+        if np.isfinite(lam[i]):
+            m += 1
+            fmin = min(fmin, lam[i])
+    n_sel = min(k + 1, n)
+    for i in range(n):
+        order[i] = i
+    for r in range(n_sel):  # selection that keeps the unselected tail in index order: stable
+        best = r
+        for i in range(r + 1, n):
+            if lam[order[i]] > lam[order[best]]:  # strict: a tie keeps the lower index
+                best = i
+        v = order[best]
+        for i in range(best, r, -1):
+            order[i] = order[i - 1]
+        order[r] = v
+    first = order[0]
+    ox = cand[first, 0]
+    oy = cand[first, 1]
+    oth = cand[first, 2]
+    if not np.isfinite(lam[first]):
+        return False, ox, oy, oth
+    kk = min(k, m)
+    if kk < 2:
+        return False, ox, oy, oth
+    floor = lam[order[kk]] if kk < m else fmin
+    sw = 0.0
+    sx = 0.0
+    sy = 0.0
+    st = 0.0
+    for i in range(kk):
+        j = order[i]
+        w = lam[j] - floor
+        if w <= 0.0:
+            break
+        sw += w
+        sx += w * (cand[j, 0] - ox)
+        sy += w * (cand[j, 1] - oy)
+        dth = cand[j, 2] - oth
+        dth -= 2.0 * math.pi * math.floor((dth + math.pi) / (2.0 * math.pi))
+        st += w * dth
+    if not sw > 0.0:
+        return False, ox, oy, oth
+    return True, ox + sx / sw, oy + sy / sw, oth + st / sw
+
+
+@njit(cache=True)
 def _median(values, n):
     """``np.median`` of ``values[:n]``."""
-    s = np.sort(values[:n])
+    s = values[:n].copy()
+    for i in range(1, n):  # insertion sort (n <= recovery_history; np.sort costs compile time)
+        v = s[i]
+        j = i - 1
+        while j >= 0 and s[j] > v:
+            s[j + 1] = s[j]
+            j -= 1
+        s[j + 1] = v
     if n % 2:
         return s[n // 2]
     return (s[n // 2 - 1] + s[n // 2]) / 2.0
@@ -799,7 +866,7 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     """One :meth:`PoseTracker.step` of tracker ``t`` (or its initialisation: the pose in ``trk`` is
     kept and the odometry stored); fills its output row."""
     row = tstate[t, T_OUT:T_OUT + N_OUT]
-    row[:] = 0.0
+    row.fill(0.0)
     st = tstate[t, :T_OUT]
     rng_fn = addr[A_RNG_FN]
     rng_state = addr[A_RNG_STATE]
@@ -810,7 +877,7 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
         st[4] = odom[1]
         st[5] = odom[2]
         st[6] = 1.0
-        _to_world(st[0], st[1], st[2], fp, row, O_TRACK)
+        _to_world(st[0], st[1], st[2], fp, row, np.int64(O_TRACK))
         return
     # increment = relative3(prev_odom, odom); prediction = compose3(pose, increment)
     c = math.cos(st[5])
@@ -842,7 +909,9 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
                 fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton[n_base:n_base + ip[I_REC_NCAND] - 1],
                 fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, wide)
             if w_lam > lam:
-                pose[:] = wide
+                pose[0] = wide[0]
+                pose[1] = wide[1]
+                pose[2] = wide[2]
                 lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
                 n_scored = w_n_scored + n_scored
                 recovered = True
@@ -870,8 +939,8 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     st[4] = odom[1]
     st[5] = odom[2]
     row[O_HAS] = 1.0
-    _to_world(pose[0], pose[1], pose[2], fp, row, O_POSE)
-    _to_world(pred_x, pred_y, pred_th, fp, row, O_PRED)
+    _to_world(pose[0], pose[1], pose[2], fp, row, np.int64(O_POSE))
+    _to_world(pred_x, pred_y, pred_th, fp, row, np.int64(O_PRED))
     row[O_LAM] = lam
     row[O_LAM_PRED] = lam_pred
     row[O_ACCEPTED] = accepted
@@ -879,10 +948,10 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     row[O_N_SCORED] = n_scored
     row[O_RECOVERED] = recovered
     row[O_REFINED] = refined
-    _to_world(pose[0], pose[1], pose[2], fp, row, O_TRACK)
+    _to_world(pose[0], pose[1], pose[2], fp, row, np.int64(O_TRACK))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mark(stamps, free_list, n_free, idx, stamp):
     if stamps[idx] != stamp:
         stamps[idx] = stamp
@@ -891,7 +960,7 @@ def _mark(stamps, free_list, n_free, idx, stamp):
     return n_free
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _bayes(logodds, bits, i, j, d, lo, hi, l_occ):
     # eqs. (6)-(7) in log-odds, clamped (kernels.merge_window), and the cell's b_E bit
     v = logodds[i, j] + d
@@ -935,7 +1004,7 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
             cent = _rebuild_centroids(sums)
     stamp = istate[K_STAMP] + 1
     if stamp >= 2**31 - 2:
-        stamps[:] = 0
+        stamps.fill(0)
         stamp = 1
     istate[K_STAMP] = stamp
     # --- free cells: kernels.measurement_window, operation for operation
@@ -1052,10 +1121,10 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
         counts[hit_list[t]] = 0
     # --- hit sums (EnvironmentalMap.add_hits)
     if has_sums and n_hits > 0:
-        c_lo = 1 << 62
-        c_hi = -(1 << 62)
-        r_lo = 1 << 62
-        r_hi = -(1 << 62)
+        c_lo = np.int64(1 << 62)  # np.int64: no literal-typed specialisation of _ensure
+        c_hi = np.int64(-(1 << 62))
+        r_lo = np.int64(1 << 62)
+        r_hi = np.int64(-(1 << 62))
         for p in range(n_hits):
             j = int(math.floor((x + c * rays[p, 0] - s * rays[p, 1]) / res))
             i = int(math.floor((y + s * rays[p, 0] + c * rays[p, 1]) / res))
@@ -1113,7 +1182,7 @@ def slam_update(logodds, sums, bits, cent, origin, em_version, tstate, istate, f
                                                     m_scan[G_MIN], m_scan[G_MAX], ip[I_FREE_NO_RETURN] != 0,
                                                     fp[F_FREE_MARGIN], fp[F_SURFACE_MARGIN])
         hits = rays[:n_hits]
-        _track(0, hits, m_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
+        _track(np.int64(0), hits, m_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
         logodds, sums, bits, cent, grew = _merge_scan(rays, is_hit, frac, n_hits, m_scan, m_scan[G_N + 2 * n:],
                                                       tstate[0, :3], logodds, sums, bits, cent, origin, work,
                                                       istate, fp, ip)
@@ -1121,8 +1190,8 @@ def slam_update(logodds, sums, bits, cent, origin, em_version, tstate, istate, f
         n = o_ranges.shape[0]
         hits = scan_hits(o_ranges, o_scan[G_N:G_N + n], o_scan[G_N + n:G_N + 2 * n], o_scan[G_MX], o_scan[G_MY],
                          o_scan[G_MIN], o_scan[G_MAX])
-        _track(1, hits, o_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
+        _track(np.int64(1), hits, o_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
     for t in range(2):  # the world pose of every initialised tracker, stepped or not
         if tstate[t, 6] != 0.0:
-            _to_world(tstate[t, 0], tstate[t, 1], tstate[t, 2], fp, tstate[t], T_OUT + O_TRACK)
+            _to_world(tstate[t, 0], tstate[t, 1], tstate[t, 2], fp, tstate[t], np.int64(T_OUT + O_TRACK))
     return logodds, sums, bits, cent, grew
