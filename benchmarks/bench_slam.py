@@ -1,28 +1,41 @@
 """Speed benchmark of the SLAM estimator (a script, not a test).
 
-Times one ``FollowerSLAM.update`` (leader match + EM merge + own match) and its parts on
-simulator-style scans: 1081 beams over 270° (0.25° apart), 30 m max range, sensor 0.12 m ahead of
-the robot centre, 1 cm range noise, in the synthetic corridor loop of
-:mod:`platoon_env.slam.synthetic`, leader 1.5 m ahead of the follower, 4.5 cm per scan.
-The JIT is warmed up first; the numbers are medians over repeats, on one core.
+Times one ``FollowerSLAM.update`` (leader match + EM merge + own match) on simulator-style scans:
+1081 beams over 270° (0.25° apart), 30 m max range, sensor 0.12 m ahead of the robot centre, 1 cm
+range noise, in the synthetic corridor loop of :mod:`platoon_env.slam.synthetic`, leader 1.5 m
+ahead of the follower, 4.5 cm per scan. The JIT is warmed up first; the numbers are medians over
+repeats, on one core.
 
-    python benchmarks/bench_slam.py [--preset paper [improved]] [--scans 400] [--repeats 5]
+Two implementations are timed in the same run, alternating repeat by repeat: the fused one (one
+compiled, GIL-free call per update, :mod:`platoon_env.slam.fused`, what the estimators use) and the
+Python reference path it replaced (``PoseTracker`` / ``match_scan`` / ``EnvironmentalMap.merge``:
+many small kernel calls; ``sampling="gaussian"`` still runs it). Their outputs are compared bit for
+bit. Then: how an update splits into the GIL-free kernel and the Python around it, the parts of
+both implementations, and ``--threads`` followers updated concurrently from a thread pool against
+the same followers one after the other.
+
+    python benchmarks/bench_slam.py [--preset paper [improved]] [--scans 400] [--repeats 5] [--threads 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
 
+from platoon_env.slam import estimators, fused  # noqa: E402
 from platoon_env.slam.config import preset  # noqa: E402
 from platoon_env.slam.estimators import FollowerSLAM  # noqa: E402
-from platoon_env.slam.matching import sample_candidates, score_candidates  # noqa: E402
+from platoon_env.slam.kernels import candidates_region, scan_to_points  # noqa: E402
+from platoon_env.slam.matching import candidate_spread, sample_candidates, score_candidates  # noqa: E402
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add  # noqa: E402
 from platoon_env.slam.refinement import refine_pose  # noqa: E402
 from platoon_env.slam.scan import scan_points  # noqa: E402
@@ -44,13 +57,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--preset", nargs="+", default=["paper"], help="one or more presets (default: paper)")
     ap.add_argument("--scans", type=int, default=400, help="updates per timed run")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2, help="followers updated concurrently (0: skip)")
     args = ap.parse_args(argv)
     for name in args.preset:
-        bench(name, args.scans, args.repeats)
+        bench(name, args.scans, args.repeats, args.threads)
 
 
-def bench(preset_name: str, scans: int, repeats: int) -> None:
-    cfg = preset(preset_name)
+def _scenario(scans: int):
     geometry = sim_geometry()
     world = corridor_loop_world()
     rng = np.random.default_rng(0)
@@ -63,56 +76,211 @@ def bench(preset_name: str, scans: int, repeats: int) -> None:
     fodo = noisy_odometry(fol, rng, 0.01, 0.02, 0.005, -0.001, 0.01)
     lscans = np.array([cast_scan(world, p, geometry, rng, 0.01) for p in lead])
     fscans = np.array([cast_scan(world, p, geometry, rng, 0.01) for p in fol])
+    return geometry, n, lead, fol, lodo, fodo, lscans, fscans
 
-    def run_all() -> FollowerSLAM:
-        f = FollowerSLAM(cfg, geometry, rng=np.random.default_rng(1))
-        f.reset(fol[0], lead[0])
-        for k in range(n):
-            f.update(lscans[k], lodo[k], fscans[k], fodo[k])
-        return f
 
-    run_all()  # JIT warm-up (and numba cache)
-    per_update = []
-    for _ in range(repeats):
-        f = FollowerSLAM(cfg, geometry, rng=np.random.default_rng(1))
-        f.reset(fol[0], lead[0])
-        f.update(lscans[0], lodo[0], fscans[0], fodo[0])
+def _follower(cfg, geometry, lead, fol, reference: bool, seed: int = 1) -> FollowerSLAM:
+    f = FollowerSLAM(cfg, geometry, rng=np.random.default_rng(seed))
+    if reference:
+        f._core = None  # the Python reference path
+    f.reset(fol[0], lead[0])
+    return f
+
+
+def _outputs(res) -> np.ndarray:
+    out = [res.leader_pose, res.own_pose]
+    for m in (res.leader_match, res.own_match):
+        if m is not None:
+            out += [m.pose, m.prediction, [m.lam, m.lam_prediction, m.accepted, m.n_points, m.n_scored,
+                                           m.recovered, m.refined]]
+    return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in out])
+
+
+def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
+    cfg = preset(preset_name)
+    geometry, n, lead, fol, lodo, fodo, lscans, fscans = _scenario(scans)
+
+    def timed_run(reference: bool, check: list | None = None) -> tuple[list[float], FollowerSLAM]:
+        f = _follower(cfg, geometry, lead, fol, reference)
         t = []
-        for k in range(1, n):
+        for k in range(n):
             t0 = time.perf_counter()
-            f.update(lscans[k], lodo[k], fscans[k], fodo[k])
+            res = f.update(lscans[k], lodo[k], fscans[k], fodo[k])
             t.append(time.perf_counter() - t0)
-        per_update.append(statistics.median(t))
-    upd_us = statistics.median(per_update) * 1e6
+            if check is not None:
+                check.append((_outputs(res), f.env_map.row0, f.env_map.col0, f.env_map.logodds.copy()))
+        return t[1:], f
 
-    # parts, on the map built by a full run
-    f = run_all()
-    em = f.env_map
-    k = n - 1
+    # warm-up (JIT, numba cache) and the bit-for-bit comparison of the two paths
+    ref_out: list = []
+    new_out: list = []
+    timed_run(True, ref_out)
+    timed_run(False, new_out)
+    same = all(np.array_equal(a[0], b[0]) and a[1:3] == b[1:3] and np.array_equal(a[3], b[3])
+               for a, b in zip(ref_out, new_out))
+    t_ref, t_new = [], []
+    for _ in range(repeats):
+        t_ref.append(statistics.median(timed_run(True)[0]))
+        t_new.append(statistics.median(timed_run(False)[0]))
+    ref_us, new_us = statistics.median(t_ref) * 1e6, statistics.median(t_new) * 1e6
+
+    # the fused update: GIL-free kernel vs the Python around it
+    kernel_t: list[float] = []
+    orig = fused.slam_update
+
+    def kernel_timed(*a):
+        t0 = time.perf_counter()
+        r = orig(*a)
+        kernel_t.append(time.perf_counter() - t0)
+        return r
+
+    estimators.fused.slam_update = kernel_timed
+    try:
+        upd_t, f = timed_run(False)
+    finally:
+        estimators.fused.slam_update = orig
+    kern_us = statistics.median(kernel_t[1:]) * 1e6
+    py_us = statistics.median(np.array(upd_t) - np.array(kernel_t[1:])) * 1e6
+
+    print(f"preset={preset_name}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
+          f"candidates={cfg.n_candidates}x{cfg.rounds}  EM={f.env_map.shape}")
+    print(f"FollowerSLAM.update (2 matches + 1 merge), median of {repeats} repeats x {n - 1} updates:")
+    print(f"  fused (one nogil kernel call)  {new_us:8.1f} us   ({ref_us / new_us:.2f}x faster)")
+    print(f"  Python reference path          {ref_us:8.1f} us")
+    print(f"  outputs, MatchResults and EM of all {n} updates bit-identical: {'yes' if same else 'NO'}")
+    print(f"  fused update = kernel {kern_us:.1f} us (GIL released, {100 * kern_us / (kern_us + py_us):.0f}%) + "
+          f"Python {py_us:.1f} us (GIL held)")
+    _parts(cfg, geometry, f, lead, lscans, repeats)
+    if threads > 0:
+        _threads(cfg, geometry, n, lead, fol, lodo, fodo, lscans, fscans, threads)
+
+
+def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
+    """The parts of both implementations, on the map built by a full run."""
+    em, core = f.env_map, f._core
+    k = lscans.shape[0] - 1
     pose_g = f.grid_frame.to_grid(lead[k])
     pts = scan_points(lscans[k], geometry, cfg)
-    cand = sample_candidates(pose_g, 0.02, 0.005, cfg.n_candidates, np.random.default_rng(2), cfg.sampling)
+    inc = np.array([0.045, 0.0, 0.001])
+    s_xy, s_th = candidate_spread(inc, cfg)
+    cand = sample_candidates(pose_g, s_xy, s_th, cfg.n_candidates, np.random.default_rng(2), cfg.sampling)
     p_add = effective_p_add(cfg, geometry)
-    parts = {
-        "scan_points (classify + project)": _median_us(lambda: scan_points(lscans[k], geometry, cfg),
-                                                       repeats, 200),
+    mm = build_measurement_map(pts, pose_g, cfg, p_add)
+    ref = {
+        "scan_points (classify + project)": _median_us(lambda: scan_points(lscans[k], geometry, cfg), repeats, 200),
         f"score {cfg.n_candidates} candidates (1 round)": _median_us(
             lambda: score_candidates(em, pts.hits_xy_m, cand, cfg), repeats, 200),
         "measurement map (eq. 1, ray tracing)": _median_us(
             lambda: build_measurement_map(pts, pose_g, cfg, p_add), repeats, 200),
+        "EM merge (eqs. 6-7)": _median_us(lambda: em.merge(mm), repeats, 200),
     }
-    mm = build_measurement_map(pts, pose_g, cfg, p_add)
-    parts["EM merge (eqs. 6-7)"] = _median_us(lambda: em.merge(mm), repeats, 200)
     if cfg.refine_iterations > 0:
-        parts[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
+        ref[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
             lambda: refine_pose(em, pts.hits_xy_m, pose_g, cfg), repeats, 50)
+    # the fused kernel's parts (internal functions, same arguments as inside slam_update)
+    fp, ip, g = core.fp, core.ip, f._leader_scan
+    nb = geometry.n_beams
+    cos, sin = g[fused.G_N:fused.G_N + nb], g[fused.G_N + nb:fused.G_N + 2 * nb]
+    rays, is_hit, frac, n_hits = scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.free_on_no_return,
+                                                fp[fused.F_FREE_MARGIN], fp[fused.F_SURFACE_MARGIN])
+    hits = rays[:n_hits]
+    istate, addr, out = core.istate.copy(), core.addr.copy(), np.empty(3)
+    rng = np.random.default_rng(5)  # kept alive: the kernel draws through its state's address
+    addr[fused.A_RNG_FN], addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
+    halton = core.halton[:cfg.n_candidates - 1]
+    lo, h_em, w_em = em.logodds, em.shape[0], em.shape[1]
+    res, size = cfg.cell_size_m, cfg.window_cells
+    region = candidates_region(pose_g.reshape(1, 3), res, size, int(np.ceil(4.0 * s_xy / res)) + 1)
+    px, py = hits[:, 0] / res, hits[:, 1] / res
+    qbuf, lam = np.empty(px.size, np.int32), np.empty(cand.shape[0])
+    _, tag_shift, tag_rows = fused._tag_layout(size)
+    tags = np.zeros(tag_rows << tag_shift, np.int32)
+    tag = [0]
 
-    print(f"preset={preset_name}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
-          f"candidates={cfg.n_candidates}x{cfg.rounds}  EM={em.shape}")
-    print(f"FollowerSLAM.update (2 matches + 1 merge): median {upd_us:8.1f} us "
-          f"({'OK' if upd_us <= 1000 else 'over'} the 1 ms budget)")
-    for name, us in parts.items():
-        print(f"  {name:<40s} {us:8.1f} us")
+    def score():
+        memo = np.full((region[2] - size + 1) * (region[3] - size + 1), -1, dtype=np.int64)
+        tag[0] += cand.shape[0]
+        fused._score(core.bits, h_em, w_em, em.row0, em.col0, *region, px, py, qbuf, cand, res, size, tags, tag[0],
+                     memo, lam)
+
+    em_copy = (lo.copy(), (em.hit_sums if em.hit_sums is not None else core.no_sums).copy(), core.bits.copy(),
+               core.cent.copy(), em._origin.copy(), core.work.copy())
+    new = {
+        "scan classification (scan_to_points)": _median_us(
+            lambda: scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.free_on_no_return,
+                                   fp[fused.F_FREE_MARGIN], fp[fused.F_SURFACE_MARGIN]), repeats, 200),
+        f"one match ({cfg.rounds} round(s), sampling + scoring + read-out)": _median_us(
+            lambda: fused._match(lo, core.bits, em.row0, em.col0, hits, *pose_g, *inc, fp[fused.F_XY_BASE],
+                                 fp[fused.F_TH_BASE], cfg.n_candidates, halton, fp, ip, core.work, istate,
+                                 addr[0], addr[1], addr[2], out), repeats, 100),
+        f"  score {cfg.n_candidates} candidates (1 round)": _median_us(score, repeats, 200),
+        "measurement map + EM merge (eqs. 1, 6-7)": _median_us(
+            lambda: fused._merge_scan(rays, is_hit, frac, n_hits, g, g[fused.G_N + 2 * nb:], pose_g, em_copy[0],
+                                      em_copy[1], em_copy[2], em_copy[3], em_copy[4], em_copy[5], istate, fp, ip),
+            repeats, 100),
+    }
+    if cfg.refine_iterations > 0:
+        new[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
+            lambda: fused._icp(lo, core.cent, core.bits, em.row0, em.col0, hits, *pose_g, res, cfg.refine_search_cells,
+                               cfg.refine_max_pair_m, cfg.refine_iterations, cfg.refine_min_pairs), repeats, 20)
+    print("  parts of the fused kernel:")
+    for name, us in new.items():
+        print(f"    {name:<58s} {us:8.1f} us")
+    print("  parts of the Python reference path:")
+    for name, us in ref.items():
+        print(f"    {name:<58s} {us:8.1f} us")
+
+
+def _threads(cfg, geometry, n, lead, fol, lodo, fodo, lscans, fscans, threads: int) -> None:
+    """``threads`` followers (own generators, same scans), one after the other vs one thread each."""
+    def run(f):
+        for k in range(n):
+            f.update(lscans[k], lodo[k], fscans[k], fodo[k])
+
+    def followers():
+        return [_follower(cfg, geometry, lead, fol, False, seed=10 + i) for i in range(threads)]
+
+    seq, par = [], []
+    with ThreadPoolExecutor(threads) as pool:
+        for _ in range(3):
+            fs = followers()
+            t0 = time.perf_counter()
+            for f in fs:
+                run(f)
+            seq.append(time.perf_counter() - t0)
+            fs = followers()
+            t0 = time.perf_counter()
+            list(pool.map(run, fs))
+            par.append(time.perf_counter() - t0)
+    s, p = min(seq), min(par)
+    total = threads * n
+    print(f"  {threads} followers x {n} updates: one after the other {total / s:7.0f} updates/s, "
+          f"{threads} threads {total / p:7.0f} updates/s ({s / p:.2f}x; {os.cpu_count()} cores, of which a "
+          f"GIL-free busy loop gets {_parallelism(threads):.2f}x right now)")
+
+
+@njit(nogil=True, cache=True)
+def _busy(n):
+    s = 0.0
+    for i in range(n):
+        s += math.sqrt(i)
+    return s
+
+
+def _parallelism(threads: int) -> float:
+    """Speed-up of ``threads`` GIL-free busy loops over one after the other: how many cores this
+    run really has (other jobs on the machine take some)."""
+    n = 30_000_000
+    _busy(10)
+    t0 = time.perf_counter()
+    for _ in range(threads):
+        _busy(n)
+    seq = time.perf_counter() - t0
+    with ThreadPoolExecutor(threads) as pool:
+        t0 = time.perf_counter()
+        list(pool.map(_busy, [n] * threads))
+        par = time.perf_counter() - t0
+    return seq / par
 
 
 if __name__ == "__main__":
