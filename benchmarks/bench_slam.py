@@ -195,6 +195,7 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
     qbuf, lam = np.empty(px.size, np.int32), np.empty(cand.shape[0])
     _, tag_shift, tag_rows = fused._tag_layout(size)
     tags = np.zeros(tag_rows << tag_shift, np.int32)
+    fused._reset_tags(tags, size)
     tag = [0]
 
     def score():

@@ -215,9 +215,10 @@ N_OUT = 17
 T_OUT = 8
 T_REC = T_OUT + N_OUT
 # integer state (istate, int64): last scoring tag, EM version the bitmap reflects, last merge
-# stamp, then per tracker the count and next slot of the ring buffer
-K_TAG, K_VERSION, K_STAMP, R_COUNT, R_HEAD = 0, 1, 2, 3, 4
-N_ISTATE = 7
+# stamp, whether the scoring tags are initialised, then per tracker the count and next slot of the
+# ring buffer
+K_TAG, K_VERSION, K_STAMP, K_TAGS_READY, R_COUNT, R_HEAD = 0, 1, 2, 3, 4, 5
+N_ISTATE = 8
 # C addresses (addr, int64)
 A_RNG_FN, A_RNG_STATE, A_NDTRI = range(3)
 
@@ -373,6 +374,18 @@ def _tag_layout(size):
 
 
 @njit(cache=True)
+def _reset_tags(tags, size):
+    """Scoring tags to 0 inside the window, ``2**31 - 1`` (above every tag) on the padding around it
+    (:func:`_tag_layout`), so that a return outside the window never counts."""
+    pad, shift, rows = _tag_layout(size)
+    tags.fill(2**31 - 1)
+    for v in range(pad, pad + size):
+        row = v << shift
+        for u in range(pad, pad + size):
+            tags[row + u] = 0
+
+
+@njit(cache=True)
 def _stride_shift(size):
     s = 0
     while (1 << s) < size:
@@ -465,8 +478,9 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     to its window cell, stored as ``((v + pad) << shift) | (u + pad)`` (:func:`_tag_layout`), whether
     inside the window or not; then the returns whose cell differs from the previous return's are
     flagged (consecutive beams mostly share cells), and pass 2 visits only those, eight flags at a
-    time: a cell inside the window not yet tagged with ``tag0 + k + 1`` counts for S_M, and for
-    S_ME if occupied (bitmap). S_E is the popcount of the window (memoised per window origin in
+    time: a cell whose tag is below ``tag0 + k + 1`` (cells outside the window hold the border tag
+    ``2**31 - 1``, :func:`_reset_tags`; tags only grow) counts for S_M, and for S_ME if occupied
+    (bitmap). S_E is the popcount of the window (memoised per window origin in
     ``memo``). The same cells as the reference kernel, so the same sums."""
     n_cand = cand.shape[0]
     half = size // 2
@@ -513,14 +527,12 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
                 q = qbuf[p]
                 if q < 0 or q >= q_end:  # unreachable for finite poses; keeps tags in bounds
                     continue
-                qv = q >> shift
-                qu = q & mask
-                if qu < pad or qu >= pad + size or qv < pad or qv >= pad + size or tags[q] == tag:
-                    continue  # outside the window, or a cell already counted
+                if tags[q] >= tag:  # outside the window (border tag 2**31 - 1), or already counted
+                    continue
                 tags[q] = tag
                 s_m += 1
-                ei = di + qv
-                ej = dj + qu
+                ei = di + (q >> shift)
+                ej = dj + (q & mask)
                 if 0 <= ei < h_em and 0 <= ej < w_em:
                     s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
         mi = oi * n_oj + oj
@@ -646,8 +658,9 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
                 cand[i + 1, 1] = by + _call_double_of_double(ndtri_fn, u1) * sx
                 cand[i + 1, 2] = bth + _call_double_of_double(ndtri_fn, u2) * sth
         tag0 = istate[K_TAG]
-        if tag0 + n_cand >= 2**31 - 2:  # tags must stay unique: start over
-            tags.fill(0)
+        if istate[K_TAGS_READY] == 0 or tag0 + n_cand >= 2**31 - 2:  # first use, or tags must stay unique
+            _reset_tags(tags, size)
+            istate[K_TAGS_READY] = 1
             tag0 = 0
         istate[K_TAG] = tag0 + n_cand
         _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, memo,
