@@ -199,10 +199,11 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
     tag = [0]
 
     def score():
-        memo = np.full((region[2] - size + 1) * (region[3] - size + 1), -1, dtype=np.int64)
+        s_e_pre = np.empty((region[3] - size + 1, region[2] + 1), dtype=np.int64)
+        s_e_ok = np.zeros(region[3] - size + 1, dtype=np.bool_)
         tag[0] += cand.shape[0]
         fused._score(core.bits, h_em, w_em, em.row0, em.col0, *region, px, py, qbuf, cand, res, size, tags, tag[0],
-                     memo, lam)
+                     s_e_pre, s_e_ok, lam)
 
     em_copy = (lo.copy(), (em.hit_sums if em.hit_sums is not None else core.no_sums).copy(), core.bits.copy(),
                core.cent.copy(), em._origin.copy(), core.work.copy())

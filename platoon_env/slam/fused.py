@@ -351,9 +351,9 @@ def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
 # ---------------------------------------------------------------------------- b_E bitmap
 # The fused path keeps, beside the EM, a bitmap of its occupied cells (b_E of eq. 4, one bit per
 # cell, ``bits[i, j >> 6] >> (j & 63)``, aligned with the EM array) that the merge keeps up to
-# date. Σb_E over a candidate's window is then a popcount over the window's rows (memoised per
-# window origin within a match) instead of a summed-area table over the whole search region, and
-# b_E of a hit cell is one bit. Same sums, same λ.
+# date. Σb_E over a candidate's window is then a difference of popcount prefix sums down the
+# window's column strip (one strip per column offset within a match) instead of a summed-area
+# table over the whole search region, and b_E of a hit cell is one bit. Same sums, same λ.
 _ONES = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
@@ -440,37 +440,40 @@ def _set_bit(bits, i, j, b):
 
 
 @njit(cache=True)
-def _window_occupied(bits, h, w, r0, c0, size):
-    """Σb_E over the EM-array cells ``[r0, r0 + size) x [c0, c0 + size)`` (clipped to the array)."""
-    i_lo = max(0, r0)
-    i_hi = min(h, r0 + size)
+def _column_prefix(bits, h, w, r_first, n_rows, c0, size, out):
+    """``out[r] = Σb_E`` over the EM-array cells ``[r_first, r_first + r) x [c0, c0 + size)``
+    (cells outside the array count 0), ``r = 0 .. n_rows``: the window sums of every window origin
+    in that column strip, by differences."""
     j_lo = max(0, c0)
     j_hi = min(w, c0 + size)
-    if i_lo >= i_hi or j_lo >= j_hi:
-        return 0
+    out[0] = 0
+    if j_lo >= j_hi:
+        for r in range(n_rows):
+            out[r + 1] = 0
+        return
     w_lo = j_lo >> 6
     w_hi = (j_hi - 1) >> 6
     m_lo = _ONES << np.uint64(j_lo & 63)
     m_hi = _ONES >> np.uint64(63 - ((j_hi - 1) & 63))
-    total = np.uint64(0)
-    if w_lo == w_hi:
-        m = m_lo & m_hi
-        for i in range(i_lo, i_hi):
-            total += _popcount(bits[i, w_lo] & m)
-    else:
-        for i in range(i_lo, i_hi):
+    acc = 0
+    for r in range(n_rows):
+        i = r_first + r
+        if 0 <= i < h:
             row = bits[i]
-            t = _popcount(row[w_lo] & m_lo) + _popcount(row[w_hi] & m_hi)
-            for k in range(w_lo + 1, w_hi):
-                t += _popcount(row[k])
-            total += t
-    return int(total)
+            if w_lo == w_hi:
+                t = _popcount(row[w_lo] & m_lo & m_hi)
+            else:
+                t = _popcount(row[w_lo] & m_lo) + _popcount(row[w_hi] & m_hi)
+                for k in range(w_lo + 1, w_hi):
+                    t += _popcount(row[k])
+            acc += int(t)
+        out[r + 1] = acc
 
 
 # ---------------------------------------------------------------------------- matching
 @njit(cache=True)
-def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, memo,
-           lam):
+def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, s_e_pre,
+           s_e_ok, lam):
     """λ (eq. 2) of every candidate into ``lam``, as :func:`kernels.score_in_region` computes it
     (``-inf`` for a candidate whose window leaves the search region ``rmin, cmin, hr, wr``).
 
@@ -480,8 +483,9 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     flagged (consecutive beams mostly share cells), and pass 2 visits only those, eight flags at a
     time: a cell whose tag is below ``tag0 + k + 1`` (cells outside the window hold the border tag
     ``2**31 - 1``, :func:`_reset_tags`; tags only grow) counts for S_M, and for S_ME if occupied
-    (bitmap). S_E is the popcount of the window (memoised per window origin in
-    ``memo``). The same cells as the reference kernel, so the same sums."""
+    (bitmap). S_E is a difference of the column-strip prefix sums ``s_e_pre[oj]`` of the window's
+    column offset ``oj`` in the search region (:func:`_column_prefix`, computed when a candidate
+    first needs it: ``s_e_ok``). The same cells as the reference kernel, so the same sums."""
     n_cand = cand.shape[0]
     half = size // 2
     n_pts = px.shape[0]
@@ -491,7 +495,6 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     fstride = float(1 << shift)
     mask = (1 << shift) - 1
     q_end = rows << shift
-    n_oj = wr - size + 1
     n_words = (n_pts + 7) >> 3
     chg_words = np.zeros(n_words, dtype=np.uint64)  # byte p: return p starts a new cell
     chg = chg_words.view(np.uint8)
@@ -535,11 +538,10 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
                 ej = dj + (q & mask)
                 if 0 <= ei < h_em and 0 <= ej < w_em:
                     s_me += (bits[ei, ej >> 6] >> np.uint64(ej & 63)) & np.uint64(1)
-        mi = oi * n_oj + oj
-        s_e = memo[mi]
-        if s_e < 0:
-            s_e = _window_occupied(bits, h_em, w_em, wr0 - em_row0, wc0 - em_col0, size)
-            memo[mi] = s_e
+        if not s_e_ok[oj]:
+            _column_prefix(bits, h_em, w_em, rmin - em_row0, hr, wc0 - em_col0, size, s_e_pre[oj])
+            s_e_ok[oj] = True
+        s_e = s_e_pre[oj, oi + size] - s_e_pre[oj, oi]
         lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
 
 
@@ -614,8 +616,8 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     pred[0, 2] = pred_th
     rmin, cmin, hr, wr = candidates_region(pred, res, size, margin)
     h_em, w_em = logodds.shape
-    memo = np.empty((hr - size + 1) * (wr - size + 1), dtype=np.int64)
-    memo.fill(-1)
+    s_e_pre = np.empty((wr - size + 1, hr + 1), dtype=np.int64)  # S_E by column offset (_column_prefix)
+    s_e_ok = np.zeros(wr - size + 1, dtype=np.bool_)
     _, tag_shift, tag_rows = _tag_layout(size)
     n_m = size << _stride_shift(size)
     tags = work[2 * n_m + 2 * size * size:2 * n_m + 2 * size * size + (tag_rows << tag_shift)]
@@ -663,8 +665,8 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
             istate[K_TAGS_READY] = 1
             tag0 = 0
         istate[K_TAG] = tag0 + n_cand
-        _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, memo,
-               lam)
+        _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0,
+               s_e_pre, s_e_ok, lam)
         scored += n_cand
         if r == 0:
             lam_pred = lam[0]
