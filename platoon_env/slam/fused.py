@@ -715,11 +715,21 @@ def _icp(logodds, cent, bits, em_row0, em_col0, points, x0, y0, th0, res, search
     """:func:`refinement.icp_to_centroids` with the occupied cells of each return's neighbourhood
     found in the b_E bitmap (visited in the same order: rows, then columns, ascending) instead of
     testing every cell, and their centroids read from ``cent`` (:func:`_rebuild_centroids`: the
-    same quotients, NaN for a cell without hits, which never pairs); same pairs, same result."""
+    same quotients, NaN for a cell without hits, which never pairs) and kept per return while it
+    stays in the same cell from one iteration to the next; same pairs, same result."""
     h, w = logodds.shape
     x, y, th = x0, y0, th0
     max2 = max_pair_m * max_pair_m
     n_pairs = 0
+    n_pts = points.shape[0]
+    side = 2 * search + 1
+    # per return: the centroids (with hits) of the occupied cells around the cell it fell in, in
+    # visiting order, reused while it stays in that cell (the map does not change during ICP)
+    nb_c = np.empty((n_pts, side * side, 2))
+    nb_n = np.zeros(n_pts, dtype=np.int64)
+    nb_i = np.zeros(n_pts, dtype=np.int64)
+    nb_j = np.zeros(n_pts, dtype=np.int64)
+    nb_ok = np.zeros(n_pts, dtype=np.bool_)
     for _ in range(iterations):
         c = math.cos(th)
         s = math.sin(th)
@@ -732,31 +742,43 @@ def _icp(logodds, cent, bits, em_row0, em_col0, points, x0, y0, th0, res, search
         sxy = 0.0
         syx = 0.0
         syy = 0.0
-        for p in range(points.shape[0]):
+        for p in range(n_pts):
             wx = x + c * points[p, 0] - s * points[p, 1]
             wy = y + s * points[p, 0] + c * points[p, 1]
             j0 = int(math.floor(wx / res)) - em_col0
             i0 = int(math.floor(wy / res)) - em_row0
+            if not (nb_ok[p] and nb_i[p] == i0 and nb_j[p] == j0):
+                m_c = 0
+                j_lo = max(0, j0 - search)
+                j_hi = min(w, j0 + search + 1)
+                if j_lo < j_hi:
+                    for i in range(max(0, i0 - search), min(h, i0 + search + 1)):
+                        m = _row_bits(bits, i, j_lo, j_hi)
+                        while m:
+                            j = j_lo + int(_ctz(m))
+                            m &= m - np.uint64(1)
+                            cx = cent[i, j, 0]
+                            if cx == cx:  # not NaN: the cell has hits
+                                nb_c[p, m_c, 0] = cx
+                                nb_c[p, m_c, 1] = cent[i, j, 1]
+                                m_c += 1
+                nb_n[p] = m_c
+                nb_i[p] = i0
+                nb_j[p] = j0
+                nb_ok[p] = True
             best = max2
             qx = 0.0
             qy = 0.0
             found = False
-            j_lo = max(0, j0 - search)
-            j_hi = min(w, j0 + search + 1)
-            if j_lo < j_hi:
-                for i in range(max(0, i0 - search), min(h, i0 + search + 1)):
-                    m = _row_bits(bits, i, j_lo, j_hi)
-                    while m:
-                        j = j_lo + int(_ctz(m))
-                        m &= m - np.uint64(1)
-                        cx = cent[i, j, 0]
-                        cy = cent[i, j, 1]
-                        d2 = (cx - wx) * (cx - wx) + (cy - wy) * (cy - wy)
-                        if d2 < best:  # False for NaN (no hits)
-                            best = d2
-                            qx = cx
-                            qy = cy
-                            found = True
+            for e in range(nb_n[p]):
+                cx = nb_c[p, e, 0]
+                cy = nb_c[p, e, 1]
+                d2 = (cx - wx) * (cx - wx) + (cy - wy) * (cy - wy)
+                if d2 < best:
+                    best = d2
+                    qx = cx
+                    qy = cy
+                    found = True
             if found:
                 n += 1
                 spx += wx
