@@ -311,15 +311,18 @@ def hit_logit_table(p_add, p_hit_max, n_max):
 
 # ---------------------------------------------------------------------------- EM storage
 @njit(cache=True)
-def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
+def _ensure(logodds, sums, bits, cent, origin, has_sums, row0, col0, height, width, margin):
     """:meth:`EnvironmentalMap.ensure`: the EM arrays grown (new arrays, same growth rule) to cover
-    the global cells ``[row0, row0 + height) x [col0, col0 + width)``, or the same arrays."""
+    the global cells ``[row0, row0 + height) x [col0, col0 + width)``, or the same arrays; the
+    b_E bitmap and (with hit sums) the centroids grown with them, their content shifted along.
+    Returns ``(logodds, sums, bits, cent, grew)``. Rows are copied through 1-D views (a 2-D slice
+    assignment would cost seconds of compile time)."""
     h, w = logodds.shape
     er0 = origin[0]
     ec0 = origin[1]
     empty = logodds.size == 0
     if not empty and row0 >= er0 and col0 >= ec0 and row0 + height <= er0 + h and col0 + width <= ec0 + w:
-        return logodds, sums, False
+        return logodds, sums, bits, cent, False
     if empty:
         nr0 = row0 - margin
         nc0 = col0 - margin
@@ -330,22 +333,53 @@ def _ensure(logodds, sums, origin, has_sums, row0, col0, height, width, margin):
         nc0 = min(ec0, col0 - margin) if col0 < ec0 else ec0
         nr1 = max(er0 + h, row0 + height + margin) if row0 + height > er0 + h else er0 + h
         nc1 = max(ec0 + w, col0 + width + margin) if col0 + width > ec0 + w else ec0 + w
-    grown = np.zeros((nr1 - nr0, nc1 - nc0), dtype=np.float32)
-    new_sums = np.zeros((nr1 - nr0, nc1 - nc0, 3)) if has_sums else sums
+    nh = nr1 - nr0
+    nw = nc1 - nc0
+    oi = er0 - nr0
+    oj = ec0 - nc0
+    grown = np.zeros((nh, nw), dtype=np.float32)
+    new_bits = np.zeros((nh, (nw + 63) >> 6), dtype=np.uint64)
     if not empty:
-        oi = er0 - nr0
-        oj = ec0 - nc0
-        for i in range(h):  # explicit loops: slice assignment costs seconds of compile time
+        for i in range(h):
+            dst = grown[oi + i]
+            src = logodds[i]
             for j in range(w):
-                grown[oi + i, oj + j] = logodds[i, j]
-        if has_sums:
+                dst[oj + j] = src[j]
+        # the bitmap, shifted by oj bits (its bits past column w are 0)
+        sh = np.uint64(oj & 63)
+        nw64 = new_bits.shape[1]
+        for i in range(h):
+            dst_b = new_bits[oi + i]
+            src_b = bits[i]
+            for k in range(src_b.shape[0]):
+                v = src_b[k]
+                dw = (oj >> 6) + k
+                dst_b[dw] |= v << sh
+                if sh != 0 and dw + 1 < nw64:
+                    dst_b[dw + 1] |= v >> (np.uint64(64) - sh)
+    new_sums = sums
+    new_cent = cent
+    if has_sums:
+        new_sums = np.zeros((nh, nw, 3))
+        new_cent = np.empty((nh, nw, 2))
+        new_cent.fill(np.nan)
+        if not empty:
+            s_dst = new_sums.reshape((nh, nw * 3))
+            s_src = sums.reshape((h, w * 3))
+            c_dst = new_cent.reshape((nh, nw * 2))
+            c_src = cent.reshape((h, w * 2))
             for i in range(h):
-                for j in range(w):
-                    for m in range(3):
-                        new_sums[oi + i, oj + j, m] = sums[i, j, m]
+                dst = s_dst[oi + i]
+                src = s_src[i]
+                for j in range(3 * w):
+                    dst[3 * oj + j] = src[j]
+                dst = c_dst[oi + i]
+                src = c_src[i]
+                for j in range(2 * w):
+                    dst[2 * oj + j] = src[j]
     origin[0] = nr0
     origin[1] = nc0
-    return grown, new_sums, True
+    return grown, new_sums, new_bits, new_cent, True
 
 
 # ---------------------------------------------------------------------------- b_E bitmap
@@ -1034,11 +1068,8 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
     row0, col0 = window_origin(x, y, res, half)
     has_sums = ip[I_HAS_SUMS] != 0
     l_occ = np.float32(fp[F_L_OCC])
-    logodds, sums, grew = _ensure(logodds, sums, origin, has_sums, row0, col0, size, size, ip[I_EM_MARGIN])
-    if grew:
-        bits = _rebuild_bits(logodds, l_occ)
-        if has_sums:
-            cent = _rebuild_centroids(sums)
+    logodds, sums, bits, cent, grew = _ensure(logodds, sums, bits, cent, origin, has_sums, row0, col0, size, size,
+                                              ip[I_EM_MARGIN])
     stamp = istate[K_STAMP] + 1
     if stamp >= 2**31 - 2:
         stamps.fill(0)
@@ -1169,12 +1200,9 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
             c_hi = max(c_hi, j)
             r_lo = min(r_lo, i)
             r_hi = max(r_hi, i)
-        logodds, sums, grew2 = _ensure(logodds, sums, origin, has_sums, r_lo, c_lo, r_hi - r_lo + 1,
-                                       c_hi - c_lo + 1, ip[I_EM_MARGIN])
-        if grew2:
-            bits = _rebuild_bits(logodds, l_occ)
-            cent = _rebuild_centroids(sums)
-            grew = True
+        logodds, sums, bits, cent, grew2 = _ensure(logodds, sums, bits, cent, origin, has_sums, r_lo, c_lo,
+                                                   r_hi - r_lo + 1, c_hi - c_lo + 1, ip[I_EM_MARGIN])
+        grew = grew or grew2
         accumulate_hit_sums(sums, origin[0], origin[1], rays[:n_hits], x, y, theta, res)
         h_em, w_em = logodds.shape
         for p in range(n_hits):  # the centroids of the cells accumulate_hit_sums changed
