@@ -9,6 +9,9 @@
 * :mod:`.refinement` — ICP refinement against the EM's hit centroids (improved preset, beyond the paper);
 * :mod:`.estimators` — :class:`ScanMatcherSLAM` (one robot), :class:`FollowerSLAM` (§3.1, five steps);
 * :mod:`.carmen`, :mod:`.logrun` — real CARMEN logs, ``platoon slam-log``;
+* :mod:`.fused` — one GIL-free compiled call per update of both estimators (same results as the
+  Python path of :mod:`.tracker` / :mod:`.matching` / :mod:`.envmap`, which ``sampling="gaussian"``
+  still uses);
 * :mod:`.kernels` — the numba hot loops; :mod:`.synthetic` — a tiny ray caster for tests/benchmarks.
 
 Heavy modules are imported on first use so that ``platoon_env.config`` stays light.

@@ -1,6 +1,12 @@
 """The two pose estimators: single-robot scan-to-map SLAM and the paper's per-follower SLAM (§3.1).
 
 Neither knows about the simulator: they take range arrays and cumulative dead-reckoning poses.
+
+An update runs as one compiled call with the GIL released (:mod:`platoon_env.slam.fused`), so the
+updates of different estimators can run in threads (each with its own generator; an estimator's
+generator is locked during its update). With ``SlamConfig.sampling == "gaussian"`` the update runs
+on the Python reference path (:class:`PoseTracker`, :func:`match_scan`, :class:`EnvironmentalMap`)
+that the compiled call reproduces bit for bit.
 """
 
 from __future__ import annotations
@@ -286,10 +292,16 @@ class FollowerSLAM:
     ``SlamConfig.grid_offset_m``, and rotated if ``align_grid``); ``env_map.extent_m`` is in the
     map frame (the common frame, rotated by ``grid_frame.yaw_rad`` if ``align_grid``).
 
+    Thread safety: updates of different instances may run concurrently (the compiled update
+    releases the GIL and shares no state); one instance must not be updated from two threads at
+    once. The generator is locked (``rng.bit_generator.lock``) during an update, so instances that
+    share one generator are serialised, in whatever order the threads come.
+
     Args:
         config: SLAM parameters (None: the paper's, ``SlamConfig()``).
         leader_geometry: the leader's scanner.
-        rng: the generator candidate poses are drawn from.
+        rng: the generator candidate poses are drawn from (the update draws from its bit
+            generator directly, exactly what ``rng.random()`` would return).
         own_geometry: the follower's scanner (default: same as the leader's).
     """
 

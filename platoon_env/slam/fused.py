@@ -2,38 +2,54 @@
 
 :class:`~platoon_env.slam.estimators.FollowerSLAM` and
 :class:`~platoon_env.slam.estimators.ScanMatcherSLAM` spend one call of :func:`slam_update` per
-update (``nogil=True``: the simulator can run the updates of different followers in threads).
-It does exactly what the Python reference path — :class:`~platoon_env.slam.tracker.PoseTracker`,
-:func:`~platoon_env.slam.matching.match_scan`, :meth:`EnvironmentalMap.merge
-<platoon_env.slam.envmap.EnvironmentalMap.merge>` / ``add_hits`` — does, operation for operation,
-so the results are the same bit for bit (``tests/test_slam_golden.py``):
+update, with the GIL released (``nogil=True``): the simulator can run the updates of different
+followers in threads. It computes exactly what the Python reference path —
+:class:`~platoon_env.slam.tracker.PoseTracker`, :func:`~platoon_env.slam.matching.match_scan`,
+:meth:`EnvironmentalMap.merge <platoon_env.slam.envmap.EnvironmentalMap.merge>` / ``add_hits``,
+still used for ``sampling="gaussian"`` — computes, with the same floating-point operations in the
+same order, so the results are the same bit for bit (``tests/test_slam_golden.py``,
+``tests/test_slam_fused.py``):
 
-* the candidates' random numbers come from the follower's own ``numpy.random.Generator``, drawn
-  through its bit generator's C interface (``next_double`` of the state: exactly what
-  ``Generator.random`` returns, in the same order), mapped through scipy's ``ndtri`` (called
-  through its Cython C entry point);
-* the scalar helpers that Python computes with the standard library are replicated exactly:
-  :func:`_wrap` (``math.remainder`` by ``fmod``, exact) and :func:`_py_hypot` (CPython's
-  ``math.hypot`` algorithm, which differs from the C library's ``hypot`` in the last bit for about
-  one pair in 170); trigonometric functions, ``log`` and ``sqrt`` are the C library's in both.
+* the candidates' random numbers come from the estimator's own ``numpy.random.Generator``, drawn
+  through its bit generator's C interface (``next_double`` of its state: exactly what
+  ``Generator.random`` returns, in the same order) and mapped through scipy's ``ndtri`` (its Cython
+  C entry point). Addresses are passed as integer arguments, never as globals, so every kernel is
+  cached (``cache=True``);
+* what Python computes with the standard library is replicated exactly: :func:`_wrap`
+  (``math.remainder`` from ``fmod``) and :func:`_py_hypot` (CPython's ``math.hypot``, which differs
+  from the C library's in the last bit for about one pair in 170); ``cos``, ``sin``, ``log`` and
+  ``sqrt`` are the C library's on both paths.
 
-Only the halton candidate sampling is compiled (``SlamConfig.sampling == "gaussian"`` uses numpy's
-ziggurat normal generator and stays on the Python path). Function addresses are passed as integer
-arguments, never as globals, so every kernel can be cached (``cache=True``).
+What makes it faster than the many small kernels it replaces, besides the Python between them:
 
-State layout, all owned by one estimator (nothing shared between instances, so updates of
-different estimators can run concurrently):
+* **b_E bitmap.** Beside the EM a bitmap of its occupied cells (eq. 4) is kept up to date by the
+  merges. Σb_E of a candidate's window is a difference of popcount prefix sums down the window's
+  column strip (one strip per column offset and match) instead of a summed-area table over the
+  whole search region per match; b_E of a hit cell is one bit; the ICP finds the occupied cells
+  around a return from it;
+* **scoring** (:func:`_score`): one vectorised pass maps every return to its window cell for a
+  candidate; only the returns whose cell differs from the previous return's (consecutive beams
+  mostly share cells) are then tagged and counted, found eight at a time;
+* **merge** (:func:`_merge_scan`): the measurement map's hit and free cells are collected in lists
+  (stamped scratch, never cleared) instead of two dense window arrays, and only they are updated;
+  rays inside the window skip the segment clipping;
+* **ICP** (:func:`_icp`): hit centroids precomputed per cell (and kept with the sums), each
+  return's neighbouring centroids reused while it stays in the same cell between iterations.
+
+State, all owned by one estimator (nothing is shared between instances, so updates of different
+estimators may run concurrently; one estimator must not be updated from two threads at once):
 
 * ``tstate`` ``(2, T_REC + recovery_history)`` float64, one row per tracker (0 = the leader of a
   follower or the single robot, 1 = the follower itself): pose (grid frame), last odometry pose,
   initialised flag; the output row that the Python side turns into a :class:`MatchResult`; the
   ring buffer of recent accepted λ of the recovery search;
 * ``istate`` int64: scratch counters and the ring buffers' count and next slot;
-* ``work`` int32: window-sized scratch (scoring tags, free-cell stamps, hit counts and lists),
-  never cleared (tags and stamps only grow);
+* ``work`` int32: window-sized scratch (free-cell stamps, hit counts, cell lists, scoring tags),
+  never cleared (stamps and tags only grow; they start over before they overflow);
 * beside the EM (``logodds``, hit ``sums``, ``origin``, changed in place; new arrays are returned
-  when the map grows): the b_E bitmap ``bits`` and the hit centroids ``cent``, kept up to date by
-  the merges and rebuilt when the EM was changed from Python.
+  when the map grows, with the same growth rule as :meth:`EnvironmentalMap.ensure`): the b_E
+  bitmap ``bits`` and the hit centroids ``cent``, rebuilt when the EM was changed from Python
+  (``EnvironmentalMap._version``).
 """
 
 from __future__ import annotations
