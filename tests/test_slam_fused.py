@@ -158,9 +158,12 @@ def test_fused_follower_equals_the_python_path(name):
     assert fused_supported(cfg)
     scen = _scenario(70, seed=3, off=cfg.grid_offset_m)
     lost = {5, 17, 18, 40}
-    a, _ = _run_follower(cfg, scen, 11, reference=True, lost=lost)
-    b, _ = _run_follower(cfg, scen, 11, reference=False, lost=lost)
+    a, fa = _run_follower(cfg, scen, 11, reference=True, lost=lost)
+    b, fb = _run_follower(cfg, scen, 11, reference=False, lost=lost)
     _assert_same_runs(a, b)
+    assert np.array_equal(fa.leader_track, fb.leader_track)
+    # the same draws from the generator: its state afterwards is the same
+    assert fa._rng.bit_generator.state == fb._rng.bit_generator.state
 
 
 @pytest.mark.parametrize("name", ["paper", "improved", "aligned_no_free"])
