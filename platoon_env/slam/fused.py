@@ -380,19 +380,17 @@ def _ensure(logodds, sums, bits, cent, origin, has_sums, row0, col0, height, wid
         new_cent = np.empty((nh, nw, 2))
         new_cent.fill(np.nan)
         if not empty:
-            s_dst = new_sums.reshape((nh, nw * 3))
-            s_src = sums.reshape((h, w * 3))
-            c_dst = new_cent.reshape((nh, nw * 2))
-            c_src = cent.reshape((h, w * 2))
             for i in range(h):
-                dst = s_dst[oi + i]
-                src = s_src[i]
-                for j in range(3 * w):
-                    dst[3 * oj + j] = src[j]
-                dst = c_dst[oi + i]
-                src = c_src[i]
-                for j in range(2 * w):
-                    dst[2 * oj + j] = src[j]
+                s_dst = new_sums[oi + i]
+                s_src = sums[i]
+                c_dst = new_cent[oi + i]
+                c_src = cent[i]
+                for j in range(w):
+                    s_dst[oj + j, 0] = s_src[j, 0]
+                    s_dst[oj + j, 1] = s_src[j, 1]
+                    s_dst[oj + j, 2] = s_src[j, 2]
+                    c_dst[oj + j, 0] = c_src[j, 0]
+                    c_dst[oj + j, 1] = c_src[j, 1]
     origin[0] = nr0
     origin[1] = nc0
     return grown, new_sums, new_bits, new_cent, True
