@@ -285,8 +285,8 @@ class SlamConfig:
         * everything else as the paper preset (Halton candidates, top-10 read-out per round, grid
           offset, 4 surface cells).
 
-        It costs about 8x the paper preset per update (``benchmarks/bench_slam.py``: 4.1 ms vs
-        0.53 ms, of which ICP 0.7 ms per match). On the real logs it is the accurate preset. Ratio
+        It costs about 7x the paper preset per update (``benchmarks/bench_slam.py``, fused kernel:
+        1.3 ms vs 0.18 ms, of which ICP 0.28 ms per match). On the real logs it is the accurate preset. Ratio
         of SLAM to dead-reckoning max position error over candidate-generator seeds 0..15
         (``python benchmarks/bench_slam_logs.py``, = ``platoon slam-log LOG --preset P --seed N``):
 
