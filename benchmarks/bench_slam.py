@@ -205,8 +205,14 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
         fused._score(core.bits, h_em, w_em, em.row0, em.col0, *region, px, py, qbuf, cand, res, size, tags, tag[0],
                      s_e_pre, s_e_ok, lam)
 
-    em_copy = (lo.copy(), (em.hit_sums if em.hit_sums is not None else core.no_sums).copy(), core.bits.copy(),
-               core.cent.copy(), em._origin.copy(), core.work.copy())
+    em_copy = [lo.copy(), (em.hit_sums if em.hit_sums is not None else core.no_sums).copy(), core.bits.copy(),
+               core.cent.copy(), em._origin.copy(), core.work.copy()]
+
+    def merge():  # on a copy of the map, keeping the arrays it returns (grown once at most)
+        em_copy[0], em_copy[1], em_copy[2], em_copy[3], _ = fused._merge_scan(
+            rays, is_hit, frac, n_hits, g, g[fused.G_N + 2 * nb:], pose_g, em_copy[0], em_copy[1], em_copy[2],
+            em_copy[3], em_copy[4], em_copy[5], istate, fp, ip)
+
     new = {
         "scan classification (scan_to_points)": _median_us(
             lambda: scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.free_on_no_return,
@@ -216,10 +222,7 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
                                  fp[fused.F_TH_BASE], cfg.n_candidates, halton, fp, ip, core.work, istate,
                                  addr[0], addr[1], addr[2], out), repeats, 100),
         f"  score {cfg.n_candidates} candidates (1 round)": _median_us(score, repeats, 200),
-        "measurement map + EM merge (eqs. 1, 6-7)": _median_us(
-            lambda: fused._merge_scan(rays, is_hit, frac, n_hits, g, g[fused.G_N + 2 * nb:], pose_g, em_copy[0],
-                                      em_copy[1], em_copy[2], em_copy[3], em_copy[4], em_copy[5], istate, fp, ip),
-            repeats, 100),
+        "measurement map + EM merge (eqs. 1, 6-7)": _median_us(merge, repeats, 100),
     }
     if cfg.refine_iterations > 0:
         new[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
