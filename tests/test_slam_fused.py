@@ -279,3 +279,39 @@ def test_top_k_centroid_equals_the_reference_kernel():
         pose, ok = top_k_centroid(cand, lam, k)
         ok2, x, y, th = fused._top_k_centroid(cand, lam, k, np.empty(n, dtype=np.int64))
         assert ok == ok2 and np.array_equal(pose, [x, y, th]), case
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_follower_draws_from_its_own_generator(how):
+    import copy
+    import pickle
+
+    cfg = SlamConfig.improved()
+    lead, fol, lodo, fodo, ls, fs = _scenario(24, seed=12, off=cfg.grid_offset_m)
+    f = FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(4))
+    f.reset(fol[0], lead[0])
+    for k in range(12):
+        f.update(ls[k], lodo[k], fs[k], fodo[k])
+    g = copy.deepcopy(f) if how == "deepcopy" else pickle.loads(pickle.dumps(f))
+    assert g._rng is not f._rng and g._core.rng is g._rng
+    for k in range(12, 24):
+        a, b = f.update(ls[k], lodo[k], fs[k], fodo[k]), g.update(ls[k], lodo[k], fs[k], fodo[k])
+        assert np.array_equal(_outputs(a), _outputs(b))
+    assert np.array_equal(f.env_map.logodds, g.env_map.logodds)
+    assert f._rng.bit_generator.state == g._rng.bit_generator.state
+
+
+def test_read_only_inputs_do_not_compile_the_kernel_again():
+    cfg = SlamConfig()
+    lead, fol, lodo, fodo, ls, fs = _scenario(4, seed=13, off=cfg.grid_offset_m)
+    f = FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(4))
+    f.reset(fol[0], lead[0])
+    f.update(ls[0], lodo[0], fs[0], fodo[0])
+    n_sigs = len(fused.slam_update.signatures)
+    for k in range(1, 4):
+        r1, r2, o1, o2 = (np.array(v) for v in (ls[k], fs[k], lodo[k], fodo[k]))
+        for v in (r1, r2, o1, o2):
+            v.setflags(write=False)
+        f.update(r1, o1, r2, o2)
+    f.update_own(fs[3][::-1][::-1], list(fodo[3]))
+    assert len(fused.slam_update.signatures) == n_sigs

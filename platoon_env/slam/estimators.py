@@ -62,11 +62,19 @@ def _check_geometry(geometry, what: str) -> ScanGeometry:
 
 
 def _odometry(value) -> np.ndarray:
-    """``value`` as a float64 ``(3,)`` pose for the fused kernel; ValueError as :func:`as_pose`."""
+    """``value`` as a writable float64 ``(3,)`` pose for the fused kernel; ValueError as
+    :func:`as_pose`."""
     p = np.asarray(value, dtype=np.float64)
     if p.shape != (3,) or not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
         raise ValueError(f"odometry pose must be a finite (x, y, theta) pose, got {value!r}")
-    return p
+    return p if p.flags.writeable and p.flags.c_contiguous else p.copy()
+
+
+def _ranges(geometry: ScanGeometry, ranges_m) -> np.ndarray:
+    """:meth:`ScanGeometry.check_ranges`, and writable: a read-only array is a different numba
+    type, whose first use would compile the whole kernel again."""
+    r = geometry.check_ranges(ranges_m)
+    return r if r.flags.writeable else r.copy()
 
 
 def _match_result(v: list) -> MatchResult:
@@ -109,6 +117,23 @@ class _FusedCore:
         self.addr[fused.A_RNG_FN], self.addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
         lock = getattr(rng.bit_generator, "lock", None)
         self.lock = lock if lock is not None else threading.Lock()
+
+    def __getstate__(self) -> dict:
+        # a copy (deepcopy, pickle) must draw from its own generator: the C addresses are
+        # re-taken from the copied generator, never copied
+        # (and the views into tstate are made anew)
+        state = self.__dict__.copy()
+        for key in ("lock", "trk", "out"):
+            del state[key]
+        state["addr"] = np.zeros_like(self.addr)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.trk = self.tstate[:, :fused.T_OUT]
+        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
+        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
+        self.set_rng(self.rng)
 
     def set_frame(self, frame: GridFrame) -> None:
         self.fp[fused.F_FRAME_OFFSET] = frame.offset_m
@@ -220,7 +245,7 @@ class ScanMatcherSLAM:
         core = self._core
         if core is None:
             return self._update_reference(ranges_m, odom_pose)
-        r = self.geometry.check_ranges(ranges_m)
+        r = _ranges(self.geometry, ranges_m)
         odom = _odometry(odom_pose)
         first = not core.init[0]
         if first:
@@ -367,10 +392,10 @@ class FollowerSLAM:
         core = self._core
         if core is None:
             return self._update_reference(leader_ranges, leader_odom_pose, own_ranges, own_odom_pose)
-        own_r = self.own_geometry.check_ranges(own_ranges)
+        own_r = _ranges(self.own_geometry, own_ranges)
         leader_first = own_first = False
         if have_leader:
-            lead_r = self.leader_geometry.check_ranges(leader_ranges)
+            lead_r = _ranges(self.leader_geometry, leader_ranges)
             lead_odom = _odometry(leader_odom_pose)
             if not core.init[0]:
                 leader_first = True
