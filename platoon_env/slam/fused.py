@@ -72,7 +72,6 @@ from platoon_env.slam.kernels import (
     scan_to_points,
     window_origin,
 )
-from platoon_env.slam.refinement import accumulate_hit_sums
 
 __all__ = ["NDTRI_ADDRESS", "rng_addresses", "pack_params", "scanner_params", "hit_logit_table",
            "stride_shift", "work_size", "slam_update"]
@@ -1201,15 +1200,26 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
             _bayes(logodds, bits, oi + (idx >> shift), oj + (idx & mask), l_free, lo, hi, l_occ)
     for t in range(n_hit_cells):
         counts[hit_list[t]] = 0
-    # --- hit sums (EnvironmentalMap.add_hits)
+    # --- hit sums (EnvironmentalMap.add_hits: bounding box, growth, refinement.accumulate_hit_sums,
+    # the same arithmetic in one pass), and the centroids of the cells they changed
     if has_sums and n_hits > 0:
+        wxs = np.empty(n_hits)
+        wys = np.empty(n_hits)
+        gjs = np.empty(n_hits, dtype=np.int64)
+        gis = np.empty(n_hits, dtype=np.int64)
         c_lo = np.int64(1 << 62)  # np.int64: no literal-typed specialisation of _ensure
         c_hi = np.int64(-(1 << 62))
         r_lo = np.int64(1 << 62)
         r_hi = np.int64(-(1 << 62))
         for p in range(n_hits):
-            j = int(math.floor((x + c * rays[p, 0] - s * rays[p, 1]) / res))
-            i = int(math.floor((y + s * rays[p, 0] + c * rays[p, 1]) / res))
+            wx = x + c * rays[p, 0] - s * rays[p, 1]
+            wy = y + s * rays[p, 0] + c * rays[p, 1]
+            j = int(math.floor(wx / res))
+            i = int(math.floor(wy / res))
+            wxs[p] = wx
+            wys[p] = wy
+            gjs[p] = j
+            gis[p] = i
             c_lo = min(c_lo, j)
             c_hi = max(c_hi, j)
             r_lo = min(r_lo, i)
@@ -1217,13 +1227,18 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
         logodds, sums, bits, cent, grew2 = _ensure(logodds, sums, bits, cent, origin, has_sums, r_lo, c_lo,
                                                    r_hi - r_lo + 1, c_hi - c_lo + 1, ip[I_EM_MARGIN])
         grew = grew or grew2
-        accumulate_hit_sums(sums, origin[0], origin[1], rays[:n_hits], x, y, theta, res)
         h_em, w_em = logodds.shape
-        for p in range(n_hits):  # the centroids of the cells accumulate_hit_sums changed
-            j = int(math.floor((x + c * rays[p, 0] - s * rays[p, 1]) / res)) - origin[1]
-            i = int(math.floor((y + s * rays[p, 0] + c * rays[p, 1]) / res)) - origin[0]
+        for p in range(n_hits):
+            i = gis[p] - origin[0]
+            j = gjs[p] - origin[1]
             if 0 <= i < h_em and 0 <= j < w_em:
-                _set_centroid(cent, sums, i, j)
+                sums[i, j, 0] += wxs[p]
+                sums[i, j, 1] += wys[p]
+                sums[i, j, 2] += 1.0
+                # the cell's centroid, once its run of consecutive returns is complete (a cell
+                # visited again later is updated again then)
+                if p + 1 == n_hits or gis[p + 1] != gis[p] or gjs[p + 1] != gjs[p]:
+                    _set_centroid(cent, sums, i, j)
     return logodds, sums, bits, cent, grew
 
 
