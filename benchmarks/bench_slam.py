@@ -194,7 +194,7 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
     px, py = hits[:, 0] / res, hits[:, 1] / res
     qbuf, lam = np.empty(px.size, np.int32), np.empty(cand.shape[0])
     _, tag_shift, tag_rows = fused._tag_layout(size)
-    tags = np.zeros(tag_rows << tag_shift, np.int32)
+    tags = np.zeros(tag_rows << tag_shift, np.int16)
     fused._reset_tags(tags, size)
     tag = [0]
 

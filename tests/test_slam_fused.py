@@ -201,14 +201,15 @@ def test_scratch_counters_wrapping_around_change_nothing():
     lead, fol, lodo, fodo, ls, fs = scen
     f = FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(1))
     f.reset(fol[0], lead[0])
-    f._core.istate[fused.K_TAG] = 2**31 - 400  # the tags wrap within a few matches ...
-    f._core.istate[fused.K_STAMP] = 2**31 - 5  # ... the free-cell stamps within a few merges
     b = []
     for k in range(len(ls)):
+        if k == 5:
+            f._core.istate[fused.K_TAG] = fused.TAG_BORDER - 400  # the tags wrap within a few rounds ...
+            f._core.istate[fused.K_STAMP] = 2**31 - 5  # ... the free-cell stamps within a few merges
         res = f.update(ls[k], lodo[k], fs[k], fodo[k])
         em = f.env_map
         b.append((_outputs(res), em.row0, em.col0, em.logodds.copy(), em.hit_sums.copy()))
-    assert f._core.istate[fused.K_TAG] < 2**20 and f._core.istate[fused.K_STAMP] < 100
+    assert f._core.istate[fused.K_TAG] < fused.TAG_BORDER - 400 and f._core.istate[fused.K_STAMP] < 100
     _assert_same_runs(a, b)
 
 

@@ -44,8 +44,9 @@ estimators may run concurrently; one estimator must not be updated from two thre
   initialised flag; the output row that the Python side turns into a :class:`MatchResult`; the
   ring buffer of recent accepted λ of the recovery search;
 * ``istate`` int64: scratch counters and the ring buffers' count and next slot;
-* ``work`` int32: window-sized scratch (free-cell stamps, hit counts, cell lists, scoring tags),
-  never cleared (stamps and tags only grow; they start over before they overflow);
+* ``work`` int32: window-sized scratch (free-cell stamps, hit counts, cell lists, and int16
+  scoring tags: half the cache footprint), never cleared (stamps and tags only grow; they start
+  over before they overflow);
 * beside the EM (``logodds``, hit ``sums``, ``origin``, changed in place; new arrays are returned
   when the map grows, with the same growth rule as :meth:`EnvironmentalMap.ensure`): the b_E
   bitmap ``bits`` and the hit centroids ``cent``, rebuilt when the EM was changed from Python
@@ -233,6 +234,8 @@ T_REC = T_OUT + N_OUT
 # stamp, whether the scoring tags are initialised, then per tracker the count and next slot of the
 # ring buffer
 K_TAG, K_VERSION, K_STAMP, K_TAGS_READY, R_COUNT, R_HEAD = 0, 1, 2, 3, 4, 5
+#: the scoring tags are int16 (:func:`_score`); this one, above every candidate's, marks the border
+TAG_BORDER = 2**15 - 1
 N_ISTATE = 8
 # C addresses (addr, int64)
 A_RNG_FN, A_RNG_STATE, A_NDTRI = range(3)
@@ -246,9 +249,9 @@ def stride_shift(size: int) -> int:
 def work_size(size: int) -> int:
     """Length of the int32 ``work`` scratch of :func:`slam_update` for ``size x size`` windows:
     free-cell stamps and hit counts (``size x 2**stride_shift(size)`` each), the free- and
-    hit-cell lists (``size²`` each), then the scoring tags (:func:`_tag_layout`)."""
+    hit-cell lists (``size²`` each), then the int16 scoring tags (:func:`_tag_layout`, two per int32)."""
     _, tag_shift, tag_rows = _tag_layout(size)
-    return 2 * (size << stride_shift(size)) + 2 * size * size + (tag_rows << tag_shift)
+    return 2 * (size << stride_shift(size)) + 2 * size * size + ((tag_rows << tag_shift) + 1) // 2
 
 
 def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -422,10 +425,10 @@ def _tag_layout(size):
 
 @njit(cache=True)
 def _reset_tags(tags, size):
-    """Scoring tags to 0 inside the window, ``2**31 - 1`` (above every tag) on the padding around it
-    (:func:`_tag_layout`), so that a return outside the window never counts."""
+    """Scoring tags to 0 inside the window, :data:`TAG_BORDER` (above every tag) on the padding around
+    it (:func:`_tag_layout`), so that a return outside the window never counts."""
     pad, shift, rows = _tag_layout(size)
-    tags.fill(2**31 - 1)
+    tags.fill(TAG_BORDER)
     for v in range(pad, pad + size):
         row = v << shift
         for u in range(pad, pad + size):
@@ -529,7 +532,7 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     inside the window or not; then the returns whose cell differs from the previous return's are
     flagged (consecutive beams mostly share cells), and pass 2 visits only those, eight flags at a
     time: a cell whose tag is below ``tag0 + k + 1`` (cells outside the window hold the border tag
-    ``2**31 - 1``, :func:`_reset_tags`; tags only grow) counts for S_M, and for S_ME if occupied
+    :data:`TAG_BORDER`, :func:`_reset_tags`; tags only grow) counts for S_M, and for S_ME if occupied
     (bitmap). S_E is a difference of the column-strip prefix sums ``s_e_pre[oj]`` of the window's
     column offset ``oj`` in the search region (:func:`_column_prefix`, computed when a candidate
     first needs it: ``s_e_ok``). The same cells as the reference kernel, so the same sums."""
@@ -564,7 +567,7 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
             chg[0] = 1
         for p in range(1, n_pts):
             chg[p] = qbuf[p] != qbuf[p - 1]
-        tag = np.int32(tag0 + k + 1)
+        tag = np.int16(tag0 + k + 1)
         di = wr0 - em_row0 - pad  # EM-array row of stored row index 0
         dj = wc0 - em_col0 - pad
         s_m = 0
@@ -577,7 +580,7 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
                 q = qbuf[p]
                 if q < 0 or q >= q_end:  # unreachable for finite poses; keeps tags in bounds
                     continue
-                if tags[q] >= tag:  # outside the window (border tag 2**31 - 1), or already counted
+                if tags[q] >= tag:  # outside the window (border tag), or already counted
                     continue
                 tags[q] = tag
                 s_m += 1
@@ -667,7 +670,9 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     s_e_ok = np.zeros(wr - size + 1, dtype=np.bool_)
     _, tag_shift, tag_rows = _tag_layout(size)
     n_m = size << _stride_shift(size)
-    tags = work[2 * n_m + 2 * size * size:2 * n_m + 2 * size * size + (tag_rows << tag_shift)]
+    n_tags = tag_rows << tag_shift
+    t0_ = 2 * n_m + 2 * size * size
+    tags = work[t0_:t0_ + (n_tags + 1) // 2].view(np.int16)[:n_tags]
     cand = np.empty((n_cand, 3))
     lam = np.empty(n_cand)
     order = np.empty(n_cand, dtype=np.int64)
@@ -707,7 +712,7 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
                 cand[i + 1, 1] = by + _call_double_of_double(ndtri_fn, u1) * sx
                 cand[i + 1, 2] = bth + _call_double_of_double(ndtri_fn, u2) * sth
         tag0 = istate[K_TAG]
-        if istate[K_TAGS_READY] == 0 or tag0 + n_cand >= 2**31 - 2:  # first use, or tags must stay unique
+        if istate[K_TAGS_READY] == 0 or tag0 + n_cand >= TAG_BORDER - 1:  # first use, or tags must stay unique
             _reset_tags(tags, size)
             istate[K_TAGS_READY] = 1
             tag0 = 0
