@@ -380,7 +380,10 @@ def _ensure(logodds, sums, bits, cent, origin, has_sums, row0, col0, height, wid
     if has_sums:
         new_sums = np.zeros((nh, nw, 3))
         new_cent = np.empty((nh, nw, 2))
-        new_cent.fill(np.nan)
+        for i in range(nh):  # NaN: no hits (loops rather than fill(): less to compile)
+            for j in range(nw):
+                new_cent[i, j, 0] = np.nan
+                new_cent[i, j, 1] = np.nan
         if not empty:
             for i in range(h):
                 s_dst = new_sums[oi + i]
@@ -428,7 +431,8 @@ def _reset_tags(tags, size):
     """Scoring tags to 0 inside the window, :data:`TAG_BORDER` (above every tag) on the padding around
     it (:func:`_tag_layout`), so that a return outside the window never counts."""
     pad, shift, rows = _tag_layout(size)
-    tags.fill(TAG_BORDER)
+    for q in range(tags.shape[0]):  # (loops rather than fill(): less to compile)
+        tags[q] = TAG_BORDER
     for v in range(pad, pad + size):
         row = v << shift
         for u in range(pad, pad + size):
@@ -607,7 +611,9 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     size = ip[I_SIZE]
     min_valid = ip[I_MIN_VALID]
     n_in = hits.shape[0]
-    keep = np.ones(n_in, dtype=np.bool_)
+    keep = np.empty(n_in, dtype=np.bool_)
+    for p in range(n_in):
+        keep[p] = True
     mr = fp[F_MATCH_RANGE]
     n_pts = n_in
     if mr > 0.0:
@@ -955,7 +961,8 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     """One :meth:`PoseTracker.step` of tracker ``t`` (or its initialisation: the pose in ``trk`` is
     kept and the odometry stored); fills its output row."""
     row = tstate[t, T_OUT:T_OUT + N_OUT]
-    row.fill(0.0)
+    for j in range(row.shape[0]):
+        row[j] = 0.0
     st = tstate[t, :T_OUT]
     rng_fn = addr[A_RNG_FN]
     rng_state = addr[A_RNG_STATE]
@@ -1090,7 +1097,8 @@ def _merge_scan(rays, is_hit, frac, n_hits, g, d_hit, pose, logodds, sums, bits,
                                               ip[I_EM_MARGIN])
     stamp = istate[K_STAMP] + 1
     if stamp >= 2**31 - 2:
-        stamps.fill(0)
+        for q in range(stamps.shape[0]):
+            stamps[q] = 0
         stamp = 1
     istate[K_STAMP] = stamp
     # --- free cells: kernels.measurement_window, operation for operation
