@@ -1,18 +1,27 @@
 """The two pose estimators: single-robot scan-to-map SLAM and the paper's per-follower SLAM (§3.1).
 
 Neither knows about the simulator: they take range arrays and cumulative dead-reckoning poses.
+
+An update runs as one compiled call with the GIL released (:mod:`platoon_env.slam.fused`), so the
+updates of different estimators can run in threads (each with its own generator; an estimator's
+generator is locked during its update). With ``SlamConfig.sampling == "gaussian"`` the update runs
+on the Python reference path (:class:`PoseTracker`, :func:`match_scan`, :class:`EnvironmentalMap`)
+that the compiled call reproduces bit for bit.
 """
 
 from __future__ import annotations
 
+import math
+import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from platoon_env.slam import fused
 from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.matching import MatchResult
+from platoon_env.slam.matching import MatchResult, halton_points
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add
 from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
 from platoon_env.slam.tracker import PoseTracker, as_pose
@@ -52,6 +61,125 @@ def _check_geometry(geometry, what: str) -> ScanGeometry:
     return geometry
 
 
+def _odometry(value) -> np.ndarray:
+    """``value`` as a writable float64 ``(3,)`` pose for the fused kernel; ValueError as
+    :func:`as_pose`."""
+    p = np.asarray(value, dtype=np.float64)
+    if p.shape != (3,) or not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+        raise ValueError(f"odometry pose must be a finite (x, y, theta) pose, got {value!r}")
+    return p if p.flags.writeable and p.flags.c_contiguous else p.copy()
+
+
+def _ranges(geometry: ScanGeometry, ranges_m) -> np.ndarray:
+    """:meth:`ScanGeometry.check_ranges`, and writable: a read-only array is a different numba
+    type, whose first use would compile the whole kernel again."""
+    r = geometry.check_ranges(ranges_m)
+    return r if r.flags.writeable else r.copy()
+
+
+def _match_result(v: list) -> MatchResult:
+    """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (as a list; world
+    frame)."""
+    return MatchResult._of(np.array(v[fused.O_POSE:fused.O_POSE + 3]), np.array(v[fused.O_PRED:fused.O_PRED + 3]),
+                           v[fused.O_LAM], v[fused.O_LAM_PRED], v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]),
+                           int(v[fused.O_N_SCORED]), v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0)
+
+
+class _FusedCore:
+    """What :func:`fused.slam_update` needs besides the scans, preallocated per estimator: packed
+    parameters, Halton points, the two trackers' state and output rows, scratch, the generator's C
+    interface (and its lock, held during the call). See :mod:`platoon_env.slam.fused`.
+
+    Used when :func:`fused_supported` (Halton candidates, the default)."""
+
+    def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
+        self.fp, self.ip = fused.pack_params(config)
+        halton = [halton_points(config.n_candidates - 1)]
+        if config.recovery_lambda_ratio > 0.0:
+            halton.append(halton_points(config.recovery_search.n_candidates - 1))
+        self.halton = np.ascontiguousarray(np.concatenate(halton))
+        self.tstate = np.zeros((2, fused.T_REC + config.recovery_history))
+        self.trk = self.tstate[:, :fused.T_OUT]  # views
+        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
+        self.istate = np.zeros(fused.N_ISTATE, dtype=np.int64)
+        self.addr = np.zeros(3, dtype=np.int64)
+        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
+        self.no_sums = np.zeros((0, 0, 3))
+        self.work = np.zeros(fused.work_size(config.window_cells), dtype=np.int32)
+        self.bits = np.zeros((0, 0), dtype=np.uint64)
+        self.cent = np.zeros((0, 0, 2))
+        self.em: EnvironmentalMap | None = None
+        self.init = [False, False]  # trackers initialised (mirrors tstate[:, 6])
+        self.set_rng(rng)
+
+    def set_rng(self, rng: np.random.Generator) -> None:
+        self.rng = rng  # keeps the bit generator (whose state the addresses point into) alive
+        self.addr[fused.A_RNG_FN], self.addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
+        lock = getattr(rng.bit_generator, "lock", None)
+        self.lock = lock if lock is not None else threading.Lock()
+
+    def __getstate__(self) -> dict:
+        # a copy (deepcopy, pickle) must draw from its own generator: the C addresses are
+        # re-taken from the copied generator, never copied
+        # (and the views into tstate are made anew)
+        state = self.__dict__.copy()
+        for key in ("lock", "trk", "out"):
+            del state[key]
+        state["addr"] = np.zeros_like(self.addr)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.trk = self.tstate[:, :fused.T_OUT]
+        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
+        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
+        self.set_rng(self.rng)
+
+    def set_frame(self, frame: GridFrame) -> None:
+        self.fp[fused.F_FRAME_OFFSET] = frame.offset_m
+        self.fp[fused.F_FRAME_YAW] = frame.yaw_rad
+        self.fp[fused.F_FRAME_COS] = frame._c
+        self.fp[fused.F_FRAME_SIN] = frame._s
+
+    def clear(self, frame: GridFrame) -> None:
+        self.tstate[:] = 0.0
+        self.istate[fused.R_COUNT:] = 0  # the scratch tags and stamps keep counting up (never reused)
+        self.istate[fused.K_VERSION] = -1  # a new EM: the bitmap is rebuilt
+        self.init = [False, False]
+        self.set_frame(frame)
+
+    def run(self, em: EnvironmentalMap, merge_scan: bool, m_scan, m_ranges, m_odom, match_only: bool, o_scan,
+            o_ranges, o_odom) -> list:
+        """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM; returns the
+        two output rows as lists."""
+        sums = em._sums if em._sums is not None else self.no_sums
+        if em is not self.em:  # not the map the bitmap was built for
+            self.em = em
+            self.istate[fused.K_VERSION] = -1
+        with self.lock:
+            lo, sums, self.bits, self.cent, grew = fused.slam_update(
+                em._logodds, sums, self.bits, self.cent, em._origin, em._version, self.tstate, self.istate,
+                self.fp, self.ip, self.halton, self.work, self.addr, merge_scan, m_scan, m_ranges, m_odom,
+                match_only, o_scan, o_ranges, o_odom)
+        if grew:
+            em._adopt(lo, sums)
+        if merge_scan:
+            self.init[0] = True
+        if match_only:
+            self.init[1] = True
+        return self.out.tolist()
+
+
+def fused_supported(config: SlamConfig) -> bool:
+    """Whether the estimators run an update as one compiled call (:mod:`platoon_env.slam.fused`):
+    every configuration with Halton candidates; ``sampling="gaussian"`` (numpy's ziggurat normals)
+    stays on the Python reference path."""
+    return config.sampling == "halton" or config.n_candidates == 1
+
+
+_NO_ODOM = np.zeros(3)
+
+
 @dataclass(frozen=True, eq=False)
 class SlamStep:
     """Result of :meth:`ScanMatcherSLAM.update`: the pose estimate and the match behind it
@@ -85,6 +213,9 @@ class ScanMatcherSLAM:
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
         self._p_add = effective_p_add(self.config, self.geometry)
+        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
+        if self._core is not None:
+            self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.p_hit_max)
         self._initial = np.zeros(3)
         self.reset(np.zeros(3))
 
@@ -93,17 +224,41 @@ class ScanMatcherSLAM:
         self._initial = as_pose(initial_pose, "initial_pose")
         if rng is not None:
             self._rng = _check_rng(rng)
+            if self._core is not None:
+                self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
         self._tracker: PoseTracker | None = None
+        if self._core is not None:
+            self._core.clear(self.grid_frame)
 
     @property
     def pose(self) -> np.ndarray:
         """Current estimate (the initial pose before the first scan)."""
+        core = self._core
+        if core is not None:
+            return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
         return self._initial.copy() if self._tracker is None else self.grid_frame.to_world(self._tracker.pose)
 
     def update(self, ranges_m, odom_pose) -> SlamStep:
         """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
+        core = self._core
+        if core is None:
+            return self._update_reference(ranges_m, odom_pose)
+        r = _ranges(self.geometry, ranges_m)
+        odom = _odometry(odom_pose)
+        first = not core.init[0]
+        if first:
+            if self.config.align_grid:
+                self.grid_frame = _initial_frame(self._initial, scan_points(r, self.geometry, self.config).hits_xy_m,
+                                                 self.config)
+                core.set_frame(self.grid_frame)
+            core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
+        row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+        return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row))
+
+    def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
+        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
         pts = scan_points(ranges_m, self.geometry, self.config)
         match = None
         if self._tracker is None:
@@ -162,10 +317,16 @@ class FollowerSLAM:
     ``SlamConfig.grid_offset_m``, and rotated if ``align_grid``); ``env_map.extent_m`` is in the
     map frame (the common frame, rotated by ``grid_frame.yaw_rad`` if ``align_grid``).
 
+    Thread safety: updates of different instances may run concurrently (the compiled update
+    releases the GIL and shares no state); one instance must not be updated from two threads at
+    once. The generator is locked (``rng.bit_generator.lock``) during an update, so instances that
+    share one generator are serialised, in whatever order the threads come.
+
     Args:
         config: SLAM parameters (None: the paper's, ``SlamConfig()``).
         leader_geometry: the leader's scanner.
-        rng: the generator candidate poses are drawn from.
+        rng: the generator candidate poses are drawn from (the update draws from its bit
+            generator directly, exactly what ``rng.random()`` would return).
         own_geometry: the follower's scanner (default: same as the leader's).
     """
 
@@ -177,6 +338,10 @@ class FollowerSLAM:
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
         self._leader_p_add = effective_p_add(self.config, self.leader_geometry)
+        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
+        if self._core is not None:
+            self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.p_hit_max)
+            self._own_scan = fused.scanner_params(self.own_geometry, 0.0, self.config.p_hit_max)
         self.reset(np.zeros(3), np.zeros(3))
 
     def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
@@ -186,22 +351,32 @@ class FollowerSLAM:
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
         if rng is not None:
             self._rng = _check_rng(rng)
+            if self._core is not None:
+                self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
         self._leader: PoseTracker | None = None
         self._own: PoseTracker | None = None
         self._track: list[np.ndarray] = []
         self.last_update: FollowerUpdate | None = None
+        if self._core is not None:
+            self._core.clear(self.grid_frame)
+
+    def _pose_of(self, t: int, tracker: PoseTracker | None, pose0: np.ndarray) -> np.ndarray:
+        core = self._core
+        if core is not None:
+            return self.grid_frame.to_world(core.trk[t, :3]) if core.init[t] else pose0.copy()
+        return pose0.copy() if tracker is None else self.grid_frame.to_world(tracker.pose)
 
     @property
     def leader_pose(self) -> np.ndarray:
         """Leader pose estimate in the common frame."""
-        return self._leader0.copy() if self._leader is None else self.grid_frame.to_world(self._leader.pose)
+        return self._pose_of(0, self._leader, self._leader0)
 
     @property
     def own_pose(self) -> np.ndarray:
         """Own pose estimate in the common frame."""
-        return self._own0.copy() if self._own is None else self.grid_frame.to_world(self._own.pose)
+        return self._pose_of(1, self._own, self._own0)
 
     @property
     def leader_track(self) -> np.ndarray:
@@ -211,10 +386,46 @@ class FollowerSLAM:
     def update(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
         """Steps 2-5 for one scan period. Pass ``leader_ranges = leader_odom_pose = None`` when the
         leader's message was lost: steps 3-4 are skipped and the leader pose is kept."""
-        cfg = self.config
         have_leader = leader_ranges is not None
         if have_leader != (leader_odom_pose is not None):
             raise ValueError("leader_ranges and leader_odom_pose must be given together (or both None)")
+        core = self._core
+        if core is None:
+            return self._update_reference(leader_ranges, leader_odom_pose, own_ranges, own_odom_pose)
+        own_r = _ranges(self.own_geometry, own_ranges)
+        leader_first = own_first = False
+        if have_leader:
+            lead_r = _ranges(self.leader_geometry, leader_ranges)
+            lead_odom = _odometry(leader_odom_pose)
+            if not core.init[0]:
+                leader_first = True
+                if not core.init[1] and self.config.align_grid:  # the very first update
+                    hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
+                    self.grid_frame = _initial_frame(self._leader0, hits, self.config)
+                    core.set_frame(self.grid_frame)
+                core.trk[0, :3] = self.grid_frame.to_grid(self._leader0)
+        else:
+            lead_r, lead_odom = own_r, _NO_ODOM
+        own_odom = _odometry(own_odom_pose)
+        if not core.init[1]:
+            own_first = True
+            core.trk[1, :3] = self.grid_frame.to_grid(self._own0)
+        lead, own = core.run(self.env_map, have_leader, self._leader_scan, lead_r, lead_odom, True, self._own_scan,
+                             own_r, own_odom)
+        t0, t1 = fused.O_TRACK, fused.O_TRACK + 3
+        if have_leader:
+            self._track.append(np.array(lead[t0:t1]))
+        leader_pose = np.array(lead[t0:t1]) if core.init[0] else self._leader0.copy()
+        self.last_update = FollowerUpdate(
+            leader_pose, np.array(own[t0:t1]),
+            None if not have_leader or leader_first else _match_result(lead),
+            None if own_first else _match_result(own))
+        return self.last_update
+
+    def _update_reference(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
+        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
+        cfg = self.config
+        have_leader = leader_ranges is not None
         leader_match = own_match = None
         own_hits = scan_hits(own_ranges, self.own_geometry)  # FMM returns (b_M of eq. 3 only)
         if have_leader:
