@@ -258,7 +258,7 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(fp, ip)``: the configuration as the float64 / int64 arrays :func:`slam_update` reads, with
     every derived value computed here exactly as the Python path computes it. The grid-frame slots
     (``F_FRAME_*``) are filled by the caller."""
-    rec = cfg.recovery_search
+    rec = cfg.recovery_search if cfg.recovery_lambda_ratio > 0.0 else cfg  # (unused without recovery)
     fp = np.zeros(N_FP)
     fp[F_RES] = cfg.cell_size_m
     fp[F_P_HIT_MAX] = cfg.p_hit_max
