@@ -38,6 +38,7 @@ __all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_
 
 PREHISTORY_SPACING_M = 0.05  # [m] spacing of the assumed track behind the leader's start pose
 MODES = {"ground_truth": 0, "odometry": 1, "slam": 2}
+THREADED_MIN_UPDATES = 8  # SLAM updates per scan from which they run in a thread pool
 
 
 @njit(cache=True)
@@ -159,6 +160,8 @@ class LocalizationBatch:
         self.slam: list[list] = [[None] * f for _ in range(e)]
         self.last_result: list[list] = [[None] * f for _ in range(e)]
         self._geometry = None
+        self._pool = None
+        self._pool_size = 0
         if self.mode == 2:
             from platoon_env.slam import ScanGeometry
 
@@ -231,33 +234,62 @@ class LocalizationBatch:
                 time_s, scan_seq, self.pose_at_scan, self.odom_at_scan, self.leader_estimate, self.leader_speed_mps,
                 self.track, self.track_time_s, self.track_s_m, self.track_seq, self.track_n)
             return
-        for e in worlds:
-            for f in range(self.n_followers):
-                if not process[e, f]:
-                    continue
-                slam = self.slam[e][f]
-                r = f + 1
-                if delivered[e, f]:
-                    k = slot[e, f]
-                    res = slam.update(ch.ranges[e, k], ch.odom[e, k], own_ranges[e, r], odom[e, r])
-                    own, leader = res.own_pose, res.leader_pose
-                else:
-                    own, leader = slam.update_own(own_ranges[e, r], odom[e, r]), None
-                    res = slam.last_update
-                self.last_result[e][f] = res
-                self.sigma[e, f, 0] = getattr(res, "own_uncertainty_m", np.nan)
-                self.sigma[e, f, 1] = getattr(res, "leader_uncertainty_m", np.nan)
-                self.pose_at_scan[e, f] = own
-                self.odom_at_scan[e, f] = odom[e, r]
-                if leader is None:
-                    continue
+        jobs = [(int(e), f) for e in worlds for f in range(self.n_followers) if process[e, f]]
+
+        def update(job):
+            e, f = job
+            slam, r = self.slam[e][f], f + 1
+            if delivered[e, f]:
                 k = slot[e, f]
-                self.leader_estimate[e, f] = leader
-                self.track_n[e, f] = leader_track_append(
-                    self.track[e, f], self.track_time_s[e, f], self.track_s_m[e, f], self.track_seq[e, f],
-                    int(self.track_n[e, f]), float(leader[0]), float(leader[1]), float(leader[2]),
-                    float(ch.stamp[e, k]), int(ch.seq[e, k]))
-                self.leader_speed_mps[e, f] = ch.speed[e, k]
+                return slam.update(ch.ranges[e, k], ch.odom[e, k], own_ranges[e, r], odom[e, r])
+            slam.update_own(own_ranges[e, r], odom[e, r])
+            return slam.last_update
+
+        results = self._run(update, jobs)
+        for (e, f), res in zip(jobs, results):
+            r = f + 1
+            leader = res.leader_pose if delivered[e, f] else None
+            self.last_result[e][f] = res
+            self.sigma[e, f, 0] = getattr(res, "own_uncertainty_m", np.nan)
+            self.sigma[e, f, 1] = getattr(res, "leader_uncertainty_m", np.nan)
+            self.pose_at_scan[e, f] = res.own_pose
+            self.odom_at_scan[e, f] = odom[e, r]
+            if leader is None:
+                continue
+            k = slot[e, f]
+            self.leader_estimate[e, f] = leader
+            self.track_n[e, f] = leader_track_append(
+                self.track[e, f], self.track_time_s[e, f], self.track_s_m[e, f], self.track_seq[e, f],
+                int(self.track_n[e, f]), float(leader[0]), float(leader[1]), float(leader[2]),
+                float(ch.stamp[e, k]), int(ch.seq[e, k]))
+            self.leader_speed_mps[e, f] = ch.speed[e, k]
+
+    def _run(self, fn, jobs: list) -> list:
+        """``[fn(j) for j in jobs]``; with many jobs and several numba threads, split into one
+        contiguous chunk per thread run by a thread pool (each follower's SLAM update releases the
+        GIL; a handful of updates is faster without the hand-off). Each job touches only its own
+        follower, so the results do not depend on the split."""
+        import numba
+
+        threads = numba.get_num_threads()
+        if len(jobs) < THREADED_MIN_UPDATES or threads < 2:
+            return [fn(j) for j in jobs]
+        if self._pool is None or self._pool_size != threads:
+            from concurrent.futures import ThreadPoolExecutor
+
+            if self._pool is not None:
+                self._pool.shutdown(wait=False)
+            self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="platoon-slam")
+            self._pool_size = threads
+        bounds = np.linspace(0, len(jobs), threads + 1).round().astype(int)
+        chunks = [jobs[bounds[i]:bounds[i + 1]] for i in range(threads)]
+        parts = list(self._pool.map(lambda chunk: [fn(j) for j in chunk], chunks))
+        return [r for part in parts for r in part]
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_pool"] = None  # threads do not pickle; a copy makes its own
+        return state
 
     def own_pose(self, e: int, f: int, true_pose: np.ndarray, odom: np.ndarray) -> np.ndarray:
         return np.array(own_pose_estimate(self.mode, true_pose, odom, self.pose_at_scan[e, f],

@@ -50,7 +50,9 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
     noisy = act.shape[0] > 0
     slipping = slip_u.shape[0] > 0
     for sub in range(noise.shape[0]):
-        prev[:, :] = poses
+        for k in range(n):  # explicit loops: a slice assignment compiles a shape-error path with strings
+            for q in range(3):
+                prev[k, q] = poses[k, q]
         for k in range(n):
             if not moving[k]:
                 continue
@@ -108,8 +110,10 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
             for k in range(n):
                 if new_hit[k]:
                     hit[k] = True
-                    poses[k, :] = prev[k, :]
-                    vels[k, :] = 0.0
+                    for q in range(3):
+                        poses[k, q] = prev[k, q]
+                    vels[k, 0] = 0.0
+                    vels[k, 1] = 0.0
         for k in range(n):
             if not moving[k]:
                 continue
