@@ -97,14 +97,16 @@ def parallel_rate(loc: str, steps: int, seed: int) -> float:
     return 2 * done / (time.perf_counter() - t0)
 
 
-def v0_source(ref: str) -> Path | None:
-    """An extracted copy of revision ``ref`` (cached under ~/.cache so its numba cache persists)."""
+def v0_source(ref: str, packages: tuple[str, ...] = ("platoon_env", "baselines")) -> Path | None:
+    """An extracted copy of ``packages`` at revision ``ref`` (cached under ~/.cache so its numba
+    cache persists)."""
     dest = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "platoon_env_bench" / f"v0-{ref}"
-    if (dest / "platoon_env").is_dir():
+    missing = [p for p in packages if not (dest / p).is_dir()]
+    if not missing:
         return dest
     try:
         dest.mkdir(parents=True, exist_ok=True)
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "platoon_env", "baselines"],
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, *missing],
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
     except (OSError, subprocess.CalledProcessError):

@@ -70,8 +70,10 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
             "ent_coef": 0.0,
             "vf_coef": 0.5,
             "max_grad_norm": 0.5,
-            # residual: start close to the baseline (small exploration around a near-zero correction)
-            "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0 if residual else -0.5},
+            # residual: start close to the baseline (small exploration around a near-zero correction);
+            # SB3's Adam (eps 1e-5) in torch's fused form: one kernel per step instead of ~10 per tensor
+            "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0 if residual else -0.5,
+                              "optimizer_kwargs": {"eps": 1e-5, "fused": True}},
         }
     if algo == "sac":
         return {
@@ -83,7 +85,8 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
             "tau": 0.005,
             "train_freq": 1,
             "gradient_steps": 1,
-            "policy_kwargs": {"net_arch": [256, 256], "log_std_init": -2.0 if residual else -1.0},
+            "policy_kwargs": {"net_arch": [256, 256], "log_std_init": -2.0 if residual else -1.0,
+                              "optimizer_kwargs": {"fused": True}},
         }
     raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
 

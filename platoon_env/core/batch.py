@@ -25,9 +25,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba.typed import List
 
 from platoon_env._kernels import use_parallel
+from platoon_env._packed import PackedArrays
 from platoon_env.comms import ChannelBatch
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
@@ -118,12 +118,12 @@ class BatchSim:
         self.scan_poses = np.zeros((e_n, r_n, 3))
         self.scan_time = np.zeros(e_n)
         self.has_scan = np.zeros(e_n, dtype=bool)
-        self._blocked = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
-        # each world's ray caster (sim.raycast.Caster fields)
-        self._opaque = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
-        self._segments = List([np.zeros((3, 0))] * e_n)
-        self._families = List([np.zeros(5, dtype=np.int64)] * e_n)
-        self._dist = List([np.zeros((1, 1), dtype=np.uint8)] * e_n)
+        # each world's occupancy grid and ray caster (sim.raycast.Caster fields), packed
+        self._blocked = PackedArrays(e_n, np.uint8, 2)
+        self._opaque = PackedArrays(e_n, np.uint8, 2)
+        self._segments = PackedArrays(e_n, np.float64, 2)
+        self._families = PackedArrays(e_n, np.int64, 1)
+        self._dist = PackedArrays(e_n, np.uint8, 2)
         self._sweep = np.zeros(e_n)
         self._res = np.ones(e_n)
         self._ox = np.zeros(e_n)
@@ -145,7 +145,8 @@ class BatchSim:
         self.steps = np.zeros(e_n, dtype=np.int64)
         self.time_s = np.zeros(e_n)
         self.max_steps = np.zeros(e_n, dtype=np.int64)
-        self._routes = List([np.zeros((5, 2))] * e_n)
+        self._routes = PackedArrays(e_n, np.float64, 2)  # each world's leader route (x, y, s, heading, curvature)
+        self._route_rows: dict[int, tuple] = {}  # id(route) -> (route, its (5, n) rows)
         self.leader_hint = np.zeros(e_n, dtype=np.int64)
         self.leader_s = np.zeros(e_n)
         self.leader_finished = np.zeros(e_n, dtype=bool)
@@ -247,7 +248,7 @@ class BatchSim:
                     stack.append(base)
                 else:
                     total += obj.nbytes
-            elif isinstance(obj, (list, tuple, List)):
+            elif isinstance(obj, (list, tuple)):
                 stack.extend(obj)
             elif isinstance(obj, dict):
                 stack.extend(obj.values())
@@ -256,21 +257,6 @@ class BatchSim:
             elif hasattr(obj, "__slots__"):
                 stack.extend(getattr(obj, k) for k in obj.__slots__ if hasattr(obj, k))
         return total
-
-    # ------------------------------------------------------------------ pickling
-    _TYPED_LISTS = ("_blocked", "_opaque", "_segments", "_families", "_dist", "_routes")
-
-    def __getstate__(self) -> dict:
-        """Picklable state (numba's typed lists are not): the per-world arrays as plain lists."""
-        state = self.__dict__.copy()
-        for name in self._TYPED_LISTS:
-            state[name] = list(state[name])
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        for name in self._TYPED_LISTS:
-            state[name] = List(state[name])
-        self.__dict__.update(state)
 
     # ------------------------------------------------------------------ capacity
     def _ensure_world_capacity(self, steps: int, prehistory_points: int, phases: int) -> None:
@@ -338,6 +324,17 @@ class BatchSim:
             cached = self._glass_casters[id(occ)] = (occ, caster, glass)
         return cached[1]
 
+    def _rows_of(self, route):
+        """The ``(5, n)`` rows (x, y, s, heading, curvature) of a route, built once per route of the
+        worlds' current scenarios (so worlds sharing a route share its packed copy)."""
+        cached = self._route_rows.get(id(route))
+        if cached is None or cached[0] is not route:
+            rows = np.ascontiguousarray(np.stack([route.x, route.y, route.s, route.heading, route.curvature]))
+            current = {id(sc.route) for sc in self.scenarios if sc is not None}
+            self._route_rows = {k: v for k, v in self._route_rows.items() if k in current}
+            cached = self._route_rows[id(route)] = (route, rows)
+        return cached[1]
+
     def _reset_world(self, e: int, seed) -> None:
         cfg = self.config
         if seed is not None or self.np_random[e] is None:
@@ -367,7 +364,7 @@ class BatchSim:
             self._ox[e], self._oy[e] = sc.occ_map.origin_xy_m
         world = self.worlds[e]
         route = sc.route
-        self._routes[e] = np.ascontiguousarray(np.stack([route.x, route.y, route.s, route.heading, route.curvature]))
+        self._routes[e] = self._rows_of(route)
         self.leader_speed[e] = sc.leader_speed_mps
         poses0 = sc.initial_poses()
         world.reset(poses0)
@@ -424,15 +421,15 @@ class BatchSim:
             self._motion_noise[e] = self._streams[e][0].standard_normal(self._motion_noise.shape[1:])
         fl = self.faults
         fl.before_motion(par, act_idx, active, self.time_s, cfg.control_period_s, self.poses, self.radii, self.worlds)
-        motion_kernel(
-            par, active, stepped, actions, self._routes, self.leader_hint, self.leader_s,
-            self.leader_finished, self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m, cfg.robot.max_speed_mps,
-            cfg.robot.max_yaw_rate_radps, self._cmds, self.poses, self.velocities, self.odometry, self.collided,
-            cfg.control_period_s / cfg.physics_substeps, self._motion_noise, self._odo_params, self._robot_params,
-            self._blocked, self._res, self._ox, self._oy, self.radii, self.steps, self.time_s, cfg.control_period_s,
-            self.sps, self.odom_prev, self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start,
-            self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan, fl.act, fl.gains,
-            fl.gm, fl.slip_u, fl.slip, fl.slip_par, fl.people, self.travelled, self._safety_params)
+        motion_kernel(par, active, stepped, actions, *self._routes.args, self.leader_hint, self.leader_s,
+                      self.leader_finished, self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m,
+                      cfg.robot.max_speed_mps, cfg.robot.max_yaw_rate_radps, self._cmds, self.poses, self.velocities,
+                      self.odometry, self.collided, cfg.control_period_s / cfg.physics_substeps, self._motion_noise,
+                      self._odo_params, self._robot_params, *self._blocked.args, self._res, self._ox, self._oy,
+                      self.radii, self.steps, self.time_s, cfg.control_period_s, self.sps, self.odom_prev,
+                      self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start, self._ph_d1,
+                      self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan, fl.act, fl.gains,
+                      fl.gm, fl.slip_u, fl.slip, fl.slip_par, fl.people, self.travelled, self._safety_params)
         for e in act_idx:
             self.worlds[e].time_s = float(self.time_s[e])
         # 4. every scan period: scans, the leader's broadcast, localisation and target paths
@@ -455,11 +452,11 @@ class BatchSim:
         par = use_parallel(worlds.size)
         fl = self.faults
         fl.draw_laser(worlds)
-        scan_worlds(par, scanning, self._scans_robot, self.poses, self.radii, self._opaque, self._segments,
-                    self._families, self._dist, self._sweep, self._res, self._ox, self._oy, lsr.mount_x_m, self._cos_b,
-                    self._sin_b, lsr.max_range_m, lsr.min_range_m, lsr.range_noise_std_m, self._normals,
-                    self.scan_ranges, self.scan_hits, self.scan_poses, fl.people, fl.dead, fl.laser_params, fl.beam_u,
-                    self.clearance)
+        scan_worlds(par, scanning, self._scans_robot, self.poses, self.radii, *self._opaque.args,
+                    *self._segments.args, *self._families.args, *self._dist.args, self._sweep, self._res, self._ox,
+                    self._oy, lsr.mount_x_m, self._cos_b, self._sin_b, lsr.max_range_m, lsr.min_range_m,
+                    lsr.range_noise_std_m, self._normals, self.scan_ranges, self.scan_hits, self.scan_poses,
+                    fl.people, fl.dead, fl.laser_params, fl.beam_u, self.clearance)
         self.has_scan[worlds] = True
         self.scan_time[worlds] = self.time_s[worlds]
         seqs = self.steps // self.sps

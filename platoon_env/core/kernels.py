@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit, prange
 
 from platoon_env._kernels import world_kernel
+from platoon_env._packed import view2
 from platoon_env.control.navigator import path_errors
 from platoon_env.control.path import project_pose
 from platoon_env.control.safety import governed_speed
@@ -100,27 +101,30 @@ def _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, 
 
 
 @world_kernel
-def motion_kernel(active, live, actions, routes, leader_hint, leader_s, leader_finished, leader_speed, k1, k2,
-                  max_speed, max_yaw_rate, cmds, poses, vels, odom, collided, sub_dt, noise, odo, robot, blocked, res,
-                  ox, oy, radii, steps, time_s, dt, steps_per_scan, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
-                  ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan, act, gains, gm, slip_u, slip, slip_par,
-                  people, travelled, safety):
+def motion_kernel(active, live, actions, routes_d, routes_o, routes_s, leader_hint, leader_s, leader_finished,
+                  leader_speed, k1, k2, max_speed, max_yaw_rate, cmds, poses, vels, odom, collided, sub_dt, noise,
+                  odo, robot, blocked_d, blocked_o, blocked_s, res, ox, oy, radii, steps, time_s, dt, steps_per_scan,
+                  odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n, ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2,
+                  new_scan, act, gains, gm, slip_u, slip, slip_par, people, travelled, safety):
     """One control period of the motion of every ``active`` world, in parallel over worlds:
     commands, the exact-arc sub-steps with collisions and odometry
     (:func:`platoon_env.sim.world._advance`; ``odo`` = (variance per metre, left and right scale
     errors), ``robot`` = (track width, max speed, max yaw rate, max acceleration, max yaw
     acceleration, max wheel speed); the actuation noise, slip and pedestrian arguments as there,
-    per world), then the bookkeeping of :func:`_after_motion`."""
+    per world), then the bookkeeping of :func:`_after_motion`. Each world's route ``(5, n)`` and
+    occupancy grid are packed arrays (:mod:`platoon_env._packed`)."""
     for i_w in prange(poses.shape[0]):
-        e = np.int64(i_w)  # typed-list index: signed
+        e = np.int64(i_w)
         if not active[e]:
             new_scan[e] = False
             continue
-        _commands(e, live, actions, routes[e], leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
+        route = view2(routes_d, routes_o, routes_s, e)
+        _commands(e, live, actions, route, leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
                   max_speed, max_yaw_rate, cmds, people[e], radii, safety)
         moving = ~collided[e]
+        blocked = view2(blocked_d, blocked_o, blocked_s, e)
         _advance(poses[e], vels[e], odom[e], cmds[e], moving, collided[e], sub_dt, noise[e], odo[0], odo[1], odo[2],
-                 robot[0], robot[1], robot[2], robot[3], robot[4], robot[5], blocked[e], res[e], ox[e], oy[e], radii[e],
+                 robot[0], robot[1], robot[2], robot[3], robot[4], robot[5], blocked, res[e], ox[e], oy[e], radii[e],
                  act[e], gains[e], gm, slip_u[e], slip[e], slip_par, people[e])
         _after_motion(e, steps, time_s, dt, steps_per_scan, poses, odom, odom_prev, own_vel, tt_x, tt_y, tt_s, tt_n,
                       ph_start, ph_d1, ph_d2, ph_n, ph_rates, d1, d2, new_scan, travelled)

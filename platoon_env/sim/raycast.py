@@ -187,12 +187,13 @@ def distance_field_of(opaque: np.ndarray) -> np.ndarray:
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Maximal runs of True along axis 1 of a 2-D bool array: ``(row, first, last + 1)``, row-major."""
-    padded = np.zeros((mask.shape[0], mask.shape[1] + 2), dtype=np.int8)
+    h, w = mask.shape
+    padded = np.zeros((h, w + 2), dtype=np.int8)
     padded[:, 1:-1] = mask
-    step = np.diff(padded, axis=1)
-    rows, first = np.nonzero(step == 1)
-    _, end = np.nonzero(step == -1)
-    return rows, first, end
+    # row-major changes: each row (zero-padded at both ends) alternates a run's start and its end
+    idx = np.flatnonzero(np.diff(padded, axis=1))
+    starts, ends = idx[0::2], idx[1::2]
+    return starts // (w + 1), starts % (w + 1), ends % (w + 1)
 
 
 def build_caster(opaque: np.ndarray, resolution_m: float, origin_xy_m, sweep_limit: float = SWEEP_LIMIT,

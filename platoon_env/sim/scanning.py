@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from platoon_env._kernels import world_kernel
+from platoon_env._packed import view1, view2
 from platoon_env.sim.raycast import cast_scan
 
 __all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M"]
@@ -55,14 +56,16 @@ def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
 
 
 @world_kernel
-def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_start, dist, sweep_limit, res, ox, oy,
-                mount_x_m, cos_b, sin_b, max_range_m, min_range_m, noise_std_m, normals, out_ranges, out_hits,
-                out_poses, people, dead, fault_params, beam_u, out_clearance):
+def scan_worlds(active, scans_robot, poses, radii, opaque_d, opaque_o, opaque_s, segments_d, segments_o, segments_s,
+                family_d, family_o, family_s, dist_d, dist_o, dist_s, sweep_limit, res, ox, oy, mount_x_m, cos_b,
+                sin_b, max_range_m, min_range_m, noise_std_m, normals, out_ranges, out_hits, out_poses, people, dead,
+                fault_params, beam_u, out_clearance):
     """Scans of robot ``r`` of world ``e`` for every ``active[e]`` and ``scans_robot[r]``.
 
-    ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; ``opaque``, ``segments``,
-    ``family_start``, ``dist`` typed lists and ``sweep_limit``, ``res``, ``ox``, ``oy`` ``(E,)`` arrays
-    of each world's :class:`~platoon_env.sim.raycast.Caster` fields; the sensor sits ``mount_x_m``
+    ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; each world's
+    :class:`~platoon_env.sim.raycast.Caster` fields: ``opaque``, ``segments``, ``family_start``,
+    ``dist`` as packed arrays (``(data, offsets, shapes)`` triples, :mod:`platoon_env._packed`)
+    and ``sweep_limit``, ``res``, ``ox``, ``oy`` ``(E,)`` arrays; the sensor sits ``mount_x_m``
     ahead of the robot centre; beam directions ``cos_b``, ``sin_b`` ``(B,)`` in the sensor frame.
     ``normals`` ``(E, R, B)`` are standard normal draws (unused when ``noise_std_m == 0``).
     ``people (E, P, 3)`` are further discs ``(x, y, r)`` the beams hit (hit ids ``R + p``). Laser
@@ -74,7 +77,7 @@ def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_star
     forward clearance (:func:`forward_clearance`) on its noisy scan."""
     n_worlds, n_robots, n_beams = out_ranges.shape
     for idx in prange(n_worlds * n_robots):
-        e = np.int64(idx) // n_robots  # typed-list index: signed
+        e = np.int64(idx) // n_robots
         r = np.int64(idx) % n_robots
         if not active[e]:
             continue
@@ -95,8 +98,9 @@ def scan_worlds(active, scans_robot, poses, radii, opaque, segments, family_star
         sx = poses[e, r, 0] + mount_x_m * math.cos(th)
         sy = poses[e, r, 1] + mount_x_m * math.sin(th)
         ranges = out_ranges[e, r]
-        cast_scan(opaque[e], segments[e], family_start[e], dist[e], sweep_limit[e], res[e], ox[e], oy[e], sx, sy, th,
-                  cos_b, sin_b, max_range_m, circles, r, ranges, out_hits[e, r])
+        cast_scan(view2(opaque_d, opaque_o, opaque_s, e), view2(segments_d, segments_o, segments_s, e),
+                  view1(family_d, family_o, family_s, e), view2(dist_d, dist_o, dist_s, e), sweep_limit[e], res[e],
+                  ox[e], oy[e], sx, sy, th, cos_b, sin_b, max_range_m, circles, r, ranges, out_hits[e, r])
         top = np.nextafter(max_range_m, 0.0)
         hits = out_hits[e, r]
         per_beam = beam_u.shape[2] > 0

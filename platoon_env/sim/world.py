@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from platoon_env.config import LaserSpec, OdometryNoise, RobotSpec
 from platoon_env.maps.grid import OccupancyMap
@@ -19,7 +19,7 @@ from platoon_env.sim.collision import disc_hits_circles, disc_hits_discs, disc_h
 from platoon_env.sim.kinematics import arc_step, limit_velocity, odometry_step
 from platoon_env.sim.lidar import Lidar
 
-__all__ = ["World", "ScanRecord", "advance_worlds", "step_physics"]
+__all__ = ["World", "ScanRecord"]
 
 # empty defaults of _advance's realism arguments (no actuation noise, no slip, no people)
 NO_DRAWS = np.zeros((0, 0, 2))
@@ -131,24 +131,6 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
             odom[k, 2] = c
 
 
-@njit(parallel=True, cache=True)
-def advance_worlds(active, poses, vels, odom, cmds, collided, dt, noise, var_per_m, scale_l, scale_r, track,
-                   max_speed, max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, blocked, res, ox, oy, radii):
-    """:func:`_advance` for every world ``e`` with ``active[e]``, in parallel over worlds.
-
-    Arrays carry a leading world axis (``poses (E, R, 3)``, ``noise (E, substeps, R, 2)``...);
-    ``blocked`` is a typed list of each world's uint8 grid and ``res``, ``ox``, ``oy`` ``(E,)`` its
-    geometry. Worlds are independent, so the result does not depend on the thread count."""
-    for i_w in prange(poses.shape[0]):
-        e = np.int64(i_w)  # typed-list index: signed
-        if not active[e]:
-            continue
-        moving = ~collided[e]
-        _advance(poses[e], vels[e], odom[e], cmds[e], moving, collided[e], dt, noise[e], var_per_m, scale_l,
-                 scale_r, track, max_speed, max_yaw_rate, max_accel, max_yaw_accel, max_wheel_speed, blocked[e],
-                 res[e], ox[e], oy[e], radii[e])
-
-
 @dataclass(frozen=True)
 class ScanRecord:
     """The latest scan of every robot: noisy ranges ``(n, n_beams)`` [m], the robot index each beam
@@ -174,9 +156,8 @@ class World:
     - ``time_s``: simulated time.
 
     A world stands alone, or is one world of a batch (:class:`platoon_env.core.BatchSim`): then its
-    state arrays are views into the batch's arrays, and the batch steps it with the same kernels
-    (:func:`advance_worlds`, :func:`platoon_env.sim.lidar.scan_worlds`) that :meth:`step` and
-    :meth:`scan` call for a world alone.
+    state arrays are views into the batch's arrays, and the batch moves it with the same physics
+    kernel (:func:`_advance`) that :meth:`step` calls for a world alone.
     """
 
     def __init__(self, occ_map: OccupancyMap, n_robots: int, robot: RobotSpec | None = None,
@@ -268,12 +249,13 @@ class World:
         noise = rng.standard_normal((substeps, self.n_robots, 2))
         before = self.collided.copy()
         e = self._index
-        sl = slice(e, e + 1)
-        poses, vels, odom, collided, radii = self._batch[:5]
-        step_physics(self, np.ones(1, dtype=bool), poses[sl], vels[sl], odom[sl],
-                     np.ascontiguousarray(cmds)[None], collided[sl], duration_s / substeps, noise[None],
-                     _typed_list([self._blocked]), np.array([self.map.resolution_m]),
-                     np.array([self.map.origin_xy_m[0]]), np.array([self.map.origin_xy_m[1]]), radii[sl])
+        poses, vels, odom, collided, radii = (a[e] for a in self._batch[:5])
+        r, o = self.robot, self.odometry_noise
+        ox, oy = self.map.origin_xy_m
+        _advance(poses, vels, odom, np.ascontiguousarray(cmds), ~collided, collided, duration_s / substeps, noise,
+                 o.wheel_noise_var_per_m, o.left_scale_error, o.right_scale_error, r.track_width_m, r.max_speed_mps,
+                 r.max_yaw_rate_radps, r.max_accel_mps2, r.max_yaw_accel_radps2, r.max_wheel_speed_mps, self._blocked,
+                 self.map.resolution_m, float(ox), float(oy), radii)
         self.time_s += duration_s
         return self.collided & ~before
 
@@ -293,18 +275,3 @@ class World:
         if not self._has_scan[self._index]:
             return False
         return bool(np.any(self._scan_hits[observer] == target))
-
-
-def _typed_list(arrays):
-    from numba.typed import List
-
-    return List(arrays)
-
-
-def step_physics(world_like, active, poses, vels, odom, cmds, collided, dt, noise, blocked, res, ox, oy, radii) -> None:
-    """:func:`advance_worlds` with the robot and odometry parameters of ``world_like`` (anything with
-    ``robot`` and ``odometry_noise`` specs: a :class:`World` or a batch)."""
-    r, o = world_like.robot, world_like.odometry_noise
-    advance_worlds(active, poses, vels, odom, cmds, collided, dt, noise, o.wheel_noise_var_per_m, o.left_scale_error,
-                   o.right_scale_error, r.track_width_m, r.max_speed_mps, r.max_yaw_rate_radps, r.max_accel_mps2,
-                   r.max_yaw_accel_radps2, r.max_wheel_speed_mps, blocked, res, ox, oy, radii)
