@@ -83,6 +83,44 @@ def test_batch_is_deterministic_whatever_the_thread_count():
         np.testing.assert_array_equal(a, b)
 
 
+
+def _stepped(config: EnvConfig, seed: int, steps: int = 80):
+    core = BatchSim(config, 8)
+    core.reset(seeds=[seed + e for e in range(8)])
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        core.step(rng.uniform(-1, 1, (8, 2, 2)))
+    return core.poses.copy(), core.out.obs.copy()
+
+
+def test_batches_stepped_from_several_threads_match_sequential_runs():
+    # the workqueue threading layer allows one thread in a parallel region: the others run serial
+    import concurrent.futures
+
+    config = EnvConfig(scenario="random", localization="odometry", max_cycles=200)
+    alone = [_stepped(config, s) for s in (0, 100, 200)]
+    with concurrent.futures.ThreadPoolExecutor(3) as pool:
+        together = list(pool.map(lambda s: _stepped(config, s), (0, 100, 200)))
+    for a, b in zip(alone, together):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_threading_layer_is_workqueue_unless_the_user_chose_one():
+    import os
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, numba, platoon_env; v = platoon_env.vector_env(num_envs=8, scenario='corridor'); "
+            "v.seed(0); v.reset(); v.step(np.zeros((v.num_envs, 2), np.float32)); print(numba.threading_layer())")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    env["NUMBA_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "workqueue"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "NUMBA_THREADING_LAYER": "omp"},
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "omp"
+
 # ---------------------------------------------------------------------- Gymnasium VectorEnv
 def test_make_vec_gives_the_batched_vector_env_and_same_step_autoreset():
     env = gym.make_vec(FOLLOWER_ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", scenario="random",

@@ -32,7 +32,7 @@ CONFIG_FILE = "config.json"
 TRAIN_REWARD_OVERRIDES: dict[str, Any] = {"collision_penalty": 1000.0}
 
 MAX_TIMESTEPS = 10_000_000_000  # 6,700 x the shipped policy's 1.5 M; months at the measured ~1000 steps/s
-MAX_N_ENVS = 1024  # worlds stepped together (the default is 16)
+MAX_N_ENVS = 1024  # worlds stepped together (the default is 32)
 MAX_EVAL_EPISODES = 1000
 MAX_TORCH_THREADS = 256
 MAX_ROLLOUT_STEPS = 10_000_000  # PPO n_steps x VecEnv entries (the rollout buffer is held in memory)
@@ -60,7 +60,7 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
     """Hyper-parameters of the SB3 algorithm (keyword arguments of ``PPO``/``SAC``)."""
     if algo == "ppo":
         return {
-            "n_steps": 128,  # per entry: 32 entries (16 worlds x 2 followers) -> 4096 per rollout
+            "n_steps": 64,  # per entry: 64 entries (32 worlds x 2 followers) -> 4096 per rollout
             "batch_size": 256,
             "n_epochs": 10,
             "learning_rate": 3e-4,
@@ -101,7 +101,7 @@ class TrainConfig:
     localization: str = "ground_truth"
     scenario: str = "random"
     seed: int = 0
-    n_envs: int = 16  # worlds of the batched simulator; the VecEnv has n_envs x n_followers entries
+    n_envs: int = 32  # worlds of the batched simulator; the VecEnv has n_envs x n_followers entries
     max_cycles: int | None = None  # episode cap [steps]; None: the scenario's end (random: 1200)
     residual_scale: float | None = None  # None: direct control; > 0: residual on the paper controller
     normalize: bool = True  # VecNormalize on observations and rewards (statistics saved with the model)
