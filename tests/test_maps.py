@@ -544,3 +544,21 @@ def test_procedural_parameters():
         generate_map(np.random.default_rng(0), corridor_width_m=(4.5, 3.5))
     with pytest.raises(ConfigError, match="max_attempts"):
         generate_map(np.random.default_rng(0), size_m=(8.0, 8.0), max_attempts=5)
+
+
+def test_distance_transform_is_scipys_bit_for_bit():
+    from scipy import ndimage
+
+    from platoon_env.maps.distance import distance_to_blocked_cells
+
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        shape = (int(rng.integers(1, 45)), int(rng.integers(1, 45)))
+        blocked = rng.random(shape) < rng.choice([0.01, 0.1, 0.5, 1.0])
+        if not blocked.any():
+            blocked[int(rng.integers(shape[0])), int(rng.integers(shape[1]))] = True
+        np.testing.assert_array_equal(distance_to_blocked_cells(blocked), ndimage.distance_transform_edt(~blocked))
+    procedural = generate_map(np.random.default_rng(2))[0].blocked
+    np.testing.assert_array_equal(distance_to_blocked_cells(procedural), ndimage.distance_transform_edt(~procedural))
+    with pytest.raises(ValueError, match="blocked must be a 2-D grid with a blocked cell, got shape \\(3, 4\\) with 0"):
+        distance_to_blocked_cells(np.zeros((3, 4), dtype=bool))

@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from scipy import ndimage
 
 from platoon_env._validate import ConfigError, positive
+from platoon_env.maps.distance import distance_to_blocked_cells
 
 __all__ = ["OccupancyMap"]
 
@@ -116,7 +116,7 @@ class OccupancyMap:
         if not self._blocked.any():
             h, w = self.shape
             return np.full(self.shape, float(h + w), dtype=np.float32)
-        d = ndimage.distance_transform_edt(~self._blocked).astype(np.float32)
+        d = distance_to_blocked_cells(self._blocked).astype(np.float32)
         d.setflags(write=False)
         return d
 

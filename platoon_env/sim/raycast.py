@@ -118,7 +118,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
-from scipy import ndimage
+
+from platoon_env.maps.distance import distance_to_blocked_cells
 
 __all__ = ["Caster", "build_caster", "cast_scan", "cast_scans_fast", "cast_rays_reference", "distance_field_of",
            "fan_angle_error_rad", "SWEEP_LIMIT"]
@@ -176,7 +177,7 @@ def distance_field_of(opaque: np.ndarray) -> np.ndarray:
     :func:`platoon_env.sim.lidar.distance_field` returns for a map whose blocked cells are ``opaque``)."""
     op = np.asarray(opaque, dtype=bool)
     if op.any():
-        edt = ndimage.distance_transform_edt(~op).astype(np.float32)
+        edt = distance_to_blocked_cells(op).astype(np.float32)
     else:
         edt = np.full(op.shape, float(op.shape[0] + op.shape[1]), dtype=np.float32)
     d = np.floor(np.minimum(edt, 255.0)).astype(np.uint8)
