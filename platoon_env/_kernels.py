@@ -9,13 +9,20 @@ the choice.
 
 Threading layer. Unless the user chose one (``NUMBA_THREADING_LAYER`` or
 ``numba.config.THREADING_LAYER`` set before this module is imported), parallel kernels run on
-numba's ``workqueue`` layer, not its default OpenMP one: the env shares its process with torch in
-every RL use, and torch's wheels bundle a libgomp of their own. Two OpenMP runtimes in one process
-spin-wait against each other (pytorch/pytorch#98836): measured here, SB3's PPO updates ran 13x
-slower next to the env's OpenMP workers (``benchmarks/bench_train.py``), and not at all slower with
-``workqueue``, whose workers sleep between kernels. ``workqueue`` does not allow two threads in
-parallel regions at once, so a kernel called while another thread is inside one runs its serial
-build instead (same results): the env can be stepped from several Python threads.
+numba's OpenMP layer (``workqueue`` where OpenMP is missing), with ``OMP_WAIT_POLICY=PASSIVE``
+unless the user set it: OpenMP's workers then sleep between kernels instead of spinning. Measured
+with ``benchmarks/bench_vec.py`` (64 worlds x 2 followers, idle machine, same session; ground truth
+/ SLAM follower-steps/s): OpenMP passive 26-30 k / 9.3-9.9 k; OpenMP spinning 33-38 k / 7.6-7.8 k
+and 4.7-12 k for ground truth as soon as another process uses the second core; ``workqueue``
+17-19 k / 7.2 k (its hand-off per parallel region costs more than the second core brings); serial
+27-30 k / 6.6-6.8 k. Spinning workers also stole the CPU from torch's updates in the same process
+(SB3's PPO 8 s instead of 6 s for 30k steps; pytorch/pytorch#98836 is the same fight between two
+OpenMP runtimes); with ``PASSIVE`` PPO trains as fast as with ``workqueue``.
+
+GNU OpenMP is not fork-safe: numba terminates a forked child that enters a parallel region its
+parent's OpenMP had started. A child forked after the parent ran parallel kernels therefore runs
+the serial builds (same results), so ``multiprocessing`` with ``fork`` keeps working. A kernel
+called while another Python thread is inside a parallel region runs its serial build too.
 """
 
 from __future__ import annotations
@@ -32,7 +39,21 @@ __all__ = ["world_kernel", "use_parallel", "PARALLEL_MIN_WORLDS"]
 PARALLEL_MIN_WORLDS = 4  # fewer active worlds than this are stepped serially
 
 if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
-    numba.config.THREADING_LAYER = "workqueue"
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read by an OpenMP runtime when it loads
+
+_FORKED_AFTER_OMP = False  # this process was forked from one whose OpenMP threads were running
+
+
+def _after_fork_in_child() -> None:
+    global _FORKED_AFTER_OMP
+    from numba.np.ufunc import parallel
+
+    if parallel._is_initialized and numba.threading_layer() == "omp":
+        _FORKED_AFTER_OMP = True
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 _PARALLEL_REGION = threading.Lock()  # held by the thread inside a parallel kernel
 
@@ -67,4 +88,4 @@ def world_kernel(fn) -> WorldKernel:
 
 def use_parallel(n_active: int) -> bool:
     """Whether ``n_active`` worlds are worth a parallel region (and there is more than one thread)."""
-    return n_active >= PARALLEL_MIN_WORLDS and numba.get_num_threads() > 1
+    return n_active >= PARALLEL_MIN_WORLDS and not _FORKED_AFTER_OMP and numba.get_num_threads() > 1

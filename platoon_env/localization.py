@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit, prange
 
 from platoon_env._kernels import world_kernel
+from platoon_env._threads import run_chunked
 from platoon_env.config import EnvConfig
 from platoon_env.geometry import compose1, relative1
 
@@ -160,8 +161,6 @@ class LocalizationBatch:
         self.slam: list[list] = [[None] * f for _ in range(e)]
         self.last_result: list[list] = [[None] * f for _ in range(e)]
         self._geometry = None
-        self._pool = None
-        self._pool_size = 0
         if self.mode == 2:
             from platoon_env.slam import ScanGeometry
 
@@ -245,7 +244,7 @@ class LocalizationBatch:
             slam.update_own(own_ranges[e, r], odom[e, r])
             return slam.last_update
 
-        results = self._run(update, jobs)
+        results = run_chunked(update, jobs, THREADED_MIN_UPDATES)  # each update releases the GIL
         for (e, f), res in zip(jobs, results):
             r = f + 1
             leader = res.leader_pose if delivered[e, f] else None
@@ -263,33 +262,6 @@ class LocalizationBatch:
                 int(self.track_n[e, f]), float(leader[0]), float(leader[1]), float(leader[2]),
                 float(ch.stamp[e, k]), int(ch.seq[e, k]))
             self.leader_speed_mps[e, f] = ch.speed[e, k]
-
-    def _run(self, fn, jobs: list) -> list:
-        """``[fn(j) for j in jobs]``; with many jobs and several numba threads, split into one
-        contiguous chunk per thread run by a thread pool (each follower's SLAM update releases the
-        GIL; a handful of updates is faster without the hand-off). Each job touches only its own
-        follower, so the results do not depend on the split."""
-        import numba
-
-        threads = numba.get_num_threads()
-        if len(jobs) < THREADED_MIN_UPDATES or threads < 2:
-            return [fn(j) for j in jobs]
-        if self._pool is None or self._pool_size != threads:
-            from concurrent.futures import ThreadPoolExecutor
-
-            if self._pool is not None:
-                self._pool.shutdown(wait=False)
-            self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="platoon-slam")
-            self._pool_size = threads
-        bounds = np.linspace(0, len(jobs), threads + 1).round().astype(int)
-        chunks = [jobs[bounds[i]:bounds[i + 1]] for i in range(threads)]
-        parts = list(self._pool.map(lambda chunk: [fn(j) for j in chunk], chunks))
-        return [r for part in parts for r in part]
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state["_pool"] = None  # threads do not pickle; a copy makes its own
-        return state
 
     def own_pose(self, e: int, f: int, true_pose: np.ndarray, odom: np.ndarray) -> np.ndarray:
         return np.array(own_pose_estimate(self.mode, true_pose, odom, self.pose_at_scan[e, f],

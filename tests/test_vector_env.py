@@ -94,7 +94,7 @@ def _stepped(config: EnvConfig, seed: int, steps: int = 80):
 
 
 def test_batches_stepped_from_several_threads_match_sequential_runs():
-    # the workqueue threading layer allows one thread in a parallel region: the others run serial
+    # one thread at a time in a parallel region (_kernels._PARALLEL_REGION): the others run serial
     import concurrent.futures
 
     config = EnvConfig(scenario="random", localization="odometry", max_cycles=200)
@@ -106,20 +106,54 @@ def test_batches_stepped_from_several_threads_match_sequential_runs():
             np.testing.assert_array_equal(x, y)
 
 
-def test_threading_layer_is_workqueue_unless_the_user_chose_one():
+def test_threading_layer_is_passive_openmp_unless_the_user_chose_one():
     import os
     import subprocess
     import sys
 
-    code = ("import numpy as np, numba, platoon_env; v = platoon_env.vector_env(num_envs=8, scenario='corridor'); "
-            "v.seed(0); v.reset(); v.step(np.zeros((v.num_envs, 2), np.float32)); print(numba.threading_layer())")
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    code = ("import os, numpy as np, numba, platoon_env; v = platoon_env.vector_env(num_envs=8, scenario='corridor'); "
+            "v.seed(0); v.reset(); v.step(np.zeros((v.num_envs, 2), np.float32)); "
+            "print(numba.threading_layer(), os.environ['OMP_WAIT_POLICY'])")
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY")}
     env["NUMBA_NUM_THREADS"] = "2"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.split()[-1] == "workqueue"
-    out = subprocess.run([sys.executable, "-c", code], env={**env, "NUMBA_THREADING_LAYER": "omp"},
+    assert out.stdout.split()[-2:] == ["omp", "PASSIVE"]
+    out = subprocess.run([sys.executable, "-c", code],
+                         env={**env, "NUMBA_THREADING_LAYER": "workqueue", "OMP_WAIT_POLICY": "ACTIVE"},
                          capture_output=True, text=True, check=True)
-    assert out.stdout.split()[-1] == "omp"
+    assert out.stdout.split()[-2:] == ["workqueue", "ACTIVE"]
+
+
+def test_a_child_forked_after_parallel_kernels_steps_serially_with_the_same_results():
+    # GNU OpenMP is not fork-safe (numba terminates a forked child that enters a parallel region):
+    # the child runs the serial builds
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import multiprocessing as mp, numpy as np, numba, platoon_env
+from platoon_env import _kernels
+
+def run(_=None):
+    v = platoon_env.vector_env(num_envs=8, scenario='random', localization='odometry', max_cycles=60)
+    v.seed(3); v.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        obs, *_ = v.step(rng.uniform(-1, 1, (v.num_envs, 2)).astype(np.float32))
+    return obs, _kernels.use_parallel(8)
+
+parent, par = run()
+with mp.get_context('fork').Pool(1) as pool:
+    child, child_par = pool.apply(run)
+print(numba.threading_layer(), par, child_par, np.array_equal(parent, child))
+"""
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY")}
+    env["NUMBA_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                         timeout=180)  # without the guard the pool hangs on its terminated child
+    assert out.stdout.split()[-4:] == ["omp", "True", "False", "True"], out.stdout + out.stderr
+
 
 # ---------------------------------------------------------------------- Gymnasium VectorEnv
 def test_make_vec_gives_the_batched_vector_env_and_same_step_autoreset():

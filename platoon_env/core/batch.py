@@ -28,6 +28,7 @@ import numpy as np
 
 from platoon_env._kernels import use_parallel
 from platoon_env._packed import PackedArrays
+from platoon_env._threads import run_chunked
 from platoon_env.comms import ChannelBatch
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
@@ -43,6 +44,7 @@ from platoon_env.sim.world import World
 
 __all__ = ["BatchSim", "StepArrays", "make_generator", "PREHISTORY_EXTRA_M"]
 
+THREADED_MIN_WORLDS = 8  # [-] fewer scanning worlds draw their range noise in the calling thread
 PREHISTORY_EXTRA_M = 3.0  # [m] assumed straight track behind the last follower at the start
 
 
@@ -446,9 +448,10 @@ class BatchSim:
         scanning = np.zeros(self.num_worlds, dtype=bool)
         scanning[worlds] = True
         if lsr.range_noise_std_m > 0:
-            shape = self._normals.shape[1:]
-            for e in worlds:
-                self._normals[e] = self._streams[e][1].standard_normal(shape)
+            # each world's range noise from its own stream (numpy fills release the GIL: ~40 us a
+            # world for the 3 x 1081 draws, the largest serial cost of a scan cycle, so threads share it)
+            normals, streams = self._normals, self._streams
+            run_chunked(lambda e: streams[e][1].standard_normal(out=normals[e]), worlds, THREADED_MIN_WORLDS)
         par = use_parallel(worlds.size)
         fl = self.faults
         fl.draw_laser(worlds)
