@@ -88,6 +88,7 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
 
     env = platoon_env.parallel_env(scenario=scenario, localization=localization,
                                    render_mode="rgb_array" if figures else None)
+    _compile_kernels(env.config, seed)
     policy = PaperController.for_env(env)
     frame_every = max(int(round(env.scenario.duration_s / env.config.control_period_s / GIF_FRAMES)), 1)
     log = run_episode(env, policy, seed=seed, progress=progress, frame_every=frame_every if figures else None)
@@ -112,6 +113,27 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
     (folder / "summary.json").write_text(json.dumps(summary, indent=2))
     summary["_log"] = log
     return summary
+
+
+def _compile_kernels(config, seed: int) -> None:
+    """On a fresh install, compile the SLAM kernel in a second process while this one compiles the
+    rest by stepping a ground-truth copy of the env (:mod:`platoon_env._precompile`: the first run
+    waits for the larger of the two instead of their sum). A no-op once the kernels are cached."""
+    from dataclasses import replace
+
+    import platoon_env
+    from baselines import PaperController
+    from platoon_env._precompile import start_slam_compile
+
+    job = start_slam_compile(config)
+    if job is None:
+        return
+    gt = platoon_env.parallel_env(config=replace(config, localization="ground_truth"))
+    policy = PaperController.for_env(gt)
+    obs, _ = gt.reset(seed=seed)
+    for _ in range(2 * config.steps_per_scan + 1):
+        obs, *_ = gt.step(policy.act(obs))
+    job.wait()
 
 
 def _figures(env, log, out: Path) -> tuple[dict[str, str], float]:

@@ -162,11 +162,7 @@ class LocalizationBatch:
         self.last_result: list[list] = [[None] * f for _ in range(e)]
         self._geometry = None
         if self.mode == 2:
-            from platoon_env.slam import ScanGeometry
-
-            laser = config.laser
-            self._geometry = ScanGeometry(angles_rad=laser.beam_angles_rad, max_range_m=laser.max_range_m,
-                                          min_range_m=laser.min_range_m, mount_xy_m=(laser.mount_x_m, 0.0))
+            self._geometry = slam_geometry(config.laser)
 
     def ensure_capacity(self, needed: int) -> None:
         """Room for ``needed`` poses in every track (grows the arrays, keeping their contents)."""
@@ -266,6 +262,14 @@ class LocalizationBatch:
     def own_pose(self, e: int, f: int, true_pose: np.ndarray, odom: np.ndarray) -> np.ndarray:
         return np.array(own_pose_estimate(self.mode, true_pose, odom, self.pose_at_scan[e, f],
                                           self.odom_at_scan[e, f]))
+
+
+def slam_geometry(laser):
+    """The :class:`platoon_env.slam.ScanGeometry` of every robot's scans for a ``LaserSpec``."""
+    from platoon_env.slam import ScanGeometry
+
+    return ScanGeometry(angles_rad=laser.beam_angles_rad, max_range_m=laser.max_range_m,
+                        min_range_m=laser.min_range_m, mount_xy_m=(laser.mount_x_m, 0.0))
 
 
 class LeaderTrack:

@@ -96,3 +96,25 @@ def test_demo_help_documents_every_option(capsys):
     text = capsys.readouterr().out
     for option in ("--localization", "--seed", "--out", "--quiet", "--no-figures"):
         assert option in text
+
+
+def test_slam_kernel_precompile_in_a_child_process():
+    import subprocess
+    import sys
+
+    from platoon_env import _precompile
+    from platoon_env.config import EnvConfig
+
+    assert _precompile.start_slam_compile(EnvConfig(localization="ground_truth")) is None
+    slam = EnvConfig(localization="slam")
+    _precompile.compile_slam_kernel(slam)  # the child's work, in this process: compiles (or loads) the kernel
+    assert _precompile.slam_kernel_cached()
+    assert _precompile.start_slam_compile(slam) is None  # cached now: nothing to start
+    # the child reads a pickled config from stdin and exits 0 once the kernel is built
+    job = _precompile.SlamCompile(subprocess.Popen(
+        [sys.executable, "-c", "import platoon_env._precompile as p; p._child()"], stdin=subprocess.PIPE))
+    import pickle
+
+    job._proc.stdin.write(pickle.dumps(slam))
+    job._proc.stdin.close()
+    assert job.wait(timeout_s=300)
