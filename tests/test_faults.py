@@ -224,6 +224,24 @@ def test_people_walk_are_seen_and_do_not_walk_into_robots():
     assert seen and np.max(np.hypot(*(env.core.faults.people[0, :, :2] - start).T)) > 1.0
 
 
+def test_a_person_close_to_a_waiting_robot_walks_away_instead_of_waiting_for_ever():
+    # the deadlock bench_faults found (paper, 2 people, seed 3): a person within keep-clear distance
+    # of a robot that had stopped for it waited for the robot, and every new goal was refused because
+    # the way there started too close to that robot; the platoon stood for a lap
+    env = platoon_env.parallel_env(people=PeopleSpec(count=1, speed_mps=1.0, pause_s=0.0), max_cycles=400)
+    env.reset(seed=0)
+    f = env.world.poses[1]
+    faults = env.core.faults
+    faults.people[0, 0, :2] = (f[0] + 0.7 * math.cos(f[2]), f[1] + 0.7 * math.sin(f[2]))  # 0.2 m between bodies
+    faults.people_goal[0, 0] = env.world.poses[1, :2]  # walking into the robot: it must wait
+    start = faults.people[0, 0, :2].copy()
+    for _ in range(100):  # 10 s, more than PATIENCE_S
+        env.step({a: np.zeros(2) for a in env.agents})
+        d = np.hypot(*(env.world.poses[:, :2] - faults.people[0, 0, :2]).T)
+        assert d.min() >= 0.5 - 1e-9
+    assert np.hypot(*(faults.people[0, 0, :2] - start)) > 0.5
+
+
 def test_a_robot_driving_into_a_person_collides():
     env = platoon_env.parallel_env(scenario="corridor", people=PeopleSpec(count=1, speed_mps=0.01, pause_s=600.0))
     env.reset(seed=0)

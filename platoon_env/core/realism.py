@@ -215,10 +215,13 @@ class WorldFaults:
             if visible_from is not None and not _segment_clear(clearance, occ.resolution_m, ox, oy, visible_from[0],
                                                                visible_from[1], x, y, min_cells):
                 continue
-            near = ps.keep_clear_m + 2 * ps.radius_m
-            if visible_from is not None and robots is not None and robots.shape[0] and \
-                    _segment_distance(visible_from, np.array([x, y]), robots[:, :2]) < near:
-                continue
+            if visible_from is not None and robots is not None and robots.shape[0]:
+                # keep clear of the robots; one already closer than that (it stood still, waiting for
+                # the robot that waits for it) may walk anywhere that does not bring it closer still
+                near = ps.keep_clear_m + 2 * ps.radius_m
+                here_m = float(np.min(np.hypot(robots[:, 0] - visible_from[0], robots[:, 1] - visible_from[1])))
+                if _segment_distance(visible_from, np.array([x, y]), robots[:, :2]) < min(near, here_m - 1e-9):
+                    continue
             return np.array([x, y])
         return None
 
