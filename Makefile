@@ -1,7 +1,7 @@
 # Set-up and entry points. `make test` and `make demo` work on a fresh clone: they create .venv,
 # install what the target needs (skipping what is already there) and run.
 #
-#   make test              install core + render + train + dev extras, run the test suite
+#   make test              install core + render + train + rllib + slam + dev extras, run the test suite
 #   make demo              install core + render, run the paper's experiment (`platoon demo`)
 #   make bench             speed benchmarks (ray casting, SLAM update, env steps/s per mode)
 #   make bench-paper       accuracy of the paper's experiment over 6 seeds (benchmarks/bench_paper.py)
@@ -38,7 +38,7 @@ $(STAMP)-torch: | $(PY)
 $(STAMP)-test: pyproject.toml $(STAMP)-torch | $(PY)
 	@# pin torch to the build already installed, so no extra (ray's included) can swap in a CUDA build
 	$(PY) -c "import torch; print('torch==' + torch.__version__)" > $(VENV)/torch-constraint.txt
-	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,dev]"
+	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,slam,dev]"
 	@touch $@ $(STAMP)-core
 
 install-core: $(STAMP)-core
