@@ -136,19 +136,22 @@ def _assert_same_runs(a, b):
             f"update {k}: hit sums differ"
 
 
+#: the Python reference path has neither the guard nor the own-scan seeding: compared with them off
+_OFF = dict(guard=False, seed_own_scan=False)
+_BASE = SlamConfig(**_OFF)
 CONFIGS = {
-    "paper": SlamConfig(),
-    "improved": SlamConfig.improved(),
-    "recovery_often": replace(SlamConfig(), recovery_lambda_ratio=0.97, recovery_min_history=2,
+    "paper": _BASE,
+    "improved": replace(SlamConfig.improved(), **_OFF),
+    "recovery_often": replace(_BASE, recovery_lambda_ratio=0.97, recovery_min_history=2,
                               recovery_history=3, recovery_candidates_factor=2),
-    "refine_paper_cells": replace(SlamConfig(), refine_iterations=6, refine_search_cells=1, refine_min_pairs=5),
-    "argmax_3_rounds": replace(SlamConfig(), readout="argmax", rounds=3, n_candidates=20),
-    "readout_k2_small_window": replace(SlamConfig(), readout_k=2, window_cells=37, em_margin_cells=3),
-    "range_and_known": replace(SlamConfig(), match_range_m=6.0, match_known_only=True, min_valid_points=30),
-    "aligned_no_free": replace(SlamConfig(), align_grid=True, free_on_no_return=False, free_margin_m=0.1,
+    "refine_paper_cells": replace(_BASE, refine_iterations=6, refine_search_cells=1, refine_min_pairs=5),
+    "argmax_3_rounds": replace(_BASE, readout="argmax", rounds=3, n_candidates=20),
+    "readout_k2_small_window": replace(_BASE, readout_k=2, window_cells=37, em_margin_cells=3),
+    "range_and_known": replace(_BASE, match_range_m=6.0, match_known_only=True, min_valid_points=30),
+    "aligned_no_free": replace(_BASE, align_grid=True, free_on_no_return=False, free_margin_m=0.1,
                                free_surface_cells=0.0),
-    "one_candidate": replace(SlamConfig(), n_candidates=1),
-    "coarse_cells": replace(SlamConfig(), cell_size_m=0.3, window_cells=65, grid_offset_m=0.0, p_add=0.2),
+    "one_candidate": replace(_BASE, n_candidates=1),
+    "coarse_cells": replace(_BASE, cell_size_m=0.3, window_cells=65, grid_offset_m=0.0, p_add=0.2),
 }
 
 
@@ -195,7 +198,7 @@ def test_gaussian_sampling_stays_on_the_python_path():
 
 
 def test_scratch_counters_wrapping_around_change_nothing():
-    cfg = SlamConfig.improved()
+    cfg = replace(SlamConfig.improved(), **_OFF)
     scen = _scenario(30, seed=5, off=cfg.grid_offset_m)
     a, _ = _run_follower(cfg, scen, 1, reference=False)
     lead, fol, lodo, fodo, ls, fs = scen
@@ -216,7 +219,7 @@ def test_scratch_counters_wrapping_around_change_nothing():
 def test_em_changed_from_python_is_seen_by_the_kernel():
     # merging a scan by hand between updates (EnvironmentalMap.merge) must reach the bitmap of
     # occupied cells the kernel keeps: same results as the Python path doing the same
-    cfg = SlamConfig()
+    cfg = _BASE
     lead, fol, lodo, fodo, ls, fs = _scenario(20, seed=6, off=cfg.grid_offset_m)
     runs = []
     for reference in (True, False):

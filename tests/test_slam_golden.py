@@ -36,15 +36,23 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 LOG_SCANS = 150
 
 
+#: the estimator as the traces were recorded: without the guard and the own-scan seeding
+BEFORE_GUARD = SlamConfig(guard=False, seed_own_scan=False)
+
+
 def config_named(name: str) -> SlamConfig:
-    """The configurations the traces are recorded with: the two presets and two option mixes."""
-    if name in ("paper", "improved"):
-        return preset(name)
+    """The configurations the traces are recorded with: the two presets as they were then (guard and
+    own-scan seeding off) and two option mixes."""
+    if name == "paper":
+        return BEFORE_GUARD
+    if name == "improved":
+        return replace(BEFORE_GUARD, rounds=3, window_cells=200, p_add=0.1, p_min=0.3, recovery_lambda_ratio=0.5,
+                       refine_iterations=10).with_cell_size(0.1)
     if name == "options":
-        return replace(SlamConfig(), align_grid=True, rounds=2, readout="argmax", match_range_m=12.0,
+        return replace(BEFORE_GUARD, align_grid=True, rounds=2, readout="argmax", match_range_m=12.0,
                        match_known_only=True, free_on_no_return=False, free_margin_m=0.05)
     if name == "gaussian":
-        return replace(SlamConfig(), sampling="gaussian", readout_k=5, recovery_lambda_ratio=0.6,
+        return replace(BEFORE_GUARD, sampling="gaussian", readout_k=5, recovery_lambda_ratio=0.6,
                        refine_iterations=4)
     raise KeyError(name)
 

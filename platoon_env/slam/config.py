@@ -174,6 +174,13 @@ class SlamConfig:
     logodds_min: float = -6.9  # [-] clamp of the EM log-odds (p ~ 0.001)
     logodds_max: float = 6.9  # [-] clamp of the EM log-odds (p ~ 0.999)
     em_margin_cells: int = 100  # [cells] extra room added on a side when the EM grows
+    # --- the guard (beyond the paper; module docstring "The guard"): False = today's estimator
+    guard: bool = True  # master switch of everything the guard adds (gating, wide search, uncertainty)
+    guard_min_lambda: float = 0.1  # [-] a best λ at or below this carries no information: not taken
+    guard_lambda_ratio: float = 0.5  # [-] best λ below this x median λ of the recent taken matches: not taken
+    guard_recover_after: int = 2  # [-] this many rejected matches in a row: a wide (recovery) search
+    guard_merge_after: int = 10  # [-] rejected matches in a row after which scans are merged at the prediction
+    seed_own_scan: bool = True  # a follower's first own scan is merged into its EM at its known initial pose
 
     def __post_init__(self) -> None:
         o = "SlamConfig"
@@ -229,6 +236,15 @@ class SlamConfig:
                 f"{o}.logodds_max must exceed logit(occupied_threshold) = "
                 f"{logit(self.occupied_threshold):.4g} or no cell can ever be occupied, got {self.logodds_max!r}")
         v.positive_int(o, "em_margin_cells", self.em_margin_cells, minimum=0)
+        v.boolean(o, "guard", self.guard)
+        v.boolean(o, "seed_own_scan", self.seed_own_scan)
+        v.in_range(o, "guard_min_lambda", self.guard_min_lambda, -1.0, 1.0, hi_open=True)
+        v.in_range(o, "guard_lambda_ratio", self.guard_lambda_ratio, 0.0, 1.0)
+        v.positive_int(o, "guard_recover_after", self.guard_recover_after)
+        v.positive_int(o, "guard_merge_after", self.guard_merge_after)
+        for name, bound in (("guard_recover_after", 100_000), ("guard_merge_after", 100_000)):
+            if getattr(self, name) > bound:
+                raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
         # upper bounds: far beyond any sensible use, short of exhausting memory or time (a 2000 x 2000
         # window is 32 MB a map; a candidate spread of 100 m already needs 136 MB and 60 ms a scan;
         # 10,000 candidates take 7 ms a scan). The recovery search's config (base + recovery spread,
@@ -245,7 +261,7 @@ class SlamConfig:
                             ("recovery_spread_theta_rad", 2 * math.pi)):
             if getattr(self, name) > bound:
                 raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
-        if self.recovery_lambda_ratio > 0.0:
+        if self.recovery_lambda_ratio > 0.0 or self.guard:  # the guard's wide search is the recovery search
             if self.n_candidates * self.recovery_candidates_factor > 100_000:
                 raise ConfigError(f"{o}.recovery_candidates_factor x n_candidates must be <= 100000, got "
                                   f"{self.recovery_candidates_factor!r} x {self.n_candidates}")
@@ -349,7 +365,7 @@ class SlamConfig:
 
 @lru_cache(maxsize=8)
 def _recovery_search(config: SlamConfig) -> SlamConfig:
-    return replace(config, recovery_lambda_ratio=0.0,
+    return replace(config, recovery_lambda_ratio=0.0, guard=False,
                    spread_xy_base_m=config.spread_xy_base_m + config.recovery_spread_xy_m,
                    spread_theta_base_rad=config.spread_theta_base_rad + config.recovery_spread_theta_rad,
                    n_candidates=config.n_candidates * config.recovery_candidates_factor)

@@ -77,12 +77,15 @@ def _ranges(geometry: ScanGeometry, ranges_m) -> np.ndarray:
     return r if r.flags.writeable else r.copy()
 
 
-def _match_result(v: list) -> MatchResult:
+def _match_result(v: list, guard: bool) -> MatchResult:
     """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (as a list; world
     frame)."""
+    nan = math.nan
     return MatchResult._of(np.array(v[fused.O_POSE:fused.O_POSE + 3]), np.array(v[fused.O_PRED:fused.O_PRED + 3]),
                            v[fused.O_LAM], v[fused.O_LAM_PRED], v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]),
-                           int(v[fused.O_N_SCORED]), v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0)
+                           int(v[fused.O_N_SCORED]), v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0,
+                           v[fused.O_SIGMA] if guard else nan, v[fused.O_QUALITY] if guard else nan,
+                           v[fused.O_REJECTED] != 0.0)
 
 
 class _FusedCore:
@@ -95,7 +98,7 @@ class _FusedCore:
     def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
         self.fp, self.ip = fused.pack_params(config)
         halton = [halton_points(config.n_candidates - 1)]
-        if config.recovery_lambda_ratio > 0.0:
+        if config.recovery_lambda_ratio > 0.0 or config.guard:
             halton.append(halton_points(config.recovery_search.n_candidates - 1))
         self.halton = np.ascontiguousarray(np.concatenate(halton))
         self.tstate = np.zeros((2, fused.T_REC + config.recovery_history))
@@ -183,10 +186,13 @@ _NO_ODOM = np.zeros(3)
 @dataclass(frozen=True, eq=False)
 class SlamStep:
     """Result of :meth:`ScanMatcherSLAM.update`: the pose estimate and the match behind it
-    (``match`` is None on the first scan, which only initialises the EM)."""
+    (``match`` is None on the first scan, which only initialises the EM). ``uncertainty_m``: 1-sigma
+    position uncertainty [m] of ``pose`` (0 at the known first pose; NaN without
+    ``SlamConfig.guard``)."""
 
     pose: np.ndarray
     match: MatchResult | None
+    uncertainty_m: float = math.nan
 
     @property
     def lam(self) -> float:
@@ -255,7 +261,10 @@ class ScanMatcherSLAM:
                 core.set_frame(self.grid_frame)
             core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
         row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
-        return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row))
+        guard = self.config.guard
+        sigma = (0.0 if first else row[fused.O_SIGMA]) if guard else math.nan
+        return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row, guard),
+                        sigma)
 
     def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
         """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
@@ -277,12 +286,18 @@ class FollowerUpdate:
 
     ``leader_match`` / ``own_match`` are None when that match did not run (first update: the known
     initial poses are returned; a missing leader message: the leader pose is kept).
+    ``own_uncertainty_m`` / ``leader_uncertainty_m``: 1-sigma position uncertainty [m] of the own
+    estimate and of the newest leader estimate (``SlamConfig.guard``; NaN without it). While leader
+    messages are lost the leader's grows by the distance it drove per scan in its last message (the
+    kept estimate falls behind the moving leader).
     """
 
     leader_pose: np.ndarray
     own_pose: np.ndarray
     leader_match: MatchResult | None
     own_match: MatchResult | None
+    own_uncertainty_m: float = math.nan
+    leader_uncertainty_m: float = math.nan
 
     @property
     def leader_lambda(self) -> float:
@@ -341,7 +356,9 @@ class FollowerSLAM:
         self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
         if self._core is not None:
             self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.p_hit_max)
-            self._own_scan = fused.scanner_params(self.own_geometry, 0.0, self.config.p_hit_max)
+            # the own scan's p_add matters only for seed_own_scan (matching uses its returns alone)
+            self._own_scan = fused.scanner_params(self.own_geometry, effective_p_add(self.config, self.own_geometry),
+                                                  self.config.p_hit_max)
         self.reset(np.zeros(3), np.zeros(3))
 
     def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
@@ -359,6 +376,10 @@ class FollowerSLAM:
         self._own: PoseTracker | None = None
         self._track: list[np.ndarray] = []
         self.last_update: FollowerUpdate | None = None
+        self._leader_sigma = 0.0  # [m] of the newest leader estimate, when it was made
+        self._leader_step_m = 0.0  # [m] the leader's odometry increment of its newest message
+        self._leader_odom: np.ndarray | None = None
+        self._missed = 0  # leader messages lost since the newest
         if self._core is not None:
             self._core.clear(self.grid_frame)
 
@@ -416,11 +437,33 @@ class FollowerSLAM:
         if have_leader:
             self._track.append(np.array(lead[t0:t1]))
         leader_pose = np.array(lead[t0:t1]) if core.init[0] else self._leader0.copy()
+        guard = self.config.guard
+        own_sigma = lead_sigma = math.nan
+        if guard:
+            own_sigma = 0.0 if own_first else own[fused.O_SIGMA]
+            lead_sigma = self._leader_uncertainty(have_leader, leader_first, lead, lead_odom)
         self.last_update = FollowerUpdate(
             leader_pose, np.array(own[t0:t1]),
-            None if not have_leader or leader_first else _match_result(lead),
-            None if own_first else _match_result(own))
+            None if not have_leader or leader_first else _match_result(lead, guard),
+            None if own_first else _match_result(own, guard), own_sigma, lead_sigma)
         return self.last_update
+
+    def _leader_uncertainty(self, have_leader: bool, leader_first: bool, lead: list, lead_odom) -> float:
+        """1-sigma [m] of the newest leader estimate: the match's; with messages lost, grown by the
+        distance the leader drove per scan in its last message, once per lost message."""
+        if have_leader:
+            if self._leader_odom is not None:
+                self._leader_step_m = math.hypot(lead_odom[0] - self._leader_odom[0],
+                                                 lead_odom[1] - self._leader_odom[1])
+            self._leader_odom = np.array(lead_odom, dtype=np.float64)
+            self._leader_sigma = 0.0 if leader_first else lead[fused.O_SIGMA]
+            self._missed = 0
+            return self._leader_sigma
+        if self._leader_odom is None:  # no message yet: the known initial pose, and the leader may move
+            self._missed += 1
+            return 0.0
+        self._missed += 1
+        return math.hypot(self._leader_sigma, self._missed * self._leader_step_m)
 
     def _update_reference(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
         """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""

@@ -211,32 +211,35 @@ def _py_hypot(a, b):
 F_RES, F_P_HIT_MAX, F_P_MIN, F_LO_MIN, F_LO_MAX, F_L_OCC, F_FREE_MARGIN, F_SURFACE_MARGIN, \
     F_XY_BASE, F_XY_PER_M, F_XY_PER_RAD, F_TH_BASE, F_TH_PER_RAD, F_TH_PER_M, F_ROUND_SHRINK, \
     F_REC_XY_BASE, F_REC_TH_BASE, F_REC_RATIO, F_REF_MAX_PAIR, F_REF_MAX_SHIFT, F_REF_MAX_ROT, \
-    F_MATCH_RANGE, F_KNOWN_FREE, F_FRAME_OFFSET, F_FRAME_YAW, F_FRAME_COS, F_FRAME_SIN = range(27)
-N_FP = 27
+    F_MATCH_RANGE, F_KNOWN_FREE, F_FRAME_OFFSET, F_FRAME_YAW, F_FRAME_COS, F_FRAME_SIN, \
+    F_GUARD_MIN_LAM, F_GUARD_RATIO = range(29)
+N_FP = 29
 # integer parameters (ip)
 I_SIZE, I_NCAND, I_ROUNDS, I_READOUT_K, I_TOP_MEAN, I_REC_ON, I_REC_HISTORY, I_REC_MIN_HISTORY, \
     I_REC_NCAND, I_REF_ITERS, I_REF_SEARCH, I_REF_MIN_PAIRS, I_MIN_VALID, I_KNOWN_ONLY, I_FREE_NO_RETURN, \
-    I_EM_MARGIN, I_HAS_SUMS = range(17)
-N_IP = 17
+    I_EM_MARGIN, I_HAS_SUMS, I_GUARD, I_GUARD_RECOVER_AFTER, I_GUARD_MERGE_AFTER, I_SEED_OWN, \
+    I_REC_HALTON = range(22)
+N_IP = 22
 # scanner constants (g): mount x, mount y, min range, max range, p_add of eq. (1), then the beams'
 # cos and sin (robot frame) and the hit log-odds table (scanner_params)
 G_MX, G_MY, G_MIN, G_MAX, G_P_ADD = range(5)
 G_N = 5
 # output row per tracker
 O_HAS, O_POSE, O_PRED, O_LAM, O_LAM_PRED, O_ACCEPTED, O_N_POINTS, O_N_SCORED, O_RECOVERED, O_REFINED, \
-    O_TRACK = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14
-N_OUT = 17
+    O_TRACK, O_SIGMA, O_QUALITY, O_REJECTED = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14, 17, 18, 19
+N_OUT = 20
 # tracker state (tstate, float64, one row per tracker): pose (grid frame), last odometry,
-# initialised flag, spare; then the output row; then the ring buffer of recent accepted λ
+# initialised flag, position variance [m²] (the guard's uncertainty); then the output row; then the ring buffer of recent accepted λ
 T_OUT = 8
 T_REC = T_OUT + N_OUT
 # integer state (istate, int64): last scoring tag, EM version the bitmap reflects, last merge
 # stamp, whether the scoring tags are initialised, then per tracker the count and next slot of the
 # ring buffer
-K_TAG, K_VERSION, K_STAMP, K_TAGS_READY, R_COUNT, R_HEAD = 0, 1, 2, 3, 4, 5
+# ring buffer, then per tracker the guard's count of consecutive rejected matches
+K_TAG, K_VERSION, K_STAMP, K_TAGS_READY, R_COUNT, R_HEAD, K_REJECTS = 0, 1, 2, 3, 4, 5, 8
 #: the scoring tags are int16 (:func:`_score`); this one, above every candidate's, marks the border
 TAG_BORDER = 2**15 - 1
-N_ISTATE = 8
+N_ISTATE = 10
 # C addresses (addr, int64)
 A_RNG_FN, A_RNG_STATE, A_NDTRI = range(3)
 
@@ -258,7 +261,7 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(fp, ip)``: the configuration as the float64 / int64 arrays :func:`slam_update` reads, with
     every derived value computed here exactly as the Python path computes it. The grid-frame slots
     (``F_FRAME_*``) are filled by the caller."""
-    rec = cfg.recovery_search if cfg.recovery_lambda_ratio > 0.0 else cfg  # (unused without recovery)
+    rec = cfg.recovery_search if cfg.recovery_lambda_ratio > 0.0 or cfg.guard else cfg  # (unused without either)
     fp = np.zeros(N_FP)
     fp[F_RES] = cfg.cell_size_m
     fp[F_P_HIT_MAX] = cfg.p_hit_max
@@ -283,6 +286,8 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     fp[F_REF_MAX_ROT] = cfg.refine_max_rotation_rad
     fp[F_MATCH_RANGE] = cfg.match_range_m
     fp[F_KNOWN_FREE] = float(np.float32(-cfg.known_free_logodds))
+    fp[F_GUARD_MIN_LAM] = cfg.guard_min_lambda
+    fp[F_GUARD_RATIO] = cfg.guard_lambda_ratio
     ip = np.zeros(N_IP, dtype=np.int64)
     ip[I_SIZE] = cfg.window_cells
     ip[I_NCAND] = cfg.n_candidates
@@ -301,6 +306,11 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     ip[I_FREE_NO_RETURN] = cfg.free_on_no_return
     ip[I_EM_MARGIN] = cfg.em_margin_cells
     ip[I_HAS_SUMS] = cfg.refine_iterations > 0
+    ip[I_GUARD] = cfg.guard
+    ip[I_GUARD_RECOVER_AFTER] = cfg.guard_recover_after
+    ip[I_GUARD_MERGE_AFTER] = cfg.guard_merge_after
+    ip[I_SEED_OWN] = cfg.seed_own_scan
+    ip[I_REC_HALTON] = cfg.recovery_lambda_ratio > 0.0 or cfg.guard  # the wide search's points are packed
     return fp, ip
 
 
@@ -601,9 +611,10 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
 
 @njit(cache=True)
 def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, xy_base, th_base,
-           n_cand, halton, fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, pose_out):
-    """:func:`matching.match_scan` with halton sampling. The pose goes to ``pose_out``; returns
-    ``(lam, lam_prediction, accepted, n_points, n_scored)``."""
+           n_cand, halton, fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, pose_out, var_out):
+    """:func:`matching.match_scan` with halton sampling. The pose goes to ``pose_out``, with the
+    guard on the position variance of the score landscape to ``var_out[0]`` (:func:`_landscape_var`);
+    returns ``(lam, lam_prediction, accepted, n_points, n_scored)``."""
     pose_out[0] = pred_x
     pose_out[1] = pred_y
     pose_out[2] = pred_th
@@ -746,6 +757,8 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
                 bth = tth
         bth = _wrap(bth)
         scale *= fp[F_ROUND_SHRINK]
+    if ip[I_GUARD]:
+        var_out[0] = _landscape_var(cand, lam, ip[I_READOUT_K], order, bx, by, res)
     if not best_lam > 0.0:
         return best_lam, lam_pred, False, n_pts, scored
     pose_out[0] = bx
@@ -924,6 +937,56 @@ def _top_k_centroid(cand, lam, k, order):
 
 
 @njit(cache=True)
+def _landscape_var(cand, lam, k, order, x, y, res):
+    """Position variance [m²] of a match read off its score landscape: the larger eigenvalue of the
+    covariance about the read-out ``(x, y)`` of the ``k`` best candidates of the last round,
+    weighted ``λ_i - λ_(k+1)`` (the weights of the top-mean read-out), plus the variance of a
+    uniform error over a cell (``res² / 12``, the resolution of λ). A sharp peak gives the cell's
+    floor; a flat top (a corridor, a featureless room) the spread of the candidates themselves."""
+    n = lam.shape[0]
+    kk = min(k, n - 1)
+    for i in range(n):
+        order[i] = i
+    for r in range(kk + 1):  # partial selection of the kk + 1 best
+        best = r
+        for i in range(r + 1, n):
+            if lam[order[i]] > lam[order[best]]:
+                best = i
+        v = order[best]
+        order[best] = order[r]
+        order[r] = v
+    floor = lam[order[kk]]
+    sw = 0.0
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for i in range(kk):
+        j = order[i]
+        w = lam[j] - floor
+        if not w > 0.0:
+            continue
+        dx = cand[j, 0] - x
+        dy = cand[j, 1] - y
+        sw += w
+        sxx += w * dx * dx
+        syy += w * dy * dy
+        sxy += w * dx * dy
+    floor_var = res * res / 12.0
+    if not sw > 0.0:  # every candidate ties: the spread of all of them
+        for j in range(n):
+            dx = cand[j, 0] - x
+            dy = cand[j, 1] - y
+            sxx += dx * dx
+            syy += dy * dy
+            sxy += dx * dy
+        sw = n
+    a = sxx / sw
+    b = syy / sw
+    c = sxy / sw
+    return 0.5 * (a + b) + math.sqrt(0.25 * (a - b) * (a - b) + c * c) + floor_var
+
+
+@njit(cache=True)
 def _median(values, n):
     """``np.median`` of ``values[:n]``."""
     s = values[:n].copy()
@@ -957,6 +1020,33 @@ def _to_world(x, y, th, fp, out, j):
 
 
 @njit(cache=True)
+def _push_recent(recent, istate, t, cap, lam):
+    """deque(maxlen=cap) of accepted λ (order does not matter for the median)."""
+    n_recent = istate[R_COUNT + 2 * t]
+    head = istate[R_HEAD + 2 * t]
+    recent[head] = lam
+    istate[R_HEAD + 2 * t] = (head + 1) % cap
+    if n_recent < cap:
+        istate[R_COUNT + 2 * t] = n_recent + 1
+
+
+@njit(cache=True)
+def _guard_ok(accepted, lam, recent, n_recent, fp, ip):
+    """The guard's test of a match: ``(good, quality)``. Good if the match was accepted, its best λ
+    carries information (``> guard_min_lambda``) and, once ``recovery_min_history`` matches were
+    taken, it is at least ``guard_lambda_ratio`` of the median λ of the recent ones. ``quality``:
+    λ over that median (λ itself before the history exists)."""
+    if n_recent >= ip[I_REC_MIN_HISTORY]:
+        med = _median(recent, n_recent)
+        quality = lam / med if med > 0.0 else lam
+        ok_ratio = lam >= fp[F_GUARD_RATIO] * med
+    else:
+        quality = lam
+        ok_ratio = True
+    return accepted and lam > fp[F_GUARD_MIN_LAM] and ok_ratio, quality
+
+
+@njit(cache=True)
 def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr):
     """One :meth:`PoseTracker.step` of tracker ``t`` (or its initialisation: the pose in ``trk`` is
     kept and the odometry stored); fills its output row."""
@@ -973,6 +1063,7 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
         st[4] = odom[1]
         st[5] = odom[2]
         st[6] = 1.0
+        st[7] = 0.0
         _to_world(st[0], st[1], st[2], fp, row, np.int64(O_TRACK))
         return
     # increment = relative3(prev_odom, odom); prediction = compose3(pose, increment)
@@ -991,33 +1082,63 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     em_row0 = origin[0]
     em_col0 = origin[1]
     pose = np.empty(3)
+    var = np.zeros(1)
+    guard = ip[I_GUARD] != 0
     lam, lam_pred, accepted, n_points, n_scored = _match(
         logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, fp[F_XY_BASE],
-        fp[F_TH_BASE], ip[I_NCAND], halton[:n_base], fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, pose)
+        fp[F_TH_BASE], ip[I_NCAND], halton[:n_base], fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, pose, var)
     recovered = False
+    recent = tstate[t, T_REC:]
+    n_recent = istate[R_COUNT + 2 * t]
     if ip[I_REC_ON]:
-        recent = tstate[t, T_REC:]
-        n_recent = istate[R_COUNT + 2 * t]
         if n_recent >= ip[I_REC_MIN_HISTORY] and lam < fp[F_REC_RATIO] * _median(recent, n_recent):
             wide = np.empty(3)
+            w_var = np.zeros(1)
             w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
                 logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
                 fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton[n_base:n_base + ip[I_REC_NCAND] - 1],
-                fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, wide)
+                fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, wide, w_var)
             if w_lam > lam:
                 pose[0] = wide[0]
                 pose[1] = wide[1]
                 pose[2] = wide[2]
+                var[0] = w_var[0]
                 lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
                 n_scored = w_n_scored + n_scored
                 recovered = True
-        if accepted:  # deque(maxlen=history) of accepted λ; order does not matter for the median
-            cap = ip[I_REC_HISTORY]
-            head = istate[R_HEAD + 2 * t]
-            recent[head] = lam
-            istate[R_HEAD + 2 * t] = (head + 1) % cap
-            if n_recent < cap:
-                istate[R_COUNT + 2 * t] = n_recent + 1
+        if accepted and not guard:
+            _push_recent(recent, istate, t, ip[I_REC_HISTORY], lam)
+    rejected = False
+    quality = lam
+    if guard:
+        good, quality = _guard_ok(accepted, lam, recent, n_recent, fp, ip)
+        if not good and istate[K_REJECTS + t] + 1 >= ip[I_GUARD_RECOVER_AFTER] and ip[I_REC_HALTON]:
+            # sustained poor matches: a divergence; search wide around the prediction
+            wide = np.empty(3)
+            w_var = np.zeros(1)
+            w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
+                logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
+                fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton[n_base:n_base + ip[I_REC_NCAND] - 1],
+                fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, wide, w_var)
+            n_scored += w_n_scored
+            w_good, w_quality = _guard_ok(w_acc, w_lam, recent, n_recent, fp, ip)
+            if w_good:
+                pose[0] = wide[0]
+                pose[1] = wide[1]
+                pose[2] = wide[2]
+                var[0] = w_var[0]
+                lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
+                good, quality, recovered = True, w_quality, True
+        if good:
+            istate[K_REJECTS + t] = 0
+            _push_recent(recent, istate, t, ip[I_REC_HISTORY], lam)
+        else:
+            istate[K_REJECTS + t] += 1
+            rejected = True
+            accepted = False
+            pose[0] = pred_x
+            pose[1] = pred_y
+            pose[2] = pred_th
     refined = False
     if accepted and ip[I_REF_ITERS] > 0 and ip[I_HAS_SUMS] and logodds.size > 0:
         x, y, th, ok, _ = _icp(logodds, cent, bits, em_row0, em_col0, hits, pose[0], pose[1], pose[2], fp[F_RES],
@@ -1028,6 +1149,14 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
             pose[1] = y
             pose[2] = _wrap(th)
             refined = True
+    if guard:  # position variance: odometry (the candidate spread is its 1 sigma) then the match
+        d = _py_hypot(inc_x, inc_y)
+        s_xy = fp[F_XY_BASE] + fp[F_XY_PER_M] * d + fp[F_XY_PER_RAD] * abs(inc_th)
+        v_pred = st[7] + s_xy * s_xy
+        st[7] = 1.0 / (1.0 / v_pred + 1.0 / var[0]) if accepted and var[0] > 0.0 else v_pred
+        row[O_SIGMA] = math.sqrt(st[7])
+        row[O_QUALITY] = quality
+        row[O_REJECTED] = rejected
     st[0] = pose[0]
     st[1] = pose[1]
     st[2] = pose[2]
@@ -1290,11 +1419,24 @@ def slam_update(logodds, sums, bits, cent, origin, em_version, tstate, istate, f
                                                     fp[F_FREE_MARGIN], fp[F_SURFACE_MARGIN])
         hits = rays[:n_hits]
         _track(np.int64(0), hits, m_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)
-        logodds, sums, bits, cent, grew = _merge_scan(rays, is_hit, frac, n_hits, m_scan, m_scan[G_N + 2 * n:],
-                                                      tstate[0, :3], logodds, sums, bits, cent, origin, work,
-                                                      istate, fp, ip)
+        # the guard merges no scan whose match it rejected, unless too many were rejected in a row
+        # (then the map must grow with the prediction: a place no earlier scan saw)
+        if not (ip[I_GUARD] and tstate[0, T_OUT + O_REJECTED] != 0.0
+                and istate[K_REJECTS] < ip[I_GUARD_MERGE_AFTER]):
+            logodds, sums, bits, cent, grew = _merge_scan(rays, is_hit, frac, n_hits, m_scan, m_scan[G_N + 2 * n:],
+                                                          tstate[0, :3], logodds, sums, bits, cent, origin, work,
+                                                          istate, fp, ip)
     if do_match_only:
         n = o_ranges.shape[0]
+        if ip[I_SEED_OWN] and tstate[1, 6] == 0.0:  # the own first scan at the known initial pose
+            rays, is_hit, frac, n_hits = scan_to_points(o_ranges, o_scan[G_N:G_N + n], o_scan[G_N + n:G_N + 2 * n],
+                                                        o_scan[G_MX], o_scan[G_MY], o_scan[G_MIN], o_scan[G_MAX],
+                                                        ip[I_FREE_NO_RETURN] != 0, fp[F_FREE_MARGIN],
+                                                        fp[F_SURFACE_MARGIN])
+            logodds, sums, bits, cent, g2 = _merge_scan(rays, is_hit, frac, n_hits, o_scan, o_scan[G_N + 2 * n:],
+                                                        tstate[1, :3], logodds, sums, bits, cent, origin, work,
+                                                        istate, fp, ip)
+            grew = grew or g2
         hits = scan_hits(o_ranges, o_scan[G_N:G_N + n], o_scan[G_N + n:G_N + 2 * n], o_scan[G_MX], o_scan[G_MY],
                          o_scan[G_MIN], o_scan[G_MAX])
         _track(np.int64(1), hits, o_odom, logodds, sums, bits, cent, origin, tstate, istate, fp, ip, halton, work, addr)

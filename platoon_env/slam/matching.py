@@ -156,6 +156,11 @@ class MatchResult:
             :class:`~platoon_env.slam.tracker.PoseTracker`).
         refined: the pose was refined below the cell size (``SlamConfig.refine_*``, set by the
             tracker); ``lam`` is still the best candidate's.
+        uncertainty_m: 1-sigma position uncertainty [m] of the pose after this match (the guard's,
+            ``SlamConfig.guard``; NaN without it).
+        quality: the guard's quality of the match: best λ over the median λ of the recent taken
+            matches (λ itself before there are enough; NaN without the guard).
+        rejected: the guard did not take the match (the pose is the prediction).
     """
 
     pose: np.ndarray
@@ -167,16 +172,19 @@ class MatchResult:
     n_scored: int
     recovered: bool = False
     refined: bool = False
+    uncertainty_m: float = math.nan
+    quality: float = math.nan
+    rejected: bool = False
 
     @classmethod
     def _of(cls, pose, prediction, lam, lam_prediction, accepted, n_points, n_scored, recovered,
-            refined) -> MatchResult:
+            refined, uncertainty_m=math.nan, quality=math.nan, rejected=False) -> MatchResult:
         """The same as the constructor, without the frozen dataclass's per-field ``__setattr__``
         (the fused estimators build two per update)."""
         m = object.__new__(cls)
         m.__dict__.update(pose=pose, prediction=prediction, lam=lam, lam_prediction=lam_prediction,
                           accepted=accepted, n_points=n_points, n_scored=n_scored, recovered=recovered,
-                          refined=refined)
+                          refined=refined, uncertainty_m=uncertainty_m, quality=quality, rejected=rejected)
         return m
 
 
