@@ -106,7 +106,8 @@ from platoon_env._validate import ConfigError
 
 __all__ = ["SlamConfig", "PRESETS", "SAMPLINGS", "READOUTS", "preset", "logit"]
 
-PRESETS = ("paper", "improved")
+PRESETS = ("paper", "improved", "full")
+FRONT_ENDS = ("candidates", "correlative")
 SAMPLINGS = ("halton", "gaussian")
 READOUTS = ("top_mean", "argmax")
 
@@ -181,6 +182,44 @@ class SlamConfig:
     guard_recover_after: int = 2  # [-] this many rejected matches in a row: a wide (recovery) search
     guard_merge_after: int = 10  # [-] rejected matches in a row after which scans are merged at the prediction
     seed_own_scan: bool = True  # a follower's first own scan is merged into its EM at its known initial pose
+    # --- front end (module docstring "Front ends"): "candidates" = the paper's sampled candidates
+    front_end: str = "candidates"  # "candidates" | "correlative" (multi-resolution search, submaps; one robot)
+    csm_resolution_m: float = 0.05  # [m] cell of the likelihood field and translation step of the search
+    csm_sigma_m: float = 0.1  # [m] std of a return about the nearest mapped return (likelihood field)
+    csm_outlier_probability: float = 0.1  # [-] likelihood floor: a return the map does not explain
+    csm_effective_points: float = 40.0  # [-] independent returns a scan is worth (neighbouring beams correlate)
+    csm_max_range_m: float = 30.0  # [m] returns farther than this are neither matched nor inserted
+    csm_max_points: int = 400  # [-] a scan with more returns is thinned to about this many (every k-th)
+    csm_window_sigmas: float = 3.0  # [-] search window: this many odometry standard deviations each way
+    csm_min_quality: float = 0.3  # [-] guard: mean likelihood-field value at the returns needed to take a match
+    csm_recover_xy_m: float = 2.0  # [m] half width of the wide search after sustained rejections
+    csm_recover_theta_rad: float = math.pi  # [rad] its half width in heading (all headings)
+    csm_recover_min_ratio: float = 0.8  # [-] the wide search is taken only at this x the median recent quality
+    # odometry model of the correlative front end (1 sigma per scan-to-scan increment)
+    odom_xy_base_m: float = 0.03  # [m] with no motion
+    odom_xy_per_m: float = 0.1  # [m/m] per metre rolled
+    odom_xy_per_rad: float = 0.1  # [m/rad] per radian turned
+    odom_theta_base_rad: float = math.radians(1.0)  # [rad] with no motion
+    odom_theta_per_rad: float = 0.15  # [rad/rad] per radian turned
+    odom_theta_per_m: float = math.radians(3.0)  # [rad/m] per metre rolled
+    submap_travel_m: float = 8.0  # [m] a submap is finished after this much travel ...
+    submap_max_scans: int = 200  # [-] ... or this many scans
+    # --- loop closure (front_end="correlative" only; needs gtsam, the "slam" extra)
+    loop_closure: bool = False
+    loop_every_scans: int = 3  # [-] a loop-closure search every this many scans
+    loop_search_xy_m: float = 4.0  # [m] half width of the loop-closure search (no odometry prior)
+    loop_search_theta_rad: float = math.radians(20.0)  # [rad] its half width in heading
+    loop_min_quality: float = 0.55  # [-] mean likelihood-field value a loop closure needs
+    loop_max_distance_m: float = 15.0  # [m] submaps whose centre is farther than this are not searched
+    loop_max_candidates: int = 2  # [-] nearest finished submaps searched per search
+    loop_min_separation_m: float = 20.0  # [m] only submaps left at least this far back along the path
+    loop_robust_scale: float = 1.0  # [-] Cauchy kernel scale of loop-closure factors x the drift bound below
+    loop_drift_base_m: float = 0.3  # [m] position drift the front end may build up: base ...
+    loop_drift_per_m: float = 0.03  # [m/m] ... plus this per metre travelled between the two scans
+    loop_min_sigma_xy_m: float = 0.02  # [m] floor of a constraint's position std
+    loop_min_sigma_theta_rad: float = math.radians(0.5)  # [rad] floor of its heading std
+    loop_extra_iterations: int = 2  # [-] extra iSAM2 relinearisations after a loop closure
+    loop_cache_submaps: int = 12  # [-] finished submaps whose search grids are kept
 
     def __post_init__(self) -> None:
         o = "SlamConfig"
@@ -242,6 +281,43 @@ class SlamConfig:
         v.in_range(o, "guard_lambda_ratio", self.guard_lambda_ratio, 0.0, 1.0)
         v.positive_int(o, "guard_recover_after", self.guard_recover_after)
         v.positive_int(o, "guard_merge_after", self.guard_merge_after)
+        v.one_of(o, "front_end", self.front_end, FRONT_ENDS)
+        if not 0.01 <= self.csm_resolution_m <= 1.0:
+            raise ConfigError(f"{o}.csm_resolution_m must be in [0.01, 1] m, got {self.csm_resolution_m!r}")
+        for name in ("csm_sigma_m", "csm_effective_points", "csm_max_range_m", "csm_window_sigmas",
+                     "csm_recover_xy_m", "csm_recover_theta_rad", "submap_travel_m", "loop_search_xy_m",
+                     "loop_search_theta_rad", "loop_max_distance_m", "loop_robust_scale", "loop_drift_base_m",
+                     "loop_min_separation_m", "loop_min_sigma_xy_m",
+                     "loop_min_sigma_theta_rad"):
+            v.positive(o, name, getattr(self, name))
+        v.in_range(o, "csm_outlier_probability", self.csm_outlier_probability, 0.0, 1.0, lo_open=True, hi_open=True)
+        v.in_range(o, "csm_min_quality", self.csm_min_quality, 0.0, 1.0)
+        v.in_range(o, "loop_min_quality", self.loop_min_quality, 0.0, 1.0)
+        v.non_negative(o, "loop_drift_per_m", self.loop_drift_per_m)
+        for name in ("odom_xy_base_m", "odom_xy_per_m", "odom_xy_per_rad", "odom_theta_per_rad", "odom_theta_per_m"):
+            v.non_negative(o, name, getattr(self, name))
+        v.positive(o, "odom_theta_base_rad", self.odom_theta_base_rad)
+        v.positive(o, "odom_xy_base_m", self.odom_xy_base_m)
+        for name in ("csm_max_points", "submap_max_scans", "loop_every_scans", "loop_max_candidates",
+                     "loop_cache_submaps"):
+            v.positive_int(o, name, getattr(self, name), minimum=2 if name == "submap_max_scans" else 1)
+        v.positive_int(o, "loop_extra_iterations", self.loop_extra_iterations, minimum=0)
+        v.boolean(o, "loop_closure", self.loop_closure)
+        if self.loop_closure and self.front_end != "correlative":
+            raise ConfigError(f"{o}.loop_closure needs front_end='correlative', got front_end={self.front_end!r}")
+        for name, bound in (("csm_max_range_m", 200.0), ("csm_recover_xy_m", 20.0), ("loop_search_xy_m", 20.0),
+                            ("csm_recover_theta_rad", math.pi), ("loop_search_theta_rad", math.pi),
+                            ("submap_travel_m", 200.0), ("csm_max_points", 10_000), ("submap_max_scans", 100_000),
+                            ("loop_cache_submaps", 1000), ("loop_extra_iterations", 100),
+                            ("csm_sigma_m", 5.0), ("csm_window_sigmas", 20.0)):
+            if getattr(self, name) > bound:
+                raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
+        if self.front_end == "correlative":
+            cells = 2.0 * (self.csm_max_range_m + self.submap_travel_m + 2.0) / self.csm_resolution_m
+            if cells > 8000:
+                raise ConfigError(f"{o}: a submap of 2 x (csm_max_range_m + submap_travel_m + 2 m) at "
+                                  f"csm_resolution_m={self.csm_resolution_m!r} would be {cells:.0f} cells wide "
+                                  "(more than 8000); use coarser cells or a shorter range")
         for name, bound in (("guard_recover_after", 100_000), ("guard_merge_after", 100_000)):
             if getattr(self, name) > bound:
                 raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
@@ -363,6 +439,13 @@ class SlamConfig:
                        refine_iterations=10).with_cell_size(0.1)
 
 
+    @classmethod
+    def full(cls) -> SlamConfig:
+        """The correlative front end with submaps and loop closure (``front_end="correlative"``,
+        ``loop_closure=True``; :mod:`platoon_env.slam.submaps`): the preset for real logs."""
+        return replace(cls.improved(), front_end="correlative", loop_closure=True)
+
+
 @lru_cache(maxsize=8)
 def _recovery_search(config: SlamConfig) -> SlamConfig:
     return replace(config, recovery_lambda_ratio=0.0, guard=False,
@@ -372,9 +455,12 @@ def _recovery_search(config: SlamConfig) -> SlamConfig:
 
 
 def preset(name: str) -> SlamConfig:
-    """The named preset: ``"paper"`` or ``"improved"``. Raises ConfigError for any other name."""
+    """The named preset: ``"paper"``, ``"improved"`` or ``"full"``. Raises ConfigError for any other
+    name."""
     if name == "paper":
         return SlamConfig.paper()
     if name == "improved":
         return SlamConfig.improved()
+    if name == "full":
+        return SlamConfig.full()
     raise ConfigError(f"unknown SLAM preset {name!r}; choose one of {PRESETS}")

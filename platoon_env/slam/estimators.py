@@ -219,7 +219,13 @@ class ScanMatcherSLAM:
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
         self._p_add = effective_p_add(self.config, self.geometry)
-        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
+        self.submap_slam = None
+        if self.config.front_end == "correlative":
+            from platoon_env.slam.submaps import SubmapSLAM
+
+            self.submap_slam = SubmapSLAM(self.config, self.geometry)
+        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) \
+            and self.submap_slam is None else None
         if self._core is not None:
             self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.p_hit_max)
         self._initial = np.zeros(3)
@@ -237,10 +243,26 @@ class ScanMatcherSLAM:
         self._tracker: PoseTracker | None = None
         if self._core is not None:
             self._core.clear(self.grid_frame)
+        if self.submap_slam is not None:
+            self.grid_frame = GridFrame(0.0, 0.0)
+            self.submap_slam.reset(self._initial)
+
+    def trajectory(self) -> np.ndarray | None:
+        """With ``front_end="correlative"``: the ``(n, 3)`` estimate of every scan so far, optimised
+        with every loop closure (common frame); None for the candidate front end (whose estimates
+        are final when made)."""
+        return None if self.submap_slam is None else self.submap_slam.trajectory()
+
+    def rendered_map(self) -> EnvironmentalMap:
+        """The EM: with ``front_end="correlative"`` re-rendered from every scan at its optimised pose
+        (:meth:`SubmapSLAM.render`), else ``env_map``."""
+        return self.env_map if self.submap_slam is None else self.submap_slam.render()
 
     @property
     def pose(self) -> np.ndarray:
         """Current estimate (the initial pose before the first scan)."""
+        if self.submap_slam is not None:
+            return self.submap_slam.pose
         core = self._core
         if core is not None:
             return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
@@ -248,6 +270,8 @@ class ScanMatcherSLAM:
 
     def update(self, ranges_m, odom_pose) -> SlamStep:
         """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
+        if self.submap_slam is not None:
+            return self._update_submaps(ranges_m, odom_pose)
         core = self._core
         if core is None:
             return self._update_reference(ranges_m, odom_pose)
@@ -265,6 +289,17 @@ class ScanMatcherSLAM:
         sigma = (0.0 if first else row[fused.O_SIGMA]) if guard else math.nan
         return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row, guard),
                         sigma)
+
+    def _update_submaps(self, ranges_m, odom_pose) -> SlamStep:
+        """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
+        its quality (mean likelihood-field value at the returns, 0..1)."""
+        first = not self.submap_slam.local
+        st = self.submap_slam.update(_ranges(self.geometry, ranges_m), _odometry(odom_pose))
+        if first:
+            return SlamStep(st.pose, None, 0.0)
+        m = MatchResult._of(st.pose.copy(), st.prediction, st.quality, math.nan, st.accepted, 0, 0, st.recovered,
+                            False, st.uncertainty_m, st.quality, st.rejected)
+        return SlamStep(st.pose, m, st.uncertainty_m)
 
     def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
         """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""

@@ -215,12 +215,15 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
         step = slam.update(log.ranges_m[k], log.odom_poses[k])
         traj[k] = slam.grid_frame.to_map(step.pose)
         accepted += step.accepted
+    optimised = slam.trajectory()
+    if optimised is not None:  # with loop closure: every pose as the pose graph has it at the end
+        traj = np.array([slam.grid_frame.to_map(p) for p in optimised])
     runtime = time.perf_counter() - t0
 
     files = {"trajectory": write_trajectory_tsv(out / "trajectory.tsv", traj)}
     from platoon_env.maps.ros import save_probability_map
 
-    em = slam.env_map
+    em = slam.rendered_map()
     files["map_pgm"], files["map_yaml"] = _save_map(em, cfg.cell_size_m, out / "map.yaml", save_probability_map)
     slam_err = odo_err = None
     if reference is not None:

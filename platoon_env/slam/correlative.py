@@ -1,0 +1,360 @@
+"""Multi-resolution correlative scan matching (the ``"full"`` preset's front end and loop-closure search).
+
+The method is Olson's real-time correlative scan matching (ICRA 2009) with the exact branch-and-bound
+of Cartographer's loop-closure search (Hess et al., ICRA 2016), written here from the papers:
+
+* **Likelihood field.** A submap is a grid of ``res``-sized cells holding, quantised to 0..255, the
+  likelihood ``exp(-d² / 2σ²)`` of a return at distance ``d`` from the nearest return inserted so far
+  (each inserted return stamps a Gaussian, cells keep the maximum). A scan's log-likelihood at a pose
+  is ``w · Σ_i log(ε + (1 - ε) · q_i / 255)`` over its returns, ``ε`` the probability of a return
+  the map does not explain (a person, a door, unmapped structure) and ``w = n_eff / n`` the weight
+  of a return when ``n`` returns carry the information of ``n_eff`` independent ones (neighbouring
+  beams hit the same wall: they are not independent).
+* **Prior.** The odometry prediction enters as a Gaussian prior ``-½ (|Δxy|² / σ_xy² + Δθ² / σ_θ²)``
+  with the odometry model's standard deviations; the score is the log-posterior, so along a
+  direction the scan does not observe (a featureless corridor) the maximum stays at the prediction
+  instead of sliding.
+* **Exhaustive search, exactly bounded.** The search window (±``k σ`` of the odometry model, or the
+  loop-closure window) is covered at the cell size and at an angular step at which the farthest
+  return moves by at most a cell. Level ``W`` grids (``W`` = 4, 16, 64) hold, per cell, the maximum
+  of the fine grid over the ``W x W`` cells above and to the right; a score on them bounds the score
+  of every one of the ``W²`` translations a node stands for, so the depth-first branch and bound
+  returns exactly the best pose of the exhaustive search. Level grids are built at insertion by
+  stamping a dilated kernel (``max`` commutes with ``max``).
+* **Landscape.** Around the best pose the posterior is evaluated on a local ``(2m + 1)³`` grid;
+  its weighted mean is the estimate (sub-cell, between the lattice poses) and its weighted
+  covariance the match's uncertainty (Olson §IV-B).
+
+Everything here is a small numba kernel; :mod:`platoon_env.slam.submaps` holds the state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["LEVEL_WIDTHS", "make_kernels", "log_table", "stamp_points", "search", "landscape", "score_pose",
+           "angular_step"]
+
+#: translation widths [cells] of the bound grids, finest first (level 0 is the likelihood field)
+LEVEL_WIDTHS = (1, 4, 16, 64)
+
+
+def make_kernels(res_m: float, sigma_m: float, widths=LEVEL_WIDTHS) -> tuple[list[np.ndarray], int]:
+    """``(kernels, R)``: per level ``W`` the uint8 stamp ``K_W(d) = max_{o in [0, W)²} K(d + o)`` for
+    offsets ``d`` from ``-R - W + 1`` to ``R`` (index 0 = the most negative), ``K`` the quantised
+    Gaussian of radius ``R = ceil(3σ / res)`` cells."""
+    r = int(math.ceil(3.0 * sigma_m / res_m))
+    d = np.arange(-r, r + 1) * res_m
+    g = np.exp(-(d[:, None] ** 2 + d[None, :] ** 2) / (2.0 * sigma_m ** 2))
+    base = np.rint(255.0 * g).astype(np.uint8)
+    base[np.hypot(d[:, None], d[None, :]) > r * res_m] = 0
+    out = []
+    for w in widths:
+        n = 2 * r + 1 + w - 1
+        k = np.zeros((n, n), dtype=np.uint8)
+        # K_W at index (a, b) stands for offset (a - r - w + 1, b - r - w + 1); max over o of K(d + o)
+        for oi in range(w):
+            for oj in range(w):
+                # K(d + o) defined for d + o in [-r, r]: d in [-r - o, r - o] -> index shift w - 1 - o
+                si, sj = w - 1 - oi, w - 1 - oj
+                np.maximum(k[si:si + 2 * r + 1, sj:sj + 2 * r + 1], base, out=k[si:si + 2 * r + 1, sj:sj + 2 * r + 1])
+        out.append(k)
+    return out, r
+
+
+def log_table(outlier_probability: float) -> np.ndarray:
+    """``log(ε + (1 - ε) · q / 255)`` for ``q = 0 .. 255`` (float64)."""
+    q = np.arange(256) / 255.0
+    return np.log(outlier_probability + (1.0 - outlier_probability) * q)
+
+
+def angular_step(ranges_m: np.ndarray, res_m: float, lo_rad: float = math.radians(0.05),
+                 hi_rad: float = math.radians(1.0)) -> float:
+    """Angular step [rad] at which a return at the 90th-percentile range moves by one cell
+    (Cartographer's rule, ``acos(1 - res² / 2r²)``), clamped to ``[lo, hi]``."""
+    if ranges_m.size == 0:
+        return hi_rad
+    r = float(np.percentile(ranges_m, 90.0))
+    if r <= res_m:
+        return hi_rad
+    return float(min(max(math.acos(1.0 - res_m * res_m / (2.0 * r * r)), lo_rad), hi_rad))
+
+
+@njit(cache=True)
+def stamp_points(grid, xs, ys, x0, y0, res, kernel, r, w):
+    """Stamp ``kernel`` (level of width ``w``, see :func:`make_kernels`) at every point ``(xs, ys)``
+    [m, grid frame] into ``grid`` (cell ``(i, j)`` starts at ``(x0 + j·res, y0 + i·res)``), keeping
+    the maximum. Points whose stamp leaves the grid are clipped."""
+    h, wd = grid.shape
+    n = kernel.shape[0]
+    lo = r + w - 1
+    for p in range(xs.shape[0]):
+        ci = int(math.floor((ys[p] - y0) / res))
+        cj = int(math.floor((xs[p] - x0) / res))
+        i0 = ci - lo
+        j0 = cj - lo
+        a0 = max(0, -i0)
+        a1 = min(n, h - i0)
+        b0 = max(0, -j0)
+        b1 = min(n, wd - j0)
+        for a in range(a0, a1):
+            gi = i0 + a
+            for b in range(b0, b1):
+                v = kernel[a, b]
+                if v > grid[gi, j0 + b]:
+                    grid[gi, j0 + b] = v
+
+
+@njit(cache=True)
+def _cells(px, py, x, y, th, x0, y0, res, ci, cj):
+    c = math.cos(th)
+    s = math.sin(th)
+    for p in range(px.shape[0]):
+        qx = x + c * px[p] - s * py[p]
+        qy = y + s * px[p] + c * py[p]
+        ci[p] = int(math.floor((qy - y0) / res))
+        cj[p] = int(math.floor((qx - x0) / res))
+
+
+@njit(cache=True)
+def _sum(grid, ci, cj, ti, tj, lut):
+    h, wd = grid.shape
+    s = 0.0
+    for p in range(ci.shape[0]):
+        i = ci[p] + ti
+        j = cj[p] + tj
+        if 0 <= i < h and 0 <= j < wd:
+            s += lut[grid[i, j]]
+        else:
+            s += lut[0]
+    return s
+
+
+@njit(cache=True)
+def _quality(grid, ci, cj, ti, tj):
+    h, wd = grid.shape
+    s = 0.0
+    for p in range(ci.shape[0]):
+        i = ci[p] + ti
+        j = cj[p] + tj
+        if 0 <= i < h and 0 <= j < wd:
+            s += grid[i, j]
+    return s / (255.0 * max(1, ci.shape[0]))
+
+
+@njit(cache=True)
+def _prior_bound(t_lo, t_hi, res, inv_var):
+    # the largest prior term over translations t_lo .. t_hi cells (nearest to 0)
+    if t_lo > 0:
+        d = t_lo * res
+    elif t_hi < 0:
+        d = t_hi * res
+    else:
+        d = 0.0
+    return -0.5 * d * d * inv_var
+
+
+@njit(cache=True)
+def score_pose(grid, px, py, x, y, th, x0, y0, res, lut, weight):
+    """``(log-likelihood, quality)`` of the points at pose ``(x, y, th)`` (grid frame): the weighted
+    sum of :func:`log_table` values, and the mean likelihood field value (0..1) at the points."""
+    n = px.shape[0]
+    ci = np.empty(n, dtype=np.int64)
+    cj = np.empty(n, dtype=np.int64)
+    _cells(px, py, x, y, th, x0, y0, res, ci, cj)
+    return weight * _sum(grid, ci, cj, 0, 0, lut), _quality(grid, ci, cj, 0, 0)
+
+
+@njit(cache=True)
+def search(levels, x0, y0, res, px, py, pred_x, pred_y, pred_th, win_cells, n_half_ang, dth, lut, weight,
+           inv_var_xy, inv_var_th, use_prior, min_score):
+    """Exact branch-and-bound search of the best pose (module docstring).
+
+    ``levels`` ``(L, H, W)`` uint8: level 0 the likelihood field, level ``l`` the bound grid of width
+    ``4**l``. Translations ``-win_cells .. win_cells`` cells in x and y around ``(pred_x, pred_y)``,
+    angles ``pred_th + k·dth`` for ``|k| <= n_half_ang``. Score: ``weight · Σ log_table`` plus, with
+    ``use_prior``, the Gaussian prior ``-½ (|t|² inv_var_xy + Δθ² inv_var_th)``. Returns
+    ``(found, best_score, x, y, th)`` (found: some pose scored above ``min_score``)."""
+    n_lv = levels.shape[0]
+    n = px.shape[0]
+    n_ang = 2 * n_half_ang + 1
+    ci = np.empty((n_ang, n), dtype=np.int64)
+    cj = np.empty((n_ang, n), dtype=np.int64)
+    ang_prior = np.zeros(n_ang)
+    for k in range(n_ang):
+        da = (k - n_half_ang) * dth
+        _cells(px, py, pred_x, pred_y, pred_th + da, x0, y0, res, ci[k], cj[k])
+        if use_prior:
+            ang_prior[k] = -0.5 * da * da * inv_var_th
+    top = n_lv - 1
+    w_top = 1 << (2 * top)
+    lo = -win_cells
+    n_t = (2 * win_cells) // w_top + 1
+    # DFS stack of (score bound, level, angle, ti, tj)
+    cap = n_ang * n_t * n_t + 64 * n_lv * 16
+    st_s = np.empty(cap)
+    st_l = np.empty(cap, dtype=np.int64)
+    st_k = np.empty(cap, dtype=np.int64)
+    st_i = np.empty(cap, dtype=np.int64)
+    st_j = np.empty(cap, dtype=np.int64)
+    # top-level nodes, scored, pushed in ascending order (best popped first)
+    m = 0
+    for k in range(n_ang):
+        for a in range(n_t):
+            ti = lo + a * w_top
+            for b in range(n_t):
+                tj = lo + b * w_top
+                sc = weight * _sum(levels[top], ci[k], cj[k], ti, tj, lut)
+                if use_prior:
+                    t_hi_i = min(ti + w_top - 1, win_cells)
+                    t_hi_j = min(tj + w_top - 1, win_cells)
+                    sc += ang_prior[k] + _prior_bound(ti, t_hi_i, res, inv_var_xy) \
+                        + _prior_bound(tj, t_hi_j, res, inv_var_xy)
+                st_s[m] = sc
+                st_l[m] = top
+                st_k[m] = k
+                st_i[m] = ti
+                st_j[m] = tj
+                m += 1
+    order = np.argsort(st_s[:m])
+    st_s[:m] = st_s[:m][order]
+    st_l[:m] = st_l[:m][order]
+    st_k[:m] = st_k[:m][order]
+    st_i[:m] = st_i[:m][order]
+    st_j[:m] = st_j[:m][order]
+    best = min_score
+    found = False
+    bk = n_half_ang
+    bi = 0
+    bj = 0
+    ch_s = np.empty(16)
+    ch_i = np.empty(16, dtype=np.int64)
+    ch_j = np.empty(16, dtype=np.int64)
+    while m > 0:
+        m -= 1
+        sc = st_s[m]
+        if sc <= best:
+            continue
+        lv = st_l[m]
+        k = st_k[m]
+        ti = st_i[m]
+        tj = st_j[m]
+        if lv == 0:
+            best = sc
+            found = True
+            bk = k
+            bi = ti
+            bj = tj
+            continue
+        cw = 1 << (2 * (lv - 1))
+        nc = 0
+        for a in range(4):
+            ci0 = ti + a * cw
+            if ci0 > win_cells:
+                break
+            for b in range(4):
+                cj0 = tj + b * cw
+                if cj0 > win_cells:
+                    break
+                s2 = weight * _sum(levels[lv - 1], ci[k], cj[k], ci0, cj0, lut)
+                if use_prior:
+                    s2 += ang_prior[k] + _prior_bound(ci0, min(ci0 + cw - 1, win_cells), res, inv_var_xy) \
+                        + _prior_bound(cj0, min(cj0 + cw - 1, win_cells), res, inv_var_xy)
+                if s2 > best:
+                    ch_s[nc] = s2
+                    ch_i[nc] = ci0
+                    ch_j[nc] = cj0
+                    nc += 1
+        # push children in ascending score order so that the best is popped first
+        for r in range(nc):
+            q = r
+            for u in range(r + 1, nc):
+                if ch_s[u] < ch_s[q]:
+                    q = u
+            ts = ch_s[r]
+            ch_s[r] = ch_s[q]
+            ch_s[q] = ts
+            t1 = ch_i[r]
+            ch_i[r] = ch_i[q]
+            ch_i[q] = t1
+            t2 = ch_j[r]
+            ch_j[r] = ch_j[q]
+            ch_j[q] = t2
+            if m >= cap:
+                break
+            st_s[m] = ch_s[r]
+            st_l[m] = lv - 1
+            st_k[m] = k
+            st_i[m] = ch_i[r]
+            st_j[m] = ch_j[r]
+            m += 1
+    return found, best, pred_x + bj * res, pred_y + bi * res, pred_th + (bk - n_half_ang) * dth
+
+
+@njit(cache=True)
+def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut, weight, pred_x, pred_y, pred_th,
+              inv_var_xy, inv_var_th, use_prior, out_cov):
+    """Posterior over the local grid ``(bx, by, bth) + (i·res, j·res, k·dth)``, ``|i|, |j| <= half_xy``,
+    ``|k| <= half_th``: its weighted mean (returned as ``(x, y, th, quality at the mean's nearest
+    lattice pose)``) and covariance (to ``out_cov`` ``(3, 3)``: x, y [m], θ [rad]), weights
+    ``exp(score - max)``."""
+    n = px.shape[0]
+    ci = np.empty(n, dtype=np.int64)
+    cj = np.empty(n, dtype=np.int64)
+    nxy = 2 * half_xy + 1
+    nth = 2 * half_th + 1
+    sc = np.empty((nth, nxy, nxy))
+    mx = -np.inf
+    for k in range(nth):
+        th = bth + (k - half_th) * dth
+        _cells(px, py, bx, by, th, x0, y0, res, ci, cj)
+        for a in range(nxy):
+            for b in range(nxy):
+                v = weight * _sum(grid, ci, cj, a - half_xy, b - half_xy, lut)
+                if use_prior:
+                    dx = bx + (b - half_xy) * res - pred_x
+                    dy = by + (a - half_xy) * res - pred_y
+                    da = th - pred_th
+                    v += -0.5 * ((dx * dx + dy * dy) * inv_var_xy + da * da * inv_var_th)
+                sc[k, a, b] = v
+                if v > mx:
+                    mx = v
+    sw = 0.0
+    m = np.zeros(3)
+    s2 = np.zeros((3, 3))
+    for k in range(nth):
+        for a in range(nxy):
+            for b in range(nxy):
+                wgt = math.exp(sc[k, a, b] - mx)
+                d0 = (b - half_xy) * res
+                d1 = (a - half_xy) * res
+                d2 = (k - half_th) * dth
+                sw += wgt
+                m[0] += wgt * d0
+                m[1] += wgt * d1
+                m[2] += wgt * d2
+                s2[0, 0] += wgt * d0 * d0
+                s2[0, 1] += wgt * d0 * d1
+                s2[0, 2] += wgt * d0 * d2
+                s2[1, 1] += wgt * d1 * d1
+                s2[1, 2] += wgt * d1 * d2
+                s2[2, 2] += wgt * d2 * d2
+    for u in range(3):
+        m[u] /= sw
+    for u in range(3):
+        for v in range(u, 3):
+            c = s2[u, v] / sw - m[u] * m[v]
+            out_cov[u, v] = c
+            out_cov[v, u] = c
+    # a lattice pose stands for a cell: add the variance of a uniform error over one step
+    out_cov[0, 0] += res * res / 12.0
+    out_cov[1, 1] += res * res / 12.0
+    out_cov[2, 2] += dth * dth / 12.0
+    x = bx + m[0]
+    y = by + m[1]
+    th = bth + m[2]
+    _cells(px, py, x, y, th, x0, y0, res, ci, cj)
+    return x, y, th, _quality(grid, ci, cj, 0, 0)
