@@ -156,7 +156,7 @@ def matcher_trace(log: str, name: str, make=ScanMatcherSLAM) -> dict[str, np.nda
     from platoon_env.slam.carmen import read_carmen_log
 
     data = read_carmen_log(DATA / f"{log}.log.gz")
-    slam = make(config_named(name), data.scan_geometry(), rng=np.random.default_rng(3))
+    slam = make(config_named(name), data.scan_geometry(max_range_m=50.0), rng=np.random.default_rng(3))  # as recorded
     slam.reset(data.odom_poses[0])
     rec = _Recorder()
     for k in range(min(LOG_SCANS, data.n_scans)):

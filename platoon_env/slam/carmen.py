@@ -6,7 +6,21 @@ Formats (metres, radians)::
     FLASER n r_1 ... r_n x y theta odom_x odom_y odom_theta ipc_timestamp ipc_hostname logger_timestamp
 
 In a raw log the FLASER poses are wheel odometry. The front laser covers 180°, beam 0 at -90°
-(right of the heading); readings of 50 m or more are no-returns. Lines starting with ``#`` and
+(right of the heading) unless told otherwise (:meth:`CarmenLog.scan_geometry`).
+
+**No-return code.** Each scanner reports "no return" as its own maximum code (50, about 51.1,
+81.91, 32.767, ...). :func:`no_return_threshold` reads it off the log itself: the largest reading
+``m`` of the whole log, and every reading at or above ``m - max(5 cm, 1 % of m)`` is a no-return
+(the scanners' range resolution at their maximum; the code jitters by up to ~0.2 m on the
+51.1 m scanners). A log without any no-return loses only the few returns that close to its
+farthest one.
+
+**Duration.** :func:`log_duration_s` estimates how long the robot took from the scans'
+timestamps, robust to the ways they break: steps of zero (csail's stamps are truncated to two
+values), a wrapped or reversed clock (infinite-corridor counts down from -0.4 s, then wraps to
+4.3e9 s), single jumps (each step is capped at 10 x the median step). When fewer than half the
+steps have a usable time, the duration is the odometry path length at ``CARMEN_NOMINAL_SPEED_MPS``
+(1 m/s, more than the data sets' robots drive: a shorter duration, so a stricter speed test). Lines starting with ``#`` and
 other record types are skipped; a malformed ODOM or FLASER line raises ValueError naming the
 file, the line number and the problem. Files ending in ``.gz`` are read through gzip; a truncated
 or corrupt gzip file raises ValueError (one line, naming the file and the last line read).
@@ -43,11 +57,12 @@ import numpy as np
 
 from platoon_env.slam.scan import ScanGeometry
 
-__all__ = ["CarmenLog", "read_carmen_log", "carmen_scan_geometry", "read_reference_poses",
-           "CARMEN_NO_RETURN_M", "CarmenLogWarning", "CARMEN_MAX_SPEED_MPS", "CARMEN_JUMP_FLOOR_M",
+__all__ = ["CarmenLog", "read_carmen_log", "carmen_scan_geometry", "read_reference_poses", "no_return_threshold",
+           "log_duration_s", "CARMEN_NOMINAL_SPEED_MPS", "CARMEN_NO_RETURN_M", "CarmenLogWarning", "CARMEN_MAX_SPEED_MPS", "CARMEN_JUMP_FLOOR_M",
            "CARMEN_MAX_GAP_S", "CARMEN_MAX_CONSECUTIVE_SKIPS"]
 
-CARMEN_NO_RETURN_M = 50.0  # [m] readings >= this are no-returns
+CARMEN_NO_RETURN_M = 50.0  # [m] readings >= this are no-returns when nothing else is known
+CARMEN_NOMINAL_SPEED_MPS = 1.0  # [m/s] speed a log without usable timestamps is timed at
 CARMEN_MAX_SPEED_MPS = 5.0  # [m/s] fastest plausible robot between two records (see the module docstring)
 CARMEN_JUMP_FLOOR_M = 3.0  # [m] jump always allowed between two records (logs with zero or repeated stamps)
 CARMEN_MAX_GAP_S = 10.0  # [s] time between two records counted at most (corrupt or wrapped timestamps)
@@ -88,20 +103,63 @@ class CarmenLog:
     def n_beams(self) -> int:
         return int(self.ranges_m.shape[1])
 
-    def scan_geometry(self, max_range_m: float = CARMEN_NO_RETURN_M) -> ScanGeometry:
-        return carmen_scan_geometry(self.n_beams, max_range_m)
+    def scan_geometry(self, max_range_m: float | None = None, fov_rad: float = math.pi) -> ScanGeometry:
+        """The scanner: ``fov_rad`` wide, centred ahead; readings at or above ``max_range_m`` are
+        no-returns (None: :func:`no_return_threshold` of this log)."""
+        if max_range_m is None:
+            max_range_m = no_return_threshold(self.ranges_m)
+        return carmen_scan_geometry(self.n_beams, max_range_m, fov_rad)
+
+    @property
+    def duration_s(self) -> float:
+        """:func:`log_duration_s` of this log [s]."""
+        return log_duration_s(self.scan_times_s, self.odom_poses)[0]
 
 
-def carmen_scan_geometry(n_beams: int, max_range_m: float = CARMEN_NO_RETURN_M) -> ScanGeometry:
-    """Front laser of a CARMEN log: 180° field of view, beam 0 at -90°.
+def no_return_threshold(ranges_m) -> float:
+    """The no-return threshold of a log's readings [m]: its largest reading ``m`` less
+    ``max(0.05, 0.01 m)`` (module docstring)."""
+    r = np.asarray(ranges_m, dtype=np.float64)
+    r = r[np.isfinite(r)]
+    if r.size == 0 or r.max() <= 0.0:
+        return CARMEN_NO_RETURN_M
+    m = float(r.max())
+    return m - max(0.05, 0.01 * m)
 
-    An odd count spans -90°..+90° inclusive (361 beams: 0.5° apart); an even count is 180°/n apart
-    from -90° (180 beams: 1° apart, last at +89°), as in the data sets' description.
+
+def log_duration_s(times_s, odom_poses=None) -> tuple[float, str]:
+    """``(duration [s], how)`` of a log from its scan timestamps (module docstring); ``how`` is
+    ``"timestamps"`` or ``"odometry path at 1 m/s"``."""
+    t = np.asarray(times_s, dtype=np.float64)
+    if t.size >= 2:
+        dt = np.abs(np.diff(t))
+        good = np.isfinite(dt) & (dt > 0.0)
+        if good.mean() >= 0.5:
+            med = float(np.median(dt[good]))
+            use = np.where(good, np.minimum(dt, 10.0 * med), med)
+            return float(use.sum()), "timestamps"
+    if odom_poses is None:
+        return math.nan, "unknown"
+    p = np.asarray(odom_poses, dtype=np.float64)
+    path = float(np.hypot(*np.diff(p[:, :2], axis=0).T).sum()) if p.shape[0] > 1 else 0.0
+    return path / CARMEN_NOMINAL_SPEED_MPS, f"odometry path at {CARMEN_NOMINAL_SPEED_MPS:g} m/s"
+
+
+def carmen_scan_geometry(n_beams: int, max_range_m: float = CARMEN_NO_RETURN_M,
+                         fov_rad: float = math.pi) -> ScanGeometry:
+    """Front laser of a CARMEN log: ``fov_rad`` (default 180°) field of view centred ahead, beam 0
+    at ``-fov/2``.
+
+    An odd count spans ``-fov/2 .. +fov/2`` inclusive (361 beams on 180°: 0.5° apart); an even count
+    is ``fov/n`` apart from ``-fov/2`` (180 beams: 1° apart, last at +89°), as in the data sets'
+    description.
     """
     if n_beams < 2:
         raise ValueError(f"a CARMEN scan needs at least 2 beams, got {n_beams}")
-    step = math.pi / (n_beams - 1) if n_beams % 2 == 1 else math.pi / n_beams
-    angles = -math.pi / 2.0 + step * np.arange(n_beams)
+    if not (math.isfinite(fov_rad) and 0.0 < fov_rad <= 2.0 * math.pi):
+        raise ValueError(f"the field of view must be in (0, 360] degrees, got {math.degrees(fov_rad)!r}")
+    step = fov_rad / (n_beams - 1) if n_beams % 2 == 1 else fov_rad / n_beams
+    angles = -fov_rad / 2.0 + step * np.arange(n_beams)
     return ScanGeometry(angles, max_range_m, 0.0)
 
 

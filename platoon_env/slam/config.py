@@ -190,6 +190,8 @@ class SlamConfig:
     csm_effective_points: float = 40.0  # [-] independent returns a scan is worth (neighbouring beams correlate)
     csm_max_range_m: float = 30.0  # [m] returns farther than this are neither matched nor inserted
     csm_max_points: int = 400  # [-] a scan with more returns is thinned to about this many (every k-th)
+    csm_min_angle_step_rad: float = math.radians(0.1)  # [rad] finest angular step of the search
+    csm_degenerate_sigma_m: float = 0.15  # [m] guard: a match whose landscape spreads farther is degenerate
     csm_window_sigmas: float = 3.0  # [-] search window: this many odometry standard deviations each way
     csm_min_quality: float = 0.3  # [-] guard: mean likelihood-field value at the returns needed to take a match
     csm_recover_xy_m: float = 2.0  # [m] half width of the wide search after sustained rejections
@@ -202,14 +204,23 @@ class SlamConfig:
     odom_theta_base_rad: float = math.radians(1.0)  # [rad] with no motion
     odom_theta_per_rad: float = 0.15  # [rad/rad] per radian turned
     odom_theta_per_m: float = math.radians(3.0)  # [rad/m] per metre rolled
+    odom_adapt: bool = False  # scale the model to this robot's odometry (from the taken matches' corrections)
+    odom_adapt_history: int = 50  # [-] corrections the scale is estimated from
+    odom_adapt_min_samples: int = 10  # [-] corrections needed before it is
+    odom_adapt_min: float = 0.25  # [-] smallest factor on the model's sigmas
+    odom_adapt_max: float = 4.0  # [-] largest
+    odom_robust_sigmas: float = 3.0  # [-] Cauchy scale of the pose graph's odometry factors (slips are outliers)
     submap_travel_m: float = 8.0  # [m] a submap is finished after this much travel ...
     submap_max_scans: int = 200  # [-] ... or this many scans
     # --- loop closure (front_end="correlative" only; needs gtsam, the "slam" extra)
     loop_closure: bool = False
-    loop_every_scans: int = 3  # [-] a loop-closure search every this many scans
+    loop_every_m: float = 3.0  # [m] a loop-closure search every time the robot travelled this far
     loop_search_xy_m: float = 4.0  # [m] half width of the loop-closure search (no odometry prior)
     loop_search_theta_rad: float = math.radians(20.0)  # [rad] its half width in heading
+    loop_angle_step_rad: float = math.radians(0.05)  # [rad] coarsest angular step of the loop-closure search
     loop_min_quality: float = 0.55  # [-] mean likelihood-field value a loop closure needs
+    loop_max_spread_m: float = 0.15  # [m] a loop closure whose landscape spreads farther is ambiguous
+    loop_unique_margin: float = 3.0  # [-] log-likelihood by which it must beat every pose 3 sigma / 3° away
     loop_max_distance_m: float = 15.0  # [m] submaps whose centre is farther than this are not searched
     loop_max_candidates: int = 2  # [-] nearest finished submaps searched per search
     loop_min_separation_m: float = 20.0  # [m] only submaps left at least this far back along the path
@@ -219,6 +230,7 @@ class SlamConfig:
     loop_min_sigma_xy_m: float = 0.02  # [m] floor of a constraint's position std
     loop_min_sigma_theta_rad: float = math.radians(0.5)  # [rad] floor of its heading std
     loop_extra_iterations: int = 2  # [-] extra iSAM2 relinearisations after a loop closure
+    loop_rerender_m: float = 0.05  # [m] the map is re-rendered when optimised poses (or returns at max range) move more
     loop_cache_submaps: int = 12  # [-] finished submaps whose search grids are kept
 
     def __post_init__(self) -> None:
@@ -287,18 +299,29 @@ class SlamConfig:
         for name in ("csm_sigma_m", "csm_effective_points", "csm_max_range_m", "csm_window_sigmas",
                      "csm_recover_xy_m", "csm_recover_theta_rad", "submap_travel_m", "loop_search_xy_m",
                      "loop_search_theta_rad", "loop_max_distance_m", "loop_robust_scale", "loop_drift_base_m",
-                     "loop_min_separation_m", "loop_min_sigma_xy_m",
+                     "loop_min_separation_m", "loop_rerender_m", "csm_degenerate_sigma_m", "loop_max_spread_m", "odom_robust_sigmas", "loop_min_sigma_xy_m",
                      "loop_min_sigma_theta_rad"):
             v.positive(o, name, getattr(self, name))
         v.in_range(o, "csm_outlier_probability", self.csm_outlier_probability, 0.0, 1.0, lo_open=True, hi_open=True)
         v.in_range(o, "csm_min_quality", self.csm_min_quality, 0.0, 1.0)
         v.in_range(o, "loop_min_quality", self.loop_min_quality, 0.0, 1.0)
         v.non_negative(o, "loop_drift_per_m", self.loop_drift_per_m)
+        v.non_negative(o, "loop_unique_margin", self.loop_unique_margin)
+        v.boolean(o, "odom_adapt", self.odom_adapt)
+        v.positive_int(o, "odom_adapt_history", self.odom_adapt_history)
+        v.positive_int(o, "odom_adapt_min_samples", self.odom_adapt_min_samples)
+        v.positive(o, "odom_adapt_min", self.odom_adapt_min)
+        if self.odom_adapt_max < self.odom_adapt_min:
+            raise ConfigError(f"{o}.odom_adapt_max must be >= odom_adapt_min ({self.odom_adapt_min}), got "
+                              f"{self.odom_adapt_max!r}")
         for name in ("odom_xy_base_m", "odom_xy_per_m", "odom_xy_per_rad", "odom_theta_per_rad", "odom_theta_per_m"):
             v.non_negative(o, name, getattr(self, name))
         v.positive(o, "odom_theta_base_rad", self.odom_theta_base_rad)
         v.positive(o, "odom_xy_base_m", self.odom_xy_base_m)
-        for name in ("csm_max_points", "submap_max_scans", "loop_every_scans", "loop_max_candidates",
+        v.positive(o, "loop_every_m", self.loop_every_m)
+        v.positive(o, "loop_angle_step_rad", self.loop_angle_step_rad)
+        v.positive(o, "csm_min_angle_step_rad", self.csm_min_angle_step_rad)
+        for name in ("csm_max_points", "submap_max_scans", "loop_max_candidates",
                      "loop_cache_submaps"):
             v.positive_int(o, name, getattr(self, name), minimum=2 if name == "submap_max_scans" else 1)
         v.positive_int(o, "loop_extra_iterations", self.loop_extra_iterations, minimum=0)

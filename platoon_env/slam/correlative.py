@@ -170,14 +170,17 @@ def score_pose(grid, px, py, x, y, th, x0, y0, res, lut, weight):
 
 @njit(cache=True)
 def search(levels, x0, y0, res, px, py, pred_x, pred_y, pred_th, win_cells, n_half_ang, dth, lut, weight,
-           inv_var_xy, inv_var_th, use_prior, min_score):
+           inv_var_xy, inv_var_th, use_prior, min_score, ex_k, ex_i, ex_j, ex_cells, ex_steps):
     """Exact branch-and-bound search of the best pose (module docstring).
 
     ``levels`` ``(L, H, W)`` uint8: level 0 the likelihood field, level ``l`` the bound grid of width
     ``4**l``. Translations ``-win_cells .. win_cells`` cells in x and y around ``(pred_x, pred_y)``,
     angles ``pred_th + k·dth`` for ``|k| <= n_half_ang``. Score: ``weight · Σ log_table`` plus, with
-    ``use_prior``, the Gaussian prior ``-½ (|t|² inv_var_xy + Δθ² inv_var_th)``. Returns
-    ``(found, best_score, x, y, th)`` (found: some pose scored above ``min_score``)."""
+    ``use_prior``, the Gaussian prior ``-½ (|t|² inv_var_xy + Δθ² inv_var_th)``. With ``ex_cells >= 0``
+    the poses within ``ex_cells`` cells and ``ex_steps`` angle steps of lattice pose ``(ex_k, ex_i,
+    ex_j)`` are left out (the second-best peak: is the best one unique?). Returns ``(found,
+    best_score, x, y, th, k, i, j)`` (found: some pose scored above ``min_score``; ``k, i, j`` its
+    lattice indices)."""
     n_lv = levels.shape[0]
     n = px.shape[0]
     n_ang = 2 * n_half_ang + 1
@@ -243,6 +246,9 @@ def search(levels, x0, y0, res, px, py, pred_x, pred_y, pred_th, win_cells, n_ha
         ti = st_i[m]
         tj = st_j[m]
         if lv == 0:
+            if ex_cells >= 0 and abs(k - ex_k) <= ex_steps and abs(ti - ex_i) <= ex_cells \
+                    and abs(tj - ex_j) <= ex_cells:
+                continue
             best = sc
             found = True
             bk = k
@@ -291,16 +297,17 @@ def search(levels, x0, y0, res, px, py, pred_x, pred_y, pred_th, win_cells, n_ha
             st_i[m] = ch_i[r]
             st_j[m] = ch_j[r]
             m += 1
-    return found, best, pred_x + bj * res, pred_y + bi * res, pred_th + (bk - n_half_ang) * dth
+    return found, best, pred_x + bj * res, pred_y + bi * res, pred_th + (bk - n_half_ang) * dth, bk, bi, bj
 
 
 @njit(cache=True)
 def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut, weight, pred_x, pred_y, pred_th,
-              inv_var_xy, inv_var_th, use_prior, out_cov):
-    """Posterior over the local grid ``(bx, by, bth) + (i·res, j·res, k·dth)``, ``|i|, |j| <= half_xy``,
-    ``|k| <= half_th``: its weighted mean (returned as ``(x, y, th, quality at the mean's nearest
-    lattice pose)``) and covariance (to ``out_cov`` ``(3, 3)``: x, y [m], θ [rad]), weights
-    ``exp(score - max)``."""
+              inv_var_xy, inv_var_th, use_prior, out_cov, step=1):
+    """Posterior over the grid ``(bx, by, bth) + (i·step·res, j·step·res, k·dth)``, ``|i|, |j| <=
+    half_xy``, ``|k| <= half_th``: its weighted mean (returned as ``(x, y, th, quality at the
+    mean)``) and covariance (to ``out_cov`` ``(3, 3)``: x, y [m], θ [rad]), weights ``exp(score -
+    max)``. ``step > 1``: a coarse lattice over a wide window, to see how far the landscape is flat
+    (a corridor) or has other peaks (aliasing)."""
     n = px.shape[0]
     ci = np.empty(n, dtype=np.int64)
     cj = np.empty(n, dtype=np.int64)
@@ -313,10 +320,10 @@ def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut
         _cells(px, py, bx, by, th, x0, y0, res, ci, cj)
         for a in range(nxy):
             for b in range(nxy):
-                v = weight * _sum(grid, ci, cj, a - half_xy, b - half_xy, lut)
+                v = weight * _sum(grid, ci, cj, (a - half_xy) * step, (b - half_xy) * step, lut)
                 if use_prior:
-                    dx = bx + (b - half_xy) * res - pred_x
-                    dy = by + (a - half_xy) * res - pred_y
+                    dx = bx + (b - half_xy) * step * res - pred_x
+                    dy = by + (a - half_xy) * step * res - pred_y
                     da = th - pred_th
                     v += -0.5 * ((dx * dx + dy * dy) * inv_var_xy + da * da * inv_var_th)
                 sc[k, a, b] = v
@@ -329,8 +336,8 @@ def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut
         for a in range(nxy):
             for b in range(nxy):
                 wgt = math.exp(sc[k, a, b] - mx)
-                d0 = (b - half_xy) * res
-                d1 = (a - half_xy) * res
+                d0 = (b - half_xy) * step * res
+                d1 = (a - half_xy) * step * res
                 d2 = (k - half_th) * dth
                 sw += wgt
                 m[0] += wgt * d0
@@ -350,11 +357,49 @@ def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut
             out_cov[u, v] = c
             out_cov[v, u] = c
     # a lattice pose stands for a cell: add the variance of a uniform error over one step
-    out_cov[0, 0] += res * res / 12.0
-    out_cov[1, 1] += res * res / 12.0
+    out_cov[0, 0] += (step * res) ** 2 / 12.0
+    out_cov[1, 1] += (step * res) ** 2 / 12.0
     out_cov[2, 2] += dth * dth / 12.0
     x = bx + m[0]
     y = by + m[1]
     th = bth + m[2]
     _cells(px, py, x, y, th, x0, y0, res, ci, cj)
     return x, y, th, _quality(grid, ci, cj, 0, 0)
+
+
+@njit(cache=True)
+def dilate4(src, dst, step):
+    """``dst(c) = max over o in {0, step, 2 step, 3 step}² of src(c + o)`` (0 outside): the bound grid
+    of width ``4 step`` from that of width ``step`` (separable, exact)."""
+    h, w = src.shape
+    tmp = np.zeros((h, w), dtype=np.uint8)
+    for i in range(h):
+        for j in range(w):
+            m = src[i, j]
+            for a in range(1, 4):
+                jj = j + a * step
+                if jj < w and src[i, jj] > m:
+                    m = src[i, jj]
+            tmp[i, j] = m
+    for i in range(h):
+        for j in range(w):
+            m = tmp[i, j]
+            for a in range(1, 4):
+                ii = i + a * step
+                if ii < h and tmp[ii, j] > m:
+                    m = tmp[ii, j]
+            dst[i, j] = m
+
+
+@njit(cache=True)
+def transform_points(pts, x, y, th):
+    """``(n, 2)`` robot-frame points at pose ``(x, y, th)``: ``(xs, ys)``."""
+    c = math.cos(th)
+    s = math.sin(th)
+    n = pts.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    for p in range(n):
+        xs[p] = x + c * pts[p, 0] - s * pts[p, 1]
+        ys[p] = y + s * pts[p, 0] + c * pts[p, 1]
+    return xs, ys

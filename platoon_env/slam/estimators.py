@@ -293,7 +293,7 @@ class ScanMatcherSLAM:
     def _update_submaps(self, ranges_m, odom_pose) -> SlamStep:
         """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
         its quality (mean likelihood-field value at the returns, 0..1)."""
-        first = not self.submap_slam.local
+        first = not self.submap_slam.poses
         st = self.submap_slam.update(_ranges(self.geometry, ranges_m), _odometry(odom_pose))
         if first:
             return SlamStep(st.pose, None, 0.0)

@@ -41,7 +41,7 @@ import numpy as np
 
 from platoon_env._validate import ConfigError
 from platoon_env.geometry import relative, wrap_angle
-from platoon_env.slam.carmen import read_carmen_log, read_reference_poses
+from platoon_env.slam.carmen import log_duration_s, read_carmen_log, read_reference_poses
 from platoon_env.slam.config import PRESETS, SlamConfig, preset
 from platoon_env.slam.estimators import ScanMatcherSLAM
 
@@ -149,10 +149,21 @@ class LogRunResult:
     odometry_errors: TrajectoryErrors | None = None
     files: dict[str, Path] = field(default_factory=dict)
     skipped_lines: tuple[tuple[int, str], ...] = ()  # implausible log lines left out by the reader
+    no_return_m: float = math.nan  # [m] readings at or above this were no-returns
+    log_duration_s: float = math.nan  # [s] how long the robot took (carmen.log_duration_s)
+    duration_from: str = ""  # how the duration was estimated
+
+    @property
+    def realtime_factor(self) -> float:
+        """The log's duration over the run time (>= 10: ten times faster than the robot)."""
+        return self.log_duration_s / max(self.runtime_s, 1e-9)
 
     def summary_lines(self) -> list[str]:
-        lines = [f"{self.log_path.name}: {self.trajectory.shape[0]} scans, preset {self.preset}, "
-                 f"{self.runtime_s:.1f} s, {100 * self.accepted_fraction:.0f}% matches accepted"]
+        n = self.trajectory.shape[0]
+        lines = [f"{self.log_path.name}: {n} scans, preset {self.preset}, {self.runtime_s:.1f} s "
+                 f"({1000 * self.runtime_s / max(1, n):.1f} ms a scan, {self.realtime_factor:.0f}x the log's "
+                 f"{self.log_duration_s:.0f} s), {100 * self.accepted_fraction:.0f}% matches accepted, no-return "
+                 f"readings >= {self.no_return_m:.2f} m"]
         if self.skipped_lines:
             lines[0] += f", {len(self.skipped_lines)} implausible log lines skipped"
         if self.slam_errors is not None and self.odometry_errors is not None:
@@ -170,7 +181,8 @@ def _check_preset(name) -> SlamConfig:
 
 
 def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = None, *, seed: int = 0,
-            reference_path="auto", write_png: bool = True) -> LogRunResult:
+            reference_path="auto", write_png: bool = True, max_range_m: float | None = None,
+            fov_deg: float = 180.0) -> LogRunResult:
     """Run :class:`ScanMatcherSLAM` over a CARMEN log and write the outputs (see the module docstring).
 
     Args:
@@ -181,6 +193,9 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
         seed: seed of the candidate generator.
         reference_path: ``"auto"`` (``NAME.gt.tsv`` beside the log), a path, or None.
         write_png: also draw ``map.png``.
+        max_range_m: readings at or above this are no-returns [m] (None: read off the log,
+            :func:`~platoon_env.slam.carmen.no_return_threshold`).
+        fov_deg: the scanner's field of view [deg], centred ahead, beam 0 at its right edge.
     """
     cfg = _check_preset(preset)
     if cell_m is not None:
@@ -206,7 +221,8 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
-    slam = ScanMatcherSLAM(cfg, log.scan_geometry(), rng=np.random.default_rng(seed))
+    geometry = log.scan_geometry(max_range_m, math.radians(fov_deg))
+    slam = ScanMatcherSLAM(cfg, geometry, rng=np.random.default_rng(seed))
     slam.reset(log.odom_poses[0])
     traj = np.empty((log.n_scans, 3))
     accepted = 0
@@ -229,9 +245,10 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
     if reference is not None:
         slam_err = compare_trajectories(traj, reference)
         odo_err = compare_trajectories(log.odom_poses, reference)
+    duration, how = log_duration_s(log.scan_times_s, log.odom_poses)
     result = LogRunResult(log_path, out, preset, cfg, traj, log.odom_poses.copy(), slam.grid_frame.yaw_rad,
                           accepted / max(1, log.n_scans - 1), runtime, reference, slam_err, odo_err, files,
-                          log.skipped_lines)
+                          log.skipped_lines, geometry.max_range_m, duration, how)
     if write_png:
         files["map_png"] = _save_png(out / "map.png", result, em)
     files["summary"] = _save_summary(out / "summary.yaml", result)
@@ -299,6 +316,8 @@ def _save_summary(path: Path, result: LogRunResult) -> Path:
     data = {
         "log": str(result.log_path), "preset": result.preset, "scans": int(result.trajectory.shape[0]),
         "runtime_s": round(result.runtime_s, 3), "accepted_fraction": round(result.accepted_fraction, 4),
+        "log_duration_s": round(result.log_duration_s, 1), "log_duration_from": result.duration_from,
+        "realtime_factor": round(result.realtime_factor, 1), "no_return_m": result.no_return_m,
         "map_frame_yaw_rad": result.map_frame_yaw_rad,
         "config": {k: (float(v) if isinstance(v, float) else v) for k, v in asdict(result.config).items()},
     }
@@ -333,6 +352,11 @@ def register_cli(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cell", default=None, metavar="M", help="cell size [m] (default: the preset's; bounds: "
                                                              "SlamConfig.cell_size_m)")
     p.add_argument("--seed", default="0", metavar="N", help="candidate generator seed (default: 0)")
+    p.add_argument("--max-range", default=None, metavar="M",
+                   help="readings at or above this are no-returns [m] (default: read off the log: its largest "
+                        "reading less max(5 cm, 1 %%))")
+    p.add_argument("--fov", default="180", metavar="DEG",
+                   help="the scanner's field of view [deg], centred ahead, beam 0 at its right edge (default: 180)")
     p.set_defaults(func=_cmd_slam_log)
     return p
 
@@ -373,6 +397,20 @@ def _cmd_slam_log(args) -> int:
             raise ValueError
     except ValueError:
         return _fail(f"--seed must be a non-negative integer, got {args.seed!r}")
+    max_range = None
+    if getattr(args, "max_range", None) is not None:
+        try:
+            max_range = float(args.max_range)
+        except ValueError:
+            max_range = float("nan")
+        if not (math.isfinite(max_range) and 0.0 < max_range <= 1000.0):
+            return _fail(f"--max-range must be a number of metres in (0, 1000], got {args.max_range!r}")
+    try:
+        fov = float(getattr(args, "fov", "180"))
+    except ValueError:
+        fov = float("nan")
+    if not (math.isfinite(fov) and 0.0 < fov <= 360.0):
+        return _fail(f"--fov must be a number of degrees in (0, 360], got {getattr(args, 'fov', None)!r}")
     if not Path(args.log).is_file():
         return _fail(f"no such log file: {args.log}")
 
@@ -382,7 +420,8 @@ def _cmd_slam_log(args) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", CarmenLogWarning)
             with guard as folder:
-                result = run_log(args.log, folder, preset=args.preset, cell_m=cell, seed=seed)
+                result = run_log(args.log, folder, preset=args.preset, cell_m=cell, seed=seed, max_range_m=max_range,
+                                 fov_deg=fov)
         for w in caught:
             if issubclass(w.category, CarmenLogWarning):
                 print(f"{PROG}: warning: {w.message}", file=sys.stderr)

@@ -40,7 +40,6 @@ class PoseGraph:
         self._robust_scale = float(robust_scale)
         self._n = 0
         self._estimate = None
-        self.n_loop_factors = 0
 
     @staticmethod
     def _pose(p):
@@ -66,7 +65,6 @@ class PoseGraph:
         if robust:
             k = self._robust_scale * max(1.0, float(scale))
             noise = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Cauchy.Create(k), noise)
-            self.n_loop_factors += 1
         self._factors.add(g.BetweenFactorPose2(a, b, self._pose(relative), noise))
 
     def update(self, extra_iterations: int = 0) -> None:

@@ -1,30 +1,36 @@
-"""Single-robot SLAM with submaps, a correlative front end, a guard and loop closure (``"full"`` preset).
+"""Single-robot SLAM with a correlative front end, a guard, submaps and loop closure (``"full"`` preset).
 
 Per scan (:meth:`SubmapSLAM.update`):
 
-1. **Predict** ``local ⊕ odometry increment`` and the odometry model's standard deviations
+1. **Predict** ``pose ⊕ odometry increment`` and the odometry model's standard deviations
    (``SlamConfig.odom_*``: they grow with the distance rolled and the angle turned).
-2. **Match** the scan against the older of the two active submaps with the exact multi-resolution
-   correlative search of :mod:`platoon_env.slam.correlative` over ``±csm_window_sigmas`` standard
-   deviations, the odometry prediction as prior; the estimate is the posterior mean of the local
-   landscape, its covariance the match's uncertainty.
+2. **Match** the scan against the map of every scan so far (a likelihood field and its bound grids,
+   :mod:`platoon_env.slam.correlative`) with the exact multi-resolution search over
+   ``±csm_window_sigmas`` odometry standard deviations, the prediction as Gaussian prior; the
+   estimate is the posterior mean of the landscape around the best pose, its covariance the
+   match's uncertainty. Matching against the whole map rather than the newest submap keeps the
+   estimate from drifting while the robot moves in places it has seen (a hall seen from everywhere;
+   measured on edmonton: max error 2.2 m against the newest submap, see ``SlamConfig.full``).
 3. **Guard.** The match is taken only if its quality (mean likelihood-field value at the returns,
    0..1) is at least ``csm_min_quality`` and at least ``guard_lambda_ratio`` of the median quality of
    the recent taken matches. Otherwise the pose stays the prediction and the scan is not inserted;
-   after ``guard_recover_after`` rejections in a row (a divergence, or a slip beyond the window) the
-   search is repeated ``±csm_recover_xy_m`` / ``±csm_recover_theta_rad`` wide; after
-   ``guard_merge_after`` rejections in a row scans are inserted at the prediction again (a place no
-   earlier scan saw must still be mapped).
-4. **Insert** the returns into both active submaps (likelihood field and its bound grids). A submap
-   is finished after ``submap_travel_m`` of travel or ``submap_max_scans`` scans; the next one was
-   started halfway through, so the matched submap is never empty.
-5. **Loop closure** (``loop_closure``): every ``loop_every_scans`` scans the scan is searched, without
-   the odometry prior, ``±loop_search_xy_m`` / ``±loop_search_theta_rad`` around its predicted pose
-   in the finished submaps (not the two newest) whose centre lies within ``loop_max_distance_m``;
-   a match of quality ``>= loop_min_quality`` becomes a robust (Cauchy) constraint of the pose graph
-   (:mod:`platoon_env.slam.posegraph`, GTSAM iSAM2), which also holds the odometry and every
-   scan-to-submap match. The front end runs in its own local frame (it never jumps); the graph's
-   estimate of the newest scan gives the correction from the local to the common frame.
+   after ``guard_recover_after`` rejections in a row (a divergence, or a wheel slip beyond the
+   window) the search is repeated ``±csm_recover_xy_m`` / ``±csm_recover_theta_rad`` wide and taken
+   at ``csm_recover_min_ratio`` of the median quality; after ``guard_merge_after`` rejections in a
+   row scans are inserted at the prediction again (a place no earlier scan saw must still be mapped).
+4. **Insert** the returns into the map. Scans are grouped into submaps of ``submap_travel_m`` of
+   travel (or ``submap_max_scans`` scans), the units of the loop-closure search.
+5. **Loop closure** (``loop_closure``): every ``loop_every_scans`` scans the scan is searched,
+   without the odometry prior, ``±loop_search_xy_m`` / ``±loop_search_theta_rad`` around its
+   predicted pose in the nearest ``loop_max_candidates`` submaps that were left at least
+   ``loop_min_separation_m`` back along the path and whose centre lies within
+   ``loop_max_distance_m``. A match of quality ``>= loop_min_quality`` becomes a constraint of the
+   pose graph (:mod:`platoon_env.slam.posegraph`, GTSAM iSAM2; besides it the graph holds the
+   odometry and every taken match as between-factors of consecutive scans) with a Cauchy kernel
+   whose scale is the drift the path between the two scans may have built up
+   (``loop_drift_base_m + loop_drift_per_m x path``): a true closure after a long loop pulls, a
+   false one far beyond that drift is down-weighted to nothing. When the optimised poses move by
+   more than ``loop_rerender_m``, the map is re-rendered from every scan at its optimised pose.
 
 All poses in and out are in the common frame of :meth:`SubmapSLAM.reset`.
 """
@@ -43,6 +49,8 @@ from platoon_env.slam.scan import ScanGeometry
 
 __all__ = ["SubmapSLAM", "SubmapStep", "odometry_sigmas"]
 
+_FRONT_LEVELS = 3  # bound grids of the front end's map: widths 1, 4, 16 cells (its windows are small)
+
 
 def odometry_sigmas(cfg: SlamConfig, inc) -> tuple[float, float]:
     """``(σ_xy [m], σ_θ [rad])`` of an odometry increment ``(dx, dy, dθ)`` under the odometry model."""
@@ -52,10 +60,6 @@ def odometry_sigmas(cfg: SlamConfig, inc) -> tuple[float, float]:
             cfg.odom_theta_base_rad + cfg.odom_theta_per_rad * a + cfg.odom_theta_per_m * d)
 
 
-def _inverse(p) -> np.ndarray:
-    return relative3(np.asarray(p, dtype=float), np.zeros(3))
-
-
 def _rotate_cov(cov: np.ndarray, angle: float) -> np.ndarray:
     """``cov`` (x, y, θ) expressed in a frame rotated by ``angle``."""
     c, s = math.cos(angle), math.sin(angle)
@@ -63,47 +67,61 @@ def _rotate_cov(cov: np.ndarray, angle: float) -> np.ndarray:
     return r @ cov @ r.T
 
 
-class _Submap:
-    """One submap in the front end's local frame: likelihood field + bound grids, and the returns
-    inserted (kept to rebuild the grids of a finished submap and to re-render the map)."""
+class _Grid:
+    """A growing stack of likelihood-field levels (``(L, H, W)`` uint8), cell ``(i, j)`` starting at
+    ``(x0 + j·res, y0 + i·res)``."""
 
-    def __init__(self, index: int, anchor: int, anchor_local: np.ndarray, half_m: float, res: float,
-                 n_levels: int) -> None:
-        self.index = index
+    def __init__(self, res: float, n_levels: int) -> None:
         self.res = res
+        self.levels = np.zeros((n_levels, 0, 0), dtype=np.uint8)
+        self.x0 = 0.0
+        self.y0 = 0.0
+
+    def ensure(self, xmin: float, ymin: float, xmax: float, ymax: float, margin_m: float) -> None:
+        res = self.res
+        _, h, w = self.levels.shape
+        if h and xmin >= self.x0 and ymin >= self.y0 and xmax < self.x0 + w * res and ymax < self.y0 + h * res:
+            return
+        if h:
+            xmin, ymin = min(xmin, self.x0), min(ymin, self.y0)
+            xmax, ymax = max(xmax, self.x0 + w * res), max(ymax, self.y0 + h * res)
+        # new origin on the old lattice, so the old cells copy over unchanged
+        nx0 = self.x0 - math.ceil((self.x0 - (xmin - margin_m)) / res) * res if h else xmin - margin_m
+        ny0 = self.y0 - math.ceil((self.y0 - (ymin - margin_m)) / res) * res if h else ymin - margin_m
+        nw = int(math.ceil((xmax + margin_m - nx0) / res))
+        nh = int(math.ceil((ymax + margin_m - ny0) / res))
+        new = np.zeros((self.levels.shape[0], nh, nw), dtype=np.uint8)
+        if h:
+            oj = int(round((self.x0 - nx0) / res))
+            oi = int(round((self.y0 - ny0) / res))
+            new[:, oi:oi + h, oj:oj + w] = self.levels
+        self.levels, self.x0, self.y0 = new, nx0, ny0
+
+    def insert(self, xs: np.ndarray, ys: np.ndarray, kernels, r: int) -> None:
+        for lv in range(self.levels.shape[0]):
+            csm.stamp_points(self.levels[lv], xs, ys, self.x0, self.y0, self.res, kernels[lv], r, csm.LEVEL_WIDTHS[lv])
+
+    def rebuild_bounds(self) -> None:
+        """Levels 1.. from level 0 (:func:`correlative.dilate4`)."""
+        for lv in range(1, self.levels.shape[0]):
+            csm.dilate4(self.levels[lv - 1], self.levels[lv], csm.LEVEL_WIDTHS[lv - 1])
+
+
+class _Submap:
+    """The scans of one stretch of the path: the unit of the loop-closure search."""
+
+    def __init__(self, index: int, anchor: int) -> None:
+        self.index = index
         self.anchor = anchor
-        self.anchor_local = anchor_local.copy()
-        n = int(math.ceil(2.0 * half_m / res))
-        self.x0 = anchor_local[0] - half_m
-        self.y0 = anchor_local[1] - half_m
-        self.levels: np.ndarray | None = np.zeros((n_levels, n, n), dtype=np.uint8)
-        self.points: list[np.ndarray] = []  # (k, 2) returns in the local frame, per inserted scan
-        self.nodes: list[int] = []
+        self.nodes: list[int] = [anchor]
         self.travel_m = 0.0
         self.finished = False
-        self._sum = np.zeros(2)
-
-    @property
-    def centre_local(self) -> np.ndarray:
-        return self._sum / max(1, len(self.nodes))
-
-    def insert(self, node: int, pose_local: np.ndarray, pts_xy: np.ndarray, kernels, r: int) -> None:
-        c, s = math.cos(pose_local[2]), math.sin(pose_local[2])
-        xs = pose_local[0] + c * pts_xy[:, 0] - s * pts_xy[:, 1]
-        ys = pose_local[1] + s * pts_xy[:, 0] + c * pts_xy[:, 1]
-        if self.levels is not None:
-            for lv in range(self.levels.shape[0]):
-                csm.stamp_points(self.levels[lv], xs, ys, self.x0, self.y0, self.res, kernels[lv], r,
-                                 csm.LEVEL_WIDTHS[lv])
-        self.points.append(np.stack([xs, ys], axis=1))
-        self.nodes.append(node)
-        self._sum += pose_local[:2]
 
 
 class SubmapStep:
     """What :meth:`SubmapSLAM.update` did: ``pose`` (common frame), ``uncertainty_m`` (1 sigma),
     ``quality`` (0..1, NaN on the first scan), ``accepted`` / ``rejected`` / ``recovered``,
-    ``loop_closures`` added with this scan."""
+    ``loop_closures`` added with this scan, ``prediction``."""
 
     __slots__ = ("pose", "uncertainty_m", "quality", "accepted", "rejected", "recovered", "loop_closures",
                  "prediction")
@@ -133,83 +151,89 @@ class SubmapSLAM:
         self.res = config.csm_resolution_m
         self._kernels, self._r = csm.make_kernels(self.res, config.csm_sigma_m)
         self._lut = csm.log_table(config.csm_outlier_probability)
-        self._half_m = config.csm_max_range_m + config.submap_travel_m + 2.0
-        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cache: OrderedDict[int, tuple[np.ndarray, float, float]] = OrderedDict()
         self.reset(np.zeros(3))
 
     # ------------------------------------------------------------------ state
     def reset(self, initial_pose=(0.0, 0.0, 0.0)) -> None:
         self._initial = np.asarray(initial_pose, dtype=np.float64).copy()
-        self.local: list[np.ndarray] = []  # front-end pose of every scan (local frame)
+        self.poses: list[np.ndarray] = []  # estimate of every scan (common frame)
+        self.inserted: list[bool] = []
+        self._pts: list[np.ndarray] = []  # robot-frame returns of every scan
         self._ranges_log: list[np.ndarray] = []
-        self._path_m: list[float] = []  # distance travelled up to each scan (front end) [m]
+        self._path_m: list[float] = []  # distance travelled up to each scan [m]
+        self.grid = _Grid(self.res, _FRONT_LEVELS)
         self.submaps: list[_Submap] = []
-        self.active: list[_Submap] = []
         self._prev_odom: np.ndarray | None = None
         self._var_xy = 0.0
         self._rejects = 0
         self._recent: list[float] = []
-        self._correction = np.zeros(3)  # common frame from local frame
+        self._odo_res: list[tuple[float, float]] = []
         self._cache.clear()
         self.n_loop_closures = 0
+        self.n_rerenders = 0
         self.loop_constraints: list[tuple[int, int]] = []  # (submap anchor, scan)
         self.graph = None
         if self.config.loop_closure:
             from platoon_env.slam.posegraph import PoseGraph
 
             self.graph = PoseGraph(self.config.loop_robust_scale)
-        self._since_loop = 0
+        self._loop_at_m = 0.0  # path length at the last loop-closure search
+        self._last_taken = 0
 
     @property
     def pose(self) -> np.ndarray:
-        if not self.local:
-            return self._initial.copy()
-        return compose3(self._correction, self.local[-1])
+        return self._initial.copy() if not self.poses else self.poses[-1].copy()
 
     def trajectory(self) -> np.ndarray:
         """``(n, 3)`` the estimate of every scan so far, common frame: the pose graph's (optimised
         with every loop closure) or, without loop closure, the front end's."""
-        if self.graph is not None and self.local:
+        if self.graph is not None and self.poses:
             return self.graph.poses()
-        return np.array(self.local, dtype=np.float64).reshape(-1, 3)
+        return np.array(self.poses, dtype=np.float64).reshape(-1, 3)
 
     # ------------------------------------------------------------------ scan -> points
-    def _points(self, ranges) -> np.ndarray:
+    def _points(self, ranges) -> tuple[np.ndarray, np.ndarray]:
         g = self.geometry
         r = np.asarray(ranges, dtype=np.float64)
         ok = np.isfinite(r) & (r > g.min_range_m) & (r < g.max_range_m) & (r <= self.config.csm_max_range_m)
         rr = r[ok]
-        x = g.mount_xy_m[0] + rr * g.beam_cos[ok]
-        y = g.mount_xy_m[1] + rr * g.beam_sin[ok]
-        pts = np.stack([x, y], axis=1)
-        step = int(math.ceil(pts.shape[0] / self.config.csm_max_points)) if pts.shape[0] else 1
-        return np.ascontiguousarray(pts[::max(1, step)]), rr
+        pts = np.stack([g.mount_xy_m[0] + rr * g.beam_cos[ok], g.mount_xy_m[1] + rr * g.beam_sin[ok]], axis=1)
+        step = max(1, int(math.ceil(pts.shape[0] / self.config.csm_max_points)))
+        return np.ascontiguousarray(pts[::step]), rr
+
+    def _insert(self, k: int) -> None:
+        pose = self.poses[k]
+        xs, ys = csm.transform_points(self._pts[k], pose[0], pose[1], pose[2])
+        reach = self.config.csm_max_range_m + 4.0 * self.config.csm_sigma_m + 1.0
+        self.grid.ensure(pose[0] - reach, pose[1] - reach, pose[0] + reach, pose[1] + reach, 20.0)
+        self.grid.insert(xs, ys, self._kernels, self._r)
+
+    def _rerender(self) -> None:
+        """The map from every inserted scan at its current estimate (after the graph moved them)."""
+        g = self.grid
+        g.levels[:] = 0
+        for k, pose in enumerate(self.poses):
+            if self.inserted[k]:
+                reach = self.config.csm_max_range_m + 4.0 * self.config.csm_sigma_m + 1.0
+                g.ensure(pose[0] - reach, pose[1] - reach, pose[0] + reach, pose[1] + reach, 20.0)
+        for k, pose in enumerate(self.poses):
+            if self.inserted[k]:
+                xs, ys = csm.transform_points(self._pts[k], pose[0], pose[1], pose[2])
+                csm.stamp_points(g.levels[0], xs, ys, g.x0, g.y0, self.res, self._kernels[0], self._r, 1)
+        g.rebuild_bounds()
+        self._cache.clear()
+        self.n_rerenders += 1
 
     # ------------------------------------------------------------------ search
-    def _levels_of(self, sm: _Submap) -> np.ndarray:
-        """The 4-level grids of a submap (built for a finished one, cached)."""
-        if sm.levels is not None and sm.levels.shape[0] == len(csm.LEVEL_WIDTHS):
-            return sm.levels
-        hit = self._cache.get(sm.index)
-        if hit is not None:
-            self._cache.move_to_end(sm.index)
-            return hit
-        n = int(math.ceil(2.0 * self._half_m / self.res))
-        lv = np.zeros((len(csm.LEVEL_WIDTHS), n, n), dtype=np.uint8)
-        for pts in sm.points:
-            for k in range(lv.shape[0]):
-                csm.stamp_points(lv[k], pts[:, 0].copy(), pts[:, 1].copy(), sm.x0, sm.y0, self.res, self._kernels[k],
-                                 self._r, csm.LEVEL_WIDTHS[k])
-        self._cache[sm.index] = lv
-        while len(self._cache) > self.config.loop_cache_submaps:
-            self._cache.popitem(last=False)
-        return lv
-
-    def _match(self, levels, x0, y0, pts, ranges, pred, win_xy, win_th, sig_xy, sig_th, use_prior):
+    def _match(self, levels, x0, y0, pts, ranges, pred, win_xy, win_th, sig_xy, sig_th, use_prior,
+               unique_margin: float = -1.0, min_dth: float = 0.0):
         """``(found, x, y, th, cov, quality)`` of the best pose within the window (the landscape's
-        posterior mean and covariance)."""
+        posterior mean and covariance). With ``unique_margin >= 0`` the match is found only if no
+        pose farther than ``3 csm_sigma_m`` / 3° from it scores within that margin of it."""
         res = self.res
-        dth = csm.angular_step(ranges, res)
+        dth = max(csm.angular_step(ranges, res, lo_rad=self.config.csm_min_angle_step_rad), min_dth)
+        self._last_dth = dth
         win_cells = max(1, int(math.ceil(win_xy / res)))
         n_half = max(1, int(math.ceil(win_th / dth)))
         w = self.config.csm_effective_points / max(1, pts.shape[0])
@@ -217,14 +241,52 @@ class SubmapSLAM:
         inv_th = 1.0 / (sig_th * sig_th) if use_prior else 0.0
         px = np.ascontiguousarray(pts[:, 0])
         py = np.ascontiguousarray(pts[:, 1])
-        found, _, bx, by, bth = csm.search(levels, x0, y0, res, px, py, pred[0], pred[1], pred[2], win_cells, n_half,
-                                           dth, self._lut, w, inv_xy, inv_th, use_prior, -np.inf)
+        found, best, bx, by, bth, bk, bi, bj = csm.search(
+            levels, x0, y0, res, px, py, pred[0], pred[1], pred[2], win_cells, n_half, dth, self._lut, w, inv_xy,
+            inv_th, use_prior, -np.inf, 0, 0, 0, -1, 0)
         if not found:
             return False, pred[0], pred[1], pred[2], None, 0.0
+        self.last_margin = math.inf
+        if unique_margin >= 0.0:
+            ex_cells = int(math.ceil(3.0 * self.config.csm_sigma_m / res))
+            ex_steps = int(math.ceil(math.radians(3.0) / dth))
+            other, second = csm.search(levels, x0, y0, res, px, py, pred[0], pred[1], pred[2], win_cells, n_half, dth,
+                                       self._lut, w, inv_xy, inv_th, use_prior, best - unique_margin, bk, bi, bj,
+                                       ex_cells, ex_steps)[:2]
+            if other:
+                self.last_margin = best - second
+                return False, pred[0], pred[1], pred[2], None, 0.0
         cov = np.zeros((3, 3))
         x, y, th, q = csm.landscape(levels[0], x0, y0, res, px, py, bx, by, bth, 3, 3, dth, self._lut, w, pred[0],
                                     pred[1], pred[2], inv_xy, inv_th, use_prior, cov)
+        # the landscape over the whole window, on a 2-cell lattice: a flat direction (a corridor) or
+        # a second peak (aliasing) shows as a large position spread
+        wide = np.zeros((3, 3))
+        half = max(1, win_cells // 2)
+        csm.landscape(levels[0], x0, y0, res, px, py, pred[0] if use_prior else bx, pred[1] if use_prior else by,
+                      bth, half, 1, dth, self._lut, w, pred[0], pred[1], pred[2], inv_xy, inv_th, use_prior, wide, 2)
+        evals, evecs = np.linalg.eigh(wide[:2, :2])
+        self.last_spread_m = float(math.sqrt(max(evals[1], 0.0)))
+        if use_prior and self.config.guard and math.sqrt(max(evals[1], 0.0)) > self.config.csm_degenerate_sigma_m:
+            # degenerate (a corridor): correct only across the flat direction, keep the prediction along it
+            v = evecs[:, 0]
+            d = v[0] * (x - pred[0]) + v[1] * (y - pred[1])
+            x, y = pred[0] + d * v[0], pred[1] + d * v[1]
+            cov[:2, :2] = wide[:2, :2]
         return True, x, y, wrap(th), cov, q
+
+    def _odometry_scale(self) -> tuple[float, float]:
+        """Factors on the odometry model's ``(σ_xy, σ_θ)`` that fit this robot: from the taken
+        matches' corrections of the prediction, in units of the model's sigma, their 75th
+        percentile over that of a Gaussian (``|z|``: 1.15 for θ, Rayleigh 1.67 for xy), clamped to
+        ``[odom_adapt_min, odom_adapt_max]`` (1 until ``odom_adapt_min_samples`` exist)."""
+        cfg = self.config
+        if not cfg.odom_adapt or len(self._odo_res) < cfg.odom_adapt_min_samples:
+            return 1.0, 1.0
+        r = np.asarray(self._odo_res)
+        lo, hi = cfg.odom_adapt_min, cfg.odom_adapt_max
+        return (float(np.clip(np.percentile(r[:, 0], 75.0) / 1.67, lo, hi)),
+                float(np.clip(np.percentile(r[:, 1], 75.0) / 1.15, lo, hi)))
 
     def _good(self, quality: float, ratio: float | None = None) -> bool:
         cfg = self.config
@@ -241,47 +303,56 @@ class SubmapSLAM:
         odom = np.asarray(odom_pose, dtype=np.float64)
         self._ranges_log.append(np.array(ranges_m, dtype=np.float64))
         pts, rr = self._points(ranges_m)
-        k = len(self.local)
+        self._pts.append(pts)
+        k = len(self.poses)
         if k == 0:
             self._prev_odom = odom.copy()
-            local = self._initial.copy()
-            self.local.append(local)
+            pose = self._initial.copy()
+            self.poses.append(pose)
             self._path_m.append(0.0)
-            self._new_submap(0, local)
-            self._insert(0, local, pts)
+            self.inserted.append(True)
+            self._insert(0)
+            self.submaps.append(_Submap(0, 0))
             if self.graph is not None:
-                self.graph.add_node(0, local, prior_sigmas=(1e-3, 1e-3, 1e-4))
+                self.graph.add_node(0, pose, prior_sigmas=(1e-3, 1e-3, 1e-4))
                 self.graph.update()
-            return SubmapStep(local.copy(), 0.0, math.nan, False, False, False, 0, local.copy())
+            return SubmapStep(pose.copy(), 0.0, math.nan, False, False, False, 0, pose.copy())
         inc = relative3(self._prev_odom, odom)
         self._prev_odom = odom.copy()
-        prev = self.local[-1]
+        prev = self.poses[-1]
         pred = compose3(prev, inc)
-        sig_xy, sig_th = odometry_sigmas(cfg, inc)
-        target = self.active[0]
+        model_xy, model_th = odometry_sigmas(cfg, inc)
+        sxy, sth = self._odometry_scale()
+        sig_xy, sig_th = model_xy * sxy, model_th * sth
         accepted = recovered = False
         quality = 0.0
         cov = None
         est = pred
+        g = self.grid
         if pts.shape[0] >= max(1, cfg.min_valid_points):
             win_xy = max(cfg.csm_window_sigmas * sig_xy, 2.0 * self.res)
             win_th = cfg.csm_window_sigmas * sig_th
-            found, x, y, th, cov, quality = self._match(target.levels, target.x0, target.y0, pts, rr, pred, win_xy,
-                                                        win_th, sig_xy, sig_th, True)
-            accepted = found and self._good(quality)
-            if found and accepted:
+            found, x, y, th, cov, quality = self._match(g.levels, g.x0, g.y0, pts, rr, pred, win_xy, win_th, sig_xy,
+                                                        sig_th, True)
+            # a best pose on the window's border is no peak: the true one may lie outside (or the
+            # map holds an alias there); the guard does not take it
+            on_border = abs(wrap(th - pred[2])) > win_th - self._last_dth \
+                or max(abs(x - pred[0]), abs(y - pred[1])) > win_xy - 2.0 * self.res
+            accepted = found and ((self._good(quality) and not on_border) or not cfg.guard)
+            if accepted:
                 est = np.array([x, y, th])
             elif cfg.guard and self._rejects + 1 >= cfg.guard_recover_after:
                 wx, wth = cfg.csm_recover_xy_m, cfg.csm_recover_theta_rad
-                found, x, y, th, c2, q2 = self._match(target.levels, target.x0, target.y0, pts, rr, pred, wx, wth,
-                                                      wx, wth, True)
+                found, x, y, th, c2, q2 = self._match(g.levels, g.x0, g.y0, pts, rr, pred, wx, wth, wx, wth, True)
                 if found and self._good(q2, cfg.csm_recover_min_ratio):
                     est, cov, quality, accepted, recovered = np.array([x, y, th]), c2, q2, True, True
-            if not cfg.guard and not accepted and found:  # no guard: every match is taken
-                est, accepted = np.array([x, y, th]), True
-        rejected = not accepted
         if accepted:
             self._rejects = 0
+            if not recovered:  # the odometry's error on this step, in units of the model's sigma
+                self._odo_res.append((math.hypot(est[0] - pred[0], est[1] - pred[1]) / model_xy,
+                                      abs(wrap(est[2] - pred[2])) / model_th))
+                if len(self._odo_res) > cfg.odom_adapt_history:
+                    del self._odo_res[0]
             self._recent.append(quality)
             if len(self._recent) > cfg.recovery_history:
                 del self._recent[0]
@@ -289,108 +360,138 @@ class SubmapSLAM:
         else:
             self._rejects += 1
             self._var_xy += sig_xy * sig_xy
-            cov = None
-        local = est
-        self._path_m.append(self._path_m[-1] + math.hypot(local[0] - prev[0], local[1] - prev[1]))
-        self.local.append(local)
-        if accepted or self._rejects >= cfg.guard_merge_after:
-            self._insert(k, local, pts)
+        self.poses.append(est)
+        self._path_m.append(self._path_m[-1] + math.hypot(est[0] - prev[0], est[1] - prev[1]))
+        insert = accepted or self._rejects >= cfg.guard_merge_after
+        self.inserted.append(insert)
+        if insert:
+            self._insert(k)
+        self._group(k)
         n_loops = 0
         if self.graph is not None:
-            n_loops = self._graph_step(k, inc, sig_xy, sig_th, local, cov if accepted else None, target, pts, rr)
-        return SubmapStep(self.pose, math.sqrt(self._var_xy), quality, accepted, rejected, recovered, n_loops,
-                          compose3(self._correction, pred))
+            n_loops = self._graph_step(k, inc, sig_xy, sig_th, est, prev, cov if accepted else None, pts, rr)
+        if accepted:
+            self._last_taken = k
+        return SubmapStep(self.poses[-1].copy(), math.sqrt(self._var_xy), quality, accepted, not accepted, recovered,
+                          n_loops, pred)
 
-    # ------------------------------------------------------------------ submaps
-    def _new_submap(self, node: int, local: np.ndarray) -> None:
-        sm = _Submap(len(self.submaps), node, local, self._half_m, self.res, len(csm.LEVEL_WIDTHS) - 1)
-        self.submaps.append(sm)
-        self.active.append(sm)
-
-    def _insert(self, node: int, local: np.ndarray, pts: np.ndarray) -> None:
+    def _group(self, k: int) -> None:
         cfg = self.config
-        for sm in self.active:
-            if sm.nodes:
-                sm.travel_m += math.hypot(local[0] - self.local[sm.nodes[-1]][0], local[1] - self.local[sm.nodes[-1]][1])
-            sm.insert(node, local, pts, self._kernels, self._r)
-        a = self.active[0]
-        full = a.travel_m >= cfg.submap_travel_m or len(a.nodes) >= cfg.submap_max_scans
-        half = a.travel_m >= 0.5 * cfg.submap_travel_m or len(a.nodes) >= cfg.submap_max_scans // 2
-        if len(self.active) == 1 and half:
-            self._new_submap(node, local)
-        elif full and len(self.active) == 2:
-            a.finished = True
-            self._finish(a)
-            self.active.pop(0)
-            self._new_submap(node, local)
-
-    def _finish(self, sm: _Submap) -> None:
-        """Free the front end's grids of a finished submap (rebuilt with the coarsest level when a
-        loop-closure search needs them)."""
-        sm.levels = None
+        sm = self.submaps[-1]
+        last = self.poses[sm.nodes[-1]]
+        sm.travel_m += math.hypot(self.poses[k][0] - last[0], self.poses[k][1] - last[1])
+        sm.nodes.append(k)
+        if sm.travel_m >= cfg.submap_travel_m or len(sm.nodes) >= cfg.submap_max_scans:
+            sm.finished = True
+            self.submaps.append(_Submap(len(self.submaps), k))
 
     # ------------------------------------------------------------------ pose graph
-    def _graph_step(self, k, inc, sig_xy, sig_th, local, cov, target, pts, rr) -> int:
+    def _graph_step(self, k, inc, sig_xy, sig_th, est, prev, cov, pts, rr) -> int:
         cfg = self.config
         g = self.graph
-        floor_xy, floor_th = cfg.loop_min_sigma_xy_m, cfg.loop_min_sigma_theta_rad
-        g.add_node(k, compose3(self._correction, local))
-        g.add_between(k - 1, k, inc, np.array([max(sig_xy, floor_xy), max(sig_xy, floor_xy), max(sig_th, floor_th)]))
-        if cov is not None and k != target.anchor:
-            rel = relative3(target.anchor_local, local)
-            c = _rotate_cov(cov, target.anchor_local[2])
-            c[0, 0] += floor_xy ** 2
-            c[1, 1] += floor_xy ** 2
-            c[2, 2] += floor_th ** 2
-            g.add_between(target.anchor, k, rel, c)
+        fxy, fth = cfg.loop_min_sigma_xy_m, cfg.loop_min_sigma_theta_rad
+        g.add_node(k, est)
+        # odometry: robust (a wheel slip is an outlier of the odometry model, not a 30-sigma truth)
+        g.add_between(k - 1, k, inc, np.array([sig_xy, sig_xy, sig_th]), robust=True,
+                      scale=cfg.odom_robust_sigmas)
+        if cov is not None:
+            # the match, as the motion from the newest scan whose match was taken (a rejected scan's
+            # pose is only its prediction); its covariance twice (both ends)
+            j = self._last_taken
+            c = _rotate_cov(2.0 * cov, self.poses[j][2])
+            c[0, 0] += fxy ** 2
+            c[1, 1] += fxy ** 2
+            c[2, 2] += fth ** 2
+            g.add_between(j, k, relative3(self.poses[j], est), c)
         g.update()
         n_loops = 0
-        self._since_loop += 1
-        if self._since_loop >= cfg.loop_every_scans and pts.shape[0] >= max(1, cfg.min_valid_points):
-            self._since_loop = 0
-            n_loops = self._search_loops(k, local, pts, rr)
+        if self._path_m[k] - self._loop_at_m >= cfg.loop_every_m and pts.shape[0] >= max(1, cfg.min_valid_points):
+            self._loop_at_m = self._path_m[k]
+            n_loops = self._search_loops(k, pts, rr)
             if n_loops:
                 g.update(extra_iterations=cfg.loop_extra_iterations)
-        glob = g.pose(k)
-        self._correction = compose3(glob, _inverse(local))
+                opt = g.poses()
+                cur = np.array(self.poses)
+                moved = np.hypot(opt[:, 0] - cur[:, 0], opt[:, 1] - cur[:, 1]).max()
+                turned = np.abs((opt[:, 2] - cur[:, 2] + math.pi) % (2 * math.pi) - math.pi).max()
+                if moved > cfg.loop_rerender_m or turned * cfg.csm_max_range_m > cfg.loop_rerender_m:
+                    self.poses = [p.copy() for p in opt]
+                    self._rerender()
+                else:
+                    self.poses[k] = opt[k].copy()
         return n_loops
 
-    def _search_loops(self, k, local, pts, rr) -> int:
+    def _levels_of(self, sm: _Submap) -> tuple[np.ndarray, float, float]:
+        """The 4-level grids of a submap's scans, in the frame of its anchor scan (cached)."""
+        hit = self._cache.get(sm.index)
+        if hit is not None:
+            self._cache.move_to_end(sm.index)
+            return hit
+        anchor = self.poses[sm.anchor]
+        grid = _Grid(self.res, len(csm.LEVEL_WIDTHS))
+        clouds = []
+        for j in sm.nodes:
+            if not self.inserted[j]:
+                continue
+            rel = relative3(anchor, self.poses[j])
+            xs, ys = csm.transform_points(self._pts[j], rel[0], rel[1], rel[2])
+            if xs.size:
+                clouds.append((xs, ys))
+        if clouds:
+            allx = np.concatenate([c[0] for c in clouds])
+            ally = np.concatenate([c[1] for c in clouds])
+            grid.ensure(allx.min(), ally.min(), allx.max(), ally.max(), 4.0 * self.config.csm_sigma_m + 0.5)
+            for xs, ys in clouds:
+                csm.stamp_points(grid.levels[0], xs, ys, grid.x0, grid.y0, self.res, self._kernels[0], self._r, 1)
+            grid.rebuild_bounds()
+        out = (grid.levels, grid.x0, grid.y0)
+        self._cache[sm.index] = out
+        while len(self._cache) > self.config.loop_cache_submaps:
+            self._cache.popitem(last=False)
+        return out
+
+    def _search_loops(self, k, pts, rr) -> int:
         cfg = self.config
         g = self.graph
-        here = compose3(self._correction, local)
-        newest = self.active[0].index
+        here = self.poses[k]
         cands = []
         for sm in self.submaps:
-            if not sm.finished or sm.index >= newest - 1 or not sm.nodes:
-                continue
-            if self._path_m[k] - self._path_m[sm.nodes[-1]] < cfg.loop_min_separation_m:
-                continue  # a submap just left: the front end's own constraints hold it
-            anchor_glob = g.pose(sm.anchor)
-            corr = compose3(anchor_glob, _inverse(sm.anchor_local))  # common frame from this submap's frame
-            centre = compose3(corr, np.array([*sm.centre_local, 0.0]))
-            d = math.hypot(centre[0] - here[0], centre[1] - here[1])
+            if not sm.finished or self._path_m[k] - self._path_m[sm.nodes[-1]] < cfg.loop_min_separation_m:
+                continue  # a submap just left: the front end's own matches hold it
+            xy = np.array([self.poses[j][:2] for j in sm.nodes]).mean(axis=0)
+            d = math.hypot(xy[0] - here[0], xy[1] - here[1])
             if d <= cfg.loop_max_distance_m:
-                cands.append((d, sm, corr))
+                cands.append((d, sm))
         cands.sort(key=lambda c: c[0])
         n = 0
-        for _, sm, corr in cands[:cfg.loop_max_candidates]:
-            pred = relative3(corr, here)  # the scan's pose in the submap's frame
-            lv = self._levels_of(sm)
-            found, x, y, th, cov, q = self._match(lv, sm.x0, sm.y0, pts, rr, pred, cfg.loop_search_xy_m,
-                                                  cfg.loop_search_theta_rad, 1.0, 1.0, False)
-            if not found or q < cfg.loop_min_quality:
+        for _, sm in cands[:cfg.loop_max_candidates]:
+            levels, x0, y0 = self._levels_of(sm)
+            if levels.shape[1] == 0:
                 continue
-            rel = relative3(sm.anchor_local, np.array([x, y, th]))
-            c = _rotate_cov(cov, sm.anchor_local[2])
+            anchor = self.poses[sm.anchor]
+            pred = relative3(anchor, here)  # the scan's pose in the anchor's frame
+            found, x, y, th, cov, q = self._match(levels, x0, y0, pts, rr, pred, cfg.loop_search_xy_m,
+                                                  cfg.loop_search_theta_rad, 1.0, 1.0, False,
+                                                  cfg.loop_unique_margin, cfg.loop_angle_step_rad)
+            self.last_loop_quality = q
+            self.last_loop_quality = q
+            if not found or q < cfg.loop_min_quality or self.last_spread_m > cfg.loop_max_spread_m:
+                continue  # poor, or ambiguous (a corridor, a repeated structure)
+            # a best pose on the window's border is no peak: the true one may lie outside
+            edge = cfg.loop_search_xy_m - 3.0 * cfg.csm_sigma_m
+            if abs(x - pred[0]) > edge or abs(y - pred[1]) > edge \
+                    or abs(wrap(th - pred[2])) > cfg.loop_search_theta_rad - math.radians(3.0):
+                continue
+            c = cov.copy()
             c[0, 0] += cfg.loop_min_sigma_xy_m ** 2
             c[1, 1] += cfg.loop_min_sigma_xy_m ** 2
             c[2, 2] += cfg.loop_min_sigma_theta_rad ** 2
-            # the Cauchy kernel's scale: the drift the chain between the two scans may have built up
+            # the Cauchy kernel's scale: the drift the path between the two scans may have built up
             # (whitened by the closure's own position std), so that a true closure after a long
             # loop is not taken for an outlier, while one far beyond that drift is
             drift = cfg.loop_drift_base_m + cfg.loop_drift_per_m * (self._path_m[k] - self._path_m[sm.anchor])
-            g.add_between(sm.anchor, k, rel, c, robust=True, scale=drift / math.sqrt(max(c[0, 0], c[1, 1])))
+            g.add_between(sm.anchor, k, np.array([x, y, th]), c, robust=True,
+                          scale=drift / math.sqrt(max(c[0, 0], c[1, 1])))
             self.loop_constraints.append((sm.anchor, k))
             self.n_loop_closures += 1
             n += 1
@@ -400,7 +501,7 @@ class SubmapSLAM:
     def render(self, config: SlamConfig | None = None):
         """The EM (:class:`~platoon_env.slam.envmap.EnvironmentalMap`, eqs. 1, 6-7) re-rendered from
         every inserted scan at its current estimate (the optimised poses with loop closure), on
-        ``config``'s grid (default: 0.1 m cells, the improved preset's measurement model)."""
+        ``config``'s grid (default: the improved preset's 0.1 m cells and measurement model)."""
         from platoon_env.slam.envmap import EnvironmentalMap
         from platoon_env.slam.measurement import build_measurement_map, effective_p_add
         from platoon_env.slam.scan import scan_points
@@ -410,6 +511,6 @@ class SubmapSLAM:
         em = EnvironmentalMap(cfg, offset_m=0.0)
         p_add = effective_p_add(cfg, self.geometry)
         for k, ranges in enumerate(self._ranges_log):
-            pts = scan_points(ranges, self.geometry, cfg)
-            em.merge(build_measurement_map(pts, traj[k], cfg, p_add))
+            if self.inserted[k]:
+                em.merge(build_measurement_map(scan_points(ranges, self.geometry, cfg), traj[k], cfg, p_add))
         return em
