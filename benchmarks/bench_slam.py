@@ -25,6 +25,7 @@ import os
 import statistics
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
@@ -111,11 +112,18 @@ def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
                 check.append((_outputs(res), f.env_map.row0, f.env_map.col0, f.env_map.logodds.copy()))
         return t[1:], f
 
-    # warm-up (JIT, numba cache) and the bit-for-bit comparison of the two paths
+    # warm-up (JIT, numba cache) and the bit-for-bit comparison of the two paths (the Python
+    # reference has neither the guard nor the own-scan seeding: compared with both off)
     ref_out: list = []
     new_out: list = []
     timed_run(True, ref_out)
     timed_run(False, new_out)
+    cfg_timed = cfg
+    cfg = replace(cfg_timed, guard=False, seed_own_scan=False)
+    ref_out, new_out = [], []
+    timed_run(True, ref_out)
+    timed_run(False, new_out)
+    cfg = cfg_timed
     same = all(np.array_equal(a[0], b[0]) and a[1:3] == b[1:3] and np.array_equal(a[3], b[3])
                for a, b in zip(ref_out, new_out))
     t_ref, t_new = [], []
@@ -198,12 +206,15 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
     fused._reset_tags(tags, size)
     tag = [0]
 
+    cnt = np.empty(cand.shape[0])
+    exc = np.empty(cand.shape[0])
+
     def score():
         s_e_pre = np.empty((region[3] - size + 1, region[2] + 1), dtype=np.int64)
         s_e_ok = np.zeros(region[3] - size + 1, dtype=np.bool_)
         tag[0] += cand.shape[0]
         fused._score(core.bits, h_em, w_em, em.row0, em.col0, *region, px, py, qbuf, cand, res, size, tags, tag[0],
-                     s_e_pre, s_e_ok, lam)
+                     s_e_pre, s_e_ok, lam, cnt, exc)
 
     em_copy = [lo.copy(), (em.hit_sums if em.hit_sums is not None else core.no_sums).copy(), core.bits.copy(),
                core.cent.copy(), em._origin.copy(), core.work.copy()]
@@ -220,7 +231,7 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
         f"one match ({cfg.rounds} round(s), sampling + scoring + read-out)": _median_us(
             lambda: fused._match(lo, core.bits, em.row0, em.col0, hits, *pose_g, *inc, fp[fused.F_XY_BASE],
                                  fp[fused.F_TH_BASE], cfg.n_candidates, halton, fp, ip, core.work, istate,
-                                 addr[0], addr[1], addr[2], out), repeats, 100),
+                                 addr[0], addr[1], addr[2], out, np.zeros(fused.N_VAR)), repeats, 100),
         f"  score {cfg.n_candidates} candidates (1 round)": _median_us(score, repeats, 200),
         "measurement map + EM merge (eqs. 1, 6-7)": _median_us(merge, repeats, 100),
     }

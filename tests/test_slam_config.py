@@ -30,7 +30,7 @@ def test_improved_preset_differs_and_is_valid():
     imp = preset("improved")
     assert imp == SlamConfig.improved()
     assert imp.rounds > 1 and imp != SlamConfig()
-    assert set(PRESETS) == {"paper", "improved"}
+    assert set(PRESETS) == {"paper", "improved", "full"}
 
 
 def test_unknown_preset_is_a_clear_error():

@@ -192,7 +192,8 @@ def test_em_extent_is_in_the_common_frame():
 
 
 def test_follower_merges_only_the_leader_scan():
-    f = FollowerSLAM(None, GEOM, rng=_rng())
+    # (with seed_own_scan, the default, the follower's first own scan is merged too, at its known pose)
+    f = FollowerSLAM(SlamConfig(seed_own_scan=False), GEOM, rng=_rng())
     own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
     f.reset(own0, lead0)
     lscan = _room_scan(lead0)

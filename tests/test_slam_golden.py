@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from platoon_env.slam.config import SlamConfig, preset
+from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry
 

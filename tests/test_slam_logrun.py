@@ -72,7 +72,7 @@ def _parser():
 @pytest.mark.parametrize("argv, message", [
     (["--cell", "abc"], "--cell must be a positive number of metres, got 'abc'"),
     (["--cell", "-0.1"], "--cell must be a positive number"),
-    (["--preset", "fast"], "--preset must be one of paper, improved, got 'fast'"),
+    (["--preset", "fast"], "--preset must be one of paper, improved, full, got 'fast'"),
     (["--seed", "x"], "--seed must be a non-negative integer"),
 ])
 def test_cli_invalid_options_give_a_one_line_error(tmp_path, capsys, argv, message):

@@ -20,7 +20,8 @@ timestamps, robust to the ways they break: steps of zero (csail's stamps are tru
 values), a wrapped or reversed clock (infinite-corridor counts down from -0.4 s, then wraps to
 4.3e9 s), single jumps (each step is capped at 10 x the median step). When fewer than half the
 steps have a usable time, the duration is the odometry path length at ``CARMEN_NOMINAL_SPEED_MPS``
-(1 m/s, more than the data sets' robots drive: a shorter duration, so a stricter speed test). Lines starting with ``#`` and
+(1 m/s, more than the data sets' robots drive: a shorter duration, so a stricter speed test).
+Lines starting with ``#`` and
 other record types are skipped; a malformed ODOM or FLASER line raises ValueError naming the
 file, the line number and the problem. Files ending in ``.gz`` are read through gzip; a truncated
 or corrupt gzip file raises ValueError (one line, naming the file and the last line read).
@@ -58,7 +59,8 @@ import numpy as np
 from platoon_env.slam.scan import ScanGeometry
 
 __all__ = ["CarmenLog", "read_carmen_log", "carmen_scan_geometry", "read_reference_poses", "no_return_threshold",
-           "log_duration_s", "CARMEN_NOMINAL_SPEED_MPS", "CARMEN_NO_RETURN_M", "CarmenLogWarning", "CARMEN_MAX_SPEED_MPS", "CARMEN_JUMP_FLOOR_M",
+           "log_duration_s", "CARMEN_NOMINAL_SPEED_MPS", "CARMEN_NO_RETURN_M", "CarmenLogWarning",
+           "CARMEN_MAX_SPEED_MPS", "CARMEN_JUMP_FLOOR_M",
            "CARMEN_MAX_GAP_S", "CARMEN_MAX_CONSECUTIVE_SKIPS"]
 
 CARMEN_NO_RETURN_M = 50.0  # [m] readings >= this are no-returns when nothing else is known

@@ -108,6 +108,7 @@ __all__ = ["SlamConfig", "PRESETS", "SAMPLINGS", "READOUTS", "preset", "logit"]
 
 PRESETS = ("paper", "improved", "full")
 FRONT_ENDS = ("candidates", "correlative")
+LOOP_KERNELS = ("geman_mcclure", "cauchy")
 SAMPLINGS = ("halton", "gaussian")
 READOUTS = ("top_mean", "argmax")
 
@@ -175,11 +176,11 @@ class SlamConfig:
     logodds_min: float = -6.9  # [-] clamp of the EM log-odds (p ~ 0.001)
     logodds_max: float = 6.9  # [-] clamp of the EM log-odds (p ~ 0.999)
     em_margin_cells: int = 100  # [cells] extra room added on a side when the EM grows
-    # --- the guard (beyond the paper; module docstring "The guard"): False = today's estimator
+    # --- the guard (beyond the paper; fused._guard_test / the submaps module): False = the estimator without it
     guard: bool = True  # master switch of everything the guard adds (gating, wide search, uncertainty)
-    guard_min_lambda: float = 0.1  # [-] a best λ at or below this carries no information: not taken
-    guard_lambda_ratio: float = 0.5  # [-] best λ below this x median λ of the recent taken matches: not taken
-    guard_recover_after: int = 2  # [-] this many rejected matches in a row: a wide (recovery) search
+    # [-] correlative front end: a quality below this x the median of the recent taken matches: not taken
+    guard_lambda_ratio: float = 0.5
+    guard_recover_after: int = 2  # [-] correlative front end: this many rejected matches in a row: a wide search
     guard_merge_after: int = 10  # [-] rejected matches in a row after which scans are merged at the prediction
     seed_own_scan: bool = True  # a follower's first own scan is merged into its EM at its known initial pose
     # --- front end (module docstring "Front ends"): "candidates" = the paper's sampled candidates
@@ -224,7 +225,8 @@ class SlamConfig:
     loop_max_distance_m: float = 15.0  # [m] submaps whose centre is farther than this are not searched
     loop_max_candidates: int = 2  # [-] nearest finished submaps searched per search
     loop_min_separation_m: float = 20.0  # [m] only submaps left at least this far back along the path
-    loop_robust_scale: float = 1.0  # [-] Cauchy kernel scale of loop-closure factors x the drift bound below
+    loop_robust_scale: float = 1.0  # [-] robust kernel scale of loop-closure factors x the drift bound below
+    loop_robust_kernel: str = "geman_mcclure"  # "geman_mcclure" (redescending) | "cauchy" (posegraph module docstring)
     loop_drift_base_m: float = 0.3  # [m] position drift the front end may build up: base ...
     loop_drift_per_m: float = 0.03  # [m/m] ... plus this per metre travelled between the two scans
     loop_min_sigma_xy_m: float = 0.02  # [m] floor of a constraint's position std
@@ -289,7 +291,6 @@ class SlamConfig:
         v.positive_int(o, "em_margin_cells", self.em_margin_cells, minimum=0)
         v.boolean(o, "guard", self.guard)
         v.boolean(o, "seed_own_scan", self.seed_own_scan)
-        v.in_range(o, "guard_min_lambda", self.guard_min_lambda, -1.0, 1.0, hi_open=True)
         v.in_range(o, "guard_lambda_ratio", self.guard_lambda_ratio, 0.0, 1.0)
         v.positive_int(o, "guard_recover_after", self.guard_recover_after)
         v.positive_int(o, "guard_merge_after", self.guard_merge_after)
@@ -299,7 +300,8 @@ class SlamConfig:
         for name in ("csm_sigma_m", "csm_effective_points", "csm_max_range_m", "csm_window_sigmas",
                      "csm_recover_xy_m", "csm_recover_theta_rad", "submap_travel_m", "loop_search_xy_m",
                      "loop_search_theta_rad", "loop_max_distance_m", "loop_robust_scale", "loop_drift_base_m",
-                     "loop_min_separation_m", "loop_rerender_m", "csm_degenerate_sigma_m", "loop_max_spread_m", "odom_robust_sigmas", "loop_min_sigma_xy_m",
+                     "loop_min_separation_m", "loop_rerender_m", "csm_degenerate_sigma_m", "loop_max_spread_m",
+                     "odom_robust_sigmas", "loop_min_sigma_xy_m",
                      "loop_min_sigma_theta_rad"):
             v.positive(o, name, getattr(self, name))
         v.in_range(o, "csm_outlier_probability", self.csm_outlier_probability, 0.0, 1.0, lo_open=True, hi_open=True)
@@ -326,6 +328,7 @@ class SlamConfig:
             v.positive_int(o, name, getattr(self, name), minimum=2 if name == "submap_max_scans" else 1)
         v.positive_int(o, "loop_extra_iterations", self.loop_extra_iterations, minimum=0)
         v.boolean(o, "loop_closure", self.loop_closure)
+        v.one_of(o, "loop_robust_kernel", self.loop_robust_kernel, LOOP_KERNELS)
         if self.loop_closure and self.front_end != "correlative":
             raise ConfigError(f"{o}.loop_closure needs front_end='correlative', got front_end={self.front_end!r}")
         for name, bound in (("csm_max_range_m", 200.0), ("csm_recover_xy_m", 20.0), ("loop_search_xy_m", 20.0),

@@ -211,25 +211,26 @@ def _py_hypot(a, b):
 F_RES, F_P_HIT_MAX, F_P_MIN, F_LO_MIN, F_LO_MAX, F_L_OCC, F_FREE_MARGIN, F_SURFACE_MARGIN, \
     F_XY_BASE, F_XY_PER_M, F_XY_PER_RAD, F_TH_BASE, F_TH_PER_RAD, F_TH_PER_M, F_ROUND_SHRINK, \
     F_REC_XY_BASE, F_REC_TH_BASE, F_REC_RATIO, F_REF_MAX_PAIR, F_REF_MAX_SHIFT, F_REF_MAX_ROT, \
-    F_MATCH_RANGE, F_KNOWN_FREE, F_FRAME_OFFSET, F_FRAME_YAW, F_FRAME_COS, F_FRAME_SIN, \
-    F_GUARD_MIN_LAM, F_GUARD_RATIO = range(29)
-N_FP = 29
+    F_MATCH_RANGE, F_KNOWN_FREE, F_FRAME_OFFSET, F_FRAME_YAW, F_FRAME_COS, F_FRAME_SIN = range(27)
+N_FP = 27
 # integer parameters (ip)
 I_SIZE, I_NCAND, I_ROUNDS, I_READOUT_K, I_TOP_MEAN, I_REC_ON, I_REC_HISTORY, I_REC_MIN_HISTORY, \
     I_REC_NCAND, I_REF_ITERS, I_REF_SEARCH, I_REF_MIN_PAIRS, I_MIN_VALID, I_KNOWN_ONLY, I_FREE_NO_RETURN, \
-    I_EM_MARGIN, I_HAS_SUMS, I_GUARD, I_GUARD_RECOVER_AFTER, I_GUARD_MERGE_AFTER, I_SEED_OWN, \
-    I_REC_HALTON = range(22)
-N_IP = 22
+    I_EM_MARGIN, I_HAS_SUMS, I_GUARD, I_GUARD_MERGE_AFTER, I_SEED_OWN, I_REC_HALTON = range(21)
+N_IP = 21
 # scanner constants (g): mount x, mount y, min range, max range, p_add of eq. (1), then the beams'
 # cos and sin (robot frame) and the hit log-odds table (scanner_params)
 G_MX, G_MY, G_MIN, G_MAX, G_P_ADD = range(5)
 G_N = 5
 # output row per tracker
 O_HAS, O_POSE, O_PRED, O_LAM, O_LAM_PRED, O_ACCEPTED, O_N_POINTS, O_N_SCORED, O_RECOVERED, O_REFINED, \
-    O_TRACK, O_SIGMA, O_QUALITY, O_REJECTED = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14, 17, 18, 19
-N_OUT = 20
+    O_TRACK, O_SIGMA, O_QUALITY, O_REJECTED, O_EVIDENCE = 0, 1, 4, 7, 8, 9, 10, 11, 12, 13, 14, 17, 18, 19, 20
+#: the guard's evidence of the match (:func:`_match`'s ``var_out[1:N_EVIDENCE + 1]``) from O_EVIDENCE on
+N_EVIDENCE = 7
+N_OUT = 27
 # tracker state (tstate, float64, one row per tracker): pose (grid frame), last odometry,
-# initialised flag, position variance [m²] (the guard's uncertainty); then the output row; then the ring buffer of recent accepted λ
+# initialised flag, position variance [m²] (the guard's uncertainty); then the output row; then the
+# ring buffer of recent accepted λ
 T_OUT = 8
 T_REC = T_OUT + N_OUT
 # integer state (istate, int64): last scoring tag, EM version the bitmap reflects, last merge
@@ -237,6 +238,8 @@ T_REC = T_OUT + N_OUT
 # ring buffer
 # ring buffer, then per tracker the guard's count of consecutive rejected matches
 K_TAG, K_VERSION, K_STAMP, K_TAGS_READY, R_COUNT, R_HEAD, K_REJECTS = 0, 1, 2, 3, 4, 5, 8
+#: entries of a match's landscape summary (:func:`_match`'s ``var_out``)
+N_VAR = 8
 #: the scoring tags are int16 (:func:`_score`); this one, above every candidate's, marks the border
 TAG_BORDER = 2**15 - 1
 N_ISTATE = 10
@@ -286,8 +289,6 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     fp[F_REF_MAX_ROT] = cfg.refine_max_rotation_rad
     fp[F_MATCH_RANGE] = cfg.match_range_m
     fp[F_KNOWN_FREE] = float(np.float32(-cfg.known_free_logodds))
-    fp[F_GUARD_MIN_LAM] = cfg.guard_min_lambda
-    fp[F_GUARD_RATIO] = cfg.guard_lambda_ratio
     ip = np.zeros(N_IP, dtype=np.int64)
     ip[I_SIZE] = cfg.window_cells
     ip[I_NCAND] = cfg.n_candidates
@@ -307,7 +308,6 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     ip[I_EM_MARGIN] = cfg.em_margin_cells
     ip[I_HAS_SUMS] = cfg.refine_iterations > 0
     ip[I_GUARD] = cfg.guard
-    ip[I_GUARD_RECOVER_AFTER] = cfg.guard_recover_after
     ip[I_GUARD_MERGE_AFTER] = cfg.guard_merge_after
     ip[I_SEED_OWN] = cfg.seed_own_scan
     ip[I_REC_HALTON] = cfg.recovery_lambda_ratio > 0.0 or cfg.guard  # the wide search's points are packed
@@ -537,7 +537,7 @@ def _column_prefix(bits, h, w, r_first, n_rows, c0, size, out):
 # ---------------------------------------------------------------------------- matching
 @njit(cache=True)
 def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0, s_e_pre,
-           s_e_ok, lam):
+           s_e_ok, lam, cnt, exc):
     """λ (eq. 2) of every candidate into ``lam``, as :func:`kernels.score_in_region` computes it
     (``-inf`` for a candidate whose window leaves the search region ``rmin, cmin, hr, wr``).
 
@@ -549,7 +549,11 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     :data:`TAG_BORDER`, :func:`_reset_tags`; tags only grow) counts for S_M, and for S_ME if occupied
     (bitmap). S_E is a difference of the column-strip prefix sums ``s_e_pre[oj]`` of the window's
     column offset ``oj`` in the search region (:func:`_column_prefix`, computed when a candidate
-    first needs it: ``s_e_ok``). The same cells as the reference kernel, so the same sums."""
+    first needs it: ``s_e_ok``). The same cells as the reference kernel, so the same sums.
+
+    For the guard, per candidate: ``cnt`` = S_ME (returns' cells that are occupied in the EM) and
+    ``exc`` = S_ME - S_M S_E / N, its excess over the count a random placement of the same cells
+    in the same window would have (0 for a candidate off the region)."""
     n_cand = cand.shape[0]
     half = size // 2
     n_pts = px.shape[0]
@@ -564,6 +568,8 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
     chg = chg_words.view(np.uint8)
     for k in range(n_cand):
         lam[k] = -np.inf
+        cnt[k] = 0.0
+        exc[k] = 0.0
         wr0, wc0 = window_origin(cand[k, 0], cand[k, 1], res, half)
         oi = wr0 - rmin
         oj = wc0 - cmin
@@ -607,6 +613,8 @@ def _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf,
             s_e_ok[oj] = True
         s_e = s_e_pre[oj, oi + size] - s_e_pre[oj, oi]
         lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
+        cnt[k] = float(s_me)
+        exc[k] = float(s_me) - float(s_m) * float(s_e) / float(n_cells)
 
 
 @njit(cache=True)
@@ -692,7 +700,13 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
     tags = work[t0_:t0_ + (n_tags + 1) // 2].view(np.int16)[:n_tags]
     cand = np.empty((n_cand, 3))
     lam = np.empty(n_cand)
+    cnt = np.empty(n_cand)
+    exc = np.empty(n_cand)
     order = np.empty(n_cand, dtype=np.int64)
+    c_best = 0.0
+    x_best = 0.0
+    c_pred = 0.0
+    x_pred = 0.0
     bx = pred_x
     by = pred_y
     bth = pred_th
@@ -735,17 +749,23 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
             tag0 = 0
         istate[K_TAG] = tag0 + n_cand
         _score(bits, h_em, w_em, em_row0, em_col0, rmin, cmin, hr, wr, px, py, qbuf, cand, res, size, tags, tag0,
-               s_e_pre, s_e_ok, lam)
+               s_e_pre, s_e_ok, lam, cnt, exc)
         scored += n_cand
         if r == 0:
             lam_pred = lam[0]
             best_lam = lam_pred
+            c_pred = cnt[0]
+            x_pred = exc[0]
+            c_best = c_pred
+            x_best = x_pred
         k = 0
         for i in range(1, n_cand):
             if lam[i] > lam[k]:
                 k = i
         if lam[k] > best_lam:
             best_lam = lam[k]
+            c_best = cnt[k]
+            x_best = exc[k]
             bx = cand[k, 0]
             by = cand[k, 1]
             bth = cand[k, 2]
@@ -758,7 +778,12 @@ def _match(logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x
         bth = _wrap(bth)
         scale *= fp[F_ROUND_SHRINK]
     if ip[I_GUARD]:
-        var_out[0] = _landscape_var(cand, lam, ip[I_READOUT_K], order, bx, by, res)
+        _landscape_var(cand, lam, ip[I_READOUT_K], order, bx, by, res, var_out)
+        var_out[1] = c_best
+        var_out[2] = x_best
+        var_out[3] = c_pred
+        var_out[4] = x_pred
+        var_out[5] = scored
     if not best_lam > 0.0:
         return best_lam, lam_pred, False, n_pts, scored
     pose_out[0] = bx
@@ -937,7 +962,7 @@ def _top_k_centroid(cand, lam, k, order):
 
 
 @njit(cache=True)
-def _landscape_var(cand, lam, k, order, x, y, res):
+def _landscape_var(cand, lam, k, order, x, y, res, out):
     """Position variance [m²] of a match read off its score landscape: the larger eigenvalue of the
     covariance about the read-out ``(x, y)`` of the ``k`` best candidates of the last round,
     weighted ``λ_i - λ_(k+1)`` (the weights of the top-mean read-out), plus the variance of a
@@ -983,7 +1008,10 @@ def _landscape_var(cand, lam, k, order, x, y, res):
     a = sxx / sw
     b = syy / sw
     c = sxy / sw
-    return 0.5 * (a + b) + math.sqrt(0.25 * (a - b) * (a - b) + c * c) + floor_var
+    root = math.sqrt(0.25 * (a - b) * (a - b) + c * c)
+    out[0] = 0.5 * (a + b) + root + floor_var  # larger eigenvalue: the guard's position variance
+    out[6] = max(0.5 * (a + b) - root, 0.0) + floor_var  # smaller eigenvalue
+    out[7] = 0.5 * math.atan2(2.0 * c, a - b)  # direction of the larger one [rad, grid frame]
 
 
 @njit(cache=True)
@@ -1031,19 +1059,45 @@ def _push_recent(recent, istate, t, cap, lam):
 
 
 @njit(cache=True)
-def _guard_ok(accepted, lam, recent, n_recent, fp, ip):
-    """The guard's test of a match: ``(good, quality)``. Good if the match was accepted, its best λ
-    carries information (``> guard_min_lambda``) and, once ``recovery_min_history`` matches were
-    taken, it is at least ``guard_lambda_ratio`` of the median λ of the recent ones. ``quality``:
-    λ over that median (λ itself before the history exists)."""
-    if n_recent >= ip[I_REC_MIN_HISTORY]:
-        med = _median(recent, n_recent)
-        quality = lam / med if med > 0.0 else lam
-        ok_ratio = lam >= fp[F_GUARD_RATIO] * med
-    else:
-        quality = lam
-        ok_ratio = True
-    return accepted and lam > fp[F_GUARD_MIN_LAM] and ok_ratio, quality
+def _z_chance(n_scored):
+    """The z-score the best of ``n_scored`` candidates reaches by chance alone: ``sqrt(2 ln n)``, the
+    expected maximum of ``n`` standard normal scores (about 2.8 for 50, 3.6 for 600)."""
+    return math.sqrt(2.0 * math.log(max(n_scored, 2.0)))
+
+
+@njit(cache=True)
+def _z_gain(ev):
+    """How much better the best candidate explains the scan than the prediction, in standard errors:
+    the difference of their excess matched-cell counts (S_ME over a random placement's) over the
+    Poisson standard error of the cells either one matches, ``sqrt(S_ME_best + S_ME_pred + 1)``."""
+    return (ev[2] - ev[4]) / math.sqrt(ev[1] + ev[3] + 1.0)
+
+
+@njit(cache=True)
+def _z_support(ev):
+    """How well the scan at the best candidate agrees with the map, in standard errors: its excess
+    matched-cell count over a random placement's, over the count's Poisson standard error,
+    ``x / sqrt(S_ME + 1)`` (near 0 for a scan from somewhere else or a featureless place, 5-10 for
+    a weak but real match on a cluttered real log, tens for a clean one)."""
+    return ev[2] / math.sqrt(ev[1] + 1.0)
+
+
+@njit(cache=True)
+def _guard_test(accepted, ev):
+    """The guard's test of a match from its landscape summary ``ev`` (:func:`_match`'s ``var_out``):
+    ``(good, quality)``. With ``z_c`` the z-score the best of that many candidates reaches by
+    chance (:func:`_z_chance`), the match is good if it was accepted and the scan is supported by
+    the map at it (:func:`_z_support` >= z_c). The candidates lie within the odometry's spread of
+    the prediction, which is no likelier a priori than any of them, so the best supported one is
+    taken even when it is only a little better than the prediction (keeping the prediction then is
+    what drifts, on real odometry). A scan the map does not support anywhere near the prediction (a
+    scan from elsewhere, a featureless place, a prediction far outside the search) is not good; the
+    caller then searches wide and takes that match only if it is supported and clearly better than
+    the prediction (:func:`_z_gain` >= z_c), else keeps the prediction. ``quality``: the support's
+    z over z_c (>= 1 for a good match)."""
+    zc = _z_chance(ev[5])
+    z = _z_support(ev)
+    return accepted and z >= zc, z / zc
 
 
 @njit(cache=True)
@@ -1082,7 +1136,7 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     em_row0 = origin[0]
     em_col0 = origin[1]
     pose = np.empty(3)
-    var = np.zeros(1)
+    var = np.zeros(N_VAR)
     guard = ip[I_GUARD] != 0
     lam, lam_pred, accepted, n_points, n_scored = _match(
         logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th, fp[F_XY_BASE],
@@ -1093,7 +1147,7 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     if ip[I_REC_ON]:
         if n_recent >= ip[I_REC_MIN_HISTORY] and lam < fp[F_REC_RATIO] * _median(recent, n_recent):
             wide = np.empty(3)
-            w_var = np.zeros(1)
+            w_var = np.zeros(N_VAR)
             w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
                 logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
                 fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton[n_base:n_base + ip[I_REC_NCAND] - 1],
@@ -1102,7 +1156,7 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
                 pose[0] = wide[0]
                 pose[1] = wide[1]
                 pose[2] = wide[2]
-                var[0] = w_var[0]
+                var[:] = w_var
                 lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
                 n_scored = w_n_scored + n_scored
                 recovered = True
@@ -1111,22 +1165,26 @@ def _track(t, hits, odom, logodds, sums, bits, cent, origin, tstate, istate, fp,
     rejected = False
     quality = lam
     if guard:
-        good, quality = _guard_ok(accepted, lam, recent, n_recent, fp, ip)
-        if not good and istate[K_REJECTS + t] + 1 >= ip[I_GUARD_RECOVER_AFTER] and ip[I_REC_HALTON]:
-            # sustained poor matches: a divergence; search wide around the prediction
+        good, quality = _guard_test(accepted, var)
+        for j in range(N_EVIDENCE):
+            row[O_EVIDENCE + j] = var[1 + j]
+        if not good and ip[I_REC_HALTON]:
+            # no distinct peak near the prediction: the prediction may be far off (or the scan from
+            # elsewhere); search wide around it at once, and take that match only if it is distinct
+            # and clearly better than the prediction in its own landscape
             wide = np.empty(3)
-            w_var = np.zeros(1)
+            w_var = np.zeros(N_VAR)
             w_lam, w_lam_pred, w_acc, w_n_points, w_n_scored = _match(
                 logodds, bits, em_row0, em_col0, hits, pred_x, pred_y, pred_th, inc_x, inc_y, inc_th,
                 fp[F_REC_XY_BASE], fp[F_REC_TH_BASE], ip[I_REC_NCAND], halton[n_base:n_base + ip[I_REC_NCAND] - 1],
                 fp, ip, work, istate, rng_fn, rng_state, ndtri_fn, wide, w_var)
             n_scored += w_n_scored
-            w_good, w_quality = _guard_ok(w_acc, w_lam, recent, n_recent, fp, ip)
-            if w_good:
+            w_good, w_quality = _guard_test(w_acc, w_var)
+            if w_good and _z_gain(w_var) >= _z_chance(w_var[5]):
                 pose[0] = wide[0]
                 pose[1] = wide[1]
                 pose[2] = wide[2]
-                var[0] = w_var[0]
+                var[:] = w_var
                 lam, lam_pred, accepted, n_points = w_lam, w_lam_pred, w_acc, w_n_points
                 good, quality, recovered = True, w_quality, True
         if good:

@@ -158,8 +158,10 @@ class MatchResult:
             tracker); ``lam`` is still the best candidate's.
         uncertainty_m: 1-sigma position uncertainty [m] of the pose after this match (the guard's,
             ``SlamConfig.guard``; NaN without it).
-        quality: the guard's quality of the match: best λ over the median λ of the recent taken
-            matches (λ itself before there are enough; NaN without the guard).
+        quality: the guard's quality of the match (NaN without the guard): with the candidates
+            front end, the z-score of the scan's support by the map at the match over the z-score the
+            best of that many candidates reaches by chance (>= 1: taken; ``fused._guard_test``); with
+            the correlative one, the mean likelihood-field value at the returns (0..1).
         rejected: the guard did not take the match (the pose is the prediction).
     """
 

@@ -2,9 +2,15 @@
 
 One ``Pose2`` variable per scan; ``BetweenFactorPose2`` factors for the odometry between consecutive
 scans, for each scan's match against its submap (relative to the submap's first scan, its anchor) and
-for loop closures against older submaps; loop closures carry a Cauchy robust noise model, so a
-false closure that contradicts the rest of the graph is down-weighted to almost nothing instead of
-bending the trajectory (``tests/test_slam_loop_closure.py``). A prior fixes the first pose.
+for loop closures against older submaps; loop closures carry a robust noise model, so a false
+closure that contradicts the rest of the graph is down-weighted to almost nothing instead of bending
+the trajectory (``tests/test_slam_guard.py``). A prior fixes the first pose.
+
+The kernel (``SlamConfig.loop_robust_kernel``): ``"geman_mcclure"`` (default) is redescending —
+the pull of a residual far beyond the scale falls as ``1/r³`` — so a closure many scales off pulls
+with almost nothing. ``"cauchy"`` is not: its pull falls only as ``1/r``, and on a long, compliant
+chain of odometry factors a closure 5 m off (scale 0.3 m) still bent the trajectory by 2.9 m in
+that test.
 
 GTSAM is used as a library: no optimiser is hand-written here.
 """
@@ -29,8 +35,13 @@ def require_gtsam():
 class PoseGraph:
     """An incremental pose graph over scan poses (metres, radians)."""
 
-    def __init__(self, robust_scale: float) -> None:
+    def __init__(self, robust_scale: float, kernel: str = "geman_mcclure") -> None:
         self._g = require_gtsam()
+        est = self._g.noiseModel.mEstimator
+        kernels = {"geman_mcclure": est.GemanMcClure, "cauchy": est.Cauchy}
+        if kernel not in kernels:
+            raise ValueError(f"kernel must be one of {tuple(kernels)}, got {kernel!r}")
+        self._kernel = kernels[kernel]
         params = self._g.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
         params.relinearizeSkip = 1
@@ -58,13 +69,13 @@ class PoseGraph:
 
     def add_between(self, a: int, b: int, relative, cov, robust: bool = False, scale: float = 1.0) -> None:
         """``pose_a⁻¹ ⊕ pose_b = relative`` with covariance ``cov`` ``(3, 3)`` (or sigmas ``(3,)``);
-        ``robust``: a Cauchy kernel of ``robust_scale x scale`` (whitened units)."""
+        ``robust``: the robust kernel with scale ``robust_scale x scale`` (whitened units)."""
         g = self._g
         c = np.asarray(cov, dtype=float)
         noise = g.noiseModel.Diagonal.Sigmas(c) if c.ndim == 1 else g.noiseModel.Gaussian.Covariance(c)
         if robust:
             k = self._robust_scale * max(1.0, float(scale))
-            noise = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Cauchy.Create(k), noise)
+            noise = g.noiseModel.Robust.Create(self._kernel.Create(k), noise)
         self._factors.add(g.BetweenFactorPose2(a, b, self._pose(relative), noise))
 
     def update(self, extra_iterations: int = 0) -> None:

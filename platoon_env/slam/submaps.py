@@ -177,7 +177,7 @@ class SubmapSLAM:
         if self.config.loop_closure:
             from platoon_env.slam.posegraph import PoseGraph
 
-            self.graph = PoseGraph(self.config.loop_robust_scale)
+            self.graph = PoseGraph(self.config.loop_robust_scale, self.config.loop_robust_kernel)
         self._loop_at_m = 0.0  # path length at the last loop-closure search
         self._last_taken = 0
 
