@@ -226,6 +226,7 @@ class SlamConfig:
     loop_max_candidates: int = 2  # [-] nearest finished submaps searched per search
     loop_min_separation_m: float = 20.0  # [m] only submaps left at least this far back along the path
     loop_robust_scale: float = 1.0  # [-] robust kernel scale of loop-closure factors x the drift bound below
+    loop_gate_sigmas: float = 3.0  # [-] a closure farther than this x sigma from the graph's estimate is not added
     loop_robust_kernel: str = "geman_mcclure"  # "geman_mcclure" (redescending) | "cauchy" (posegraph module docstring)
     loop_drift_base_m: float = 0.3  # [m] position drift the front end may build up: base ...
     loop_drift_per_m: float = 0.03  # [m/m] ... plus this per metre travelled between the two scans
@@ -329,6 +330,7 @@ class SlamConfig:
         v.positive_int(o, "loop_extra_iterations", self.loop_extra_iterations, minimum=0)
         v.boolean(o, "loop_closure", self.loop_closure)
         v.one_of(o, "loop_robust_kernel", self.loop_robust_kernel, LOOP_KERNELS)
+        v.positive(o, "loop_gate_sigmas", self.loop_gate_sigmas)
         if self.loop_closure and self.front_end != "correlative":
             raise ConfigError(f"{o}.loop_closure needs front_end='correlative', got front_end={self.front_end!r}")
         for name, bound in (("csm_max_range_m", 200.0), ("csm_recover_xy_m", 20.0), ("loop_search_xy_m", 20.0),

@@ -87,6 +87,12 @@ class PoseGraph:
         self._values = self._g.Values()
         self._estimate = None
 
+    def position_variance(self, k: int) -> float:
+        """Larger eigenvalue [m²] of the marginal covariance of variable ``k``'s position (iSAM2's
+        marginal, in the pose's own frame: the eigenvalue does not depend on it)."""
+        c = np.asarray(self._isam.marginalCovariance(k))[:2, :2]
+        return float(np.linalg.eigvalsh(0.5 * (c + c.T))[-1])
+
     def pose(self, k: int) -> np.ndarray:
         p = self._isam.calculateEstimatePose2(k)
         return np.array([p.x(), p.y(), p.theta()])

@@ -171,6 +171,7 @@ class SubmapSLAM:
         self._odo_res: list[tuple[float, float]] = []
         self._cache.clear()
         self.n_loop_closures = 0
+        self.n_gated_closures = 0  # closures the innovation gate kept out of the graph
         self.n_rerenders = 0
         self.loop_constraints: list[tuple[int, int]] = []  # (submap anchor, scan)
         self.graph = None
@@ -391,9 +392,14 @@ class SubmapSLAM:
         g = self.graph
         fxy, fth = cfg.loop_min_sigma_xy_m, cfg.loop_min_sigma_theta_rad
         g.add_node(k, est)
-        # odometry: robust (a wheel slip is an outlier of the odometry model, not a 30-sigma truth)
-        g.add_between(k - 1, k, inc, np.array([sig_xy, sig_xy, sig_th]), robust=True,
-                      scale=cfg.odom_robust_sigmas)
+        # odometry: robust (a wheel slip is an outlier of the odometry model, not a 30-sigma truth).
+        # Not when this scan's match was taken right after the previous one: the match is already
+        # the posterior of the odometry prior and the scan, and a second odometry factor would count
+        # the odometry twice (a systematic odometry error then pulls the optimised trajectory away
+        # from the matches: 1 m on a synthetic loop whose front end stayed within 0.15 m)
+        if cov is None or self._last_taken != k - 1:
+            g.add_between(k - 1, k, inc, np.array([sig_xy, sig_xy, sig_th]), robust=True,
+                          scale=cfg.odom_robust_sigmas)
         if cov is not None:
             # the match, as the motion from the newest scan whose match was taken (a rejected scan's
             # pose is only its prediction); its covariance twice (both ends)
@@ -486,6 +492,16 @@ class SubmapSLAM:
             c[0, 0] += cfg.loop_min_sigma_xy_m ** 2
             c[1, 1] += cfg.loop_min_sigma_xy_m ** 2
             c[2, 2] += cfg.loop_min_sigma_theta_rad ** 2
+            # innovation gate: the closure must agree with the graph's current estimate of the two
+            # poses within loop_gate_sigmas of their marginal position uncertainties plus its own
+            # (after a first closure the graph knows where the robot is; an aliased second one many
+            # sigmas off is not added at all, which no kernel scaled by the path's drift can ensure)
+            rel_now = relative3(g.pose(sm.anchor), g.pose(k))
+            innov = math.hypot(x - rel_now[0], y - rel_now[1])
+            gate_var = g.position_variance(sm.anchor) + g.position_variance(k) + max(c[0, 0], c[1, 1])
+            if innov > cfg.loop_gate_sigmas * math.sqrt(gate_var):
+                self.n_gated_closures += 1
+                continue
             # the Cauchy kernel's scale: the drift the path between the two scans may have built up
             # (whitened by the closure's own position std), so that a true closure after a long
             # loop is not taken for an outlier, while one far beyond that drift is
