@@ -13,7 +13,7 @@ from platoon_env.geometry import compose, relative
 from platoon_env.slam import ScanMatcherSLAM
 from platoon_env.slam.config import preset
 from platoon_env.slam.scan import ScanGeometry
-from platoon_env.slam.synthetic import box_world, cast_scan, corridor_loop_world, loop_trajectory
+from platoon_env.slam.synthetic import box_world, cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry
 
 GEOM = ScanGeometry.uniform(361, math.radians(180.0), 30.0, min_range_m=0.02)
 
@@ -121,6 +121,28 @@ def test_a_prediction_far_off_is_recovered_by_the_wide_search_at_once():
     assert math.hypot(*(st.pose[:2] - poses[49, :2])) < 0.1
 
 
+def test_a_featureless_corridor_does_not_slide():
+    """A straight corridor with nothing along it (two parallel walls 2 m apart, ends out of range):
+    only the cross-corridor position and the heading are observable. With exact odometry, the
+    full preset (correlative front end) keeps the prediction along the corridor: after 60 m the
+    estimate is within 0.3 m of it along the axis and within 5 cm across.
+
+    (The candidates front end does slide here, backwards: 4.9 m with the paper preset and 0.4 m with
+    the improved one over the same 60 m; see the report of issue 11.)"""
+    pytest.importorskip("gtsam")
+    world = np.array([[-100.0, 0.0, 300.0, 0.0], [-100.0, 2.0, 300.0, 2.0]])
+    slam = ScanMatcherSLAM(preset("full"), GEOM, rng=np.random.default_rng(0))
+    true = [np.array([0.5 * k, 1.0 + 0.2 * math.sin(0.1 * k), 0.05 * math.cos(0.1 * k)]) for k in range(120)]
+    slam.reset(true[0])
+    along, across = [], []
+    for k, p in enumerate(true):
+        st = slam.update(cast_scan(world, p, GEOM, np.random.default_rng(k), 0.01), p)
+        along.append(abs(st.pose[0] - p[0]))
+        across.append(abs(st.pose[1] - p[1]))
+    assert max(along) <= 0.3
+    assert max(across) <= 0.05
+
+
 # ----------------------------------------------------------------------------- pose graph
 def _square_loop(n_side=25, step_m=0.4):
     """Poses of a closed square loop (4 sides of ``n_side`` steps), ending where it started."""
@@ -189,3 +211,24 @@ def test_a_false_loop_closure_is_rejected_by_the_robust_kernel():
     assert dev["robust"] < 0.1
     assert dev["plain"] > 1.0
     assert dev["cauchy"] > 1.0  # why the default kernel is redescending (posegraph module docstring)
+
+
+def test_the_full_preset_closes_a_drifting_loop_and_gates_an_aliased_closure():
+    """1.15 laps of the corridor loop, 0.5 m per scan, odometry turning 0.01 rad per metre too far
+    (dead reckoning ends 4.8 m off). The full preset closes the loop; a second closure at the
+    same place, aliased 3.6 m along a corridor, is kept out of the graph by the innovation gate
+    (before the gate it was added and left the end 2.3 m off)."""
+    pytest.importorskip("gtsam")
+    world = corridor_loop_world()
+    poses = loop_trajectory(0.5, n_laps=1.15)
+    odom = noisy_odometry(poses, np.random.default_rng(3), 0.01, 0.01, 0.002, 0.0, 0.01)
+    assert math.hypot(*(odom[-1, :2] - poses[-1, :2])) > 4.0
+    slam = ScanMatcherSLAM(preset("full"), GEOM, rng=np.random.default_rng(0))
+    slam.reset(poses[0])
+    for k, (p, o) in enumerate(zip(poses, odom)):
+        slam.update(cast_scan(world, p, GEOM, np.random.default_rng(k), 0.01), o)
+    assert slam.submap_slam.n_loop_closures >= 1
+    assert slam.submap_slam.n_gated_closures >= 1
+    assert math.hypot(*(slam.pose[:2] - poses[-1, :2])) <= 0.1
+    traj = slam.trajectory()
+    assert np.max(np.hypot(*(traj[:, :2] - poses[:, :2]).T)) <= 0.3
