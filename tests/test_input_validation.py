@@ -178,7 +178,10 @@ def test_the_bounds_leave_the_presets_and_their_recovery_search_alone():
 
     geom = ScanGeometry(np.linspace(-math.pi / 2, math.pi / 2, 181), 30.0, 0.0)
     ranges = np.full(181, 5.0)
-    for cfg in (replace(SlamConfig(), spread_xy_base_m=10.0, spread_xy_per_m=2.0, spread_xy_per_rad=5.0),
+    # (with the guard, on by default, its wide search adds recovery_spread_xy_m to the base spread)
+    wide = 10.0 - SlamConfig().recovery_spread_xy_m
+    for cfg in (replace(SlamConfig(), guard=False, spread_xy_base_m=10.0, spread_xy_per_m=2.0, spread_xy_per_rad=5.0),
+                replace(SlamConfig(), spread_xy_base_m=wide, spread_xy_per_m=2.0, spread_xy_per_rad=5.0),
                 replace(SlamConfig(), window_cells=2000)):
         slam = ScanMatcherSLAM(cfg, geom, rng=np.random.default_rng(0))
         slam.reset(np.zeros(3))
