@@ -393,13 +393,11 @@ class SubmapSLAM:
         fxy, fth = cfg.loop_min_sigma_xy_m, cfg.loop_min_sigma_theta_rad
         g.add_node(k, est)
         # odometry: robust (a wheel slip is an outlier of the odometry model, not a 30-sigma truth).
-        # Not when this scan's match was taken right after the previous one: the match is already
-        # the posterior of the odometry prior and the scan, and a second odometry factor would count
-        # the odometry twice (a systematic odometry error then pulls the optimised trajectory away
-        # from the matches: 1 m on a synthetic loop whose front end stayed within 0.15 m)
-        if cov is None or self._last_taken != k - 1:
-            g.add_between(k - 1, k, inc, np.array([sig_xy, sig_xy, sig_th]), robust=True,
-                          scale=cfg.odom_robust_sigmas)
+        # Also beside a taken match, which already holds the odometry as its prior: leaving it out
+        # there (no double count) was tried and made the long corridor worse (infinite-corridor max
+        # 20.1 m vs 8.7 m): along a corridor the match's covariance does not carry what odometry knows
+        g.add_between(k - 1, k, inc, np.array([sig_xy, sig_xy, sig_th]), robust=True,
+                      scale=cfg.odom_robust_sigmas)
         if cov is not None:
             # the match, as the motion from the newest scan whose match was taken (a rejected scan's
             # pose is only its prediction); its covariance twice (both ends)
