@@ -106,7 +106,9 @@ from platoon_env._validate import ConfigError
 
 __all__ = ["SlamConfig", "PRESETS", "SAMPLINGS", "READOUTS", "preset", "logit"]
 
-PRESETS = ("paper", "improved")
+PRESETS = ("paper", "improved", "full")
+FRONT_ENDS = ("candidates", "correlative")
+LOOP_KERNELS = ("geman_mcclure", "cauchy")
 SAMPLINGS = ("halton", "gaussian")
 READOUTS = ("top_mean", "argmax")
 
@@ -174,6 +176,65 @@ class SlamConfig:
     logodds_min: float = -6.9  # [-] clamp of the EM log-odds (p ~ 0.001)
     logodds_max: float = 6.9  # [-] clamp of the EM log-odds (p ~ 0.999)
     em_margin_cells: int = 100  # [cells] extra room added on a side when the EM grows
+    # --- the guard (beyond the paper; fused._guard_test / the submaps module): False = the estimator without it
+    guard: bool = True  # master switch of everything the guard adds (gating, wide search, uncertainty)
+    # [-] correlative front end: a quality below this x the median of the recent taken matches: not taken
+    guard_lambda_ratio: float = 0.5
+    guard_recover_after: int = 2  # [-] correlative front end: this many rejected matches in a row: a wide search
+    guard_merge_after: int = 10  # [-] rejected matches in a row after which scans are merged at the prediction
+    seed_own_scan: bool = True  # a follower's first own scan is merged into its EM at its known initial pose
+    # --- front end (module docstring "Front ends"): "candidates" = the paper's sampled candidates
+    front_end: str = "candidates"  # "candidates" | "correlative" (multi-resolution search, submaps; one robot)
+    csm_resolution_m: float = 0.05  # [m] cell of the likelihood field and translation step of the search
+    csm_sigma_m: float = 0.1  # [m] std of a return about the nearest mapped return (likelihood field)
+    csm_outlier_probability: float = 0.1  # [-] likelihood floor: a return the map does not explain
+    csm_effective_points: float = 40.0  # [-] independent returns a scan is worth (neighbouring beams correlate)
+    csm_max_range_m: float = 30.0  # [m] returns farther than this are neither matched nor inserted
+    csm_max_points: int = 400  # [-] a scan with more returns is thinned to about this many (every k-th)
+    csm_min_angle_step_rad: float = math.radians(0.1)  # [rad] finest angular step of the search
+    csm_degenerate_sigma_m: float = 0.15  # [m] guard: a match whose landscape spreads farther is degenerate
+    csm_window_sigmas: float = 3.0  # [-] search window: this many odometry standard deviations each way
+    csm_min_quality: float = 0.3  # [-] guard: mean likelihood-field value at the returns needed to take a match
+    csm_recover_xy_m: float = 2.0  # [m] half width of the wide search after sustained rejections
+    csm_recover_theta_rad: float = math.pi  # [rad] its half width in heading (all headings)
+    csm_recover_min_ratio: float = 0.8  # [-] the wide search is taken only at this x the median recent quality
+    # odometry model of the correlative front end (1 sigma per scan-to-scan increment)
+    odom_xy_base_m: float = 0.03  # [m] with no motion
+    odom_xy_per_m: float = 0.1  # [m/m] per metre rolled
+    odom_xy_per_rad: float = 0.1  # [m/rad] per radian turned
+    odom_theta_base_rad: float = math.radians(1.0)  # [rad] with no motion
+    odom_theta_per_rad: float = 0.15  # [rad/rad] per radian turned
+    odom_theta_per_m: float = math.radians(3.0)  # [rad/m] per metre rolled
+    odom_adapt: bool = False  # scale the model to this robot's odometry (from the taken matches' corrections)
+    odom_adapt_history: int = 50  # [-] corrections the scale is estimated from
+    odom_adapt_min_samples: int = 10  # [-] corrections needed before it is
+    odom_adapt_min: float = 0.25  # [-] smallest factor on the model's sigmas
+    odom_adapt_max: float = 4.0  # [-] largest
+    odom_robust_sigmas: float = 3.0  # [-] Cauchy scale of the pose graph's odometry factors (slips are outliers)
+    submap_travel_m: float = 8.0  # [m] a submap is finished after this much travel ...
+    submap_max_scans: int = 200  # [-] ... or this many scans
+    # --- loop closure (front_end="correlative" only; needs gtsam, the "slam" extra)
+    loop_closure: bool = False
+    loop_every_m: float = 3.0  # [m] a loop-closure search every time the robot travelled this far
+    loop_search_xy_m: float = 4.0  # [m] half width of the loop-closure search (no odometry prior)
+    loop_search_theta_rad: float = math.radians(20.0)  # [rad] its half width in heading
+    loop_angle_step_rad: float = math.radians(0.05)  # [rad] coarsest angular step of the loop-closure search
+    loop_min_quality: float = 0.55  # [-] mean likelihood-field value a loop closure needs
+    loop_max_spread_m: float = 0.15  # [m] a loop closure whose landscape spreads farther is ambiguous
+    loop_unique_margin: float = 3.0  # [-] log-likelihood by which it must beat every pose 3 sigma / 3° away
+    loop_max_distance_m: float = 15.0  # [m] submaps whose centre is farther than this are not searched
+    loop_max_candidates: int = 2  # [-] nearest finished submaps searched per search
+    loop_min_separation_m: float = 20.0  # [m] only submaps left at least this far back along the path
+    loop_robust_scale: float = 1.0  # [-] robust kernel scale of loop-closure factors x the drift bound below
+    loop_gate_sigmas: float = 3.0  # [-] a closure farther than this x sigma from the graph's estimate is not added
+    loop_robust_kernel: str = "geman_mcclure"  # "geman_mcclure" (redescending) | "cauchy" (posegraph module docstring)
+    loop_drift_base_m: float = 0.3  # [m] position drift the front end may build up: base ...
+    loop_drift_per_m: float = 0.03  # [m/m] ... plus this per metre travelled between the two scans
+    loop_min_sigma_xy_m: float = 0.02  # [m] floor of a constraint's position std
+    loop_min_sigma_theta_rad: float = math.radians(0.5)  # [rad] floor of its heading std
+    loop_extra_iterations: int = 2  # [-] extra iSAM2 relinearisations after a loop closure
+    loop_rerender_m: float = 0.05  # [m] the map is re-rendered when optimised poses (or returns at max range) move more
+    loop_cache_submaps: int = 12  # [-] finished submaps whose search grids are kept
 
     def __post_init__(self) -> None:
         o = "SlamConfig"
@@ -229,6 +290,65 @@ class SlamConfig:
                 f"{o}.logodds_max must exceed logit(occupied_threshold) = "
                 f"{logit(self.occupied_threshold):.4g} or no cell can ever be occupied, got {self.logodds_max!r}")
         v.positive_int(o, "em_margin_cells", self.em_margin_cells, minimum=0)
+        v.boolean(o, "guard", self.guard)
+        v.boolean(o, "seed_own_scan", self.seed_own_scan)
+        v.in_range(o, "guard_lambda_ratio", self.guard_lambda_ratio, 0.0, 1.0)
+        v.positive_int(o, "guard_recover_after", self.guard_recover_after)
+        v.positive_int(o, "guard_merge_after", self.guard_merge_after)
+        v.one_of(o, "front_end", self.front_end, FRONT_ENDS)
+        if not 0.01 <= self.csm_resolution_m <= 1.0:
+            raise ConfigError(f"{o}.csm_resolution_m must be in [0.01, 1] m, got {self.csm_resolution_m!r}")
+        for name in ("csm_sigma_m", "csm_effective_points", "csm_max_range_m", "csm_window_sigmas",
+                     "csm_recover_xy_m", "csm_recover_theta_rad", "submap_travel_m", "loop_search_xy_m",
+                     "loop_search_theta_rad", "loop_max_distance_m", "loop_robust_scale", "loop_drift_base_m",
+                     "loop_min_separation_m", "loop_rerender_m", "csm_degenerate_sigma_m", "loop_max_spread_m",
+                     "odom_robust_sigmas", "loop_min_sigma_xy_m",
+                     "loop_min_sigma_theta_rad"):
+            v.positive(o, name, getattr(self, name))
+        v.in_range(o, "csm_outlier_probability", self.csm_outlier_probability, 0.0, 1.0, lo_open=True, hi_open=True)
+        v.in_range(o, "csm_min_quality", self.csm_min_quality, 0.0, 1.0)
+        v.in_range(o, "loop_min_quality", self.loop_min_quality, 0.0, 1.0)
+        v.non_negative(o, "loop_drift_per_m", self.loop_drift_per_m)
+        v.non_negative(o, "loop_unique_margin", self.loop_unique_margin)
+        v.boolean(o, "odom_adapt", self.odom_adapt)
+        v.positive_int(o, "odom_adapt_history", self.odom_adapt_history)
+        v.positive_int(o, "odom_adapt_min_samples", self.odom_adapt_min_samples)
+        v.positive(o, "odom_adapt_min", self.odom_adapt_min)
+        if self.odom_adapt_max < self.odom_adapt_min:
+            raise ConfigError(f"{o}.odom_adapt_max must be >= odom_adapt_min ({self.odom_adapt_min}), got "
+                              f"{self.odom_adapt_max!r}")
+        for name in ("odom_xy_base_m", "odom_xy_per_m", "odom_xy_per_rad", "odom_theta_per_rad", "odom_theta_per_m"):
+            v.non_negative(o, name, getattr(self, name))
+        v.positive(o, "odom_theta_base_rad", self.odom_theta_base_rad)
+        v.positive(o, "odom_xy_base_m", self.odom_xy_base_m)
+        v.positive(o, "loop_every_m", self.loop_every_m)
+        v.positive(o, "loop_angle_step_rad", self.loop_angle_step_rad)
+        v.positive(o, "csm_min_angle_step_rad", self.csm_min_angle_step_rad)
+        for name in ("csm_max_points", "submap_max_scans", "loop_max_candidates",
+                     "loop_cache_submaps"):
+            v.positive_int(o, name, getattr(self, name), minimum=2 if name == "submap_max_scans" else 1)
+        v.positive_int(o, "loop_extra_iterations", self.loop_extra_iterations, minimum=0)
+        v.boolean(o, "loop_closure", self.loop_closure)
+        v.one_of(o, "loop_robust_kernel", self.loop_robust_kernel, LOOP_KERNELS)
+        v.positive(o, "loop_gate_sigmas", self.loop_gate_sigmas)
+        if self.loop_closure and self.front_end != "correlative":
+            raise ConfigError(f"{o}.loop_closure needs front_end='correlative', got front_end={self.front_end!r}")
+        for name, bound in (("csm_max_range_m", 200.0), ("csm_recover_xy_m", 20.0), ("loop_search_xy_m", 20.0),
+                            ("csm_recover_theta_rad", math.pi), ("loop_search_theta_rad", math.pi),
+                            ("submap_travel_m", 200.0), ("csm_max_points", 10_000), ("submap_max_scans", 100_000),
+                            ("loop_cache_submaps", 1000), ("loop_extra_iterations", 100),
+                            ("csm_sigma_m", 5.0), ("csm_window_sigmas", 20.0)):
+            if getattr(self, name) > bound:
+                raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
+        if self.front_end == "correlative":
+            cells = 2.0 * (self.csm_max_range_m + self.submap_travel_m + 2.0) / self.csm_resolution_m
+            if cells > 8000:
+                raise ConfigError(f"{o}: a submap of 2 x (csm_max_range_m + submap_travel_m + 2 m) at "
+                                  f"csm_resolution_m={self.csm_resolution_m!r} would be {cells:.0f} cells wide "
+                                  "(more than 8000); use coarser cells or a shorter range")
+        for name, bound in (("guard_recover_after", 100_000), ("guard_merge_after", 100_000)):
+            if getattr(self, name) > bound:
+                raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
         # upper bounds: far beyond any sensible use, short of exhausting memory or time (a 2000 x 2000
         # window is 32 MB a map; a candidate spread of 100 m already needs 136 MB and 60 ms a scan;
         # 10,000 candidates take 7 ms a scan). The recovery search's config (base + recovery spread,
@@ -245,7 +365,7 @@ class SlamConfig:
                             ("recovery_spread_theta_rad", 2 * math.pi)):
             if getattr(self, name) > bound:
                 raise ConfigError(f"{o}.{name} must be <= {bound:g}, got {getattr(self, name)!r}")
-        if self.recovery_lambda_ratio > 0.0:
+        if self.recovery_lambda_ratio > 0.0 or self.guard:  # the guard's wide search is the recovery search
             if self.n_candidates * self.recovery_candidates_factor > 100_000:
                 raise ConfigError(f"{o}.recovery_candidates_factor x n_candidates must be <= 100000, got "
                                   f"{self.recovery_candidates_factor!r} x {self.n_candidates}")
@@ -347,18 +467,28 @@ class SlamConfig:
                        refine_iterations=10).with_cell_size(0.1)
 
 
+    @classmethod
+    def full(cls) -> SlamConfig:
+        """The correlative front end with submaps and loop closure (``front_end="correlative"``,
+        ``loop_closure=True``; :mod:`platoon_env.slam.submaps`): the preset for real logs."""
+        return replace(cls.improved(), front_end="correlative", loop_closure=True)
+
+
 @lru_cache(maxsize=8)
 def _recovery_search(config: SlamConfig) -> SlamConfig:
-    return replace(config, recovery_lambda_ratio=0.0,
+    return replace(config, recovery_lambda_ratio=0.0, guard=False,
                    spread_xy_base_m=config.spread_xy_base_m + config.recovery_spread_xy_m,
                    spread_theta_base_rad=config.spread_theta_base_rad + config.recovery_spread_theta_rad,
                    n_candidates=config.n_candidates * config.recovery_candidates_factor)
 
 
 def preset(name: str) -> SlamConfig:
-    """The named preset: ``"paper"`` or ``"improved"``. Raises ConfigError for any other name."""
+    """The named preset: ``"paper"``, ``"improved"`` or ``"full"``. Raises ConfigError for any other
+    name."""
     if name == "paper":
         return SlamConfig.paper()
     if name == "improved":
         return SlamConfig.improved()
+    if name == "full":
+        return SlamConfig.full()
     raise ConfigError(f"unknown SLAM preset {name!r}; choose one of {PRESETS}")
