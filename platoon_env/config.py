@@ -364,8 +364,11 @@ class EnvConfig:
         """This configuration with everything platoon_v0 (the per-world simulator before the
         batched core) did not have turned off, so its episodes are v0's: no actuation noise in the
         true motion, the v0 observation (no governor inputs, so the paper's controller does not
-        govern its speed). ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
+        govern its speed), the SLAM without its guard and without seeding the EM from the own first
+        scan. ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
         fields.setdefault("motion", MotionNoise.off())
+        slam = fields.get("slam", SlamConfig())
+        fields["slam"] = replace(slam, guard=False, seed_own_scan=False)
         obs = fields.get("observation", ObservationConfig())
         fields["observation"] = replace(obs, safety=False)
         return cls(**fields)
