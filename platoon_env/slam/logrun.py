@@ -14,9 +14,11 @@ Map frame: the odometry frame (the log's first pose is the origin). With ``SlamC
 the EM grid is rotated by ``map_frame_yaw_rad``; ROS maps cannot be rotated, so the trajectory is
 always written in the map's frame (it then starts at ``(0, 0, -yaw)``).
 
-The command-line entry is ``platoon slam-log LOG --out DIR [--preset paper|improved] [--cell M]``.
-The default preset is the paper's; on the three real logs only ``--preset improved`` keeps the max
-position error within a tenth of dead reckoning's (``benchmarks/bench_slam_logs.py``).
+The command-line entry is ``platoon slam-log LOG --out DIR [--preset paper|improved|full] [--cell M]
+[--fov DEG] [--max-range M]``.
+The default preset is the paper's; on real logs use ``--preset full`` (loop closure, needs gtsam:
+below dead reckoning on all nine logs of ``../shared/data``) or ``improved`` (better on most indoor
+logs, worse than dead reckoning on two); ``benchmarks/bench_slam_logs.py`` has the table.
 
 Every file is written under a temporary name and renamed into place when complete (the map's
 ``.pgm`` before the ``.yaml`` that names it). The command also checks ``--out`` before reading the
@@ -348,7 +350,7 @@ def register_cli(subparsers) -> argparse.ArgumentParser:
                    help="replace an existing non-empty --out that holds an earlier slam-log output")
     p.add_argument("--preset", default="paper", metavar="NAME",
                    help=f"SLAM preset, one of {', '.join(PRESETS)} (default: %(default)s, as in the env; on "
-                        "real logs with a scan per metre use improved, see the README)")
+                        "real logs with a scan per metre use full or improved, see the README)")
     p.add_argument("--cell", default=None, metavar="M", help="cell size [m] (default: the preset's; bounds: "
                                                              "SlamConfig.cell_size_m)")
     p.add_argument("--seed", default="0", metavar="N", help="candidate generator seed (default: 0)")
