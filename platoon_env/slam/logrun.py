@@ -45,7 +45,6 @@ from platoon_env._validate import ConfigError
 from platoon_env.geometry import relative, wrap_angle
 from platoon_env.slam.carmen import log_duration_s, read_carmen_log, read_reference_poses
 from platoon_env.slam.config import PRESETS, SlamConfig, preset
-from platoon_env.slam.estimators import ScanMatcherSLAM
 
 __all__ = ["TrajectoryErrors", "LogRunResult", "compare_trajectories", "reference_path_for", "run_log",
            "write_trajectory_tsv", "read_trajectory_tsv", "register_cli", "MAX_MAP_CELLS", "OUTPUT_FILES"]
@@ -224,6 +223,8 @@ def run_log(log_path, out_dir, preset: str = "paper", cell_m: float | None = Non
     out.mkdir(parents=True, exist_ok=True)
 
     geometry = log.scan_geometry(max_range_m, math.radians(fov_deg))
+    from platoon_env.slam.estimators import ScanMatcherSLAM  # (compiled kernels: not at `platoon --help`)
+
     slam = ScanMatcherSLAM(cfg, geometry, rng=np.random.default_rng(seed))
     slam.reset(log.odom_poses[0])
     traj = np.empty((log.n_scans, 3))
