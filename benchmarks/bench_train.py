@@ -3,7 +3,7 @@ env against the per-world simulator it replaced, same number of steps, in the sa
 
 Both run their own defaults — what a user gets from ``platoon train --algo ppo``: the v0 command
 (git revision ``--v0-ref``, extracted under ~/.cache) stepped 2 env copies with ``n_steps=1024``;
-today's steps 32 worlds with ``n_steps=64``. Both collect 4 096 follower steps per rollout and
+today's steps 8 worlds with ``n_steps=512`` (8 192 follower steps per rollout against v0's 4 096) and
 then run the same PPO update (10 epochs of minibatches of 256), so the learner's work per step is
 the same; what differs is the simulator and how it is batched. Evaluation and checkpoints are off
 in both (``--eval-freq 0 --checkpoint-freq 0``). Runs alternate (v0, today, v0, today...) so a
@@ -71,7 +71,7 @@ def main() -> int:
     n = args.timesteps
     print(f"platoon train --algo ppo, {n} follower steps, ground truth, random scenario "
           f"(medians of {args.repeats} alternating runs)")
-    for k, label in (("v0", f"v0 ({args.v0_ref}, 2 env copies)"), ("now", "vector env (32 worlds)")):
+    for k, label in (("v0", f"v0 ({args.v0_ref}, 2 env copies)"), ("now", "vector env (8 worlds)")):
         wall, learn = med[k]
         print(f"  {label:32s} process {wall:7.1f} s ({n / wall:6.0f} follower-steps/s)   "
               f"learn {learn:7.1f} s ({n / learn:6.0f} follower-steps/s)")

@@ -60,7 +60,7 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
     """Hyper-parameters of the SB3 algorithm (keyword arguments of ``PPO``/``SAC``)."""
     if algo == "ppo":
         return {
-            "n_steps": 64,  # per entry: 64 entries (32 worlds x 2 followers) -> 4096 per rollout
+            "n_steps": 512,  # per entry: 16 entries (8 worlds x 2 followers) -> 8192 per rollout (RESULTS.md: 64 was weaker)
             "batch_size": 256,
             "n_epochs": 10,
             "learning_rate": 3e-4,
@@ -101,7 +101,7 @@ class TrainConfig:
     localization: str = "ground_truth"
     scenario: str = "random"
     seed: int = 0
-    n_envs: int = 32  # worlds of the batched simulator; the VecEnv has n_envs x n_followers entries
+    n_envs: int = 8  # worlds of the batched simulator; the VecEnv has n_envs x n_followers entries
     max_cycles: int | None = None  # episode cap [steps]; None: the scenario's end (random: 1200)
     residual_scale: float | None = None  # None: direct control; > 0: residual on the paper controller
     normalize: bool = True  # VecNormalize on observations and rewards (statistics saved with the model)
