@@ -60,7 +60,7 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
     """Hyper-parameters of the SB3 algorithm (keyword arguments of ``PPO``/``SAC``)."""
     if algo == "ppo":
         return {
-            "n_steps": 512,  # per entry: 16 entries (8 worlds x 2 followers) -> 8192 per rollout (RESULTS.md: 64 was weaker)
+            "n_steps": 512,  # per entry: 8 worlds x 2 followers -> 8192 per rollout (RESULTS.md: 64 was weaker)
             "batch_size": 256,
             "n_epochs": 10,
             "learning_rate": 3e-4,
