@@ -21,23 +21,9 @@ __all__ = ["PaperController"]
 
 
 class PaperController:
-    """Spline + PI platooning controller of Esaka et al.
-
-    Args:
-        gains: K1..K4 of eqs. (8) and (9) and the anti-windup clamp of the integral.
-        robot: speed limits used to scale the command into the normalised action.
-        control_period_s: the env's step [s] (the integral of eq. (9) accumulates ``e * dt``).
-        observation: the env's observation configuration (to find the entries by name).
-        allow_reverse: if False (default, as in the paper) the target speed is kept >= 0.
-
-    Anti-windup: the integral only accumulates while the speed command is not saturated (or when
-    the new error would bring it back from saturation), and is clamped to
-    ``gains.integral_limit_m_s``. Yaw-rate saturation: when eq. (8) asks for more than the robot's
-    yaw-rate limit, speed and yaw rate are scaled down together, so the robot still turns on the
-    curvature the law wants (far from the path this means turning almost in place). Speed
-    governor (:mod:`platoon_env.control.safety`, when the observation carries its inputs): the
-    speed never exceeds what lets the robot stop before the end of its known track and short of
-    what its own laser sees ahead.
+    """Spline + PI platooning controller of Esaka et al., as a policy on observation dicts: one
+    :class:`platoon_env.control.controller.PaperControlLaw` slot per agent (the arguments, the
+    anti-windup, the yaw-rate saturation and the speed governor are the law's; see its docstring).
     """
 
     def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,

@@ -82,6 +82,15 @@ class PaperControlLaw:
         n_slots: followers driven (one integral each).
         safety: the speed governor's parameters (applied when the observation has its inputs,
             ``ObservationConfig.safety``).
+
+    Anti-windup: the integral only accumulates while the speed command is not saturated (or when
+    the new error would bring it back from saturation), and is clamped to
+    ``gains.integral_limit_m_s``. Yaw-rate saturation: when eq. (8) asks for more than the robot's
+    yaw-rate limit, speed and yaw rate are scaled down together, so the robot still turns on the
+    curvature the law wants (far from the path this means turning almost in place). Speed
+    governor (:mod:`platoon_env.control.safety`, when the observation carries its inputs): the
+    speed never exceeds what lets the robot stop before the end of its known track and short of
+    what its own laser sees ahead.
     """
 
     def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,

@@ -59,41 +59,6 @@ def _find_interval(t, k, x, prev):
     return l - 1
 
 
-@njit(cache=True)
-def bspline_basis(t, k, x, ell, nu, out, work):
-    """Values at ``x`` of the ``nu``-th derivative of the ``k + 1`` B-splines of degree ``k`` that
-    are non-zero on the knot interval ``ell``, written to ``out[:k + 1]`` (``work`` is scratch of at
-    least ``k + 1``). Cox-de Boor: B-splines of degree ``k - nu`` by the triangular recursion, then
-    ``nu`` differencing steps ``d/dx B_{i,j} = j (B_{i,j-1}/(t_{i+j}-t_i) - B_{i+1,j-1}/(t_{i+j+1}-t_{i+1}))``."""
-    out[0] = 1.0
-    for j in range(1, k - nu + 1):
-        for q in range(j):
-            work[q] = out[q]
-        out[0] = 0.0
-        for q in range(1, j + 1):
-            right = t[ell + q]
-            left = t[ell + q - j]
-            if right == left:
-                out[q] = 0.0
-                continue
-            w = work[q - 1] / (right - left)
-            out[q - 1] += w * (right - x)
-            out[q] = w * (x - left)
-    for j in range(k - nu + 1, k + 1):
-        for q in range(j):
-            work[q] = out[q]
-        out[0] = 0.0
-        for q in range(1, j + 1):
-            right = t[ell + q]
-            left = t[ell + q - j]
-            if right == left:
-                out[q] = 0.0
-                continue
-            w = j * work[q - 1] / (right - left)
-            out[q - 1] -= w
-            out[q] = w
-
-
 @njit(cache=True, inline="always")
 def _raise_degree(t, x, ell, j, h, work):
     """One step of the triangular recursion: B-splines of degree ``j - 1`` in ``h[:j]`` become those
@@ -128,6 +93,19 @@ def _differentiate(t, ell, j, h, work):
         w = j * work[q - 1] / (right - left)
         h[q - 1] -= w
         h[q] = w
+
+
+@njit(cache=True)
+def bspline_basis(t, k, x, ell, nu, out, work):
+    """Values at ``x`` of the ``nu``-th derivative of the ``k + 1`` B-splines of degree ``k`` that
+    are non-zero on the knot interval ``ell``, written to ``out[:k + 1]`` (``work`` is scratch of at
+    least ``k + 1``). Cox-de Boor: B-splines of degree ``k - nu`` by the triangular recursion, then
+    ``nu`` differencing steps ``d/dx B_{i,j} = j (B_{i,j-1}/(t_{i+j}-t_i) - B_{i+1,j-1}/(t_{i+j+1}-t_{i+1}))``."""
+    out[0] = 1.0
+    for j in range(1, k - nu + 1):
+        _raise_degree(t, x, ell, j, out, work)
+    for j in range(k - nu + 1, k + 1):
+        _differentiate(t, ell, j, out, work)
 
 
 @njit(cache=True)
