@@ -3,9 +3,9 @@
 #
 #   make test              install core + render + train + rllib + slam + dev extras, run the test suite
 #   make demo              install core + render, run the paper's experiment (`platoon demo`)
-#   make bench             speed benchmarks (ray casting, SLAM update, env steps/s per mode)
+#   make bench             speed benchmarks (ray casting, SLAM update, vector env vs v0, the demo's run and compile)
 #   make bench-paper       accuracy of the paper's experiment over 6 seeds (benchmarks/bench_paper.py)
-#   make bench-logs        SLAM on the real laser logs over 16 seeds (benchmarks/bench_slam_logs.py)
+#   make bench-logs        SLAM on the nine real laser logs, three presets, 8 seeds (benchmarks/bench_slam_logs.py)
 #   make lint              ruff
 #
 # Variables a user can override:
@@ -50,21 +50,28 @@ test: $(STAMP)-test
 demo: $(STAMP)-core
 	$(VENV)/bin/platoon demo
 
-bench: $(STAMP)-core
+# the vector env needs stable-baselines3 (the test install)
+bench: $(STAMP)-test
 	$(PY) benchmarks/bench_lidar.py
 	$(PY) benchmarks/bench_slam.py --preset paper improved
-	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_vec.py
+	$(PY) benchmarks/bench_demo.py
 
 # the paper's experiment on 6 seeds with SLAM, odometry and ground truth (~3 min on 2 cores)
 bench-paper: $(STAMP)-core
 	$(PY) benchmarks/bench_paper.py --jobs 2
 
-# SLAM on the real laser logs in ../shared/data, both presets, 16 seeds (~30 s on 2 cores)
-bench-logs: $(STAMP)-core
+$(STAMP)-slam: pyproject.toml $(STAMP)-core | $(PY)
+	$(PIP) install -q -e ".[render,slam]"
+	@touch $@
+
+# SLAM on the real laser logs in ../shared/data: paper, improved and full (needs gtsam), 8 seeds
+# (tens of minutes on 2 cores; --presets / --seeds / --logs for less)
+bench-logs: $(STAMP)-slam
 	$(PY) benchmarks/bench_slam_logs.py --jobs 2
 
 lint: $(STAMP)-test
-	$(PY) -m ruff check platoon_env baselines training tests benchmarks
+	$(PY) -m ruff check platoon_env baselines training tests benchmarks platoon_cli
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache runs
