@@ -44,6 +44,11 @@ __all__ = [
 LOCALIZATION_MODES = ("ground_truth", "odometry", "slam")
 MAX_LATENCY_SCANS = 1000  # [scan periods] the channel keeps this many messages in flight at most
 MAX_CYCLES = 1_000_000  # largest EnvConfig.max_cycles (see EnvConfig.__post_init__)
+MIN_FOV_RAD = math.radians(1.0)  # [rad] narrowest laser field of view
+MIN_BEAM_STEP_RAD = 1e-4  # [rad] finest angular step between beams (0.006 deg; real scanners: 0.1-1 deg)
+MAX_RANGE_NOISE_M = 1.0  # [m] largest range noise std (real scanners: 1-3 cm)
+MAX_MOUNT_OFFSET_M = 2.0  # [m] largest |LaserSpec.mount_x_m| (EnvConfig also keeps it within the robot)
+MAX_ROBOT_RADIUS_M = 2.0  # [m] largest RobotSpec.radius_m (EnvConfig also checks it against the map)
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,7 @@ class RobotSpec:
     def __post_init__(self) -> None:
         for f in fields(self):
             v.positive("RobotSpec", f.name, getattr(self, f.name))
+        v.in_range("RobotSpec", "radius_m", self.radius_m, 0.0, MAX_ROBOT_RADIUS_M, lo_open=True)
         if self.track_width_m > 2.0 * self.radius_m:
             raise ConfigError(
                 f"RobotSpec.track_width_m must fit in the footprint (<= 2*radius_m = {2 * self.radius_m}),"
@@ -89,7 +95,8 @@ class LaserSpec:
     mount_x_m: float = 0.12  # [m] sensor ahead of the robot centre, on the heading axis
 
     def __post_init__(self) -> None:
-        v.in_range("LaserSpec", "fov_rad", self.fov_rad, 0.0, 2 * math.pi, lo_open=True)
+        # a real scanner spans at least a degree; below that (1e-12 rad) every beam is one beam
+        v.in_range("LaserSpec", "fov_rad", self.fov_rad, MIN_FOV_RAD, 2 * math.pi)
         v.positive_int("LaserSpec", "n_beams", self.n_beams, minimum=2)
         v.positive("LaserSpec", "max_range_m", self.max_range_m)
         # upper bounds no real scanner reaches (every beam is cast every scan for every robot)
@@ -100,8 +107,12 @@ class LaserSpec:
         v.non_negative("LaserSpec", "min_range_m", self.min_range_m)
         if self.min_range_m >= self.max_range_m:
             raise ConfigError(f"LaserSpec.min_range_m must be < max_range_m, got {self.min_range_m!r}")
-        v.non_negative("LaserSpec", "range_noise_std_m", self.range_noise_std_m)
-        v.finite("LaserSpec", "mount_x_m", self.mount_x_m)
+        if self.fov_rad / (self.n_beams - 1) < MIN_BEAM_STEP_RAD:
+            raise ConfigError(f"LaserSpec.n_beams must space the beams >= {MIN_BEAM_STEP_RAD} rad apart over "
+                              f"fov_rad ({self.fov_rad}), got {self.n_beams!r}")
+        v.in_range("LaserSpec", "range_noise_std_m", self.range_noise_std_m, 0.0, MAX_RANGE_NOISE_M)
+        # the sensor sits on the robot (EnvConfig checks it against the robot's radius)
+        v.in_range("LaserSpec", "mount_x_m", self.mount_x_m, -MAX_MOUNT_OFFSET_M, MAX_MOUNT_OFFSET_M)
 
     @property
     def beam_angles_rad(self) -> np.ndarray:
@@ -355,6 +366,9 @@ class EnvConfig:
         for k, kid in enumerate(kids):
             v.instance("EnvConfig", f"kidnappings[{k}]", kid, Kidnapping)
         object.__setattr__(self, "kidnappings", kids)
+        if abs(self.laser.mount_x_m) > self.robot.radius_m:
+            raise ConfigError(f"LaserSpec.mount_x_m must put the sensor on the robot (|mount_x_m| <= "
+                              f"RobotSpec.radius_m = {self.robot.radius_m}), got {self.laser.mount_x_m!r}")
         if self.observation.include_scan and self.observation.scan_sectors > self.laser.n_beams:
             raise ConfigError(f"ObservationConfig.scan_sectors must be <= LaserSpec.n_beams "
                               f"({self.laser.n_beams}), got {self.observation.scan_sectors!r}")

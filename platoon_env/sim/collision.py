@@ -16,6 +16,8 @@ def disc_hits_grid(blocked, resolution_m, origin_x_m, origin_y_m, cx, cy, radius
     gx = (cx - origin_x_m) / resolution_m
     gy = (cy - origin_y_m) / resolution_m
     rc = radius_m / resolution_m
+    if not (gx - rc >= 0.0 and gy - rc >= 0.0 and gx + rc < w and gy + rc < h):
+        return True  # leaves the grid (or is not a number): checked as floats before any int()
     j0 = int(math.floor(gx - rc))
     j1 = int(math.floor(gx + rc))
     i0 = int(math.floor(gy - rc))

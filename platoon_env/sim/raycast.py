@@ -376,7 +376,9 @@ def _walls(opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad):
     candidate segments ``slices`` (:func:`_front_slices`). ``beams`` rows: c, s, 1/c, 1/s, best."""
     nb = beams.shape[1]
     h, w = opaque.shape
-    if not (max_t > 0.0 and gx >= 0.0 and gy >= 0.0 and int(gx) < w and int(gy) < h):
+    # float comparisons before any int(): a sensor far outside the grid (or a NaN) must never
+    # become an index (int() of a float beyond int64 is undefined and wraps negative)
+    if not (max_t > 0.0 and 0.0 <= gx < w and 0.0 <= gy < h):
         return  # no range, or the sensor is outside the grid: no walls
     best = beams[4]
     if opaque[int(gy), int(gx)] != 0:
@@ -564,12 +566,10 @@ def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_
         while not done and t < max_t:
             px = gx + t * c
             py = gy + t * s
-            if px < 0.0 or py < 0.0:
-                break  # left the map: no return
+            if not (0.0 <= px < w and 0.0 <= py < h):
+                break  # left the map (or not a number): no return; compared as floats before int()
             j = int(px)
             i = int(py)
-            if i >= h or j >= w:
-                break
             d = dist[i, j]
             if d == 0:
                 t_hit = t
