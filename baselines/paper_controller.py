@@ -16,6 +16,7 @@ import numpy as np
 
 from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec, SafetySpec
 from platoon_env.control.controller import PaperControlLaw
+from platoon_env.task.observation import ObservationLayout
 
 __all__ = ["PaperController"]
 
@@ -29,8 +30,9 @@ class PaperController:
     def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
                  control_period_s: float = 0.1, observation: ObservationConfig | None = None,
                  allow_reverse: bool = False, safety: SafetySpec | None = None) -> None:
-        self.law = PaperControlLaw(gains, robot, control_period_s, observation, allow_reverse, safety=safety)
-        self.gains, self.robot, self.layout = self.law.gains, self.law.robot, self.law.layout
+        self.layout = ObservationLayout(observation or ObservationConfig())
+        self.law = PaperControlLaw(self.layout.index, gains, robot, control_period_s, allow_reverse, safety=safety)
+        self.gains, self.robot = self.law.gains, self.law.robot
         self.dt = self.law.dt
         self.allow_reverse = self.law.allow_reverse
         self._slots: dict[str, int] = {}

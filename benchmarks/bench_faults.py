@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from platoon_env.analysis.episodes import follower_summary, platoon_summary, run_batch
 from platoon_env.config import CommsSpec, EnvConfig, LaserFaults, MotionNoise, PeopleSpec
-from platoon_env.experiment import follower_summary, platoon_summary, run_batch
 
 PAPER_TRACKING_M = 0.24
 PAPER_GAP_M = 0.16

@@ -24,9 +24,9 @@ from numba import njit
 
 from platoon_env.config import LaserSpec
 from platoon_env.maps.builtin import builtin_map
-from platoon_env.scenarios import make_scenario
 from platoon_env.sim.lidar import Lidar, cast_scans, distance_field
 from platoon_env.sim.raycast import build_caster, cast_scans_fast
+from platoon_env.task.scenarios import make_scenario
 
 TARGET_RAYS_PER_S = 15e6
 

@@ -55,7 +55,7 @@ def run_one(mode: str, preset_name: str, seed: int) -> dict:
     """One episode; returns per-follower figures."""
     import platoon_env
     from baselines import PaperController
-    from platoon_env.experiment import follower_summary, run_episode
+    from platoon_env.analysis.episodes import follower_summary, run_episode
     from platoon_env.slam import preset
 
     kwargs = {"scenario": "paper", "localization": mode}

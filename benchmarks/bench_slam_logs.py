@@ -40,8 +40,8 @@ DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
 def run_one(log_path: str, preset_name: str, seed: int) -> dict:
-    from platoon_env.geometry import relative
     from platoon_env.slam import run_log
+    from platoon_env.util.geometry import relative
 
     with tempfile.TemporaryDirectory() as tmp:
         res = run_log(log_path, tmp, preset=preset_name, seed=seed, write_png=False)

@@ -30,7 +30,7 @@ MAX_LIMIT_M = 0.15
 def run_one(scenario: str, preset_name: str, seed: int) -> dict:
     import platoon_env
     from baselines import PaperController
-    from platoon_env.experiment import run_episode
+    from platoon_env.analysis.episodes import run_episode
     from platoon_env.slam import preset
 
     env = platoon_env.parallel_env(scenario=scenario, localization="slam", slam=preset(preset_name))

@@ -22,7 +22,7 @@ Ctrl-C: stops at once with "platoon demo: interrupted: nothing written to DIR" a
 status 2, before any work.
 
 Set-point changes: when a phase of Table 1 begins, d1 and d2 move to the new values at 0.1 m/s
-(a rate-limited ramp, see platoon_env.formation). Steady state leaves out 20 s after the start
+(a rate-limited ramp, see platoon_env.task.formation). Steady state leaves out 20 s after the start
 and after each change.
 """
 
@@ -66,11 +66,11 @@ def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "r
     """Run the experiment; returns (and writes to ``out_dir/summary.json``) the summary. With
     ``figures`` it also writes ``tracks.png``, ``errors.png`` and ``demo.gif``.
 
-    ``out_dir`` is checked first (:class:`platoon_env.cli_support.OutputDir`: ValueError if it is a
+    ``out_dir`` is checked first (:class:`platoon_cli.support.OutputDir`: ValueError if it is a
     file, not writable, or not empty without ``overwrite``); the files are written into a staging
     folder swapped in when all are complete, so an exception or Ctrl-C leaves ``out_dir`` as it was.
     """
-    from platoon_env.cli_support import OutputDir
+    from platoon_cli.support import OutputDir
 
     guard = OutputDir(out_dir, overwrite=overwrite, signature=OUTPUT_FILES, command="platoon demo")
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -84,7 +84,7 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
               figures: bool) -> dict[str, Any]:
     import platoon_env
     from baselines import PaperController
-    from platoon_env.experiment import follower_summary, platoon_summary, run_episode
+    from platoon_env.analysis.episodes import follower_summary, platoon_summary, run_episode
 
     env = platoon_env.parallel_env(scenario=scenario, localization=localization,
                                    render_mode="rgb_array" if figures else None)
@@ -117,13 +117,13 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
 
 def _compile_kernels(config, seed: int) -> None:
     """On a fresh install, compile the SLAM kernel in a second process while this one compiles the
-    rest by stepping a ground-truth copy of the env (:mod:`platoon_env._precompile`: the first run
+    rest by stepping a ground-truth copy of the env (:mod:`platoon_env.core.precompile`: the first run
     waits for the larger of the two instead of their sum). A no-op once the kernels are cached."""
     from dataclasses import replace
 
     import platoon_env
     from baselines import PaperController
-    from platoon_env._precompile import start_slam_compile
+    from platoon_env.core.precompile import start_slam_compile
 
     job = start_slam_compile(config)
     if job is None:
@@ -139,7 +139,7 @@ def _compile_kernels(config, seed: int) -> None:
 def _figures(env, log, out: Path) -> tuple[dict[str, str], float]:
     import time
 
-    from platoon_env import plots
+    from platoon_env.viz import plots
 
     t0 = time.perf_counter()
     agent = env.possible_agents[0]
@@ -224,7 +224,7 @@ def _seed(text: str) -> int:
 
 
 def register_cli(sub) -> None:
-    from platoon_env.cli_support import EXIT_STATUS_HELP
+    from platoon_cli.support import EXIT_STATUS_HELP
     from platoon_env.config import LOCALIZATION_MODES
 
     p = sub.add_parser("demo", help="run the paper's three-robot experiment with the paper's controller",

@@ -1,6 +1,6 @@
-"""``platoon demo``, ``platoon slam-log``, ``platoon train``, ``platoon evaluate``.
+"""``platoon demo``, ``platoon slam-log``, ``platoon train``, ``platoon evaluate``, ``platoon rllib``.
 
-Every command follows :mod:`platoon_env.cli_support`: exit status 0 when done, 2 for bad input (one
+Every command follows :mod:`platoon_cli.support`: exit status 0 when done, 2 for bad input (one
 line ``platoon CMD: error: ...`` on stderr, before anything is written), 130 when interrupted by
 Ctrl-C (one line ``platoon CMD: interrupted: ...`` saying what was kept). ``--out`` is checked
 before any work; an existing non-empty ``--out`` is only replaced with ``--overwrite``; results are
@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from platoon_env.cli_support import EXIT_STATUS_HELP, ArgumentParser, run_command
+from platoon_cli.support import EXIT_STATUS_HELP, ArgumentParser, run_command
 
 __all__ = ["main", "build_parser"]
 
@@ -26,13 +26,14 @@ def build_parser() -> ArgumentParser:
         epilog=EXIT_STATUS_HELP)
     parser.add_argument("--version", action="version", version=f"platoon_env {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
-    from platoon_cli import demo
+    from platoon_cli import demo, evaluate, rllib, train
     from platoon_env.slam import logrun
-    from training import cli as training_cli
 
     demo.register_cli(sub)
     logrun.register_cli(sub)
-    training_cli.register_cli(sub)
+    train.register_cli(sub)
+    evaluate.register_cli(sub)
+    rllib.register_cli(sub)
     return parser
 
 

@@ -6,7 +6,7 @@ Quick start::
     env = platoon_env.parallel_env(scenario="paper", localization="ground_truth")
     obs, infos = env.reset(seed=0)
 
-See :class:`platoon_env.envs.platoon.PlatoonParallelEnv` for the full manual.
+See :class:`platoon_env.envs.parallel.PlatoonParallelEnv` for the full manual.
 
 The API layer (``parallel_env``, ``env``, ``PlatoonParallelEnv``) is imported lazily, so the
 physics and SLAM layers (``platoon_env.sim``, ``platoon_env.slam``, ``platoon_env.maps``) can be
@@ -22,17 +22,8 @@ __version__ = "0.1.0"
 __all__ = ["EnvConfig", "PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "vector_env", "__version__"]
 
 
-def _register_gymnasium_ids() -> None:
-    """Register the Gymnasium id of the single-agent view if Gymnasium is already imported (free then;
-    importing it here would cost every ``import platoon_env.sim``). ``import platoon_env.envs`` always
-    registers; keep in sync with ``platoon_env/envs/registration.py`` (a test checks)."""
-    gym = _sys.modules.get("gymnasium")
-    if gym is not None and hasattr(gym, "register") and "platoon_env/PlatoonFollower-v1" not in gym.registry:
-        gym.register(id="platoon_env/PlatoonFollower-v1", entry_point="platoon_env.envs.single:PlatoonFollowerEnv",
-                     vector_entry_point="platoon_env.envs.vector:PlatoonFollowerVectorEnv")
-
-
-_register_gymnasium_ids()
+if "gymnasium" in _sys.modules:  # free then (importing Gymnasium here would cost every ``import platoon_env.sim``)
+    import platoon_env.envs  # noqa: F401  (registers the Gymnasium ids: platoon_env.envs.registration)
 
 
 def vector_env(num_envs: int = 1, **kwargs: Any):

@@ -6,7 +6,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from platoon_env.formation import PAPER_TABLE_1
+from platoon_env.task.formation import PAPER_TABLE_1
 
 SETTLE_S = 20.0  # [s] left out after each phase start
 

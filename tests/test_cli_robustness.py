@@ -9,21 +9,21 @@ from __future__ import annotations
 import gzip
 import json
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from platoon_cli import main
-from platoon_env.cli_support import (
+from platoon_cli.support import (
     EXIT_INTERRUPTED,
     CliError,
     GracefulInterrupt,
     Interrupted,
     OutputDir,
-    atomic_path,
-    atomic_write_text,
 )
+from platoon_env.util.files import atomic_path, atomic_write_text
 
 
 def run(argv, capsys) -> tuple[int, str, str]:
@@ -49,7 +49,7 @@ def leftovers(folder: Path) -> list[str]:
                   or ".tmp-" in p.name or ".replaced-" in p.name or ".old-" in p.name)
 
 
-# ---------------------------------------------------------------------- cli_support
+# ---------------------------------------------------------------------- platoon_cli.support, platoon_env.util.files
 def test_atomic_path_renames_only_a_complete_file(tmp_path):
     target = tmp_path / "model.zip"
     with atomic_path(target) as tmp:
@@ -272,7 +272,7 @@ def test_demo_checks_out_before_the_simulation(tmp_path, capsys, monkeypatch):
 
 
 def test_demo_ctrl_c_while_writing_the_gif_leaves_the_older_run_alone(tmp_path, capsys, monkeypatch, short_demo):
-    from platoon_env import plots
+    from platoon_env.viz import plots
 
     out = tmp_path / "demo"
     out.mkdir()
@@ -414,9 +414,9 @@ def test_train_first_ctrl_c_stops_at_the_next_step(tmp_path, capsys, monkeypatch
     from training import callbacks
 
     def press_once(self):
-        if self.num_timesteps >= 600 and not self.stop.requested:
-            self.stop.handle()
-        return not self.stop.requested
+        if self.num_timesteps >= 600 and not self.should_stop():
+            signal.getsignal(signal.SIGINT)(signal.SIGINT, None)  # the command's handler: the first Ctrl-C
+        return not self.should_stop()
 
     monkeypatch.setattr(callbacks.StopOnRequestCallback, "_on_step", press_once)
     out = tmp_path / "run"
@@ -477,7 +477,7 @@ def test_evaluate_bad_values_are_one_line(tmp_path, capsys, argv, needle):
 
 def test_evaluate_checks_out_first_and_ctrl_c_keeps_it(tmp_path, capsys, monkeypatch):
     sb3("stable_baselines3")
-    import platoon_env.experiment as experiment
+    import platoon_env.analysis.episodes as experiment
 
     (tmp_path / "file").write_text("precious")
     monkeypatch.setattr(experiment, "run_episode", lambda *a, **k: pytest.fail("an episode ran"))

@@ -5,8 +5,8 @@ import pytest
 
 import platoon_env
 from baselines import PaperController
-from platoon_env.comms import BroadcastChannel, LeaderBroadcast
 from platoon_env.config import CommsSpec, ConfigError
+from platoon_env.sim.channel import BroadcastChannel, LeaderBroadcast
 
 
 def msg(seq):

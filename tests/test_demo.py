@@ -8,7 +8,7 @@ from _phases import settled_phases
 
 from platoon_cli import main
 from platoon_cli.demo import run_demo
-from platoon_env.metrics import steady_state_mask
+from platoon_env.analysis.metrics import steady_state_mask
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +102,7 @@ def test_slam_kernel_precompile_in_a_child_process():
     import subprocess
     import sys
 
-    from platoon_env import _precompile
+    from platoon_env.core import precompile as _precompile
     from platoon_env.config import EnvConfig
 
     assert _precompile.start_slam_compile(EnvConfig(localization="ground_truth")) is None
@@ -112,7 +112,7 @@ def test_slam_kernel_precompile_in_a_child_process():
     assert _precompile.start_slam_compile(slam) is None  # cached now: nothing to start
     # the child reads a pickled config from stdin and exits 0 once the kernel is built
     job = _precompile.SlamCompile(subprocess.Popen(
-        [sys.executable, "-c", "import platoon_env._precompile as p; p._child()"], stdin=subprocess.PIPE))
+        [sys.executable, "-c", "import platoon_env.core.precompile as p; p._child()"], stdin=subprocess.PIPE))
     import pickle
 
     job._proc.stdin.write(pickle.dumps(slam))

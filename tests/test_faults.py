@@ -9,7 +9,7 @@ import pytest
 
 import platoon_env
 from baselines import PaperController
-from platoon_env.comms import ChannelBatch
+from platoon_env.analysis.episodes import follower_summary, platoon_summary, run_episode
 from platoon_env.config import (
     CommsSpec,
     ConfigError,
@@ -20,9 +20,9 @@ from platoon_env.config import (
     PeopleSpec,
 )
 from platoon_env.core import BatchSim
-from platoon_env.core.realism import glass_cells
-from platoon_env.experiment import follower_summary, platoon_summary, run_episode
-from platoon_env.wrappers import SafetyShield
+from platoon_env.envs.wrappers import SafetyShield
+from platoon_env.sim.channel import ChannelBatch
+from platoon_env.sim.faults import glass_cells
 
 ALL_FAULTS = dict(
     comms=CommsSpec(loss_probability=0.3, latency_scans=3, p_good_to_bad=0.05, p_bad_to_good=0.2,

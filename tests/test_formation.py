@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from platoon_env.config import ConfigError
-from platoon_env.formation import PAPER_TABLE_1, FormationPhase, FormationSchedule, paper_schedule
+from platoon_env.task.formation import PAPER_TABLE_1, FormationPhase, FormationSchedule, paper_schedule
 
 
 def test_table_1_as_data():

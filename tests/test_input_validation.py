@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from platoon_env._validate import ConfigError
 from platoon_env.config import EnvConfig, LaserSpec, ObservationConfig, PathConfig
+from platoon_env.config._validate import ConfigError
 from platoon_env.slam.carmen import (
     CARMEN_JUMP_FLOOR_M,
     CARMEN_MAX_CONSECUTIVE_SKIPS,

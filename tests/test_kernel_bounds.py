@@ -12,10 +12,9 @@ from __future__ import annotations
 import math
 
 import pytest
+from _boundscheck import run_checked
 
 from platoon_env.config import ConfigError, EnvConfig, LaserSpec
-
-from _boundscheck import run_checked
 
 KERNEL_CODE = r"""
 import math

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from platoon_env._validate import ConfigError
+from platoon_env.config._validate import ConfigError
 from platoon_env.maps import (
     BUILTIN_MAPS,
     MapBuilder,

@@ -1,4 +1,4 @@
-"""Per-world arrays packed in one buffer (platoon_env._packed): what the kernels read back is what
+"""Per-world arrays packed in one buffer (platoon_env.util.packed): what the kernels read back is what
 each world was given, through sharing, repacking and pickling."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from platoon_env._packed import PackedArrays, view1, view2
+from platoon_env.util.packed import PackedArrays, view1, view2
 
 
 def _check(packed: PackedArrays, given: list) -> None:

@@ -6,7 +6,7 @@ from _phases import settled_phases
 
 import platoon_env
 from baselines import PaperController
-from platoon_env.experiment import follower_summary, run_episode
+from platoon_env.analysis.episodes import follower_summary, run_episode
 
 
 @pytest.fixture(scope="module")

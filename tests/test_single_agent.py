@@ -14,7 +14,7 @@ import platoon_env
 import platoon_env.envs
 from baselines import PaperController
 from platoon_env.envs import FOLLOWER_ENV_ID, PlatoonFollowerEnv
-from platoon_env.envs.platoon import PlatoonParallelEnv
+from platoon_env.envs.parallel import PlatoonParallelEnv
 
 # gymnasium's check_env warns whenever it is given a wrapped env; gym.make always wraps
 # (OrderEnforcing, PassiveEnvChecker), so this one warning is expected on the made env.
@@ -42,11 +42,10 @@ def test_module_prefix_form_makes_the_env():
     env.close()
 
 
-def test_package_registration_matches_registration_module():
+def test_there_is_one_registration():
+    """The package root registers through the same table as ``platoon_env.envs`` (no second copy)."""
     src = open(platoon_env.__file__).read()
-    from platoon_env.envs.registration import FOLLOWER_ENTRY_POINT
-
-    assert FOLLOWER_ENV_ID in src and FOLLOWER_ENTRY_POINT in src
+    assert "gymnasium.register" not in src and "gym.register" not in src and "import platoon_env.envs" in src
 
 
 def test_sim_import_does_not_import_gymnasium_and_package_registers_when_loaded():

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from platoon_env.geometry import compose, relative, transform_points, wrap_angle
 from platoon_env.slam._se2 import compose3, relative3, wrap
 from platoon_env.slam.alignment import GridFrame, dominant_orientation
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.estimators import ScanMatcherSLAM
 from platoon_env.slam.synthetic import box_world, cast_scan, sim_geometry
+from platoon_env.util.geometry import compose, relative, transform_points, wrap_angle
 
 
 @pytest.mark.parametrize("deg", [0.0, 7.0, -20.0, 44.0])

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from platoon_env._validate import ConfigError
+from platoon_env.config._validate import ConfigError
 from platoon_env.slam.config import PRESETS, SlamConfig, logit, preset
 
 

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from platoon_env.geometry import compose, relative
 from platoon_env.slam.config import SlamConfig, preset
 from platoon_env.slam.envmap import EnvironmentalMap
 from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
@@ -21,6 +20,7 @@ from platoon_env.slam.synthetic import (
     noisy_odometry,
     sim_geometry,
 )
+from platoon_env.util.geometry import compose, relative
 
 GEOM = sim_geometry()
 ROOM = box_world(10.0, 7.0) + np.array([0.37, 0.23, 0.37, 0.23])

@@ -9,11 +9,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from platoon_env.geometry import compose, relative
 from platoon_env.slam import ScanMatcherSLAM
 from platoon_env.slam.config import preset
 from platoon_env.slam.scan import ScanGeometry
 from platoon_env.slam.synthetic import box_world, cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry
+from platoon_env.util.geometry import compose, relative
 
 GEOM = ScanGeometry.uniform(361, math.radians(180.0), 30.0, min_range_m=0.02)
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from platoon_env.geometry import compose
 from platoon_env.slam.logrun import compare_trajectories, read_trajectory_tsv, reference_path_for, register_cli, run_log
+from platoon_env.util.geometry import compose
 
 DATA = Path("/work/shared/data")
 needs_data = pytest.mark.skipif(not (DATA / "fhw.log.gz").is_file(), reason="shared data sets not available")

@@ -20,7 +20,7 @@ from baselines import PaperController  # noqa: E402
 from platoon_cli import main as platoon_main  # noqa: E402
 from platoon_env.config import EnvConfig  # noqa: E402
 from platoon_env.envs import FOLLOWER_ENV_ID  # noqa: E402
-from platoon_env.envs.platoon import PlatoonParallelEnv  # noqa: E402
+from platoon_env.envs.parallel import PlatoonParallelEnv  # noqa: E402
 from training.config import TrainConfig, env_config_from_dict, env_config_to_dict  # noqa: E402
 from training.evaluate import evaluate, parse_policy_specs  # noqa: E402
 from training.policy import LearnedPolicy, load_model  # noqa: E402
@@ -263,7 +263,7 @@ SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "ppo_residual"
 
 @pytest.mark.skipif(not (SHIPPED / "model.zip").is_file(), reason="no shipped policy")
 def test_shipped_policy_loads_and_drives():
-    from platoon_env.experiment import follower_summary, run_episode
+    from platoon_env.analysis.episodes import follower_summary, run_episode
 
     loaded = load_model(SHIPPED)
     assert loaded.residual_scale and loaded.normalizer is not None

@@ -133,7 +133,7 @@ def test_a_child_forked_after_parallel_kernels_steps_serially_with_the_same_resu
 
     code = """
 import multiprocessing as mp, numpy as np, numba, platoon_env
-from platoon_env import _kernels
+from platoon_env.util import kernels as _kernels
 
 def run(_=None):
     v = platoon_env.vector_env(num_envs=8, scenario='random', localization='odometry', max_cycles=60)

@@ -8,15 +8,15 @@ module                 what it holds
 ``vec_env``            :class:`~training.vec_env.PlatoonVecEnv`: PettingZoo parallel env ->
                        SB3 ``VecEnv``, one slot per follower (one shared policy), residual mode,
                        seeded episodes, optional worker subprocess; :func:`~training.vec_env.make_vec_env`
-``train``              :func:`~training.train.train` (``platoon train``, ``python -m training.train``)
+``train``              :func:`~training.train.train` (``platoon train``)
 ``evaluate``           :func:`~training.evaluate.evaluate` (``platoon evaluate``): every policy on
                        the same held-out episodes -> ``results.md``, ``results.json``, ``errors.png``
 ``policy``             :func:`~training.policy.load_model`, :class:`~training.policy.LearnedPolicy`
-                       (a saved model as a ``platoon_env.experiment.Policy``)
+                       (a saved model as a ``platoon_env.analysis.episodes.Policy``)
 ``config``             :class:`~training.config.TrainConfig`, default hyper-parameters, EnvConfig <-> JSON
 ``seeds``              the disjoint training / validation / test seed ranges
 ``callbacks``          tqdm progress bar, VecNormalize saving with the best model, throughput
-``rllib_train``        PPO on Ray RLlib through ``ParallelPettingZooEnv`` (``python -m training.rllib_train``)
+``rllib_train``        PPO on Ray RLlib through ``ParallelPettingZooEnv`` (``platoon rllib``)
 ``cli``                registers ``platoon train`` and ``platoon evaluate``
 =====================  ======================================================================
 

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-from platoon_env.cli_support import atomic_path, temp_path
+from platoon_env.util.files import atomic_path, temp_path
 
 __all__ = ["TqdmCallback", "SaveVecNormalizeCallback", "ThroughputCallback", "StopOnRequestCallback",
            "AtomicCheckpointCallback", "AtomicEvalCallback", "save_model", "save_vecnormalize"]
@@ -62,15 +63,15 @@ class TqdmCallback(BaseCallback):
 
 
 class StopOnRequestCallback(BaseCallback):
-    """Ends ``learn`` at the next step once ``stop.requested`` (a
-    :class:`platoon_env.cli_support.GracefulInterrupt`: the first Ctrl-C)."""
+    """Ends ``learn`` at the next step once ``should_stop()`` is true (``platoon train``: the first
+    Ctrl-C)."""
 
-    def __init__(self, stop: Any) -> None:
+    def __init__(self, should_stop: Callable[[], bool]) -> None:
         super().__init__()
-        self.stop = stop
+        self.should_stop = should_stop
 
     def _on_step(self) -> bool:
-        return not self.stop.requested
+        return not self.should_stop()
 
 
 class SaveVecNormalizeCallback(BaseCallback):

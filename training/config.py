@@ -282,7 +282,7 @@ def env_config_from_dict(data: dict[str, Any], where: str = "env_config", strict
 
 def save_json(path: Path, data: Any) -> None:
     """Write ``data`` as JSON under a temporary name renamed to ``path`` when complete."""
-    from platoon_env.cli_support import atomic_write_text
+    from platoon_env.util.files import atomic_write_text
 
     atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
 

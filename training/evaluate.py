@@ -1,4 +1,4 @@
-"""Compare policies on the same held-out episodes: ``platoon evaluate --policy ... --out DIR``.
+"""Compare policies on the same held-out episodes (what ``platoon evaluate`` runs).
 
 Every policy plays the same episodes: ``--paper-episodes`` of the paper's experiment (722 s) and
 ``--episodes`` of ``scenario="random"`` (procedural map, route, speed and formation schedule, 120 s),
@@ -7,20 +7,13 @@ with the test seeds ``2_000_000 + k`` (disjoint from the training and validation
 (the same plus every per-follower value) and ``DIR/errors.png`` (steady-state error distributions).
 
 Each figure is a mean ± std over *follower-episodes* (every follower of every episode is one
-sample), computed with :func:`platoon_env.experiment.follower_summary`.
+sample), computed with :func:`platoon_env.analysis.episodes.follower_summary`.
 
-Every option is checked, every ``--policy`` loaded and ``--out`` checked before the first episode
-(bad input: one line ``platoon evaluate: error: ...``, exit status 2). An existing non-empty
-``--out`` is refused unless ``--overwrite`` (and then only if it holds an earlier evaluation); the
-results are written into a staging folder beside ``--out`` and swapped in when all three files are
-complete. Ctrl-C stops at once with ``platoon evaluate: interrupted: nothing written to DIR`` and
-exit status 130; ``--out`` keeps what it held (partial tables of some policies are not kept: a
-results table is only meaningful complete).
+Every argument is checked and every policy loaded before the first episode (ValueError naming it).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
@@ -30,13 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from platoon_env.cli_support import EXIT_STATUS_HELP, float_arg, int_arg
+from platoon_env.analysis.metrics import STEADY_STATE_EXCLUDE_S
 from platoon_env.config import MAX_CYCLES, EnvConfig, ObservationConfig
-from platoon_env.metrics import STEADY_STATE_EXCLUDE_S
-from training.config import DEFAULT_RESIDUAL_SCALE, env_config_to_dict, save_json
+from training.config import env_config_to_dict, save_json
 from training.seeds import TEST_SEED_START
 
-__all__ = ["PolicySpec", "parse_policy_specs", "evaluate", "add_evaluate_arguments", "METRICS", "OUTPUT_FILES"]
+__all__ = ["PolicySpec", "parse_policy_specs", "evaluate", "markdown_report", "METRICS", "OUTPUT_FILES",
+           "MAX_EPISODES", "MAX_SEED"]
 
 #: files of an evaluation output (an existing --out holding one of them may be replaced with --overwrite)
 OUTPUT_FILES = ("results.json", "results.md", "errors.png")
@@ -113,12 +106,12 @@ def _mean_std(values: list[float]) -> dict[str, float]:
 def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20, paper_episodes: int = 1,
              localization: str = "ground_truth", residual_scale: float | None = None,
              max_cycles: int | None = None, seed_start: int = TEST_SEED_START,
-             progress: bool = True, overwrite: bool = False) -> dict[str, Any]:
-    """Run every policy on the same episodes (seeds ``seed_start + k``); write and return the comparison.
+             progress: bool = True) -> dict[str, Any]:
+    """Run every policy on the same episodes (seeds ``seed_start + k``); write the comparison into the
+    folder ``out`` (created; ValueError if it exists and is not an empty folder) and return it.
 
-    Everything is checked first (ValueError naming the option); the files are written into a staging
-    folder swapped in when complete, so an exception or Ctrl-C leaves ``out`` as it was."""
-    from platoon_env.cli_support import OutputDir
+    Everything is checked first (ValueError naming the option), every policy loaded, before the
+    first episode."""
     from training.policy import load_model
 
     for name, value, low, high in (("episodes", episodes, 0, MAX_EPISODES),
@@ -131,18 +124,20 @@ def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20
         raise ValueError("nothing to evaluate: --episodes and --paper-episodes are both 0")
     if residual_scale is not None and not 0 < residual_scale <= 2:
         raise ValueError(f"--residual scale must be in (0, 2], got {residual_scale!r}")
-    guard = OutputDir(out, overwrite=overwrite, signature=OUTPUT_FILES, command="platoon evaluate")
+    folder = Path(out)
+    if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+        raise ValueError(f"--out {folder}: exists and is not an empty folder")
     loaded = {s.name: load_model(s.path, residual_scale) for s in specs if s.kind == "learned"}
-    with guard as folder:
-        return _evaluate(specs, folder, loaded, episodes=episodes, paper_episodes=paper_episodes,
-                         localization=localization, max_cycles=max_cycles, seed_start=seed_start, progress=progress)
+    folder.mkdir(parents=True, exist_ok=True)
+    return _evaluate(specs, folder, loaded, episodes=episodes, paper_episodes=paper_episodes,
+                     localization=localization, max_cycles=max_cycles, seed_start=seed_start, progress=progress)
 
 
 def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *, episodes: int, paper_episodes: int,
               localization: str, max_cycles: int | None, seed_start: int, progress: bool) -> dict[str, Any]:
     from baselines import PaperController, RandomPolicy
-    from platoon_env.envs.platoon import PlatoonParallelEnv
-    from platoon_env.experiment import follower_summary, run_episode
+    from platoon_env.analysis.episodes import follower_summary, run_episode
+    from platoon_env.envs.parallel import PlatoonParallelEnv
     from training.policy import LearnedPolicy
 
     plan = [(sc, n) for sc, n in (("paper", paper_episodes), ("random", episodes)) if n > 0]
@@ -264,55 +259,3 @@ def plot_errors(samples: dict[str, dict[str, dict[str, list[np.ndarray]]]], path
             for label in ax.get_xticklabels():
                 label.set_rotation(15)
     fig.savefig(path, dpi=110)
-
-
-def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
-    p.epilog = EXIT_STATUS_HELP
-    p.add_argument("--policy", action="append", required=True, metavar="baseline|random|PATH.zip",
-                   help="a policy to evaluate (repeat; PATH.zip or a run folder of `platoon train`)")
-    p.add_argument("--episodes", type=int_arg("--episodes", 0, MAX_EPISODES), default=20,
-                   help="random-scenario episodes (default 20)")
-    p.add_argument("--paper-episodes", type=int_arg("--paper-episodes", 0, MAX_EPISODES), default=1,
-                   help="paper-scenario episodes, 722 s each (default 1)")
-    p.add_argument("--out", required=True, help="output folder (results.md, results.json, errors.png); checked "
-                                                "before the first episode, written only when complete")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing non-empty --out that holds an earlier evaluation")
-    p.add_argument("--localization", choices=("ground_truth", "odometry", "slam"), default="ground_truth")
-    p.add_argument("--residual", nargs="?", type=float_arg("--residual", 0.0, 2.0, min_open=True),
-                   const=DEFAULT_RESIDUAL_SCALE, default=None,
-                   metavar="SCALE", help="run learned policies in residual mode with this scale (default "
-                   f"{DEFAULT_RESIDUAL_SCALE}); not needed for models of `platoon train`: their config.json says")
-    p.add_argument("--max-cycles", type=int_arg("--max-cycles", 1, MAX_CYCLES), default=None,
-                   help="cap every episode at this many steps")
-    p.add_argument("--seed-start", type=int_arg("--seed-start", 0, MAX_SEED - MAX_EPISODES), default=TEST_SEED_START,
-                   help=f"first episode seed (default {TEST_SEED_START}: the test seeds, disjoint from training)")
-    p.add_argument("--quiet", action="store_true", help="no per-policy progress lines")
-
-
-def run_from_args(args: argparse.Namespace) -> int:
-    residual = args.residual
-    specs = parse_policy_specs(args.policy)
-    results = evaluate(specs, args.out, episodes=args.episodes, paper_episodes=args.paper_episodes,
-                       localization=args.localization, residual_scale=residual, max_cycles=args.max_cycles,
-                       seed_start=args.seed_start, progress=not args.quiet,
-                       overwrite=getattr(args, "overwrite", False))
-    print(markdown_report(results))
-    print(f"wrote {Path(args.out) / 'results.md'}, results.json, errors.png")
-    return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from platoon_env.cli_support import ArgumentParser
-
-    parser = ArgumentParser(prog="python -m training.evaluate", description=__doc__.splitlines()[0])
-    add_evaluate_arguments(parser)
-    args = parser.parse_args(argv)
-    from platoon_env.cli_support import run_command
-
-    return run_command("training.evaluate", run_from_args, args)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
-

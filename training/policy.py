@@ -1,4 +1,4 @@
-"""A saved SB3 model as a platoon :class:`~platoon_env.experiment.Policy` (``reset()``/``act(obs_dict)``).
+"""A saved SB3 model as a platoon :class:`~platoon_env.analysis.episodes.Policy` (``reset()``/``act(obs_dict)``).
 
 A run folder written by ``platoon train`` holds::
 

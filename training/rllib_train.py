@@ -4,12 +4,12 @@ The env goes through RLlib's PettingZoo wrapper (:class:`ParallelPettingZooEnv`,
 end fixed, see :class:`PlatoonRLlibEnv`); every follower maps to the single RLModule ``"shared"``.
 Locally::
 
-    python -m training.rllib_train --iterations 20 --env-runners 1 --out runs/rllib
+    platoon rllib --iterations 20 --env-runners 1 --out runs/rllib
 
 On a Ray cluster (``ray start --head`` on the head node, ``ray start --address=HEAD:6379`` on the
 others), from any node::
 
-    python -m training.rllib_train --address auto --env-runners 32 --iterations 500 --out runs/rllib
+    platoon rllib --address auto --env-runners 32 --iterations 500 --out runs/rllib
 
 Needs the ``rllib`` extra (``pip install -e '.[rllib]'`` with ``torch==2.13.0`` installed first).
 """
@@ -17,13 +17,12 @@ Needs the ``rllib`` extra (``pip install -e '.[rllib]'`` with ``torch==2.13.0`` 
 from __future__ import annotations
 
 import json
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ENV_NAME", "POLICY_ID", "make_env", "build_config", "train", "main"]
+__all__ = ["ENV_NAME", "POLICY_ID", "make_env", "build_config", "train"]
 
 ENV_NAME = "platoon_env_parallel"
 POLICY_ID = "shared"
@@ -34,7 +33,7 @@ def make_env(env_config: dict[str, Any] | None = None) -> Any:
     (``scenario``, ``localization``, ``max_cycles``, ``n_followers``...)."""
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-    from platoon_env.envs.platoon import PlatoonParallelEnv
+    from platoon_env.envs.parallel import PlatoonParallelEnv
 
     class PlatoonRLlibEnv(ParallelPettingZooEnv):
         """``ParallelPettingZooEnv`` whose ``__all__`` flags follow ``env.agents``: the wrapper
@@ -131,49 +130,3 @@ def train(env_config: dict[str, Any], iterations: int, *, out: str | Path | None
     finally:
         if started:
             ray.shutdown()
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from platoon_env.cli_support import ArgumentParser
-
-    p = ArgumentParser(prog="python -m training.rllib_train", description=__doc__.splitlines()[0])
-    p.add_argument("--iterations", type=int, default=10, help="algo.train() calls (default 10)")
-    p.add_argument("--scenario", default="random")
-    p.add_argument("--localization", choices=("ground_truth", "odometry", "slam"), default="ground_truth")
-    p.add_argument("--max-cycles", type=int, default=None, help="cap episodes at this many steps")
-    p.add_argument("--env-runners", type=int, default=0, help="remote EnvRunner actors (0: sample locally)")
-    p.add_argument("--envs-per-runner", type=int, default=1)
-    p.add_argument("--train-batch-size", type=int, default=4000, help="agent steps per iteration")
-    p.add_argument("--minibatch-size", type=int, default=256)
-    p.add_argument("--num-epochs", type=int, default=10)
-    p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--address", default=None, help="Ray cluster address ('auto', 'HOST:6379'); default: local Ray")
-    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
-    p.add_argument("--out", default=None, help="folder for the final checkpoint and history.json")
-    args = p.parse_args(argv)
-    env_config = {"scenario": args.scenario, "localization": args.localization, "max_cycles": args.max_cycles}
-    try:
-        from platoon_env.config import EnvConfig
-
-        EnvConfig(**env_config)  # one-line errors for a bad scenario or max_cycles
-        for name in ("env_runners", "envs_per_runner", "train_batch_size", "minibatch_size", "num_epochs"):
-            low = 0 if name == "env_runners" else 1
-            if getattr(args, name) < low:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= {low}, got {getattr(args, name)}")
-        train(env_config, args.iterations, out=args.out, address=args.address, num_cpus=args.num_cpus,
-              env_runners=args.env_runners, envs_per_runner=args.envs_per_runner,
-              train_batch_size=args.train_batch_size, minibatch_size=args.minibatch_size,
-              num_epochs=args.num_epochs, lr=args.lr, seed=args.seed)
-    except ImportError as exc:
-        print(f"training.rllib_train: error: needs the rllib extra (pip install -e '.[rllib]'): {exc}",
-              file=sys.stderr)
-        return 2
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        print(f"training.rllib_train: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

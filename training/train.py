@@ -1,147 +1,55 @@
 """Train a policy shared by all followers with stable-baselines3 (PPO or SAC).
 
-``platoon train ...`` or ``python -m training.train ...`` (same options, see ``--help``). Writes,
-in ``--out``: ``model.zip``, ``vecnormalize.pkl``, ``config.json`` (EnvConfig, algorithm,
+:func:`train` is what ``platoon train`` runs (see ``platoon train --help``). It writes, in the run
+folder: ``model.zip``, ``vecnormalize.pkl``, ``config.json`` (EnvConfig, algorithm,
 hyper-parameters, residual scale, seeds, command line), ``train_summary.json`` (timesteps done and
 requested, ``interrupted``, wall time, throughput), TensorBoard logs in ``tb/``, checkpoints in
 ``checkpoints/`` and the periodic evaluation on the validation seeds in ``eval/``
 (``evaluations.npz``, ``best_model.zip``).
 
-**Checks first.** Every option and ``--hparam`` is validated (:class:`training.config.TrainConfig`)
-and ``--out`` checked (:class:`platoon_env.cli_support.OutputDir`) before any env is built: bad
-input is one line on stderr and exit status 2, with nothing written. An existing non-empty ``--out``
-is refused unless ``--overwrite``, which replaces an earlier run as a whole (moved aside, deleted
-once the new run has saved a model, put back if it never does), so old checkpoints never sit beside
-a new ``config.json``. Every model, statistics and JSON file is written under a temporary name and
-renamed into place when complete.
+**Checks first.** Every option and hyper-parameter is validated (:class:`training.config.TrainConfig`)
+before any env is built (ValueError naming it). Every model, statistics and JSON file is written
+under a temporary name and renamed into place when complete.
 
-**Ctrl-C** stops at the next step (a second Ctrl-C stops at once) and keeps what is done:
-``model.zip``, ``vecnormalize.pkl``, ``resume_state.pkl`` (episode-seed generators and the global
-RNG states SB3 draws from; SAC also ``replay_buffer.pkl``) and ``train_summary.json`` with
-``"interrupted": true`` and the timesteps done; the command ends with one line
-``platoon train: interrupted: ...`` and exit status 130. ``platoon train --resume DIR`` continues
-that run with its own config.json up to its requested ``--timesteps`` (the world states of the
-episodes in progress are not saved: the resumed run starts new episodes, the next ones of each
-world's seed stream; PPO's partial rollout at the interruption, never trained on, is collected
-again, so the resumed run ends at the same timesteps as an uninterrupted one). ``--resume``
-refuses a folder that is not a run folder, a run that is complete, and any option that would
-change the run (only ``--no-progress`` and ``--torch-threads`` may be given).
+**Stopping** (``should_stop()`` true, e.g. the first Ctrl-C of ``platoon train``, or a
+``KeyboardInterrupt``) ends learning at the next step and keeps what is done: ``model.zip``,
+``vecnormalize.pkl``, ``resume_state.pkl`` (episode-seed generators and the global RNG states SB3
+draws from; SAC also ``replay_buffer.pkl``) and ``train_summary.json`` with ``"interrupted": true``
+and the timesteps done. :func:`resume` continues that run with its own config.json up to its
+requested timesteps (the world states of the episodes in progress are not saved: the resumed run
+starts new episodes, the next ones of each world's seed stream; PPO's partial rollout at the
+interruption, never trained on, is collected again, so the resumed run ends at the same timesteps
+as an uninterrupted one); it refuses a folder that is not a run folder and a run that is complete.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import pickle
 import platform
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from platoon_env.cli_support import EXIT_STATUS_HELP, CliError, int_arg
 from training.config import (
-    ALGOS,
     CONFIG_FILE,
-    DEFAULT_RESIDUAL_SCALE,
-    MAX_N_ENVS,
     MAX_ROLLOUT_STEPS,
-    MAX_TIMESTEPS,
-    TRAIN_REWARD_OVERRIDES,
     TrainConfig,
     env_config_to_dict,
     save_json,
 )
 from training.seeds import TRAIN_SEEDS, validation_seeds
 
-__all__ = ["train", "resume", "add_train_arguments", "config_from_args", "main", "SUMMARY_FILE", "RESUME_FILE",
-           "RUN_FILES"]
+__all__ = ["train", "resume", "SUMMARY_FILE", "RESUME_FILE", "RUN_FILES"]
 
 SUMMARY_FILE = "train_summary.json"
 RESUME_FILE = "resume_state.pkl"
 REPLAY_FILE = "replay_buffer.pkl"
 #: files of a run folder (an existing --out holding one of them may be replaced with --overwrite)
 RUN_FILES = (CONFIG_FILE, SUMMARY_FILE, "model.zip")
-#: options --resume accepts (the others would change the run)
-_RESUME_OPTIONS = ("progress", "torch_threads")
-_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig)
-             if f.default is not dataclasses.MISSING}
-
-
-def _parse_hparam(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
-
-
-def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``platoon train``. Their defaults are None ("not given", so that ``--resume``
-    can refuse them); :func:`config_from_args` fills in TrainConfig's defaults."""
-    d = _DEFAULTS
-    p.epilog = EXIT_STATUS_HELP
-    p.add_argument("--algo", choices=ALGOS, default=None, help=f"SB3 algorithm (default: {d['algo']})")
-    p.add_argument("--localization", choices=("ground_truth", "odometry", "slam"), default=None,
-                   help=f"(default: {d['localization']})")
-    p.add_argument("--timesteps", type=int_arg("--timesteps", 1, MAX_TIMESTEPS), default=None,
-                   help=f"follower steps in total (env steps x followers x env copies; default {d['timesteps']})")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="run folder (created; checked before any work; must not exist or be empty unless --overwrite)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing run in --out as a whole (its checkpoints, logs and evaluations go)")
-    p.add_argument("--resume", default=None, metavar="DIR",
-                   help="continue the interrupted run in DIR with its own config up to its --timesteps")
-    p.add_argument("--scenario", default=None, help=f"training scenario (default: {d['scenario']}, 120 s episodes)")
-    p.add_argument("--seed", type=int_arg("--seed", 0), default=None,
-                   help="seeds SB3, torch and the training episode seeds (default 0)")
-    p.add_argument("--residual", nargs="?", type=float, const=DEFAULT_RESIDUAL_SCALE, default=None,
-                   metavar="SCALE", help="residual mode: a = clip(a_baseline + SCALE * a_policy) "
-                                         f"(SCALE default {DEFAULT_RESIDUAL_SCALE}, in (0, 2])")
-    p.add_argument("--n-envs", type=int_arg("--n-envs", 1, MAX_N_ENVS), default=None,
-                   help=f"worlds stepped together by the batched simulator (entries = worlds x followers; "
-                        f"default {d['n_envs']})")
-    p.add_argument("--max-cycles", type=int_arg("--max-cycles", 1), default=None,
-                   help="cap episodes at this many steps (<= EnvConfig's bound)")
-    p.add_argument("--no-normalize", dest="normalize", action="store_false", default=None,
-                   help="no VecNormalize (default: observations and rewards normalised)")
-    p.add_argument("--eval-freq", type=int_arg("--eval-freq", 0, MAX_TIMESTEPS), default=None,
-                   help=f"timesteps between evaluations (0: none; default {d['eval_freq']})")
-    p.add_argument("--eval-episodes", type=int_arg("--eval-episodes", 1), default=None,
-                   help=f"validation episodes per evaluation (default {d['eval_episodes']})")
-    p.add_argument("--checkpoint-freq", type=int_arg("--checkpoint-freq", 0, MAX_TIMESTEPS), default=None,
-                   help=f"timesteps between checkpoints (0: none; default {d['checkpoint_freq']})")
-    p.add_argument("--torch-threads", type=int_arg("--torch-threads", 1), default=None,
-                   help="torch CPU threads (default 1)")
-    p.add_argument("--hparam", action="append", type=_parse_hparam, default=None, metavar="KEY=VALUE",
-                   help="override an algorithm hyper-parameter (JSON value), e.g. --hparam n_steps=512; "
-                        "checked by name, type and range before anything runs")
-    p.add_argument("--reward", action="append", type=_parse_hparam, default=None, metavar="KEY=VALUE",
-                   help="override a RewardConfig field for training (default: collision_penalty=1000; "
-                        "evaluation always uses the env's default reward)")
-    p.add_argument("--no-progress", dest="progress", action="store_false", default=None, help="no progress bar")
-
-
-def _given(args: argparse.Namespace, name: str) -> Any:
-    value = getattr(args, name, None)
-    return _DEFAULTS.get(name) if value is None else value
-
-
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    if args.out is None:
-        raise CliError("--out DIR is required (or --resume DIR)")
-    return TrainConfig(out=args.out, algo=_given(args, "algo"), timesteps=_given(args, "timesteps"),
-                       localization=_given(args, "localization"), scenario=_given(args, "scenario"),
-                       seed=_given(args, "seed"), n_envs=_given(args, "n_envs"), max_cycles=args.max_cycles,
-                       residual_scale=args.residual, normalize=_given(args, "normalize"),
-                       eval_freq=_given(args, "eval_freq"), eval_episodes=_given(args, "eval_episodes"),
-                       checkpoint_freq=_given(args, "checkpoint_freq"), torch_threads=_given(args, "torch_threads"),
-                       progress=_given(args, "progress"), hparams=dict(args.hparam or []),
-                       reward={**TRAIN_REWARD_OVERRIDES, **dict(args.reward or [])})
 
 
 # ---------------------------------------------------------------------- seeds that can be saved
@@ -184,40 +92,43 @@ def _set_global_rng_state(state: dict[str, Any]) -> None:
 
 
 # ---------------------------------------------------------------------- training
-def train(cfg: TrainConfig, command: Sequence[str] | None = None, *, overwrite: bool = False) -> dict[str, Any]:
-    """Run one training; returns the summary written to ``train_summary.json``.
+def train(cfg: TrainConfig, command: Sequence[str] | None = None, *,
+          should_stop: Callable[[], bool] | None = None, on_saved: Callable[[], None] | None = None) -> dict[str, Any]:
+    """Run one training into the folder ``cfg.out`` (created; ValueError if it exists and is not an
+    empty folder); returns the summary written to ``train_summary.json``.
 
-    ``cfg.out`` is checked first (ValueError if it is a file, not writable, or a non-empty folder
-    without ``overwrite``). On Ctrl-C (``KeyboardInterrupt``) during learning the model and the
-    summary (``"interrupted": true``) are saved and :class:`platoon_env.cli_support.Interrupted` is
-    raised, saying so; :func:`resume` continues such a run."""
-    from platoon_env.cli_support import OutputDir
-
-    guard = OutputDir(cfg.out, overwrite=overwrite, signature=RUN_FILES, command="platoon train", staged=False)
-    with guard as folder:
-        return _run(cfg, folder, command=command, guard=guard)
+    ``should_stop()`` is polled every step (``platoon train``: the first Ctrl-C); when it is true, or
+    on ``KeyboardInterrupt``, the model and the summary (``"interrupted": true``) are saved and
+    returned; :func:`resume` continues such a run. ``on_saved()`` is called once every file of the
+    run is in place."""
+    out = Path(cfg.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"--out {out}: exists and is not an empty folder")
+    out.mkdir(parents=True, exist_ok=True)
+    return _run(cfg, out, command=command, should_stop=should_stop, on_saved=on_saved)
 
 
 def resume(run_dir: str | Path, *, progress: bool = True, torch_threads: int | None = None,
-           command: Sequence[str] | None = None) -> dict[str, Any]:
+           command: Sequence[str] | None = None, should_stop: Callable[[], bool] | None = None,
+           on_saved: Callable[[], None] | None = None) -> dict[str, Any]:
     """Continue the interrupted run in ``run_dir`` (see the module docstring); ValueError if it is
     not a run folder of ``platoon train`` or the run is complete."""
     run = Path(run_dir)
     if not run.is_dir():
-        raise CliError(f"--resume {run}: no such folder")
+        raise ValueError(f"--resume {run}: no such folder")
     missing = [name for name in (CONFIG_FILE, SUMMARY_FILE, "model.zip") if not (run / name).is_file()]
     if missing:
-        raise CliError(f"--resume {run}: not a run folder of `platoon train` (no {', '.join(missing)})")
+        raise ValueError(f"--resume {run}: not a run folder of `platoon train` (no {', '.join(missing)})")
     try:
         record = json.loads((run / CONFIG_FILE).read_text())
         summary = json.loads((run / SUMMARY_FILE).read_text())
         saved = dict(record["train"])
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise CliError(f"--resume {run}: unreadable {CONFIG_FILE} or {SUMMARY_FILE} ({exc})") from None
+        raise ValueError(f"--resume {run}: unreadable {CONFIG_FILE} or {SUMMARY_FILE} ({exc})") from None
     done = int(summary.get("timesteps", 0))
     target = int(saved.get("timesteps", summary.get("target_timesteps", 0)))
     if not summary.get("interrupted", False) or done >= target:
-        raise CliError(f"--resume {run}: the run is complete ({done} of {target} timesteps); nothing to resume")
+        raise ValueError(f"--resume {run}: the run is complete ({done} of {target} timesteps); nothing to resume")
     names = {f.name for f in dataclasses.fields(TrainConfig)}
     saved = {k: v for k, v in saved.items() if k in names}
     saved.update(out=str(run), progress=progress)
@@ -228,11 +139,12 @@ def resume(run_dir: str | Path, *, progress: bool = True, torch_threads: int | N
     if (run / RESUME_FILE).is_file():
         with (run / RESUME_FILE).open("rb") as fh:
             state = pickle.load(fh)
-    return _run(cfg, run, command=command, resume={"summary": summary, "state": state, "record": record})
+    return _run(cfg, run, command=command, resume={"summary": summary, "state": state, "record": record},
+                should_stop=should_stop, on_saved=on_saved)
 
 
-def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: Any = None,
-         resume: dict[str, Any] | None = None) -> dict[str, Any]:
+def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, resume: dict[str, Any] | None = None,
+         should_stop: Callable[[], bool] | None = None, on_saved: Callable[[], None] | None = None) -> dict[str, Any]:
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList
@@ -240,7 +152,7 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     import platoon_env
-    from platoon_env.cli_support import GracefulInterrupt, Interrupted, deferred_interrupt
+    from platoon_env.util.files import deferred_interrupt
     from training.callbacks import (
         AtomicCheckpointCallback,
         AtomicEvalCallback,
@@ -265,7 +177,7 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
     followers = n_slots // cfg.n_envs
     if cfg.algo == "ppo" and hparams["n_steps"] * n_slots > MAX_ROLLOUT_STEPS:
         venv.close()
-        raise CliError(f"--hparam n_steps={hparams['n_steps']} x {n_slots} VecEnv entries = "
+        raise ValueError(f"--hparam n_steps={hparams['n_steps']} x {n_slots} VecEnv entries = "
                        f"{hparams['n_steps'] * n_slots} rollout steps, more than {MAX_ROLLOUT_STEPS}")
     env = VecMonitor(venv)
     algo_cls = {"ppo": PPO, "sac": SAC}[cfg.algo]
@@ -280,7 +192,7 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
         except (ValueError, TypeError, AssertionError) as exc:
             env.close()
             text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise CliError(f"--hparam: {algo_cls.__name__} rejected the hyper-parameters {cfg.hparams}: "
+            raise ValueError(f"--hparam: {algo_cls.__name__} rejected the hyper-parameters {cfg.hparams}: "
                            f"{text}") from None
     else:
         if cfg.normalize:
@@ -311,8 +223,7 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
         save_json(out / CONFIG_FILE, record)
 
     throughput = ThroughputCallback(followers)
-    stop = GracefulInterrupt("platoon train")
-    callbacks: list = [StopOnRequestCallback(stop), throughput]
+    callbacks: list = [StopOnRequestCallback(should_stop or (lambda: False)), throughput]
     bar = None
     if cfg.progress:
         bar = TqdmCallback(cfg.timesteps, desc=f"{cfg.algo} {cfg.localization}", initial=model.num_timesteps)
@@ -339,12 +250,11 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
     interrupted = False
     t0 = time.perf_counter()
     try:
-        with stop:
-            model.learn(total_timesteps=cfg.timesteps - start, callback=CallbackList(callbacks),
-                        tb_log_name=cfg.algo, reset_num_timesteps=resume is None)
+        model.learn(total_timesteps=cfg.timesteps - start, callback=CallbackList(callbacks), tb_log_name=cfg.algo,
+                    reset_num_timesteps=resume is None)
     except KeyboardInterrupt:
         interrupted = True
-    interrupted = interrupted or stop.requested or model.num_timesteps < cfg.timesteps
+    interrupted = interrupted or model.num_timesteps < cfg.timesteps
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
@@ -382,7 +292,7 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
                 _save_pickle(out / RESUME_FILE, {"episode_seeds": _seed_state(seeds), "global": _global_rng_state(),
                                                  "timesteps": done})
                 if cfg.algo == "sac" and getattr(model, "replay_buffer", None) is not None:
-                    from platoon_env.cli_support import atomic_path
+                    from platoon_env.util.files import atomic_path
 
                     with atomic_path(out / REPLAY_FILE) as tmp:
                         model.save_replay_buffer(tmp)
@@ -390,21 +300,18 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, guard: A
                 for name in (RESUME_FILE, REPLAY_FILE):
                     (out / name).unlink(missing_ok=True)
             save_json(out / SUMMARY_FILE, summary)
-            if guard is not None:
-                guard.commit()  # the replaced run (if any) goes only now
+            if on_saved is not None:
+                on_saved()  # e.g. the command's replaced run (if any) goes only now
     except KeyboardInterrupt:  # came while saving: everything is saved
         pass
     env.close()
     if eval_env is not None:
         eval_env.close()
-    if interrupted:
-        raise Interrupted(f"saved {out / 'model.zip'} after {done} of {cfg.timesteps} timesteps "
-                          f"({SUMMARY_FILE}: \"interrupted\": true); continue with: platoon train --resume {out}")
     return summary
 
 
 def _save_pickle(path: Path, data: Any) -> None:
-    from platoon_env.cli_support import atomic_path
+    from platoon_env.util.files import atomic_path
 
     with atomic_path(path) as tmp, tmp.open("wb") as fh:
         pickle.dump(data, fh)
@@ -421,39 +328,3 @@ def _versions() -> dict[str, str]:
     return {"python": platform.python_version(), "platoon_env": __version__, "torch": torch.__version__,
             "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
             "pettingzoo": pettingzoo.__version__}
-
-
-def run_from_args(args: argparse.Namespace, command: Sequence[str] | None = None) -> int:
-    if args.resume is not None:
-        given = [f"--{name.replace('_', '-')}" for name, value in vars(args).items()
-                 if name in _DEFAULTS and name not in _RESUME_OPTIONS and name != "out" and value not in (None, [])]
-        given += [opt for opt, value in (("--out", args.out), ("--overwrite", args.overwrite or None),
-                                         ("--max-cycles", args.max_cycles), ("--residual", args.residual),
-                                         ("--hparam", args.hparam), ("--reward", args.reward)) if value]
-        if given:
-            raise CliError(f"--resume continues a run with its own config.json; {', '.join(sorted(set(given)))} "
-                           f"cannot be given with it (only --no-progress, --torch-threads)")
-        summary = resume(args.resume, progress=_given(args, "progress"), torch_threads=args.torch_threads,
-                         command=command)
-        out = Path(args.resume)
-    else:
-        cfg = config_from_args(args)
-        summary = train(cfg, command, overwrite=args.overwrite)
-        out = Path(cfg.out)
-    print(f"saved {out / 'model.zip'}: {summary['timesteps']} timesteps in {summary['wall_time_s']:.0f} s "
-          f"({summary['timesteps_per_s']:.0f} follower steps/s, {summary['env_steps_per_s']:.0f} env steps/s)")
-    return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from platoon_env.cli_support import ArgumentParser, run_command
-
-    parser = ArgumentParser(prog="python -m training.train", description=__doc__.splitlines()[0])
-    add_train_arguments(parser)
-    args = parser.parse_args(argv)
-    command = ["python", "-m", "training.train", *(sys.argv[1:] if argv is None else argv)]
-    return run_command("training.train", lambda a: run_from_args(a, command), args)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -11,14 +11,14 @@ to drive the followers that are not learning.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from numba import njit
 
-from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec
+from platoon_env.config import ControllerGains, EnvConfig, RobotSpec, SafetySpec
 from platoon_env.control.laws import gap_speed, tracking_yaw_rate
 from platoon_env.control.safety import governed_speed
-from platoon_env.faults import SafetySpec
-from platoon_env.observation import ObservationLayout
 
 __all__ = ["PaperControlLaw", "paper_law_kernel"]
 
@@ -74,10 +74,13 @@ class PaperControlLaw:
     """Spline + PI platooning controller of Esaka et al. for ``n_slots`` followers.
 
     Args:
+        obs_index: position of each named observation entry (``ObservationLayout.index``): the law
+            reads ``leader_speed``, ``lateral_error``, ``heading_error``, ``path_curvature``,
+            ``gap_error`` and, when present, the governor's ``path_remaining`` and
+            ``forward_clearance``.
         gains: K1..K4 of eqs. (8) and (9) and the anti-windup clamp of the integral.
         robot: speed limits used to scale the command into the normalised action.
         control_period_s: the env's step [s] (the integral of eq. (9) accumulates ``e * dt``).
-        observation: the env's observation configuration (to find the entries by name).
         allow_reverse: if False (default, as in the paper) the target speed is kept >= 0.
         n_slots: followers driven (one integral each).
         safety: the speed governor's parameters (applied when the observation has its inputs,
@@ -93,9 +96,9 @@ class PaperControlLaw:
     what its own laser sees ahead.
     """
 
-    def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
-                 control_period_s: float = 0.1, observation: ObservationConfig | None = None,
-                 allow_reverse: bool = False, n_slots: int = 1, safety: SafetySpec | None = None) -> None:
+    def __init__(self, obs_index: Mapping[str, int], gains: ControllerGains | None = None,
+                 robot: RobotSpec | None = None, control_period_s: float = 0.1, allow_reverse: bool = False,
+                 n_slots: int = 1, safety: SafetySpec | None = None) -> None:
         self.gains = gains or ControllerGains()
         self.robot = robot or RobotSpec()
         if not control_period_s > 0:
@@ -103,9 +106,12 @@ class PaperControlLaw:
         if isinstance(n_slots, bool) or not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
             raise ValueError(f"PaperControlLaw.n_slots must be an integer >= 1, got {n_slots!r}")
         self.dt = float(control_period_s)
-        self.layout = ObservationLayout(observation or ObservationConfig())
         self.allow_reverse = bool(allow_reverse)
-        idx = self.layout.index
+        idx = dict(obs_index)
+        missing = [k for k in ("leader_speed", "lateral_error", "heading_error", "path_curvature", "gap_error")
+                   if k not in idx]
+        if missing:
+            raise ValueError(f"PaperControlLaw.obs_index must name the entries the law reads, missing {missing}")
         self._i = (idx["leader_speed"], idx["lateral_error"], idx["heading_error"], idx["path_curvature"],
                    idx["gap_error"])
         self.safety = safety or SafetySpec()
@@ -115,9 +121,11 @@ class PaperControlLaw:
         self.integrals = np.zeros(int(n_slots))
 
     @classmethod
-    def for_config(cls, config: EnvConfig, n_slots: int = 1, **kwargs) -> PaperControlLaw:
-        """The law matching an env configuration (its gains, robot limits, period, layout)."""
-        return cls(config.gains, config.robot, config.control_period_s, config.observation, n_slots=n_slots,
+    def for_config(cls, config: EnvConfig, obs_index: Mapping[str, int], n_slots: int = 1,
+                   **kwargs) -> PaperControlLaw:
+        """The law matching an env configuration (its gains, robot limits, period) for observations
+        laid out as ``obs_index`` (name -> position, e.g. ``env.layout.index``)."""
+        return cls(obs_index, config.gains, config.robot, config.control_period_s, n_slots=n_slots,
                    safety=config.safety, **kwargs)
 
     @property

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from platoon_env._kernels import world_kernel
 from platoon_env.config import ObservationConfig, PathConfig
 from platoon_env.control.path import PathSamples, interp_clamped, project_polyline, project_pose
 from platoon_env.control.spline import parcur_fit, sample_spline
+from platoon_env.util.kernels import world_kernel
 
 __all__ = ["FollowerNavigator", "PathErrors", "PathBatch", "path_errors", "TRACK_WINDOW"]
 

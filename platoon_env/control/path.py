@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from platoon_env.control.spline import parcur_fit, sample_spline
-from platoon_env.geometry import wrap, wrap_angle
+from platoon_env.util.geometry import fillet_points, wrap, wrap_angle
 
 __all__ = [
     "PathSamples",
@@ -191,82 +191,11 @@ class PathSamples:
 
 
 # ---------------------------------------------------------------------------- routes
-def _corner(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius_m: float):
-    """Fillet of the corner ``a -> b -> c``: (tangent-in, tangent-out, centre, r, start angle,
-    turn angle) or ``None`` for a straight-through corner. The radius shrinks so the arc's
-    tangent points stay within half of each adjacent segment."""
-    la, lc = float(np.hypot(*(b - a))), float(np.hypot(*(c - b)))
-    u0 = (b - a) / max(la, 1e-12)
-    u1 = (c - b) / max(lc, 1e-12)
-    turn = math.atan2(u0[0] * u1[1] - u0[1] * u1[0], float(u0 @ u1))
-    if abs(turn) < 1e-9 or radius_m <= 0.0:
-        return None
-    half_tan = math.tan(abs(turn) / 2.0)
-    r = min(radius_m, 0.5 * min(la, lc) / half_tan)
-    d = r * half_tan
-    t_in, t_out = b - u0 * d, b + u1 * d
-    sign = 1.0 if turn > 0 else -1.0
-    centre = t_in + np.array([-u0[1], u0[0]]) * sign * r
-    a0 = math.atan2(t_in[1] - centre[1], t_in[0] - centre[0])
-    return t_in, t_out, centre, r, a0, turn
-
-
 def fillet_polyline(waypoints: np.ndarray, radius_m: float, spacing_m: float, closed: bool,
                     laps: int = 1) -> PathSamples:
-    """Round the corners of a polyline with circular arcs of ``radius_m`` (smaller where the
-    adjacent segments are too short) and sample it about every ``spacing_m``.
-
-    An open route runs from the first to the last waypoint. A closed route (the last waypoint
-    connects back to the first) starts where the arc of corner 0 ends, on the straight from
-    waypoint 0 to waypoint 1, and goes round ``laps`` times back to that point.
-    """
-    p = np.asarray(waypoints, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 2 or not np.all(np.isfinite(p)):
-        raise ValueError(f"route waypoints must be a finite (N>=2, 2) array, got shape {p.shape}")
-    if closed and p.shape[0] < 3:
-        raise ValueError("a closed route needs at least 3 waypoints")
-    if closed:
-        q = np.vstack([p[-1:], np.tile(p, (laps, 1)), p[:2]])
-        corners = range(2, q.shape[0] - 1)  # corner 0 of the first lap is where we start
-        first = _corner(q[0], q[1], q[2], radius_m)
-        cur = first[1] if first is not None else q[1]
-    else:
-        q = p
-        corners = range(1, q.shape[0] - 1)
-        cur = q[0]
-    xs: list[np.ndarray] = []
-    ys: list[np.ndarray] = []
-    ks: list[np.ndarray] = []
-
-    def line(a: np.ndarray, b: np.ndarray) -> None:
-        m = max(int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)), 1)
-        t = np.arange(m) / m
-        xs.append(a[0] + t * (b[0] - a[0]))
-        ys.append(a[1] + t * (b[1] - a[1]))
-        ks.append(np.zeros(m))
-
-    for i in corners:
-        g = _corner(q[i - 1], q[i], q[i + 1], radius_m)
-        if g is None:
-            line(cur, q[i])
-            cur = q[i]
-            continue
-        t_in, t_out, centre, r, a0, turn = g
-        line(cur, t_in)
-        m = max(int(math.ceil(r * abs(turn) / spacing_m)), 1)
-        ang = a0 + np.arange(m) / m * turn
-        xs.append(centre[0] + r * np.cos(ang))
-        ys.append(centre[1] + r * np.sin(ang))
-        ks.append(np.full(m, math.copysign(1.0 / r, turn)))
-        cur = t_out
-    if not closed:
-        line(cur, q[-1])
-        cur = q[-1]
-    x = np.concatenate(xs + [np.array([cur[0]])])
-    y = np.concatenate(ys + [np.array([cur[1]])])
-    k = np.concatenate(ks + [np.zeros(1)])
-    keep = np.concatenate([[True], np.hypot(np.diff(x), np.diff(y)) > 1e-9])
-    x, y, k = x[keep], y[keep], k[keep]
+    """The route through ``waypoints`` with its corners rounded, as a :class:`PathSamples` (see
+    :func:`platoon_env.util.geometry.fillet_points` for the geometry)."""
+    x, y, k = fillet_points(waypoints, radius_m, spacing_m, closed, laps)
     return PathSamples(x, y, np.arctan2(np.gradient(y), np.gradient(x)), k)
 
 

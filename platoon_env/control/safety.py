@@ -13,7 +13,7 @@ the true state:
   ``v <= min(sqrt(2 a (clearance - standoff)), (clearance - standoff) / ttc)``.
 
 :func:`governed_speed` is the rule; the paper's controller applies it (and stops integrating the
-gap error while it limits the speed), and :class:`platoon_env.wrappers.SafetyShield` applies it to
+gap error while it limits the speed), and :class:`platoon_env.envs.wrappers.SafetyShield` applies it to
 any policy's actions. :func:`~platoon_env.sim.scanning.forward_clearance` measures the clearance on a
 scan (the simulator does it for every scan).
 """
@@ -24,7 +24,7 @@ import math
 
 from numba import njit
 
-from platoon_env.faults import SafetySpec
+from platoon_env.config import SafetySpec
 from platoon_env.sim.scanning import CLEARANCE_MARGIN_M, forward_clearance
 
 __all__ = ["SafetySpec", "governed_speed", "forward_clearance", "CLEARANCE_MARGIN_M"]

@@ -26,21 +26,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from platoon_env._kernels import use_parallel
-from platoon_env._packed import PackedArrays
-from platoon_env._threads import run_chunked
-from platoon_env.comms import ChannelBatch
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
 from platoon_env.core.kernels import INFO_FIELDS, motion_kernel, observe_kernel
-from platoon_env.core.realism import WorldFaults, glass_cells
-from platoon_env.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
-from platoon_env.metrics import true_track_seed
-from platoon_env.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
-from platoon_env.scenarios import Scenario, make_scenario
+from platoon_env.core.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
+from platoon_env.core.truth import true_track_seed
+from platoon_env.sim.channel import ChannelBatch
+from platoon_env.sim.faults import WorldFaults, glass_cells
 from platoon_env.sim.raycast import build_caster
 from platoon_env.sim.scanning import scan_worlds
 from platoon_env.sim.world import World
+from platoon_env.task.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
+from platoon_env.task.scenarios import Scenario, make_scenario
+from platoon_env.util.kernels import use_parallel
+from platoon_env.util.packed import PackedArrays
+from platoon_env.util.threads import run_chunked
 
 __all__ = ["BatchSim", "StepArrays", "make_generator", "PREHISTORY_EXTRA_M"]
 

@@ -12,18 +12,18 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from platoon_env._kernels import world_kernel
-from platoon_env._packed import view2
+from platoon_env.control.leader import leader_command
 from platoon_env.control.navigator import path_errors
 from platoon_env.control.path import project_pose
 from platoon_env.control.safety import governed_speed
-from platoon_env.formation import setpoints_kernel
-from platoon_env.geometry import relative1, wrap
-from platoon_env.leader import leader_command
-from platoon_env.localization import own_pose_estimate
-from platoon_env.metrics import true_track_append, true_track_errors
+from platoon_env.core.localization import own_pose_estimate
+from platoon_env.core.truth import true_track_append, true_track_errors
 from platoon_env.sim.scanning import CLEARANCE_MARGIN_M
 from platoon_env.sim.world import _advance
+from platoon_env.task.formation import setpoints_kernel
+from platoon_env.util.geometry import relative1, wrap
+from platoon_env.util.kernels import world_kernel
+from platoon_env.util.packed import view2
 
 __all__ = ["motion_kernel", "observe_kernel", "INFO_FIELDS", "BOOL_INFO_FIELDS"]
 
@@ -41,7 +41,7 @@ TTC_CAP_S = 999.0  # [s] time to collision reported when not closing in on anyth
 def _commands(e, live, actions, route, leader_hint, leader_s, leader_finished, leader_speed, k1, k2, poses,
               max_speed_mps, max_yaw_rate_radps, cmds, people, radii, safety):
     """Body-velocity commands of world ``e``: the scripted leader's (eq. 8 on its route, see
-    :func:`platoon_env.leader.leader_command`, slowed for pedestrians in its way by the speed
+    :func:`platoon_env.control.leader.leader_command`, slowed for pedestrians in its way by the speed
     governor, ``safety`` = its parameters) and each live follower's action ``a`` in [-1, 1]^2
     scaled to ``(a0 * max speed, a1 * max yaw rate)``; followers no longer in the episode get 0."""
     v, w, hint, s, fin = leader_command(route[0], route[1], route[2], route[3], route[4], leader_hint[e],
@@ -112,7 +112,7 @@ def motion_kernel(active, live, actions, routes_d, routes_o, routes_s, leader_hi
     errors), ``robot`` = (track width, max speed, max yaw rate, max acceleration, max yaw
     acceleration, max wheel speed); the actuation noise, slip and pedestrian arguments as there,
     per world), then the bookkeeping of :func:`_after_motion`. Each world's route ``(5, n)`` and
-    occupancy grid are packed arrays (:mod:`platoon_env._packed`)."""
+    occupancy grid are packed arrays (:mod:`platoon_env.util.packed`)."""
     for i_w in prange(poses.shape[0]):
         e = np.int64(i_w)
         if not active[e]:

@@ -1,28 +1,35 @@
-"""Environments: the PettingZoo parallel env, its AEC form and the Gymnasium single-agent view."""
+"""Environments: thin views of the batched simulator (:mod:`platoon_env.core`).
+
+========================  ============================================================
+:mod:`.parallel`          :class:`PlatoonParallelEnv`, the PettingZoo parallel env (and
+                          :func:`env`, its AEC form)
+:mod:`.single`            :class:`PlatoonFollowerEnv`, the Gymnasium single-agent view
+:mod:`.vector`            the Gymnasium vector env and the batch both vector envs share
+:mod:`.sb3`               :class:`PlatoonVecEnv`, the stable-baselines3 ``VecEnv``
+:mod:`.wrappers`          the safety shield for any policy
+:mod:`.registration`      the Gymnasium ids (one table, registered on import)
+========================  ============================================================
+
+Importing this package registers the Gymnasium ids and nothing heavier; the env classes load on
+first use.
+"""
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
-from platoon_env.envs.platoon import PlatoonParallelEnv
 from platoon_env.envs.registration import FOLLOWER_ENV_ID, register_envs
-from platoon_env.envs.single import PlatoonFollowerEnv
-from platoon_env.envs.spaces import ActionScaler, ObservationLayout
 
-__all__ = ["PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "ActionScaler", "ObservationLayout",
-           "FOLLOWER_ENV_ID", "register_envs"]
+__all__ = ["PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "FOLLOWER_ENV_ID", "register_envs"]
 
 register_envs()  # gymnasium.make("platoon_env/PlatoonFollower-v1") works after `import platoon_env.envs`
 
-
-def parallel_env(**kwargs: Any) -> PlatoonParallelEnv:
-    """The PettingZoo ``ParallelEnv``. Keywords: ``render_mode`` and the fields of ``EnvConfig``
-    (or ``config=EnvConfig(...)``)."""
-    return PlatoonParallelEnv(**kwargs)
+_LAZY = {"PlatoonParallelEnv": "parallel", "PlatoonFollowerEnv": "single", "parallel_env": "parallel",
+         "env": "parallel"}
 
 
-def env(**kwargs: Any):
-    """The AEC form of :func:`parallel_env` (``pettingzoo.utils.parallel_to_aec``, order-enforced)."""
-    from pettingzoo.utils.conversions import parallel_to_aec
-
-    return parallel_to_aec(parallel_env(**kwargs))
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"platoon_env.envs.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'platoon_env.envs' has no attribute {name!r}")

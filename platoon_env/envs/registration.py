@@ -1,7 +1,7 @@
-"""Gymnasium registration of the single-agent view.
+"""Gymnasium registration of the single-agent view: the one table of ids and entry points.
 
-``import platoon_env.envs`` registers :data:`FOLLOWER_ENV_ID`; ``import platoon_env`` registers it
-too when Gymnasium is already imported (for free). Without any import, Gymnasium's ``module:id``
+``import platoon_env.envs`` registers :data:`FOLLOWER_ENV_ID`; ``import platoon_env`` calls the same
+:func:`register_envs` when Gymnasium is already imported (for free). Without any import, Gymnasium's ``module:id``
 form imports the module itself::
 
     gymnasium.make("platoon_env.envs:platoon_env/PlatoonFollower-v1", scenario="random")

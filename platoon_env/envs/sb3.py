@@ -30,6 +30,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvS
 
 from platoon_env.config import EnvConfig
 from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS
+from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.envs.vector import EpisodeSeeds, FollowerBatch
 
 __all__ = ["PlatoonVecEnv"]
@@ -55,7 +56,7 @@ class PlatoonVecEnv(VecEnv):
         config: an :class:`~platoon_env.config.EnvConfig`, or its fields as keywords.
         residual_scale: None (direct control) or the residual scale.
         episode_seeds: per-world episode seeds.
-        safety_shield: cap every entry's speed by the governor (:mod:`platoon_env.wrappers`).
+        safety_shield: cap every entry's speed by the governor (:mod:`platoon_env.envs.wrappers`).
 
     ``slots[j] = (world, agent name)`` says which follower entry ``j`` is; ``batch`` is the
     underlying :class:`~platoon_env.envs.vector.FollowerBatch` (``batch.core`` the simulator).
@@ -78,7 +79,7 @@ class PlatoonVecEnv(VecEnv):
         self.residual_scale = b.residual_scale
         self._actions: np.ndarray | None = None
         self._world_seeds: list[int | None] = [None] * self.n_worlds
-        super().__init__(self.n_worlds * self.n_followers, b.core.layout.space(), b.core.scaler.space())
+        super().__init__(self.n_worlds * self.n_followers, observation_space(b.core.layout), action_space())
 
     # ------------------------------------------------------------------ VecEnv API
     def seed(self, seed: int | None = None) -> Sequence[int | None]:

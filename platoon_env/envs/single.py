@@ -18,7 +18,7 @@ import numpy as np
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.controller import PaperControlLaw
-from platoon_env.envs.platoon import PlatoonParallelEnv, validated_action
+from platoon_env.envs.parallel import PlatoonParallelEnv, validated_action
 
 __all__ = ["PlatoonFollowerEnv", "combine_residual"]
 
@@ -30,7 +30,7 @@ def combine_residual(base_action: np.ndarray, policy_action: np.ndarray, scale: 
 
 
 class PlatoonFollowerEnv(gymnasium.Env):
-    """One follower of :class:`~platoon_env.envs.platoon.PlatoonParallelEnv` as a Gymnasium env.
+    """One follower of :class:`~platoon_env.envs.parallel.PlatoonParallelEnv` as a Gymnasium env.
 
     The learning follower is ``agent`` (default ``"follower_1"``); every other follower is driven by
     the paper's controller (:class:`platoon_env.control.PaperControlLaw`, the law behind
@@ -67,7 +67,8 @@ class PlatoonFollowerEnv(gymnasium.Env):
         self.observation_space = self.parallel_env.observation_space(agent)
         self.action_space = self.parallel_env.action_space(agent)
         agents = self.parallel_env.possible_agents
-        self.controller = PaperControlLaw.for_config(self.parallel_env.config, n_slots=len(agents))
+        self.controller = PaperControlLaw.for_config(self.parallel_env.config, self.parallel_env.layout.index,
+                                                     n_slots=len(agents))
         self._slot = {a: k for k, a in enumerate(agents)}
         self._obs: dict[str, np.ndarray] = {}
 

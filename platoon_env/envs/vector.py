@@ -26,6 +26,7 @@ from gymnasium.vector.utils import batch_space
 from platoon_env.config import EnvConfig
 from platoon_env.control.controller import PaperControlLaw
 from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, BatchSim
+from platoon_env.envs.spaces import action_space, observation_space
 
 __all__ = ["FollowerBatch", "PlatoonFollowerVectorEnv", "EpisodeSeeds"]
 
@@ -46,7 +47,7 @@ class FollowerBatch:
             action ``a`` becomes ``clip(a_law + s * a, -1, 1)``.
         episode_seeds: see :data:`EpisodeSeeds`.
         leader_scans: cast the leader's scan in ground-truth/odometry mode too (off: nothing uses it).
-        safety_shield: cap the learners' speed by the governor (:mod:`platoon_env.wrappers`).
+        safety_shield: cap the learners' speed by the governor (:mod:`platoon_env.envs.wrappers`).
     """
 
     def __init__(self, config: EnvConfig, num_worlds: int, *, learner: int | None = None,
@@ -69,7 +70,7 @@ class FollowerBatch:
         else:
             self.learns[learner] = True
         self.residual_scale = float(residual_scale or 0.0)
-        self.law = PaperControlLaw.for_config(config, n_slots=self.num_worlds * self.n_followers)
+        self.law = PaperControlLaw.for_config(config, core.layout.index, n_slots=self.num_worlds * self.n_followers)
         self.episode_seeds = episode_seeds
         self.obs = np.zeros(core.out.obs.shape, dtype=np.float32)
         self.episodes = np.zeros(self.num_worlds, dtype=np.int64)
@@ -81,7 +82,7 @@ class FollowerBatch:
         self.final_mask = np.zeros((self.num_worlds, self.n_followers), dtype=bool)
         self.shield = None
         if safety_shield:
-            from platoon_env.wrappers import ActionShield
+            from platoon_env.envs.wrappers import ActionShield
 
             self.shield = ActionShield(config, core.layout)
 
@@ -205,7 +206,7 @@ class PlatoonFollowerVectorEnv(VectorEnv):
         agent: the learning follower (``"follower_1"`` ...).
         residual_scale: None (direct control) or the residual scale (see the single env).
         episode_seeds: per-world episode seeds (see :data:`EpisodeSeeds`).
-        safety_shield: cap the learner's speed by the governor (:mod:`platoon_env.wrappers`).
+        safety_shield: cap the learner's speed by the governor (:mod:`platoon_env.envs.wrappers`).
         config: an :class:`~platoon_env.config.EnvConfig`, or its fields as keywords.
     """
 
@@ -236,8 +237,8 @@ class PlatoonFollowerVectorEnv(VectorEnv):
         self.agent = agent
         self._k = k
         layout = batch.core.layout
-        self.single_observation_space = layout.space()
-        self.single_action_space = batch.core.scaler.space()
+        self.single_observation_space = observation_space(layout)
+        self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._started = False

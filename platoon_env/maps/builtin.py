@@ -26,7 +26,7 @@ from functools import cache
 
 import numpy as np
 
-from platoon_env._validate import ConfigError
+from platoon_env.config._validate import ConfigError
 from platoon_env.maps.draw import MapBuilder, WallFeature, dress_walls
 from platoon_env.maps.grid import OccupancyMap
 from platoon_env.maps.procedural import loop_wall_features, max_protrusion_m, random_wall_features

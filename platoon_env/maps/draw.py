@@ -25,8 +25,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from platoon_env._validate import ConfigError, finite, positive
+from platoon_env.config._validate import ConfigError, finite, positive
 from platoon_env.maps.grid import OccupancyMap
+from platoon_env.util.geometry import fillet_points
 
 __all__ = [
     "MapBuilder",
@@ -260,15 +261,13 @@ def sample_route(points, closed: bool, radius_m: float = 0.0, step_m: float = 0.
     """Dense samples ``(M, 2)`` [m], at most about ``step_m`` apart, of the route with every corner
     replaced by a tangent circular arc of ``radius_m`` [m] (reduced where two corners would overlap:
     the tangent length is at most half of each adjacent edge). ``radius_m = 0`` samples the plain
-    polyline. The geometry is the leader's: :func:`platoon_env.control.path.fillet_polyline`."""
-    from platoon_env.control.path import fillet_polyline
-
+    polyline. The geometry is the leader's: :func:`platoon_env.util.geometry.fillet_points`."""
     p = _route_array(points)
     positive("sample_route", "step_m", step_m)
     if radius_m < 0 or not math.isfinite(radius_m):
         raise ConfigError(f"sample_route.radius_m must be a finite number >= 0, got {radius_m!r}")
-    path = fillet_polyline(p, radius_m, step_m, closed)
-    return np.column_stack([path.x, path.y])
+    x, y, _ = fillet_points(p, radius_m, step_m, closed)
+    return np.column_stack([x, y])
 
 
 def route_clearance_m(occ_map: OccupancyMap, points, closed: bool, *, fillet_radius_m: float = 0.0,

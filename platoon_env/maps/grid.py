@@ -7,7 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from platoon_env._validate import ConfigError, positive
+from platoon_env.config._validate import ConfigError, positive
 from platoon_env.maps.distance import distance_to_blocked_cells
 
 __all__ = ["OccupancyMap"]

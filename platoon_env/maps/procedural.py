@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import ndimage
 
-from platoon_env._validate import ConfigError, positive, positive_int
+from platoon_env.config._validate import ConfigError, positive, positive_int
 from platoon_env.maps.draw import (
     MapBuilder,
     WallFeature,

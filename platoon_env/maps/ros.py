@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from platoon_env._validate import ConfigError
+from platoon_env.config._validate import ConfigError
 from platoon_env.maps.grid import OccupancyMap
 
 __all__ = [

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from platoon_env.geometry import wrap
+from platoon_env.util.geometry import wrap
 
 __all__ = ["arc_step", "limit_velocity", "odometry_step", "wrap"]
 

@@ -14,9 +14,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from platoon_env._kernels import world_kernel
-from platoon_env._packed import view1, view2
 from platoon_env.sim.raycast import cast_scan
+from platoon_env.util.kernels import world_kernel
+from platoon_env.util.packed import view1, view2
 
 __all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M"]
 
@@ -64,12 +64,12 @@ def scan_worlds(active, scans_robot, poses, radii, opaque_d, opaque_o, opaque_s,
 
     ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; each world's
     :class:`~platoon_env.sim.raycast.Caster` fields: ``opaque``, ``segments``, ``family_start``,
-    ``dist`` as packed arrays (``(data, offsets, shapes)`` triples, :mod:`platoon_env._packed`)
+    ``dist`` as packed arrays (``(data, offsets, shapes)`` triples, :mod:`platoon_env.util.packed`)
     and ``sweep_limit``, ``res``, ``ox``, ``oy`` ``(E,)`` arrays; the sensor sits ``mount_x_m``
     ahead of the robot centre; beam directions ``cos_b``, ``sin_b`` ``(B,)`` in the sensor frame.
     ``normals`` ``(E, R, B)`` are standard normal draws (unused when ``noise_std_m == 0``).
     ``people (E, P, 3)`` are further discs ``(x, y, r)`` the beams hit (hit ids ``R + p``). Laser
-    faults (:class:`platoon_env.faults.LaserFaults`): beams with ``dead[k]`` read no return; with
+    faults (:class:`platoon_env.config.LaserFaults`): beams with ``dead[k]`` read no return; with
     per-beam uniforms ``beam_u (E, R, B, 3)`` (no columns: no draws), a beam reads no return if
     ``u0 < fault_params[0]`` and a spurious return ``min_range + u2 (fault_params[2] - min_range)``
     if ``u1 < fault_params[1]`` and that is nearer. Writes the ranges, the robot hit by each beam

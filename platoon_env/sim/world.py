@@ -36,7 +36,7 @@ def _advance(poses, vels, odom, cmds, moving, collided, dt, noise, var_per_m, sc
     """Integrate all robots over ``noise.shape[0]`` sub-steps of ``dt`` [s] (in place).
 
     Encoders: ``noise (substeps, n, 2)`` standard normals of the wheel-encoder noise. Actuation
-    noise (:class:`platoon_env.faults.MotionNoise`), used when ``act`` has rows: each wheel's ground
+    noise (:class:`platoon_env.config.MotionNoise`), used when ``act`` has rows: each wheel's ground
     speed is its rim speed times ``1 + g``, ``g`` the Gauss-Markov gains ``gains (n, 2)`` updated
     ``g <- gm[0] g + gm[1] z`` per sub-step with the normals ``act (substeps, n, 2)``. Slip, used
     when ``slip_u`` has rows: with uniforms ``slip_u (substeps, n, 2)`` an event starts with

@@ -1,6 +1,6 @@
 """Scalar SE(2) helpers for single poses on the per-scan hot path.
 
-Same conventions and results as :mod:`platoon_env.geometry` (angles wrapped to ``(-pi, pi]``),
+Same conventions and results as :mod:`platoon_env.util.geometry` (angles wrapped to ``(-pi, pi]``),
 without numpy's per-call overhead.
 """
 

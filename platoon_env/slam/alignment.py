@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from platoon_env.geometry import transform_points
+from platoon_env.util.geometry import transform_points
 from platoon_env.slam._se2 import wrap
 
 __all__ = ["dominant_orientation", "GridFrame"]

@@ -101,8 +101,8 @@ import math
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
-from platoon_env import _validate as v
-from platoon_env._validate import ConfigError
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
 
 __all__ = ["SlamConfig", "PRESETS", "SAMPLINGS", "READOUTS", "preset", "logit"]
 

@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from platoon_env._validate import ConfigError
-from platoon_env.geometry import relative, wrap_angle
+from platoon_env.config._validate import ConfigError
+from platoon_env.util.geometry import relative, wrap_angle
 from platoon_env.slam.carmen import log_duration_s, read_carmen_log, read_reference_poses
 from platoon_env.slam.config import PRESETS, SlamConfig, preset
 
@@ -103,7 +103,7 @@ def reference_path_for(log_path) -> Path | None:
 
 def write_trajectory_tsv(path, poses) -> Path:
     """Write ``(n, 3)`` poses as ``index x y theta`` rows with a header line."""
-    from platoon_env.cli_support import atomic_path
+    from platoon_env.util.files import atomic_path
 
     path = Path(path)
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
@@ -288,7 +288,7 @@ def _save_png(path: Path, result: LogRunResult, em) -> Path:
                   interpolation="nearest")
         tr = result.trajectory
         if result.reference is not None:  # reference aligned on the first estimated pose
-            from platoon_env.geometry import compose
+            from platoon_env.util.geometry import compose
 
             ref = compose(tr[0], relative(result.reference[0], result.reference))
             ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:green", lw=1.0, label="reference")
@@ -304,7 +304,7 @@ def _save_png(path: Path, result: LogRunResult, em) -> Path:
         ax.set_aspect("equal")
         ax.legend(loc="best")
         fig.tight_layout()
-        from platoon_env.cli_support import atomic_path
+        from platoon_env.util.files import atomic_path
 
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=110)
@@ -329,7 +329,7 @@ def _save_summary(path: Path, result: LogRunResult) -> Path:
         data["dead_reckoning_errors"] = asdict(result.odometry_errors)
     if result.skipped_lines:
         data["skipped_log_lines"] = [{"line": n, "reason": why} for n, why in result.skipped_lines]
-    from platoon_env.cli_support import atomic_write_text
+    from platoon_env.util.files import atomic_write_text
 
     atomic_write_text(path, yaml.safe_dump(data, sort_keys=False))
     return path
@@ -339,7 +339,7 @@ def _save_summary(path: Path, result: LogRunResult) -> Path:
 def register_cli(subparsers) -> argparse.ArgumentParser:
     """Add ``slam-log LOG --out DIR [--preset paper|improved] [--cell M] [--seed N] [--overwrite]`` to an
     argparse subparsers object; the handler (``args.func``) returns the exit code."""
-    from platoon_env.cli_support import EXIT_STATUS_HELP
+    from platoon_cli.support import EXIT_STATUS_HELP
 
     p = subparsers.add_parser(
         "slam-log", help="run the paper's SLAM on a CARMEN laser log (writes trajectory, ROS map, PNG)",
@@ -368,7 +368,7 @@ PROG = "platoon slam-log"
 
 
 def _fail(message: str) -> int:
-    from platoon_env.cli_support import fail
+    from platoon_cli.support import fail
 
     return fail(PROG, message)
 
@@ -377,7 +377,7 @@ def _cmd_slam_log(args) -> int:
     import sys
     import warnings
 
-    from platoon_env.cli_support import OutputDir, run_command
+    from platoon_cli.support import OutputDir, run_command
     from platoon_env.slam.carmen import CarmenLogWarning
 
     if args.preset not in PRESETS:

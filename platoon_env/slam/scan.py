@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from platoon_env import _validate as v
-from platoon_env._validate import ConfigError
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.kernels import scan_hits as _scan_hits
 from platoon_env.slam.kernels import scan_to_points

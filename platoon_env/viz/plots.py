@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from platoon_env.experiment import EpisodeLog
+from platoon_env.analysis.episodes import EpisodeLog
 
 __all__ = ["plot_tracks", "plot_errors", "write_animation", "TRACK_COLORS"]
 

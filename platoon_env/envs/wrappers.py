@@ -23,7 +23,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.safety import governed_speed
-from platoon_env.observation import ObservationLayout
+from platoon_env.task.observation import ObservationLayout
 
 __all__ = ["ActionShield", "SafetyShield", "SafetyShieldWrapper"]
 

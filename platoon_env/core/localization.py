@@ -28,10 +28,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from platoon_env._kernels import world_kernel
-from platoon_env._threads import run_chunked
 from platoon_env.config import EnvConfig
-from platoon_env.geometry import compose1, relative1
+from platoon_env.util.geometry import compose1, relative1
+from platoon_env.util.kernels import world_kernel
+from platoon_env.util.threads import run_chunked
 
 __all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_M", "MODES", "own_pose_estimate",
            "own_positions",

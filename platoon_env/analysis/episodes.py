@@ -9,8 +9,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from platoon_env.analysis.metrics import STEADY_STATE_EXCLUDE_S, ErrorSummary, steady_state_mask
 from platoon_env.core.kernels import BOOL_INFO_FIELDS, INFO_FIELDS
-from platoon_env.metrics import STEADY_STATE_EXCLUDE_S, ErrorSummary, steady_state_mask
 
 __all__ = ["Policy", "EpisodeLog", "run_episode", "run_batch", "follower_summary", "platoon_summary", "INFO_KEYS"]
 
@@ -105,12 +105,12 @@ def run_batch(config, seeds, *, progress: bool = False) -> list[EpisodeLog]:
     :class:`EpisodeLog` per seed (no frames; ``est_poses`` holds the own-pose estimates)."""
     from platoon_env.control.controller import PaperControlLaw
     from platoon_env.core import BatchSim
-    from platoon_env.localization import own_pose_estimate
+    from platoon_env.core.localization import own_pose_estimate
 
     seeds = [int(s) for s in seeds]
     core = BatchSim(config, len(seeds))
     e_n, f_n = core.num_worlds, core.n_followers
-    law = PaperControlLaw.for_config(config, n_slots=e_n * f_n)
+    law = PaperControlLaw.for_config(config, core.layout.index, n_slots=e_n * f_n)
     core.reset(seeds=seeds)
     agents = [f"follower_{k + 1}" for k in range(f_n)]
     infos, stepped, rewards, poses, est = [], [], [], [core.poses.copy()], []

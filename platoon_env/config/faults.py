@@ -1,7 +1,7 @@
 """Realism and faults as configuration: actuation noise and wheel slip in the true motion, laser
-faults, glass, pedestrians, kidnapping — and the speed governor that keeps a follower safe under
-them (:class:`SafetySpec`, see :mod:`platoon_env.control.safety`). (Channel faults — bursty loss,
-outages, relays — are part of :class:`platoon_env.config.CommsSpec`.)
+faults, glass, pedestrians, kidnapping. (Channel faults — bursty loss, outages, relays — are part
+of :class:`platoon_env.config.CommsSpec`; the speed governor that keeps a follower safe under them
+is :class:`platoon_env.config.SafetySpec`.)
 
 Every spec is a frozen dataclass validated at construction (a bad value raises
 :class:`~platoon_env.config.ConfigError` naming the field and the value); units are in the names.
@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from platoon_env import _validate as v
-from platoon_env._validate import ConfigError
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
 
-__all__ = ["MotionNoise", "LaserFaults", "PeopleSpec", "Kidnapping", "SafetySpec", "MAX_PEOPLE"]
+__all__ = ["MotionNoise", "LaserFaults", "PeopleSpec", "Kidnapping", "MAX_PEOPLE"]
 
 MAX_PEOPLE = 32  # pedestrians per world (each is a disc every laser beam is tested against)
 
@@ -158,21 +158,3 @@ class Kidnapping:
         for name in ("dx_m", "dy_m"):
             v.in_range(o, name, getattr(self, name), -100.0, 100.0)
         v.in_range(o, "dtheta_rad", self.dtheta_rad, -math.pi, math.pi)
-
-
-@dataclass(frozen=True)
-class SafetySpec:
-    """Parameters of the speed governor (:mod:`platoon_env.control.safety`): the baseline applies it
-    to its own speed, :class:`platoon_env.wrappers.SafetyShield` to any policy's."""
-
-    brake_decel_mps2: float = 0.4  # [m/s^2] deceleration the limits plan with (below the robot's 0.5)
-    standoff_m: float = 0.3  # [m] distance kept from what the scan sees ahead
-    ttc_s: float = 1.0  # [s] minimum time to collision with what the scan sees ahead
-    track_end_margin_m: float = 0.6  # [m] the follower stops this far before the end of its known track
-
-    def __post_init__(self) -> None:
-        o = "SafetySpec"
-        v.in_range(o, "brake_decel_mps2", self.brake_decel_mps2, 0.0, 100.0, lo_open=True)
-        v.in_range(o, "standoff_m", self.standoff_m, 0.0, 10.0)
-        v.in_range(o, "ttc_s", self.ttc_s, 0.0, 60.0)
-        v.in_range(o, "track_end_margin_m", self.track_end_margin_m, 0.0, 10.0)

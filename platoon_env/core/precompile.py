@@ -57,7 +57,7 @@ def start_slam_compile(config: EnvConfig) -> SlamCompile | None:
     not localise with SLAM or the kernel is already cached."""
     if config.localization != "slam" or slam_kernel_cached():
         return None
-    proc = subprocess.Popen([sys.executable, "-c", "import platoon_env._precompile as p; p._child()"],
+    proc = subprocess.Popen([sys.executable, "-c", "import platoon_env.core.precompile as p; p._child()"],
                             stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     assert proc.stdin is not None
     proc.stdin.write(pickle.dumps(config))
@@ -69,7 +69,7 @@ def compile_slam_kernel(config: EnvConfig) -> None:
     """One SLAM update of a follower built as the env builds it (compiles the fused kernel)."""
     import numpy as np
 
-    from platoon_env.localization import slam_geometry
+    from platoon_env.core.localization import slam_geometry
     from platoon_env.slam import FollowerSLAM
 
     geometry = slam_geometry(config.laser)

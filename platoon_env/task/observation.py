@@ -93,13 +93,6 @@ class ObservationLayout:
         low[self.scan_slice], high[self.scan_slice] = 0.0, 1.0
         return low, high
 
-    def space(self):
-        """The ``gymnasium.spaces.Box`` of the observation (float32, these bounds)."""
-        from gymnasium import spaces
-
-        low, high = self.bounds()
-        return spaces.Box(low, high, dtype=np.float32)
-
     def get(self, obs: np.ndarray, name: str) -> float:
         """The named entry of an observation vector."""
         return float(obs[self.index[name]])
@@ -111,12 +104,6 @@ class ActionScaler:
     ``v = a[0] * max_speed_mps``, ``omega = a[1] * max_yaw_rate_radps``."""
 
     robot: RobotSpec
-
-    def space(self):
-        """The ``gymnasium.spaces.Box(-1, 1, (2,), float32)`` of the action."""
-        from gymnasium import spaces
-
-        return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
     def to_command(self, action: np.ndarray) -> tuple[float, float]:
         a0, a1 = min(max(float(action[0]), -1.0), 1.0), min(max(float(action[1]), -1.0), 1.0)

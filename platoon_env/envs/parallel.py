@@ -16,12 +16,13 @@ from pettingzoo import ParallelEnv
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import FollowerNavigator
 from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, BatchSim
-from platoon_env.localization import Localizer
-from platoon_env.metrics import TrueLeaderTrack
-from platoon_env.scenarios import Scenario
+from platoon_env.core.localization import Localizer
+from platoon_env.core.truth import TrueLeaderTrack
+from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.sim.world import World
+from platoon_env.task.scenarios import Scenario
 
-__all__ = ["PlatoonParallelEnv", "validated_action", "info_dict"]
+__all__ = ["PlatoonParallelEnv", "parallel_env", "env", "validated_action", "info_dict"]
 
 _BOOL_COLUMNS = frozenset(INFO_FIELDS.index(k) for k in BOOL_INFO_FIELDS)
 
@@ -113,13 +114,13 @@ class PlatoonParallelEnv(ParallelEnv):
     ``path_remaining_m``, ``forward_clearance_m`` (as in the observation) and
     ``time_to_collision_s`` (forward clearance / own speed, 999 when not closing in).
 
-    **Faults and realism** (all configuration, seeded, see :mod:`platoon_env.faults` and
+    **Faults and realism** (all configuration, seeded, see :mod:`platoon_env.config` and
     :class:`~platoon_env.config.CommsSpec`): actuation noise in the true motion (``motion``, 2 % on
     by default) and wheel slip events; bursty (Gilbert-Elliott) loss, outages, latency and relays on
     the broadcast channel (``comms``); laser dropouts, a dead sector, spurious returns and glass
     (``laser_faults``); pedestrians the lasers see and robots can hit (``people``); kidnapping
     (``kidnappings``). The paper's controller governs its speed (never past the end of its known
-    track, never into what its own laser sees, ``safety``); :class:`platoon_env.wrappers.SafetyShield`
+    track, never into what its own laser sees, ``safety``); :class:`platoon_env.envs.wrappers.SafetyShield`
     gives any policy the same guard.
 
     **Global state** (centralised critics: MAPPO, TorchRL ``return_state=True``): :meth:`state` and
@@ -182,8 +183,8 @@ class PlatoonParallelEnv(ParallelEnv):
         self.layout = self.core.layout
         self.scaler = self.core.scaler
         # spaces built once: PettingZoo wants the same object every call
-        self._obs_space = self.layout.space()
-        self._act_space = self.scaler.space()
+        self._obs_space = observation_space(self.layout)
+        self._act_space = action_space()
         from gymnasium import spaces
 
         low, high = self.core.state_bounds()
@@ -307,7 +308,7 @@ class PlatoonParallelEnv(ParallelEnv):
             gymnasium.logger.warn("render() called with render_mode=None; pass render_mode to the constructor")
             return None
         if self._renderer is None:
-            from platoon_env.render import Renderer  # lazy: nothing is imported without render_mode
+            from platoon_env.envs.render import Renderer  # lazy: nothing is imported without render_mode
 
             self._renderer = Renderer(self)
         frame = self._renderer.frame()
@@ -320,3 +321,16 @@ class PlatoonParallelEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def parallel_env(**kwargs: Any) -> PlatoonParallelEnv:
+    """The PettingZoo ``ParallelEnv``. Keywords: ``render_mode`` and the fields of ``EnvConfig``
+    (or ``config=EnvConfig(...)``)."""
+    return PlatoonParallelEnv(**kwargs)
+
+
+def env(**kwargs: Any):
+    """The AEC form of :func:`parallel_env` (``pettingzoo.utils.parallel_to_aec``, order-enforced)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**kwargs))

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from platoon_env._validate import ConfigError, non_negative
+from platoon_env.config._validate import ConfigError, non_negative
 
 __all__ = ["FormationPhase", "FormationSchedule", "PAPER_TABLE_1", "paper_schedule", "column_schedule",
            "setpoints_kernel"]

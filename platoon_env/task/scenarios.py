@@ -26,16 +26,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from platoon_env.control.path import PathSamples, fillet_polyline
-from platoon_env.formation import (
+from platoon_env.maps.builtin import builtin_map, builtin_route
+from platoon_env.maps.grid import OccupancyMap
+from platoon_env.maps.procedural import generate_map
+from platoon_env.task.formation import (
     PAPER_DURATION_S,
     FormationPhase,
     FormationSchedule,
     column_schedule,
     paper_schedule,
 )
-from platoon_env.maps.builtin import builtin_map, builtin_route
-from platoon_env.maps.grid import OccupancyMap
-from platoon_env.maps.procedural import generate_map
 
 __all__ = ["Scenario", "SCENARIOS", "make_scenario", "ROUTE_FILLET_RADIUS_M"]
 

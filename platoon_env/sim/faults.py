@@ -1,4 +1,4 @@
-"""Runtime state of the realism and fault models of :mod:`platoon_env.faults` for a batch of worlds.
+"""Runtime state of the realism and fault models of :mod:`platoon_env.config` for a batch of worlds.
 
 :class:`WorldFaults` keeps, per world, the actuation-noise gains and slip events of every robot,
 the pedestrians, the glass of the map, the pending kidnappings and the per-beam draws of the laser
@@ -15,9 +15,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from platoon_env._kernels import world_kernel
 from platoon_env.config import EnvConfig
 from platoon_env.maps.grid import OccupancyMap
+from platoon_env.util.kernels import world_kernel
 
 __all__ = ["WorldFaults", "glass_cells", "people_kernel"]
 

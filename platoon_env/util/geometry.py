@@ -1,4 +1,4 @@
-"""SE(2) poses and vectorised transforms.
+"""SE(2) poses and vectorised transforms; polylines with rounded corners.
 
 A pose is ``(x, y, theta)`` in metres and radians, expressed in the map frame; ``theta`` is the
 heading, counter-clockwise from the +x axis, wrapped to ``(-pi, pi]``. Arrays of poses have shape
@@ -23,6 +23,7 @@ __all__ = [
     "relative",
     "transform_points",
     "to_frame",
+    "fillet_points",
 ]
 
 
@@ -120,3 +121,82 @@ def to_frame(pose, points) -> np.ndarray:
     out[..., 0] = c * dx + s * dy
     out[..., 1] = -s * dx + c * dy
     return out
+
+
+def _corner(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius_m: float):
+    """Fillet of the corner ``a -> b -> c``: (tangent-in, tangent-out, centre, r, start angle,
+    turn angle) or ``None`` for a straight-through corner. The radius shrinks so the arc's
+    tangent points stay within half of each adjacent segment."""
+    la, lc = float(np.hypot(*(b - a))), float(np.hypot(*(c - b)))
+    u0 = (b - a) / max(la, 1e-12)
+    u1 = (c - b) / max(lc, 1e-12)
+    turn = math.atan2(u0[0] * u1[1] - u0[1] * u1[0], float(u0 @ u1))
+    if abs(turn) < 1e-9 or radius_m <= 0.0:
+        return None
+    half_tan = math.tan(abs(turn) / 2.0)
+    r = min(radius_m, 0.5 * min(la, lc) / half_tan)
+    d = r * half_tan
+    t_in, t_out = b - u0 * d, b + u1 * d
+    sign = 1.0 if turn > 0 else -1.0
+    centre = t_in + np.array([-u0[1], u0[0]]) * sign * r
+    a0 = math.atan2(t_in[1] - centre[1], t_in[0] - centre[0])
+    return t_in, t_out, centre, r, a0, turn
+
+
+def fillet_points(waypoints: np.ndarray, radius_m: float, spacing_m: float, closed: bool,
+                  laps: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Round the corners of a polyline with circular arcs of ``radius_m`` (smaller where the
+    adjacent segments are too short) and sample it about every ``spacing_m``: ``(x, y, curvature)``
+    arrays [m, m, 1/m] (signed, positive turning left; 0 on straights).
+
+    An open route runs from the first to the last waypoint. A closed route (the last waypoint
+    connects back to the first) starts where the arc of corner 0 ends, on the straight from
+    waypoint 0 to waypoint 1, and goes round ``laps`` times back to that point.
+    """
+    p = np.asarray(waypoints, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 2 or not np.all(np.isfinite(p)):
+        raise ValueError(f"route waypoints must be a finite (N>=2, 2) array, got shape {p.shape}")
+    if closed and p.shape[0] < 3:
+        raise ValueError("a closed route needs at least 3 waypoints")
+    if closed:
+        q = np.vstack([p[-1:], np.tile(p, (laps, 1)), p[:2]])
+        corners = range(2, q.shape[0] - 1)  # corner 0 of the first lap is where we start
+        first = _corner(q[0], q[1], q[2], radius_m)
+        cur = first[1] if first is not None else q[1]
+    else:
+        q = p
+        corners = range(1, q.shape[0] - 1)
+        cur = q[0]
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    ks: list[np.ndarray] = []
+
+    def line(a: np.ndarray, b: np.ndarray) -> None:
+        m = max(int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)), 1)
+        t = np.arange(m) / m
+        xs.append(a[0] + t * (b[0] - a[0]))
+        ys.append(a[1] + t * (b[1] - a[1]))
+        ks.append(np.zeros(m))
+
+    for i in corners:
+        g = _corner(q[i - 1], q[i], q[i + 1], radius_m)
+        if g is None:
+            line(cur, q[i])
+            cur = q[i]
+            continue
+        t_in, t_out, centre, r, a0, turn = g
+        line(cur, t_in)
+        m = max(int(math.ceil(r * abs(turn) / spacing_m)), 1)
+        ang = a0 + np.arange(m) / m * turn
+        xs.append(centre[0] + r * np.cos(ang))
+        ys.append(centre[1] + r * np.sin(ang))
+        ks.append(np.full(m, math.copysign(1.0 / r, turn)))
+        cur = t_out
+    if not closed:
+        line(cur, q[-1])
+        cur = q[-1]
+    x = np.concatenate(xs + [np.array([cur[0]])])
+    y = np.concatenate(ys + [np.array([cur[1]])])
+    k = np.concatenate(ks + [np.zeros(1)])
+    keep = np.concatenate([[True], np.hypot(np.diff(x), np.diff(y)) > 1e-9])
+    return x[keep], y[keep], k[keep]

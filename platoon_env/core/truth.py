@@ -1,4 +1,4 @@
-"""True performance metrics: path-tracking, gap, localisation and safety.
+"""The leader's true track and each follower's true errors against it.
 
 The *true* errors are measured against the leader's true track (its true position recorded every
 control step), not against any follower's estimate:
@@ -7,25 +7,19 @@ control step), not against any follower's estimate:
   leader's true track (positive = left) and ``d1`` the offset set-point;
 - gap error: ``l - d2`` where ``l`` is the arc length along the leader's true track from the
   follower's projection on it to the leader's current position.
-
-Steady state leaves out ``exclude_s`` (20 s, as in the issue's acceptance criteria) after every
-set-point change and after the start.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
 from numba import njit
 
 from platoon_env.control.path import project_polyline
 
-__all__ = ["TrueLeaderTrack", "ErrorSummary", "summarize", "steady_state_mask", "STEADY_STATE_EXCLUDE_S",
-           "true_track_append", "true_track_seed", "true_track_errors"]
+__all__ = ["TrueLeaderTrack", "true_track_append", "true_track_seed", "true_track_errors"]
 
-STEADY_STATE_EXCLUDE_S = 20.0  # [s] left out after each set-point change
 _WINDOW = 400  # [samples] searched around the previous projection (loops cross themselves)
 
 
@@ -134,37 +128,3 @@ class TrueLeaderTrack:
         lat, err, gap, i = true_track_errors(xs, ys, ss, self.n, float(x), float(y), int(hint), float(d1_m),
                                              float(d2_m))
         return float(lat), float(err), float(gap), int(i)
-
-
-def steady_state_mask(times_s: np.ndarray, change_times_s, exclude_s: float = STEADY_STATE_EXCLUDE_S) -> np.ndarray:
-    """True where ``times_s`` is not within ``exclude_s`` after the start or a set-point change."""
-    t = np.asarray(times_s, dtype=float)
-    mask = t >= exclude_s
-    for c in change_times_s:
-        mask &= ~((t >= c) & (t < c + exclude_s))
-    return mask
-
-
-@dataclass(frozen=True)
-class ErrorSummary:
-    """Max and RMS of an error signal [m]."""
-
-    max: float
-    rms: float
-
-    @classmethod
-    def of(cls, values: np.ndarray) -> "ErrorSummary":
-        v = np.abs(np.asarray(values, dtype=float))
-        if v.size == 0:
-            return cls(float("nan"), float("nan"))
-        return cls(float(v.max()), float(np.sqrt(np.mean(v * v))))
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-
-def summarize(times_s: np.ndarray, values: np.ndarray, change_times_s) -> dict[str, dict[str, float]]:
-    """``{"overall": {max, rms}, "steady_state": {max, rms}}`` of an error signal."""
-    mask = steady_state_mask(times_s, change_times_s)
-    return {"overall": ErrorSummary.of(values).as_dict(),
-            "steady_state": ErrorSummary.of(np.asarray(values)[mask]).as_dict()}

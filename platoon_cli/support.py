@@ -1,5 +1,5 @@
 """What every command-line entry of the project shares (the ``platoon`` command in
-:mod:`platoon_cli` and the ``python -m training.*`` scripts).
+:mod:`platoon_cli`).
 
 **Exit status.** 0: done. 2: bad input — a bad option value, an unusable ``--out``, a malformed or
 implausible input file — reported as one line ``prog: error: message`` on stderr (no usage dump,
@@ -17,9 +17,8 @@ only when everything is written; an interrupted or failed run removes it and lea
 it was. ``train`` writes in place (TensorBoard can follow it); a previous run is moved aside to
 ``.NAME.replaced-XXXX`` and deleted once the new run has saved a model (restored if it never does).
 
-**Single files** (:func:`atomic_path`, :func:`atomic_write_text`, :func:`atomic_save_json`) are
-written under a temporary name ``.STEM.tmp-PID-XXXX.SUFFIX`` in the same folder and renamed into
-place when complete, so no file that looks complete is ever half-written.
+**Single files** are written by :mod:`platoon_env.util.files` (temporary name, renamed into
+place when complete), so no file that looks complete is ever half-written.
 
 **Ctrl-C.** :func:`run_command` turns a ``KeyboardInterrupt`` into the one-line message and exit
 status 130; :class:`Interrupted` carries what was kept. :class:`GracefulInterrupt` makes the first
@@ -31,22 +30,20 @@ being renamed into place.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import secrets
-import shutil
 import signal
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ArgumentParser", "fail", "run_command", "CliError", "Interrupted", "OutputDir", "atomic_path",
-           "atomic_write_text", "atomic_write_bytes", "temp_path", "atomic_save_json", "GracefulInterrupt",
-           "deferred_interrupt", "EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_STATUS_HELP", "int_arg", "float_arg"]
+from platoon_env.util.files import deferred_interrupt, remove_path
+
+__all__ = ["ArgumentParser", "fail", "run_command", "CliError", "Interrupted", "OutputDir", "GracefulInterrupt",
+           "EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_STATUS_HELP", "int_arg", "float_arg", "requires"]
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -105,6 +102,20 @@ def run_command(prog: str, func: Callable[[Any], int | None], args: Any) -> int:
         return fail(prog, exc)
 
 
+def requires(module: str, hint: str, run: Callable[[Any], int]) -> Callable[[Any], int]:
+    """``run`` behind an import check: if ``module`` cannot be imported the command fails in one line
+    naming ``hint`` (what to install) instead of a traceback."""
+
+    def func(args: Any) -> int:
+        try:
+            __import__(module)
+        except ImportError as exc:
+            return fail(f"platoon {args.command}", f"{hint} ({exc})")
+        return run(args)
+
+    return func
+
+
 # ---------------------------------------------------------------------- argparse types
 def int_arg(option: str, minimum: int | None = None, maximum: int | None = None) -> Callable[[str], int]:
     """An argparse ``type`` accepting an integer in ``[minimum, maximum]``; the error names the option."""
@@ -150,56 +161,6 @@ def float_arg(option: str, minimum: float | None = None, maximum: float | None =
 
     parse.__name__ = option
     return parse
-
-
-# ---------------------------------------------------------------------- single files
-def temp_path(path: str | os.PathLike) -> Path:
-    """The temporary name :func:`atomic_path` writes ``path`` under (same folder and suffix)."""
-    path = Path(path)
-    return path.with_name(f".{path.stem}.tmp-{os.getpid()}-{secrets.token_hex(3)}{path.suffix}")
-
-
-@contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yields a temporary path beside ``path`` (same suffix, so writers that look at it still work);
-    renames it to ``path`` when the block ends normally, deletes it when the block raises."""
-    final = Path(path)
-    tmp = temp_path(final)
-    try:
-        yield tmp
-    except BaseException:
-        _remove(tmp)
-        raise
-    if not tmp.exists():
-        raise FileNotFoundError(f"{final}: the writer did not create {tmp.name}")
-    os.replace(tmp, final)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)
-
-
-def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding=encoding)
-    return Path(path)
-
-
-def atomic_save_json(path: str | os.PathLike, data: Any) -> Path:
-    """``json.dumps(data, indent=2)`` (non-JSON values as ``str``) written atomically."""
-    return atomic_write_text(path, json.dumps(data, indent=2, default=str) + "\n")
-
-
-def _remove(path: Path) -> None:
-    try:
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
-    except OSError:
-        pass
 
 
 # ---------------------------------------------------------------------- output folder
@@ -325,9 +286,9 @@ class OutputDir:
                 os.rename(self._stage, self.path)
                 self._stage = None
                 if old is not None:
-                    _remove(old)
+                    remove_path(old)
             if self._aside is not None:
-                _remove(self._aside)
+                remove_path(self._aside)
                 self._aside = None
             self.committed = True
 
@@ -335,15 +296,15 @@ class OutputDir:
         """Undo :meth:`open`: remove what this run wrote, put a replaced run back."""
         with deferred_interrupt():
             if self._stage is not None:
-                _remove(self._stage)
+                remove_path(self._stage)
                 self._stage = None
             if not self.staged and self.folder is not None:
                 if self.path in self._created or self._aside is not None:
-                    _remove(self.path)
+                    remove_path(self.path)
                     self._created = [c for c in self._created if c != self.path]
                 else:  # an empty folder that existed before: empty it again
                     for entry in self.path.iterdir():
-                        _remove(entry)
+                        remove_path(entry)
             if self._aside is not None:
                 os.rename(self._aside, self.path)
                 self._aside = None
@@ -393,20 +354,3 @@ class GracefulInterrupt:
         if self._installed:
             signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.SIG_DFL)
             self._installed = False
-
-
-@contextmanager
-def deferred_interrupt() -> Iterator[None]:
-    """Hold Ctrl-C back during the block (a few renames or saves); a Ctrl-C that came meanwhile is
-    raised as ``KeyboardInterrupt`` when it ends. Does nothing outside the main thread."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
-    if got:
-        raise KeyboardInterrupt

@@ -1,0 +1,117 @@
+"""The whole environment's configuration: :class:`EnvConfig`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
+from platoon_env.config.comms import CommsSpec
+from platoon_env.config.control import ControllerGains, PathConfig
+from platoon_env.config.faults import Kidnapping, LaserFaults, MotionNoise, PeopleSpec
+from platoon_env.config.robot import LaserSpec, OdometryNoise, RobotSpec
+from platoon_env.config.safety import SafetySpec
+from platoon_env.config.task import ObservationConfig, RewardConfig
+from platoon_env.slam.config import SlamConfig
+
+__all__ = ["EnvConfig", "LOCALIZATION_MODES", "MAX_CYCLES"]
+
+LOCALIZATION_MODES = ("ground_truth", "odometry", "slam")
+MAX_CYCLES = 1_000_000  # largest EnvConfig.max_cycles (see EnvConfig.__post_init__)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything the environment needs. Keyword arguments of ``platoon_env.parallel_env`` are its
+    fields; nested specs are passed as objects (``robot=RobotSpec(radius_m=0.3)``)."""
+
+    scenario: str = "paper"  # name from platoon_env.task.scenarios.SCENARIOS
+    n_followers: int | None = None  # None: the scenario's default (2 in the paper)
+    localization: str = "ground_truth"  # "ground_truth" | "odometry" | "slam"
+    control_period_s: float = 0.1  # [s] one env step
+    scan_period_s: float = 0.3  # [s] laser scan and leader broadcast period (paper: 0.3 s)
+    physics_substeps: int = 5  # integration sub-steps per control period
+    max_cycles: int | None = None  # None: until the end of the scenario
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    laser: LaserSpec = field(default_factory=LaserSpec)
+    odometry: OdometryNoise = field(default_factory=OdometryNoise)
+    comms: CommsSpec = field(default_factory=CommsSpec)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    path: PathConfig = field(default_factory=PathConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    motion: MotionNoise = field(default_factory=MotionNoise)
+    laser_faults: LaserFaults = field(default_factory=LaserFaults)
+    people: PeopleSpec = field(default_factory=PeopleSpec)
+    kidnappings: tuple[Kidnapping, ...] = ()
+    safety: SafetySpec = field(default_factory=SafetySpec)
+
+    def __post_init__(self) -> None:
+        from platoon_env.task.scenarios import SCENARIOS  # local: scenarios imports config
+
+        if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
+            raise ConfigError(f"EnvConfig.scenario must be one of {tuple(SCENARIOS)}, got {self.scenario!r}")
+        if self.n_followers is not None:
+            v.positive_int("EnvConfig", "n_followers", self.n_followers)
+            if self.n_followers > 8:
+                raise ConfigError(f"EnvConfig.n_followers must be <= 8, got {self.n_followers!r}")
+        v.one_of("EnvConfig", "localization", self.localization, LOCALIZATION_MODES)
+        v.positive("EnvConfig", "control_period_s", self.control_period_s)
+        v.positive("EnvConfig", "scan_period_s", self.scan_period_s)
+        ratio = self.scan_period_s / self.control_period_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(
+                "EnvConfig.scan_period_s must be a whole multiple of control_period_s "
+                f"({self.control_period_s}), got {self.scan_period_s!r}")
+        v.positive_int("EnvConfig", "physics_substeps", self.physics_substeps)
+        if self.max_cycles is not None:
+            v.positive_int("EnvConfig", "max_cycles", self.max_cycles)
+        # upper bounds: an episode is recorded step by step (experiment.run_episode); 1e6 steps of
+        # 0.1 s are 28 h simulated, several times the longest scenario at the finest sensible period
+        if self.max_cycles is not None and self.max_cycles > MAX_CYCLES:
+            raise ConfigError(f"EnvConfig.max_cycles must be <= {MAX_CYCLES}, got {self.max_cycles!r}")
+        if not 1e-3 <= self.control_period_s <= 10.0:
+            raise ConfigError(f"EnvConfig.control_period_s must be in [0.001, 10] s, got {self.control_period_s!r}")
+        if self.scan_period_s > 60.0:
+            raise ConfigError(f"EnvConfig.scan_period_s must be <= 60 s, got {self.scan_period_s!r}")
+        if self.physics_substeps > 1000:
+            raise ConfigError(f"EnvConfig.physics_substeps must be <= 1000, got {self.physics_substeps!r}")
+        for name, cls in (("robot", RobotSpec), ("laser", LaserSpec), ("odometry", OdometryNoise),
+                          ("comms", CommsSpec), ("gains", ControllerGains), ("path", PathConfig),
+                          ("reward", RewardConfig), ("observation", ObservationConfig),
+                          ("slam", SlamConfig), ("motion", MotionNoise), ("laser_faults", LaserFaults),
+                          ("people", PeopleSpec), ("safety", SafetySpec)):
+            v.instance("EnvConfig", name, getattr(self, name), cls)
+        try:
+            kids = tuple(self.kidnappings)
+        except TypeError:
+            raise ConfigError(f"EnvConfig.kidnappings must be a tuple of Kidnapping, got "
+                              f"{self.kidnappings!r}") from None
+        for k, kid in enumerate(kids):
+            v.instance("EnvConfig", f"kidnappings[{k}]", kid, Kidnapping)
+        object.__setattr__(self, "kidnappings", kids)
+        if abs(self.laser.mount_x_m) > self.robot.radius_m:
+            raise ConfigError(f"LaserSpec.mount_x_m must put the sensor on the robot (|mount_x_m| <= "
+                              f"RobotSpec.radius_m = {self.robot.radius_m}), got {self.laser.mount_x_m!r}")
+        if self.observation.include_scan and self.observation.scan_sectors > self.laser.n_beams:
+            raise ConfigError(f"ObservationConfig.scan_sectors must be <= LaserSpec.n_beams "
+                              f"({self.laser.n_beams}), got {self.observation.scan_sectors!r}")
+
+    @classmethod
+    def v0(cls, **fields) -> EnvConfig:
+        """This configuration with everything platoon_v0 (the per-world simulator before the
+        batched core) did not have turned off, so its episodes are v0's: no actuation noise in the
+        true motion, the v0 observation (no governor inputs, so the paper's controller does not
+        govern its speed), the SLAM without its guard and without seeding the EM from the own first
+        scan. ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
+        fields.setdefault("motion", MotionNoise.off())
+        slam = fields.get("slam", SlamConfig())
+        fields["slam"] = replace(slam, guard=False, seed_own_scan=False)
+        obs = fields.get("observation", ObservationConfig())
+        fields["observation"] = replace(obs, safety=False)
+        return cls(**fields)
+
+    @property
+    def steps_per_scan(self) -> int:
+        return int(round(self.scan_period_s / self.control_period_s))

@@ -1,0 +1,1 @@
+"""What a researcher changes: the observation, the formation schedules and the scenarios."""
