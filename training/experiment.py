@@ -1,0 +1,540 @@
+"""Experiment files: one TOML file says what to train, on which env, and how to evaluate it.
+
+::
+
+    name = "faults"
+
+    [env]                                  # any field of platoon_env.config.EnvConfig
+    scenario = "random"
+    localization = "slam"
+    slam = "improved"                      # a nested spec: a preset name, or a table
+    kidnappings = [{time_s = 60.0, robot = 2, dx_m = 0.5}]
+
+    [env.comms]                            # nested specs are sub-tables
+    loss_probability = 0.3
+    outages = [[30.0, 5.0]]                # tuples are arrays
+
+    [train]
+    algorithm = "ppo"                      # ppo | sac
+    timesteps = 200000
+    seeds = "0-4"                          # a list [0, 1, 2], an integer, or an inclusive range "a-b"
+    residual = true                        # residual on the paper controller (false: direct control)
+    residual_scale = 0.3
+    safety_shield = true                   # the speed governor on the learned policy's actions
+    [train.hparams]                        # overrides of training.config.default_hparams
+    learning_rate = 3e-4
+
+    [evaluation]                           # defaults of every condition
+    episodes = 20                          # per (condition, policy, run); seeds: the first held-out ones
+    policies = ["paper", "pure_pursuit", "learned"]
+
+    [[evaluation.conditions]]
+    name = "nominal"
+
+    [[evaluation.conditions]]
+    name = "bursty_loss"
+    [evaluation.conditions.env.comms]      # overrides on top of [env]
+    p_good_to_bad = 0.05
+
+**Nested specs.** A field whose type is a frozen config dataclass takes a table (its fields; the
+other fields keep their defaults), a string naming one of the class's presets — a public
+classmethod taking no argument (``slam = "improved"`` is ``SlamConfig.improved()``, ``motion =
+"off"`` is ``MotionNoise.off()``) — or a table with ``preset = "..."`` plus fields changed on top of
+it. This is read from the dataclasses themselves (fields, type hints, classmethods), so it follows
+their structure as it changes. Integers given for float fields are stored as floats.
+
+**Evaluation seeds.** A condition's ``seeds`` (list, integer or range) must be held-out test seeds
+(``>= training.seeds.TEST_SEED_START``: disjoint from the training and validation seeds); without
+them, ``episodes = n`` takes the first ``n`` test seeds; with both, ``n`` must be their number. A
+condition that sets neither inherits both from ``[evaluation]`` (default: 10 episodes). Every policy
+of a condition plays the same episodes. No ``[[evaluation.conditions]]``: one condition, "nominal".
+
+**Errors.** Every problem — an unknown key, a wrong type, a value out of range, a malformed
+override — raises one :class:`ExperimentError` (a ``ValueError``) naming the file, the full key path
+and the value, e.g. ``exp.toml: env.comms.loss_probability must be in [0.0, 1.0], got 1.5``.
+
+**Overrides** ``key.path=value`` (:func:`load`, :func:`loads`) are applied to the file's content
+before it is resolved, so they are checked like the file; the value is read as a TOML value
+(``train.timesteps=20000``, ``env.comms.loss_probability=0.5``, ``env.scenario='"random"'``; a bare
+word such as ``random`` or ``0-4`` is taken as a string). An element of an array of tables is
+addressed by index or by name: ``evaluation.conditions.bursty_loss.env.comms.p_good_to_bad=0.1``.
+
+:func:`dump` writes a resolved experiment as TOML (every env field, every condition as its changes
+from ``[env]``) that loads back to an equal :class:`Experiment` (needs ``tomli_w``: the ``bench``
+extra).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import re
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ImportError:  # pragma: no cover - Python 3.10: the same parser as the tomli package (bench extra)
+    import tomli as tomllib
+
+from platoon_env import _validate as v
+from platoon_env._validate import ConfigError
+from platoon_env.config import EnvConfig
+from training.config import DEFAULT_RESIDUAL_SCALE, TrainConfig, _from_dict
+from training.seeds import TEST_SEED_START, heldout_seeds
+
+__all__ = ["Experiment", "TrainSpec", "Condition", "ExperimentError", "POLICIES", "load", "loads", "resolve",
+           "apply_overrides", "dump", "parse_seeds"]
+
+#: policies a condition can evaluate: the two classical controllers, the policy trained by [train]
+#: (one per training seed), and the trivial lower bounds
+POLICIES = ("paper", "pure_pursuit", "learned", "random", "zero")
+DEFAULT_EPISODES = 10
+MAX_SEEDS = 100_000  # seeds in one list or range
+MAX_SEED = 2**63 - 1
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+TOP_KEYS = ("name", "env", "train", "evaluation")
+EVALUATION_KEYS = ("episodes", "seeds", "policies", "conditions")
+_TRAIN_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+
+
+class ExperimentError(ValueError):
+    """An experiment file (or an override) is invalid; the message names the file, the key path and
+    the value."""
+
+
+class _KeyError(ValueError):
+    """A problem at a key path (the file name is added by the caller)."""
+
+
+# ---------------------------------------------------------------------- seeds
+def parse_seeds(value: Any, name: str, minimum: int = 0) -> tuple[int, ...]:
+    """Seeds from an integer, a list of integers or an inclusive range ``"a-b"``; ConfigError
+    naming ``name`` for anything else, duplicates, more than ``MAX_SEEDS`` or a seed below
+    ``minimum`` (``TEST_SEED_START``: held-out test seeds only)."""
+    seeds: list[Any]
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", value)
+        if m is None:
+            raise ConfigError(f"{name} must be an integer, a list of integers or a range \"a-b\", got {value!r}")
+        lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if hi < lo or hi - lo + 1 > MAX_SEEDS:
+            raise ConfigError(f"{name} must be a range \"a-b\" with a <= b and at most {MAX_SEEDS} seeds, "
+                              f"got {value!r}")
+        seeds = list(range(lo, hi + 1))
+    elif isinstance(value, (list, tuple)):
+        seeds = list(value)
+    else:
+        seeds = [value]
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_SEED:
+            raise ConfigError(f"{name} must hold integers in [0, 2^63 - 1], got {s!r} in {value!r}")
+    if not seeds or len(seeds) > MAX_SEEDS or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"{name} must hold 1 to {MAX_SEEDS} distinct seeds, got {value!r}")
+    low = [s for s in seeds if s < minimum]
+    if low and minimum == TEST_SEED_START:
+        raise ConfigError(f"{name} must be held-out test seeds (>= {TEST_SEED_START}, disjoint from the training "
+                          f"and validation seeds, see training.seeds), got {low[0]}")
+    if low:
+        raise ConfigError(f"{name} must be seeds >= {minimum}, got {low[0]}")
+    return tuple(seeds)
+
+
+def _seeds_text(seeds: tuple[int, ...]) -> str | list[int]:
+    """A contiguous run of seeds as ``"a-b"``, anything else as a list."""
+    if len(seeds) > 1 and seeds == tuple(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return list(seeds)
+
+
+# ---------------------------------------------------------------------- resolved objects
+@dataclass(frozen=True)
+class TrainSpec:
+    """The ``[train]`` table: what ``platoon train`` runs, once per seed (checked by
+    :class:`training.config.TrainConfig`'s rules)."""
+
+    algorithm: str = "ppo"  # ppo | sac
+    timesteps: int = _TRAIN_DEFAULTS["timesteps"]  # follower steps per run
+    seeds: tuple[int, ...] = (0,)  # one training run per seed
+    hparams: dict[str, Any] = field(default_factory=dict)  # overrides of default_hparams
+    residual: bool = True  # a = clip(a_paper + residual_scale * a_policy); False: direct control
+    residual_scale: float = DEFAULT_RESIDUAL_SCALE  # [-]
+    safety_shield: bool = True  # the speed governor caps the learned policy's speed (training and evaluation)
+    n_envs: int = _TRAIN_DEFAULTS["n_envs"]
+    normalize: bool = _TRAIN_DEFAULTS["normalize"]
+    eval_freq: int = _TRAIN_DEFAULTS["eval_freq"]  # [timesteps] validation episodes during training; 0: none
+    eval_episodes: int = _TRAIN_DEFAULTS["eval_episodes"]
+    checkpoint_freq: int = _TRAIN_DEFAULTS["checkpoint_freq"]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "seeds", parse_seeds(self.seeds, "TrainSpec.seeds"))
+        for name in ("residual", "safety_shield", "normalize"):
+            v.boolean("TrainSpec", name, getattr(self, name))
+        if not isinstance(self.hparams, dict):
+            raise ConfigError(f"TrainSpec.hparams must be a table, got {self.hparams!r}")
+        try:
+            self.train_config(self.seeds[0], "experiment")
+        except ValueError as exc:
+            raise ConfigError(_train_message(str(exc))) from None
+
+    def train_config(self, seed: int, out: str) -> TrainConfig:
+        """The :class:`TrainConfig` of the run with ``seed`` (its env fields at their defaults: it
+        carries only the scenario, localisation, episode cap and reward of an env)."""
+        return TrainConfig(out=out, algo=self.algorithm, timesteps=self.timesteps, seed=seed, n_envs=self.n_envs,
+                           residual_scale=self.residual_scale if self.residual else None, normalize=self.normalize,
+                           eval_freq=self.eval_freq, eval_episodes=self.eval_episodes,
+                           checkpoint_freq=self.checkpoint_freq, progress=False, hparams=dict(self.hparams))
+
+
+_TRAIN_MESSAGES = ((re.compile(r"^--hparam (\S+?)=(.*?): (.*)$"), r"TrainSpec.hparams.\1 \3, got \2"),
+                   (re.compile(r"^--hparam:"), "TrainSpec.hparams:"),
+                   (re.compile(r"^--algo "), "TrainSpec.algorithm "),
+                   (re.compile(r"^--residual scale "), "TrainSpec.residual_scale "),
+                   (re.compile(r"^TrainConfig\.(\w+)"), r"TrainSpec.\1"))
+
+
+def _train_message(message: str) -> str:
+    """A TrainConfig message (``--timesteps must ...``) in the terms of [train]."""
+    for pattern, replacement in _TRAIN_MESSAGES:
+        if pattern.search(message):
+            return pattern.sub(replacement, message, count=1)
+    m = re.match(r"^--([a-z][a-z-]*) ", message)
+    if m:
+        return f"TrainSpec.{m.group(1).replace('-', '_')} {message[m.end():]}"
+    return f"TrainSpec: {message}"
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One evaluation condition (a task of the benchmark): its env (``[env]`` with the condition's
+    overrides), its held-out episode seeds and the policies evaluated on them."""
+
+    name: str
+    env: EnvConfig
+    seeds: tuple[int, ...]
+    policies: tuple[str, ...] = ("paper", "pure_pursuit", "learned")
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or NAME_RE.fullmatch(self.name) is None:
+            raise ConfigError(f"Condition.name must be a name of letters, digits, '_', '.' or '-', got {self.name!r}")
+        v.instance("Condition", "env", self.env, EnvConfig)
+        object.__setattr__(self, "seeds", parse_seeds(self.seeds, "Condition.seeds", TEST_SEED_START))
+        policies = tuple(self.policies) if isinstance(self.policies, (list, tuple)) else (self.policies,)
+        for p in policies:
+            v.one_of("Condition", "policies", p, POLICIES)
+        if not policies or len(set(policies)) != len(policies):
+            raise ConfigError(f"Condition.policies must name 1 or more distinct policies, got {self.policies!r}")
+        object.__setattr__(self, "policies", policies)
+
+    @property
+    def episodes(self) -> int:
+        return len(self.seeds)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A resolved experiment file."""
+
+    env: EnvConfig
+    train: TrainSpec
+    conditions: tuple[Condition, ...]
+    name: str = "experiment"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or NAME_RE.fullmatch(self.name) is None:
+            raise ConfigError(f"Experiment.name must be a name of letters, digits, '_', '.' or '-', got {self.name!r}")
+        names = [c.name for c in self.conditions]
+        if not names or len(set(names)) != len(names):
+            raise ConfigError(f"Experiment.conditions must have distinct names, got {names}")
+
+    def condition(self, name: str) -> Condition:
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise KeyError(f"no condition {name!r}; the conditions are {[c.name for c in self.conditions]}")
+
+
+# ---------------------------------------------------------------------- tables -> dataclasses
+def _plain(value: Any) -> Any:
+    """Tuples -> lists, recursively (``dataclasses.asdict`` output -> TOML-like data)."""
+    if isinstance(value, dict):
+        return {k: _plain(x) for k, x in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(x) for x in value]
+    return value
+
+
+def _presets(cls: type) -> dict[str, Any]:
+    """The public classmethods of ``cls`` callable without arguments (its named presets)."""
+    out = {}
+    for name, attr in vars(cls).items():
+        if name.startswith("_") or not isinstance(attr, classmethod):
+            continue
+        params = inspect.signature(getattr(cls, name)).parameters.values()
+        if all(p.default is not p.empty or p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL) for p in params):
+            out[name] = getattr(cls, name)
+    return out
+
+
+def _preset(cls: type, name: Any, path: str) -> Any:
+    presets = _presets(cls)
+    if not isinstance(name, str) or name not in presets:
+        choices = f"one of {sorted(presets)}" if presets else "none (the class has no preset)"
+        raise _KeyError(f"{path} must be a table or a preset name ({choices}), got {name!r}")
+    value = presets[name]()
+    if not isinstance(value, cls):
+        raise _KeyError(f"{path}: preset {name!r} does not make a {cls.__name__}")
+    return value
+
+
+def _coerce(hint: Any, value: Any) -> Any:
+    """An integer for a float field becomes a float (TOML writes ``1`` for ``1.0``)."""
+    args = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
+    if float in args and int not in args and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def _tuple_item(hint: Any) -> type | None:
+    """The dataclass of ``tuple[X, ...]`` fields (``EnvConfig.kidnappings``), else None."""
+    args = typing.get_args(hint) if typing.get_origin(hint) is tuple else ()
+    return args[0] if args and dataclasses.is_dataclass(args[0]) else None
+
+
+def _message(exc: Exception, prefixes: Mapping[str, str], path: str) -> str:
+    """``exc``'s message with a leading ``Class.field`` / ``Class:`` turned into the key path."""
+    text = str(exc)
+    for owner, where in prefixes.items():
+        if text.startswith(owner + ".") or text.startswith(owner + ":") or text.startswith(owner + " "):
+            return where + text[len(owner):]
+    return text if text.startswith(path) else f"{path}: {text}"
+
+
+def _build(cls: type, table: Any, path: str, base: Any = None) -> Any:
+    """An instance of the config dataclass ``cls`` from a TOML value at ``path``: a table of fields
+    (merged onto ``base``, an instance, if given), a preset name, or a table with ``preset``."""
+    if isinstance(table, str):
+        return _preset(cls, table, path)
+    if not isinstance(table, dict):
+        raise _KeyError(f"{path} must be a table, got {table!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    table = dict(table)
+    if "preset" in table and "preset" not in names:
+        base = _preset(cls, table.pop("preset"), f"{path}.preset")
+    hints = typing.get_type_hints(cls)
+    data = _plain(dataclasses.asdict(base)) if base is not None else {}
+    for key, value in table.items():
+        hint = hints.get(key) if key in names else None
+        if hint is not None and isinstance(hint, type) and isinstance(value, hint):
+            data[key] = value  # already built
+        elif hint is not None and dataclasses.is_dataclass(hint):
+            data[key] = _build(hint, value, f"{path}.{key}", getattr(base, key) if base is not None else None)
+        elif hint is not None and _tuple_item(hint) is not None:
+            if not isinstance(value, list):
+                raise _KeyError(f"{path}.{key} must be an array of tables, got {value!r}")
+            data[key] = [_build(_tuple_item(hint), item, f"{path}.{key}[{i}]") for i, item in enumerate(value)]
+        else:
+            data[key] = _coerce(hint, value)
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in data
+               and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise _KeyError(f"{path}.{missing[0]} is required")
+    prefixes = {cls.__name__: path}
+    for name, hint in hints.items():
+        if name in names and dataclasses.is_dataclass(hint):
+            prefixes.setdefault(hint.__name__, f"{path}.{name}")
+    try:
+        return _from_dict(cls, data, path, strict=True)
+    except ValueError as exc:
+        raise _KeyError(_message(exc, prefixes, path)) from None
+
+
+# ---------------------------------------------------------------------- the document
+def _check_keys(table: Mapping[str, Any], allowed: Sequence[str], path: str) -> None:
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        where = f"{path}: " if path else ""
+        raise _KeyError(f"{where}unknown key(s) {unknown}; the keys are {list(allowed)}")
+
+
+def _condition_seeds(table: Mapping[str, Any], path: str) -> tuple[int, ...]:
+    """The seeds of a condition from its ``episodes`` and/or ``seeds``."""
+    episodes = table.get("episodes")
+    if episodes is not None and (isinstance(episodes, bool) or not isinstance(episodes, int)
+                                 or not 1 <= episodes <= MAX_SEEDS):
+        raise _KeyError(f"{path}.episodes must be an integer in [1, {MAX_SEEDS}], got {episodes!r}")
+    if "seeds" not in table:
+        return tuple(heldout_seeds(DEFAULT_EPISODES if episodes is None else episodes))
+    try:
+        seeds = parse_seeds(table["seeds"], f"{path}.seeds", TEST_SEED_START)
+    except ConfigError as exc:
+        raise _KeyError(str(exc)) from None
+    if episodes is not None and episodes != len(seeds):
+        raise _KeyError(f"{path}.episodes must equal the number of seeds ({len(seeds)}), got {episodes!r}")
+    return seeds
+
+
+def _conditions(evaluation: Any, env: EnvConfig) -> tuple[Condition, ...]:
+    if not isinstance(evaluation, dict):
+        raise _KeyError(f"evaluation must be a table, got {evaluation!r}")
+    _check_keys(evaluation, EVALUATION_KEYS, "evaluation")
+    defaults = _condition_seeds(evaluation, "evaluation")
+    raw = evaluation.get("conditions", [{"name": "nominal"}])
+    if not isinstance(raw, list) or not raw:
+        raise _KeyError(f"evaluation.conditions must be a non-empty array of tables, got {raw!r}")
+    out = []
+    for i, cond in enumerate(raw):
+        path = f"evaluation.conditions[{i}]"
+        if not isinstance(cond, dict):
+            raise _KeyError(f"{path} must be a table, got {cond!r}")
+        cond = dict(cond)
+        own = {k: cond.pop(k) for k in ("episodes", "seeds") if k in cond}
+        seeds = _condition_seeds(own, path) if own else defaults
+        cond.setdefault("policies", evaluation.get("policies", list(Condition.policies)))
+        cond_env = _build(EnvConfig, cond.pop("env", {}), f"{path}.env", base=env)
+        out.append(_build(Condition, {**cond, "seeds": list(seeds), "env": cond_env}, path))
+    return tuple(out)
+
+
+def resolve(doc: Mapping[str, Any], source: str = "<experiment>") -> Experiment:
+    """The :class:`Experiment` of a parsed TOML document (ExperimentError naming ``source``)."""
+    try:
+        if not isinstance(doc, Mapping):
+            raise _KeyError(f"the document must be a table, got {doc!r}")
+        _check_keys(doc, TOP_KEYS, "")
+        env = _build(EnvConfig, doc.get("env", {}), "env")
+        train = _build(TrainSpec, doc.get("train", {}), "train")
+        conditions = _conditions(doc.get("evaluation", {}), env)
+        try:
+            return Experiment(env=env, train=train, conditions=conditions, name=doc.get("name", Experiment.name))
+        except ConfigError as exc:
+            raise _KeyError(_message(exc, {"Experiment.conditions": "evaluation.conditions",
+                                           "Experiment": ""}, "")) from None
+    except _KeyError as exc:
+        raise ExperimentError(f"{source}: {str(exc).lstrip('.')}") from None
+
+
+def loads(text: str, source: str = "<experiment>", overrides: Sequence[str] = ()) -> Experiment:
+    """Parse, override and resolve the TOML ``text``."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ExperimentError(f"{source}: not valid TOML ({exc})") from None
+    return resolve(apply_overrides(doc, overrides, source), source)
+
+
+def load(path: str | Path, overrides: Sequence[str] = ()) -> Experiment:
+    """Read, override and resolve the experiment file ``path``."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ExperimentError(f"{path}: cannot read the experiment file ({exc.strerror or exc})") from None
+    return loads(text, str(path), overrides)
+
+
+# ---------------------------------------------------------------------- overrides
+def _override_value(text: str, item: str, source: str) -> Any:
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        if re.fullmatch(r"[\w][\w.\-]*", text):
+            return text  # a bare word: a string
+        raise ExperimentError(f"{source}: override {item!r}: {text!r} is not a TOML value "
+                              "(quote strings: key='\"text\"')") from None
+
+
+def _child(node: Any, key: str, item: str, source: str, walked: str) -> Any:
+    """Step from ``node`` into ``key`` (creating tables; a preset name becomes ``{preset = ...}``)."""
+    if isinstance(node, list):
+        for i, element in enumerate(node):
+            if (key.isdigit() and int(key) == i) or (isinstance(element, dict) and element.get("name") == key):
+                return element
+        raise ExperimentError(f"{source}: override {item!r}: {walked} has no element {key!r} (an index or a name)")
+    value = node.get(key)
+    if value is None:
+        value = node[key] = {}
+    elif isinstance(value, str):
+        value = node[key] = {"preset": value}
+    elif not isinstance(value, (dict, list)):
+        raise ExperimentError(f"{source}: override {item!r}: {walked}.{key} is {value!r}, not a table")
+    return value
+
+
+def apply_overrides(doc: Mapping[str, Any], overrides: Sequence[str], source: str = "<experiment>") -> dict[str, Any]:
+    """A copy of the document with every ``key.path=value`` of ``overrides`` set."""
+    import copy
+
+    out = copy.deepcopy(dict(doc))
+    for item in overrides:
+        key, sep, text = str(item).partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(p.strip() for p in parts):
+            raise ExperimentError(f"{source}: override {item!r}: expected KEY.PATH=VALUE, e.g. train.timesteps=20000")
+        node: Any = out
+        for depth, part in enumerate(parts[:-1]):
+            node = _child(node, part.strip(), item, source, ".".join(parts[:depth]) or "the document")
+        if isinstance(node, list):
+            raise ExperimentError(f"{source}: override {item!r}: {'.'.join(parts[:-1])} is an array; "
+                                  "name an element (index or name) and its key")
+        node[parts[-1].strip()] = _override_value(text.strip(), item, source)
+    return out
+
+
+# ---------------------------------------------------------------------- dump
+def _toml_data(config: Any, path: str) -> dict[str, Any]:
+    """A config dataclass as TOML data: nested specs as tables, tuples as arrays; a None field is left
+    out (TOML has no null; loading gives the default back, which must then be None)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if value is None:
+            if f.default is not None:
+                raise ExperimentError(f"dump: {path}.{f.name} is None but its default is not; TOML cannot write it")
+            continue
+        if dataclasses.is_dataclass(value):
+            out[f.name] = _toml_data(value, f"{path}.{f.name}")
+        elif isinstance(value, tuple) and value and all(dataclasses.is_dataclass(x) for x in value):
+            out[f.name] = [_toml_data(x, f"{path}.{f.name}[{i}]") for i, x in enumerate(value)]
+        else:
+            out[f.name] = _plain(value)
+    return out
+
+
+def _diff(new: Mapping[str, Any], old: Mapping[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in new.items():
+        before = old.get(key)
+        if isinstance(value, dict) and isinstance(before, dict):
+            sub = _diff(value, before)
+            if sub:
+                out[key] = sub
+        elif value != before:
+            out[key] = value
+    return out
+
+
+def dump(experiment: Experiment) -> str:
+    """The resolved experiment as TOML: every field of ``[env]`` and ``[train]``, every condition
+    with its seeds, policies and its env's changes from ``[env]``. :func:`loads` of it gives an
+    equal :class:`Experiment`."""
+    try:
+        import tomli_w
+    except ImportError:  # pragma: no cover - the bench extra is missing
+        raise ImportError("dump() needs tomli_w: pip install 'platoon_env[bench]'") from None
+    base = _toml_data(experiment.env, "env")
+    train = _toml_data(experiment.train, "train")
+    train["seeds"] = _seeds_text(experiment.train.seeds)
+    conditions = []
+    for c in experiment.conditions:
+        entry: dict[str, Any] = {"name": c.name, "seeds": _seeds_text(c.seeds), "policies": list(c.policies)}
+        changes = _diff(_toml_data(c.env, f"conditions[{c.name}].env"), base)
+        if changes:
+            entry["env"] = changes
+        conditions.append(entry)
+    doc = {"name": experiment.name, "env": base, "train": train,
+           "evaluation": {"conditions": conditions}}
+    return "# resolved experiment: every field explicit\n" + tomli_w.dumps(doc)
