@@ -100,6 +100,16 @@ def test_train_table(full):
     assert config.algo_hparams()["learning_rate"] == 1e-3
 
 
+def test_train_config_carries_the_env_or_says_what_it_cannot(full):
+    simple = loads('[env]\nscenario = "random"\nlocalization = "odometry"\nmax_cycles = 50\n'
+                   '[env.reward]\ngap_weight_per_m2 = 3.0\n[train]\nseeds = [4]\n')
+    config = simple.train_config(4, "runs/x")
+    assert config.env_config() == simple.env and config.seed == 4
+    with pytest.raises(ExperimentError, match=r"faults: training.config.TrainConfig cannot carry env.comms, "
+                                              r"env.kidnappings, env.laser, env.motion, env.n_followers, env.slam"):
+        full.train_config(0, "runs/y")
+
+
 def test_conditions_inherit_and_override(full):
     nominal, bursty, slam = full.conditions
     assert nominal.seeds == tuple(range(TEST_SEED_START, TEST_SEED_START + 5))

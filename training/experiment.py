@@ -181,13 +181,14 @@ class TrainSpec:
         except ValueError as exc:
             raise ConfigError(_train_message(str(exc))) from None
 
-    def train_config(self, seed: int, out: str) -> TrainConfig:
-        """The :class:`TrainConfig` of the run with ``seed`` (its env fields at their defaults: it
-        carries only the scenario, localisation, episode cap and reward of an env)."""
+    def train_config(self, seed: int, out: str, **env_fields: Any) -> TrainConfig:
+        """The :class:`TrainConfig` of the run with ``seed``; ``env_fields``: its ``scenario``,
+        ``localization``, ``max_cycles``, ``reward`` (see :meth:`Experiment.train_config`)."""
         return TrainConfig(out=out, algo=self.algorithm, timesteps=self.timesteps, seed=seed, n_envs=self.n_envs,
                            residual_scale=self.residual_scale if self.residual else None, normalize=self.normalize,
                            eval_freq=self.eval_freq, eval_episodes=self.eval_episodes,
-                           checkpoint_freq=self.checkpoint_freq, progress=False, hparams=dict(self.hparams))
+                           checkpoint_freq=self.checkpoint_freq, progress=False, hparams=dict(self.hparams),
+                           **env_fields)
 
 
 _TRAIN_MESSAGES = ((re.compile(r"^--hparam (\S+?)=(.*?): (.*)$"), r"TrainSpec.hparams.\1 \3, got \2"),
@@ -250,6 +251,19 @@ class Experiment:
         names = [c.name for c in self.conditions]
         if not names or len(set(names)) != len(names):
             raise ConfigError(f"Experiment.conditions must have distinct names, got {names}")
+
+    def train_config(self, seed: int, out: str) -> TrainConfig:
+        """The :class:`TrainConfig` of the training run with ``seed`` on ``[env]``. A TrainConfig
+        carries only an env's scenario, localisation, episode cap and reward: ExperimentError if
+        ``[env]`` sets anything else (training would not run on the env the file describes)."""
+        config = self.train.train_config(seed, out, scenario=self.env.scenario, localization=self.env.localization,
+                                         max_cycles=self.env.max_cycles,
+                                         reward=dataclasses.asdict(self.env.reward))
+        lost = sorted(_diff(_toml_data(self.env, "env"), _toml_data(config.env_config(), "env")))
+        if lost:
+            raise ExperimentError(f"{self.name}: training.config.TrainConfig cannot carry env.{', env.'.join(lost)}; "
+                                  "only env.scenario, env.localization, env.max_cycles and env.reward reach training")
+        return config
 
     def condition(self, name: str) -> Condition:
         for c in self.conditions:
