@@ -2,7 +2,7 @@
 
 A second classical controller beside the paper's (:class:`baselines.PaperController`), acting on
 the same observation vector (entries read by name through
-:class:`platoon_env.observation.ObservationLayout`), so both see exactly what a learned policy sees.
+:class:`platoon_env.task.observation.ObservationLayout`), so both see exactly what a learned policy sees.
 
 **Steering (pure pursuit).** The follower steers on the circle through its own position, tangent
 to its heading, that passes through the *pursued point* ``(x_L, y_L)`` (own frame, x ahead, y left):
@@ -66,11 +66,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from platoon_env import _validate as v
-from platoon_env._validate import ConfigError
 from platoon_env.config import EnvConfig, ObservationConfig, RobotSpec, SafetySpec
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
 from platoon_env.control.safety import governed_speed
-from platoon_env.observation import ObservationLayout
+from platoon_env.task.observation import ObservationLayout
 
 __all__ = ["PurePursuitGains", "PurePursuitController", "pure_pursuit_kernel"]
 

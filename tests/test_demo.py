@@ -102,8 +102,8 @@ def test_slam_kernel_precompile_in_a_child_process():
     import subprocess
     import sys
 
-    from platoon_env.core import precompile as _precompile
     from platoon_env.config import EnvConfig
+    from platoon_env.core import precompile as _precompile
 
     assert _precompile.start_slam_compile(EnvConfig(localization="ground_truth")) is None
     slam = EnvConfig(localization="slam")

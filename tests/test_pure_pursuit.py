@@ -7,9 +7,9 @@ import pytest
 
 import platoon_env
 from baselines import PaperController, PurePursuitController, PurePursuitGains
+from platoon_env.analysis.episodes import follower_summary, run_episode
 from platoon_env.config import ConfigError, EnvConfig, ObservationConfig, RobotSpec
-from platoon_env.experiment import follower_summary, run_episode
-from platoon_env.observation import ObservationLayout
+from platoon_env.task.observation import ObservationLayout
 
 LAYOUT = ObservationLayout(ObservationConfig())
 W_MAX = RobotSpec().max_yaw_rate_radps

@@ -81,9 +81,9 @@ try:
 except ImportError:  # pragma: no cover - Python 3.10: the same parser as the tomli package (bench extra)
     import tomli as tomllib
 
-from platoon_env import _validate as v
-from platoon_env._validate import ConfigError
 from platoon_env.config import EnvConfig
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
 from training.config import DEFAULT_RESIDUAL_SCALE, TrainConfig, _from_dict
 from training.seeds import TEST_SEED_START, heldout_seeds
 

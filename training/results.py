@@ -177,7 +177,7 @@ class BenchmarkResults:
 
     def write(self, path: str | Path) -> None:
         """Write the JSON file (under a temporary name renamed to ``path`` when complete)."""
-        from platoon_env.cli_support import atomic_write_text
+        from platoon_env.util.files import atomic_write_text
 
         atomic_write_text(Path(path), self.to_json())
 
