@@ -10,12 +10,13 @@ gives it the PettingZoo interface (dicts keyed by agent).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from platoon_env.config import ControllerGains, EnvConfig, ObservationConfig, RobotSpec, SafetySpec
 from platoon_env.control.controller import PaperControlLaw
+from platoon_env.envs.agents import follower_index
 from platoon_env.task.observation import ObservationLayout
 
 __all__ = ["PaperController"]
@@ -27,12 +28,13 @@ class PaperController:
     anti-windup, the yaw-rate saturation and the speed governor are the law's; see its docstring).
     """
 
-    def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | None = None,
-                 control_period_s: float = 0.1, observation: ObservationConfig | None = None,
+    def __init__(self, gains: ControllerGains | None = None, robot: RobotSpec | Sequence[RobotSpec] | None = None,
+                 control_period_s: float = 0.1, observation: ObservationConfig | ObservationLayout | None = None,
                  allow_reverse: bool = False, safety: SafetySpec | None = None) -> None:
-        self.layout = ObservationLayout(observation or ObservationConfig())
+        self.layout = observation if isinstance(observation, ObservationLayout) else \
+            ObservationLayout.default(observation)
         self.law = PaperControlLaw(self.layout.index, gains, robot, control_period_s, allow_reverse, safety=safety)
-        self.gains, self.robot = self.law.gains, self.law.robot
+        self.gains, self.robot, self.robots = self.law.gains, self.law.robot, self.law.robots
         self.dt = self.law.dt
         self.allow_reverse = self.law.allow_reverse
         self._slots: dict[str, int] = {}
@@ -40,13 +42,17 @@ class PaperController:
     @classmethod
     def for_config(cls, config: EnvConfig, **kwargs) -> PaperController:
         """The controller matching an env configuration (its gains, robot limits, period, layout)."""
-        return cls(config.gains, config.robot, config.control_period_s, config.observation, safety=config.safety,
+        return cls(config.gains, _followers(config), config.control_period_s, config.observation, safety=config.safety,
                    **kwargs)
 
     @classmethod
     def for_env(cls, env, **kwargs) -> PaperController:
-        """Same as :meth:`for_config` with ``env.config`` (env may be wrapped; only its config is read)."""
-        return cls.for_config(env.unwrapped.config if hasattr(env, "unwrapped") else env.config, **kwargs)
+        """The controller of ``env`` (may be wrapped): its configuration and its observation layout
+        (so observations with a task's extra entries work too)."""
+        base = env.unwrapped if hasattr(env, "unwrapped") else env
+        cfg = base.config
+        layout = getattr(base, "layout", None) or cfg.observation
+        return cls(cfg.gains, _followers(cfg), cfg.control_period_s, layout, safety=cfg.safety, **kwargs)
 
     def reset(self) -> None:
         """Forget every agent's integral state (call at every env reset)."""
@@ -59,9 +65,14 @@ class PaperController:
         return {a: float(self.law.integrals[i]) for a, i in self._slots.items()}
 
     def _slot(self, agent: str) -> int:
+        """The law's slot of ``agent``: ``k - 1`` for ``follower_k`` (so that slot drives that
+        follower's robot), the next free one for any other name."""
         i = self._slots.get(agent)
         if i is None:
-            i = self._slots[agent] = len(self._slots)
+            k = follower_index(agent)
+            taken = set(self._slots.values())
+            i = k if k is not None and k not in taken else max(taken | {len(self.robots) - 1}) + 1
+            self._slots[agent] = i
             self.law.resize(i + 1)
             self.law.integrals[i] = 0.0
         return i
@@ -82,4 +93,11 @@ class PaperController:
     def command(self, agent: str, obs: np.ndarray) -> tuple[float, float]:
         """Body-velocity command ``(v* [m/s], theta_dot* [rad/s])`` for one agent (updates its integral)."""
         a = self.act_one(agent, obs)
-        return float(a[0]) * self.robot.max_speed_mps, float(a[1]) * self.robot.max_yaw_rate_radps
+        robot = self.robots[self._slot(agent) % len(self.robots)]
+        return float(a[0]) * robot.max_speed_mps, float(a[1]) * robot.max_yaw_rate_radps
+
+
+def _followers(config: EnvConfig) -> RobotSpec | tuple[RobotSpec, ...]:
+    """The followers' robot specs of a configuration (one spec when the platoon is homogeneous)."""
+    return config.robots[1:] if config.robots else config.robot
+

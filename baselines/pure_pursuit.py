@@ -154,12 +154,13 @@ class PurePursuitController:
     number of followers (:meth:`act_batch`)."""
 
     def __init__(self, gains: PurePursuitGains | None = None, robot: RobotSpec | None = None,
-                 observation: ObservationConfig | None = None, safety: SafetySpec | None = None) -> None:
+                 observation: ObservationConfig | None = None, safety: SafetySpec | None = None,
+                 layout: ObservationLayout | None = None) -> None:
         self.gains = gains or PurePursuitGains()
         self.robot = robot or RobotSpec()
         self.safety = safety or SafetySpec()
         config = observation or ObservationConfig()
-        self.layout = ObservationLayout(config)
+        self.layout = layout or ObservationLayout.default(config)
         reach = config.lookahead_points * config.lookahead_spacing_m
         if config.lookahead_points < 1 or self.gains.lookahead_m > reach:
             raise ConfigError(f"PurePursuitGains.lookahead_m must be within the observation's lookahead points "
@@ -181,8 +182,9 @@ class PurePursuitController:
 
     @classmethod
     def for_env(cls, env, **kwargs) -> PurePursuitController:
-        """Same as :meth:`for_config` with ``env.config`` (env may be wrapped; only its config is read)."""
-        return cls.for_config(env.unwrapped.config if hasattr(env, "unwrapped") else env.config, **kwargs)
+        """The controller of ``env`` (may be wrapped): its configuration and observation layout."""
+        base = env.unwrapped if hasattr(env, "unwrapped") else env
+        return cls.for_config(base.config, layout=getattr(base, "layout", None), **kwargs)
 
     def reset(self) -> None:
         """Nothing to forget (the law has no state); part of the policy interface."""

@@ -32,7 +32,9 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", action="append", required=True, metavar="baseline|random|PATH.zip",
                    help="a policy to evaluate (repeat; PATH.zip or a run folder of `platoon train`)")
     p.add_argument("--episodes", type=int_arg("--episodes", 0, MAX_EPISODES), default=20,
-                   help="random-scenario episodes (default 20)")
+                   help="episodes of --scenario (default 20)")
+    p.add_argument("--scenario", default="random", metavar="NAME",
+                   help="the scenario of the --episodes (default: random; a registered one runs by name)")
     p.add_argument("--paper-episodes", type=int_arg("--paper-episodes", 0, MAX_EPISODES), default=1,
                    help="paper-scenario episodes, 722 s each (default 1)")
     p.add_argument("--out", required=True, help="output folder (results.md, results.json, errors.png); checked "
@@ -58,7 +60,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     with guard as folder:
         results = evaluate(specs, folder, episodes=args.episodes, paper_episodes=args.paper_episodes,
                            localization=args.localization, residual_scale=residual, max_cycles=args.max_cycles,
-                           seed_start=args.seed_start, progress=not args.quiet)
+                           seed_start=args.seed_start, progress=not args.quiet, scenario=args.scenario)
     print(markdown_report(results))
     print(f"wrote {Path(args.out) / 'results.md'}, results.json, errors.png")
     return 0

@@ -9,10 +9,11 @@ written under temporary names and renamed into place when complete.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Sequence
 
-from platoon_cli.support import EXIT_STATUS_HELP, ArgumentParser, run_command
+from platoon_cli.support import EXIT_STATUS_HELP, ArgumentParser, fail, run_command
 
 __all__ = ["main", "build_parser"]
 
@@ -25,6 +26,8 @@ def build_parser() -> ArgumentParser:
         "(Esaka et al.): run the paper's experiment, SLAM on real laser logs, train and evaluate policies."),
         epilog=EXIT_STATUS_HELP)
     parser.add_argument("--version", action="version", version=f"platoon_env {__version__}")
+    parser.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                        help="import MODULE first (repeat): a module of yours that registers scenarios or tasks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
     from platoon_cli import demo, evaluate, rllib, train
     from platoon_env.slam import logrun
@@ -44,7 +47,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    return run_command(f"platoon {args.command}", args.func, args)
+    prog = f"platoon {args.command}"
+    for module in args.imports:
+        try:
+            importlib.import_module(module)
+        except Exception as exc:  # any failure of the user's module: one line, exit status 2
+            return fail(prog, f"--import {module}: {type(exc).__name__}: {exc}")
+    return run_command(prog, args.func, args)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -2,12 +2,14 @@
 
 An out-of-bounds index in a compiled kernel then raises ``IndexError`` instead of reading or
 writing past an array. numba's on-disk cache does not tell builds with and without bounds
-checking apart, so the child compiles into a cache folder of its own (kept between runs, under
-the system's temporary folder).
+checking apart, so the child compiles into a cache folder of its own, kept between runs under the
+system's temporary folder and named after the sources (a cache index written by other sources can
+name types that no longer exist, which numba cannot load).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -15,7 +17,16 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CACHE_DIR = Path(tempfile.gettempdir()) / f"platoon_env-numba-boundscheck-{os.getuid()}"
+
+
+def _sources_key() -> str:
+    digest = hashlib.sha1()
+    for path in sorted((ROOT / "platoon_env").rglob("*.py")):
+        digest.update(f"{path.relative_to(ROOT)}:{path.stat().st_size}:{path.stat().st_mtime_ns}".encode())
+    return digest.hexdigest()[:12]
+
+
+CACHE_DIR = Path(tempfile.gettempdir()) / f"platoon_env-numba-boundscheck-{os.getuid()}-{_sources_key()}"
 
 
 def run_checked(code: str, timeout: float = 600.0) -> subprocess.CompletedProcess:

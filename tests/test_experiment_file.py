@@ -167,7 +167,7 @@ def test_load_from_file_with_overrides(tmp_path):
     ("[env]\nslam = 'best'\n", r"^exp.toml: env.slam must be a table or a preset name \(one of \['full', 'improved', "
                                r"'paper'\]\), got 'best'$"),
     ("[env]\nn_followers = 2.5\n", r"^exp.toml: env.n_followers must be an integer >= 1, got 2.5$"),
-    ("[env]\nscenario = 3\n", r"^exp.toml: env.scenario must be one of .*, got 3$"),
+    ("[env]\nscenario = 3\n", r"^exp.toml: env.scenario must be a scenario name or a Scenario, got 3$"),
     ("[env.laser]\nmount_x_m = 0.3\n", r"^exp.toml: env.laser.mount_x_m must put the sensor on the robot"),
     ("[env.comms]\nrelay = 'yes'\n", r"^exp.toml: env.comms.relay must be a bool, got 'yes'$"),
     ("[env]\nkidnappings = [{robot = 1}]\n", r"^exp.toml: env.kidnappings\[0\].time_s is required$"),

@@ -11,7 +11,7 @@ from platoon_env.analysis.episodes import follower_summary, run_episode
 from platoon_env.config import ConfigError, EnvConfig, ObservationConfig, RobotSpec
 from platoon_env.task.observation import ObservationLayout
 
-LAYOUT = ObservationLayout(ObservationConfig())
+LAYOUT = ObservationLayout.default(ObservationConfig())
 W_MAX = RobotSpec().max_yaw_rate_radps
 V_MAX = RobotSpec().max_speed_mps
 
@@ -107,7 +107,7 @@ def test_bad_parameters_are_named():
 def test_without_the_governors_inputs():
     config = EnvConfig(observation=ObservationConfig(safety=False))
     ctrl = PurePursuitController.for_config(config)
-    layout = ObservationLayout(config.observation)
+    layout = ObservationLayout.default(config.observation)
     o = np.zeros(layout.size, dtype=np.float32)
     o[layout.index["leader_speed"]] = o[layout.index["own_speed"]] = 0.3
     o[layout.lookahead_slice] = np.array([(0.5 * (k + 1), 0.0) for k in range(5)]).reshape(-1)

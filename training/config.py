@@ -236,7 +236,37 @@ def _check_hparam_names(algo: str, hparams: dict[str, Any]) -> None:
 
 # ---------------------------------------------------------------------- EnvConfig <-> JSON
 def env_config_to_dict(config: EnvConfig) -> dict[str, Any]:
-    return dataclasses.asdict(config)
+    """``config`` as plain data for a JSON file: the scenario by name and the task by import path
+    (ValueError when they cannot be named: a run must be resumable and reproducible from its file)."""
+    data = dataclasses.asdict(dataclasses.replace(config, scenario="paper", task=None))
+    data["scenario"] = _scenario_name(config.scenario)
+    data["task"] = _task_path(config.task)
+    return data
+
+
+def _scenario_name(scenario: Any) -> str:
+    from platoon_env.task.scenarios import get_scenario
+
+    if isinstance(scenario, str):
+        return scenario
+    name = getattr(scenario, "name", None)
+    try:
+        registered = get_scenario(name) if isinstance(name, str) else None
+    except ValueError:
+        registered = None
+    if registered != scenario:
+        raise ValueError(f"EnvConfig.scenario {scenario!r} cannot be saved by name: register it "
+                         "(platoon_env.task.scenarios.register_scenario) or give it as 'module:attr'")
+    return name
+
+
+def _task_path(task: Any) -> str | None:
+    if task is None or isinstance(task, str):
+        return task
+    if getattr(task, "is_default", False):
+        return None
+    raise ValueError("EnvConfig.task: a Task object cannot be saved in a run folder; give it as an import path "
+                     "'module:attr' (e.g. --task mypkg.tasks:task) so the run can be resumed and evaluated")
 
 
 def _from_dict(cls: type, data: dict[str, Any], where: str, strict: bool) -> Any:

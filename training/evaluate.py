@@ -106,7 +106,7 @@ def _mean_std(values: list[float]) -> dict[str, float]:
 def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20, paper_episodes: int = 1,
              localization: str = "ground_truth", residual_scale: float | None = None,
              max_cycles: int | None = None, seed_start: int = TEST_SEED_START,
-             progress: bool = True) -> dict[str, Any]:
+             progress: bool = True, scenario: str = "random") -> dict[str, Any]:
     """Run every policy on the same episodes (seeds ``seed_start + k``); write the comparison into the
     folder ``out`` (created; ValueError if it exists and is not an empty folder) and return it.
 
@@ -124,23 +124,26 @@ def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20
         raise ValueError("nothing to evaluate: --episodes and --paper-episodes are both 0")
     if residual_scale is not None and not 0 < residual_scale <= 2:
         raise ValueError(f"--residual scale must be in (0, 2], got {residual_scale!r}")
+    EnvConfig(scenario=scenario)  # an unknown scenario fails here, before any work
     folder = Path(out)
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         raise ValueError(f"--out {folder}: exists and is not an empty folder")
     loaded = {s.name: load_model(s.path, residual_scale) for s in specs if s.kind == "learned"}
     folder.mkdir(parents=True, exist_ok=True)
     return _evaluate(specs, folder, loaded, episodes=episodes, paper_episodes=paper_episodes,
-                     localization=localization, max_cycles=max_cycles, seed_start=seed_start, progress=progress)
+                     localization=localization, max_cycles=max_cycles, seed_start=seed_start, progress=progress,
+                     scenario=scenario)
 
 
 def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *, episodes: int, paper_episodes: int,
-              localization: str, max_cycles: int | None, seed_start: int, progress: bool) -> dict[str, Any]:
+              localization: str, max_cycles: int | None, seed_start: int, progress: bool,
+              scenario: str = "random") -> dict[str, Any]:
     from baselines import PaperController, RandomPolicy
     from platoon_env.analysis.episodes import follower_summary, run_episode
     from platoon_env.envs.parallel import PlatoonParallelEnv
     from training.policy import LearnedPolicy
 
-    plan = [(sc, n) for sc, n in (("paper", paper_episodes), ("random", episodes)) if n > 0]
+    plan = [(sc, n) for sc, n in (("paper", paper_episodes), (scenario, episodes)) if n > 0]
     results: dict[str, Any] = {"scenarios": {}, "policies": {}}
     samples: dict[str, dict[str, dict[str, list[np.ndarray]]]] = {}
     for scenario, n in plan:

@@ -343,7 +343,9 @@ def _build(cls: type, table: Any, path: str, base: Any = None) -> Any:
     data = _plain(dataclasses.asdict(base)) if base is not None else {}
     for key, value in table.items():
         hint = hints.get(key) if key in names else None
-        if hint is not None and isinstance(hint, type) and isinstance(value, hint):
+        if hint is Any:
+            data[key] = value  # a field that takes several kinds (a scenario name or object, a task path)
+        elif hint is not None and isinstance(hint, type) and isinstance(value, hint):
             data[key] = value  # already built
         elif hint is not None and dataclasses.is_dataclass(hint):
             data[key] = _build(hint, value, f"{path}.{key}", getattr(base, key) if base is not None else None)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from platoon_env.config import EnvConfig
-from platoon_env.envs.single import combine_residual
+from platoon_env.envs.actions import combine_residual
 from training.config import env_config_from_dict, load_run_config
 
 __all__ = ["LoadedModel", "LearnedPolicy", "load_model", "resolve_model_path"]

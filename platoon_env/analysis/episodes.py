@@ -10,7 +10,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from platoon_env.analysis.metrics import STEADY_STATE_EXCLUDE_S, ErrorSummary, steady_state_mask
-from platoon_env.core.kernels import BOOL_INFO_FIELDS, INFO_FIELDS
+from platoon_env.envs.agents import agent_names
+from platoon_env.task.record import FLAG_FIELDS, INDEX, INFO_FIELDS
 
 __all__ = ["Policy", "EpisodeLog", "run_episode", "run_batch", "follower_summary", "platoon_summary", "INFO_KEYS"]
 
@@ -112,7 +113,7 @@ def run_batch(config, seeds, *, progress: bool = False) -> list[EpisodeLog]:
     e_n, f_n = core.num_worlds, core.n_followers
     law = PaperControlLaw.for_config(config, core.layout.index, n_slots=e_n * f_n)
     core.reset(seeds=seeds)
-    agents = [f"follower_{k + 1}" for k in range(f_n)]
+    agents = agent_names(f_n)
     infos, stepped, rewards, poses, est = [], [], [], [core.poses.copy()], []
 
     def own_estimates() -> np.ndarray:
@@ -135,7 +136,7 @@ def run_batch(config, seeds, *, progress: bool = False) -> list[EpisodeLog]:
         actions = law.act_slots(obs.reshape(e_n * f_n, -1), np.where(live, slots, -1)).reshape(e_n, f_n, 2)
         out = core.step(actions.astype(np.float64))
         obs = np.where(out.stepped[..., None], out.obs, obs)
-        infos.append(out.info.copy())
+        infos.append(out.record.copy())
         stepped.append(out.stepped.copy())
         rewards.append(np.where(out.stepped, out.reward, 0.0))
         poses.append(core.poses.copy())
@@ -154,8 +155,8 @@ def run_batch(config, seeds, *, progress: bool = False) -> list[EpisodeLog]:
         for f, a in enumerate(agents):
             mask = stepped_t[:n_steps, e, f]
             rows = info_t[:n_steps, e, f][mask]
-            per_agent[a] = {k: (rows[:, i].astype(bool) if k in BOOL_INFO_FIELDS else rows[:, i])
-                            for i, k in enumerate(INFO_FIELDS)}
+            per_agent[a] = {k: (rows[:, INDEX[k]] != 0.0 if k in FLAG_FIELDS else rows[:, INDEX[k]])
+                            for k in INFO_FIELDS}
         sc = core.scenarios[e]
         logs.append(EpisodeLog(
             agents=agents, infos=per_agent, returns={a: float(rew_t[:, e, f].sum()) for f, a in enumerate(agents)},

@@ -28,7 +28,7 @@ from dataclasses import replace
 from platoon_env.config._validate import ConfigError
 from platoon_env.config.comms import MAX_LATENCY_SCANS, CommsSpec
 from platoon_env.config.control import ControllerGains, PathConfig
-from platoon_env.config.env import LOCALIZATION_MODES, MAX_CYCLES, EnvConfig
+from platoon_env.config.env import LOCALIZATION_MODES, MAX_CYCLES, MAX_FOLLOWERS, EnvConfig
 from platoon_env.config.faults import MAX_PEOPLE, Kidnapping, LaserFaults, MotionNoise, PeopleSpec
 from platoon_env.config.robot import LaserSpec, OdometryNoise, RobotSpec
 from platoon_env.config.safety import SafetySpec
@@ -54,6 +54,7 @@ __all__ = [
     "SafetySpec",
     "LOCALIZATION_MODES",
     "MAX_CYCLES",
+    "MAX_FOLLOWERS",
     "MAX_LATENCY_SCANS",
     "MAX_PEOPLE",
     "replace",

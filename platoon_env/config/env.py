@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from platoon_env.config import _validate as v
 from platoon_env.config._validate import ConfigError
@@ -14,9 +16,10 @@ from platoon_env.config.safety import SafetySpec
 from platoon_env.config.task import ObservationConfig, RewardConfig
 from platoon_env.slam.config import SlamConfig
 
-__all__ = ["EnvConfig", "LOCALIZATION_MODES", "MAX_CYCLES"]
+__all__ = ["EnvConfig", "LOCALIZATION_MODES", "MAX_CYCLES", "MAX_FOLLOWERS"]
 
 LOCALIZATION_MODES = ("ground_truth", "odometry", "slam")
+MAX_FOLLOWERS = 16  # largest platoon (followers besides the leader)
 MAX_CYCLES = 1_000_000  # largest EnvConfig.max_cycles (see EnvConfig.__post_init__)
 
 
@@ -25,15 +28,21 @@ class EnvConfig:
     """Everything the environment needs. Keyword arguments of ``platoon_env.parallel_env`` are its
     fields; nested specs are passed as objects (``robot=RobotSpec(radius_m=0.3)``)."""
 
-    scenario: str = "paper"  # name from platoon_env.task.scenarios.SCENARIOS
+    #: a scenario name (built-in, registered, an entry point, or "module:attr") or a
+    #: :class:`platoon_env.task.scenarios.Scenario`
+    scenario: Any = "paper"
     n_followers: int | None = None  # None: the scenario's default (2 in the paper)
     localization: str = "ground_truth"  # "ground_truth" | "odometry" | "slam"
     control_period_s: float = 0.1  # [s] one env step
     scan_period_s: float = 0.3  # [s] laser scan and leader broadcast period (paper: 0.3 s)
     physics_substeps: int = 5  # integration sub-steps per control period
     max_cycles: int | None = None  # None: until the end of the scenario
-    robot: RobotSpec = field(default_factory=RobotSpec)
-    laser: LaserSpec = field(default_factory=LaserSpec)
+    robot: RobotSpec = field(default_factory=RobotSpec)  # every robot's, unless ``robots`` gives one per robot
+    laser: LaserSpec = field(default_factory=LaserSpec)  # every robot's, unless ``lasers`` gives one per robot
+    #: a heterogeneous platoon: one RobotSpec per robot, leader first (1 + n_followers); () = ``robot``
+    robots: tuple[RobotSpec, ...] = ()
+    #: one LaserSpec per robot, leader first (1 + n_followers); () = ``laser`` for every robot
+    lasers: tuple[LaserSpec, ...] = ()
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
     comms: CommsSpec = field(default_factory=CommsSpec)
     gains: ControllerGains = field(default_factory=ControllerGains)
@@ -46,16 +55,18 @@ class EnvConfig:
     people: PeopleSpec = field(default_factory=PeopleSpec)
     kidnappings: tuple[Kidnapping, ...] = ()
     safety: SafetySpec = field(default_factory=SafetySpec)
+    #: what the followers observe, how they are rewarded and when episodes end: None (the default
+    #: task), a :class:`platoon_env.task.Task` or an import path ``"module:attr"`` naming one
+    task: Any = None
 
     def __post_init__(self) -> None:
-        from platoon_env.task.scenarios import SCENARIOS  # local: scenarios imports config
+        from platoon_env.task.scenarios import get_scenario  # local: scenarios imports config
 
-        if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
-            raise ConfigError(f"EnvConfig.scenario must be one of {tuple(SCENARIOS)}, got {self.scenario!r}")
+        get_scenario(self.scenario)  # ConfigError naming the known ones when it is none of them
         if self.n_followers is not None:
             v.positive_int("EnvConfig", "n_followers", self.n_followers)
-            if self.n_followers > 8:
-                raise ConfigError(f"EnvConfig.n_followers must be <= 8, got {self.n_followers!r}")
+            if self.n_followers > MAX_FOLLOWERS:
+                raise ConfigError(f"EnvConfig.n_followers must be <= {MAX_FOLLOWERS}, got {self.n_followers!r}")
         v.one_of("EnvConfig", "localization", self.localization, LOCALIZATION_MODES)
         v.positive("EnvConfig", "control_period_s", self.control_period_s)
         v.positive("EnvConfig", "scan_period_s", self.scan_period_s)
@@ -91,12 +102,57 @@ class EnvConfig:
         for k, kid in enumerate(kids):
             v.instance("EnvConfig", f"kidnappings[{k}]", kid, Kidnapping)
         object.__setattr__(self, "kidnappings", kids)
-        if abs(self.laser.mount_x_m) > self.robot.radius_m:
-            raise ConfigError(f"LaserSpec.mount_x_m must put the sensor on the robot (|mount_x_m| <= "
-                              f"RobotSpec.radius_m = {self.robot.radius_m}), got {self.laser.mount_x_m!r}")
-        if self.observation.include_scan and self.observation.scan_sectors > self.laser.n_beams:
-            raise ConfigError(f"ObservationConfig.scan_sectors must be <= LaserSpec.n_beams "
-                              f"({self.laser.n_beams}), got {self.observation.scan_sectors!r}")
+        _check_task(self.task)
+        self._check_per_robot()
+        fewest = min(las.n_beams for las in (self.lasers or (self.laser,)))
+        if self.observation.include_scan and self.observation.scan_sectors > fewest:
+            raise ConfigError(f"ObservationConfig.scan_sectors must be <= the fewest LaserSpec.n_beams ({fewest}), "
+                              f"got {self.observation.scan_sectors!r}")
+
+    def _check_per_robot(self) -> None:
+        """``robots`` / ``lasers``: tuples of specs, one per robot when ``n_followers`` says how many;
+        every robot's sensor sits on it."""
+        for name, cls in (("robots", RobotSpec), ("lasers", LaserSpec)):
+            try:
+                specs = tuple(getattr(self, name))
+            except TypeError:
+                raise ConfigError(f"EnvConfig.{name} must be a tuple of {cls.__name__}, got "
+                                  f"{getattr(self, name)!r}") from None
+            for k, spec in enumerate(specs):
+                v.instance("EnvConfig", f"{name}[{k}]", spec, cls)
+            if specs and len(specs) < 2:
+                raise ConfigError(f"EnvConfig.{name} must hold one spec per robot (the leader and every follower), "
+                                  f"got {len(specs)}")
+            if specs and self.n_followers is not None and len(specs) != 1 + self.n_followers:
+                raise ConfigError(f"EnvConfig.{name} must hold 1 + n_followers = {1 + self.n_followers} specs, got "
+                                  f"{len(specs)}")
+            object.__setattr__(self, name, specs)
+        n = max(len(self.robots), len(self.lasers), 1)
+        if self.robots and self.lasers and len(self.robots) != len(self.lasers):
+            raise ConfigError(f"EnvConfig.robots and lasers must have the same length, got {len(self.robots)} and "
+                              f"{len(self.lasers)}")
+        for k, (robot, laser) in enumerate(zip(self.robot_specs(n), self.laser_specs(n))):
+            if abs(laser.mount_x_m) > robot.radius_m:
+                where = "" if not (self.robots or self.lasers) else f" (robot {k})"
+                raise ConfigError(f"LaserSpec.mount_x_m must put the sensor on the robot{where} (|mount_x_m| <= "
+                                  f"RobotSpec.radius_m = {robot.radius_m}), got {laser.mount_x_m!r}")
+
+    def robot_specs(self, n_robots: int) -> tuple[RobotSpec, ...]:
+        """Each robot's spec (leader first) for a platoon of ``n_robots``."""
+        return self._per_robot("robots", self.robots, self.robot, n_robots)
+
+    def laser_specs(self, n_robots: int) -> tuple[LaserSpec, ...]:
+        """Each robot's laser (leader first) for a platoon of ``n_robots``."""
+        return self._per_robot("lasers", self.lasers, self.laser, n_robots)
+
+    @staticmethod
+    def _per_robot(name: str, specs: tuple, default: Any, n_robots: int) -> tuple:
+        if not specs:
+            return (default,) * n_robots
+        if len(specs) != n_robots:
+            raise ConfigError(f"EnvConfig.{name} holds {len(specs)} specs for a platoon of {n_robots} robots (the "
+                              f"leader and {n_robots - 1} followers)")
+        return specs
 
     @classmethod
     def v0(cls, **fields) -> EnvConfig:
@@ -115,3 +171,23 @@ class EnvConfig:
     @property
     def steps_per_scan(self) -> int:
         return int(round(self.scan_period_s / self.control_period_s))
+
+
+def _check_task(task: Any) -> None:
+    """``EnvConfig.task`` is None, a task object (it has ``plan``), or an import path ``"module:attr"``
+    that imports (the env resolves it to a :class:`platoon_env.task.Task`)."""
+    if task is None or (not isinstance(task, str) and callable(getattr(task, "plan", None))):
+        return
+    if not isinstance(task, str):
+        raise ConfigError(f"EnvConfig.task must be None, a platoon_env.task.Task or an import path 'module:attr', "
+                          f"got {task!r}")
+    module, sep, attr = task.partition(":")
+    if not sep or not module or not attr:
+        raise ConfigError(f"EnvConfig.task must be an import path 'module:attr', got {task!r}")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"EnvConfig.task: cannot import {task!r} ({exc})") from None
+

@@ -28,16 +28,36 @@ import numpy as np
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
-from platoon_env.core.kernels import INFO_FIELDS, motion_kernel, observe_kernel
+from platoon_env.core.kernels import motion_kernel, record_kernel, task_kernel
 from platoon_env.core.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
-from platoon_env.core.truth import true_track_seed
+from platoon_env.core.state import (
+    COLUMNS,
+    Actions,
+    Bodies,
+    Disturbances,
+    Episode,
+    Estimates,
+    Formation,
+    Grids,
+    LeaderState,
+    MotionParams,
+    Paths,
+    RecordArrays,
+    Scans,
+    TaskArrays,
+    TaskOut,
+    Truth,
+)
+from platoon_env.core.truth import prehistory_poses, true_track_seed_points
 from platoon_env.sim.channel import ChannelBatch
 from platoon_env.sim.faults import WorldFaults, glass_cells
 from platoon_env.sim.raycast import build_caster
-from platoon_env.sim.scanning import scan_worlds
-from platoon_env.sim.world import World
-from platoon_env.task.observation import MIN_GAP_BOUND_M, ActionScaler, ObservationLayout
-from platoon_env.task.scenarios import Scenario, make_scenario
+from platoon_env.sim.scanning import BeamFaults, Casters, Lasers, ScanOut, scan_worlds
+from platoon_env.sim.world import World, robot_limits
+from platoon_env.task.observation import MIN_GAP_BOUND_M, MIN_LOOKAHEAD_BOUND_M, ActionScaler, BoundContext
+from platoon_env.task.record import INDEX, N_FIELDS, Record
+from platoon_env.task.scenarios import Setup, get_scenario
+from platoon_env.task.task import resolve_task
 from platoon_env.util.kernels import use_parallel
 from platoon_env.util.packed import PackedArrays
 from platoon_env.util.threads import run_chunked
@@ -45,7 +65,7 @@ from platoon_env.util.threads import run_chunked
 __all__ = ["BatchSim", "StepArrays", "make_generator", "PREHISTORY_EXTRA_M"]
 
 THREADED_MIN_WORLDS = 8  # [-] fewer scanning worlds draw their range noise in the calling thread
-PREHISTORY_EXTRA_M = 3.0  # [m] assumed straight track behind the last follower at the start
+PREHISTORY_EXTRA_M = 3.0  # [m] of the leader's path known behind the last follower at the start
 
 
 def make_generator(seed: int | None) -> np.random.Generator:
@@ -59,13 +79,16 @@ def make_generator(seed: int | None) -> np.random.Generator:
 @dataclass
 class StepArrays:
     """What one step of the batch returns (arrays owned by the batch, overwritten by the next
-    step; copy what you keep). ``E`` worlds, ``F`` followers, ``D`` observation size."""
+    step; copy what you keep). ``E`` worlds, ``F`` followers, ``D`` observation size, ``K`` record
+    fields, ``T`` reward terms of the task."""
 
     obs: np.ndarray  # (E, F, D) float32
     reward: np.ndarray  # (E, F) float64
     terminated: np.ndarray  # (E, F) bool
     truncated: np.ndarray  # (E, F) bool
-    info: np.ndarray  # (E, F, len(INFO_FIELDS)) float64, columns INFO_FIELDS
+    record: np.ndarray  # (E, F, K) float64: the per-step record (columns platoon_env.task.record.RECORD_FIELDS)
+    terms: np.ndarray  # (E, F, T) float64: each reward term's weighted value (the task's order)
+    ended_by: np.ndarray  # (E, F) int64: the rule that ended the follower's episode (task order), -1: none
     stepped: np.ndarray  # (E, F) bool: the follower was live in this step (its entries are valid)
 
 
@@ -83,43 +106,74 @@ class BatchSim:
     def __init__(self, config: EnvConfig, num_worlds: int, *, leader_scans: bool = True) -> None:
         if isinstance(num_worlds, bool) or not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
             raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
-        cfg = config
-        self.config = cfg
+        cfg = self.config = config
         self.num_worlds = e_n = int(num_worlds)
         # the scenario fixes the number of followers; a probe build gives the agents and bounds
-        probe = make_scenario(cfg.scenario, np.random.default_rng(0), cfg.n_followers)
+        self.scenario = get_scenario(cfg.scenario)
+        probe = self._probe = self.scenario.build(np.random.default_rng(0), cfg.n_followers)
         self.n_followers = f_n = probe.n_followers
-        self.n_robots = r_n = 1 + f_n
-        self.static_scenario = cfg.scenario != "random"
-        self._probe = probe
+        self.n_robots = 1 + f_n
+        self.static_scenario = not self.scenario.randomized
+        self.robot_specs = cfg.robot_specs(self.n_robots)
+        self.laser_specs = cfg.laser_specs(self.n_robots)
+        self.robot = self.robot_specs[1]
+        self.odometry_noise = cfg.odometry
+        self.sps = cfg.steps_per_scan
+        self.leader_scans = bool(leader_scans) or cfg.localization == "slam"
+        self._init_task(probe)
+        self._init_bodies()
+        self._init_lasers()
+        self._init_episode()
+        self.np_random: list[np.random.Generator | None] = [None] * e_n
+        self._streams: list[tuple | None] = [None] * e_n
+        self.scenarios: list[Setup | None] = [None] * e_n
+        self.worlds: list[World | None] = [None] * e_n
+        self.channel = ChannelBatch(cfg.comms, e_n, f_n, self.laser_specs[0].n_beams)
+        self.loc = LocalizationBatch(cfg, e_n, f_n, self.laser_specs)
+        self.paths = PathBatch(e_n, f_n, cfg.path, cfg.observation)
+        self.faults = WorldFaults(cfg, e_n, self.n_robots, self.laser_specs)
+        self._glass_casters: dict[int, tuple] = {}
+        self._init_outputs()
+
+    def _init_task(self, probe: Setup) -> None:
+        """The task's plan: the observation layout and bounds, the compiled default task's arrays."""
+        cfg, f_n = self.config, self.n_followers
         # gap bounds cover this scenario's set-points with room for transients (and any seed of
         # "random": at most 2.5 m + 2 m per further follower)
         max_d2 = max(max(p.d2_m) for p in probe.schedule.phases)
         gap_bound = max(MIN_GAP_BOUND_M, 2.0 * max_d2, 2.5 * f_n + 2.0)
-        self.layout = ObservationLayout(cfg.observation, cfg.robot, gap_bound, cfg.laser.max_range_m)
-        self.scaler = ActionScaler(cfg.robot)
-        self.obs_low, self.obs_high = self.layout.bounds()
-        self.leader_scans = bool(leader_scans) or cfg.localization == "slam"
-        b_n = cfg.laser.n_beams
-        self.robot = cfg.robot
-        self.odometry_noise = cfg.odometry
-        self.sps = cfg.steps_per_scan
-        # ---- per-world generators and scenarios
-        self.np_random: list[np.random.Generator | None] = [None] * e_n
-        self._streams: list[tuple | None] = [None] * e_n
-        self.scenarios: list[Scenario | None] = [None] * e_n
-        self.worlds: list[World | None] = [None] * e_n
-        # ---- physics state
+        oc = cfg.observation
+        look_bound = max(MIN_LOOKAHEAD_BOUND_M, 2.0 * oc.lookahead_points * oc.lookahead_spacing_m)
+        self.bound_context = BoundContext(max(r.max_speed_mps for r in self.robot_specs),
+                                          max(r.max_yaw_rate_radps for r in self.robot_specs), gap_bound,
+                                          max(las.max_range_m for las in self.laser_specs), look_bound)
+        self.task = resolve_task(cfg.task)
+        self.plan = plan = self.task.plan(cfg, self.bound_context)
+        self.layout = plan.layout
+        self.scalers = tuple(ActionScaler(spec) for spec in self.robot_specs[1:])
+        self.scaler = self.scalers[0]
+        self.obs_low, self.obs_high = plan.obs_low, plan.obs_high
+        self._task_arrays = TaskArrays(plan.gather_kind, plan.gather_index, plan.obs_low, plan.obs_high,
+                                       plan.reward_weights)
+
+    def _init_bodies(self) -> None:
+        """The robots' true state, odometry and each robot's limits."""
+        e_n, r_n, cfg = self.num_worlds, self.n_robots, self.config
         self.poses = np.zeros((e_n, r_n, 3))
         self.velocities = np.zeros((e_n, r_n, 2))
         self.odometry = np.zeros((e_n, r_n, 3))
+        self.odom_prev = np.zeros((e_n, r_n, 3))
+        self.own_vel = np.zeros((e_n, r_n, 2))
         self.collided = np.zeros((e_n, r_n), dtype=bool)
-        self.radii = np.full((e_n, r_n), cfg.robot.radius_m)
-        self.scan_ranges = np.zeros((e_n, r_n, b_n))
-        self.scan_hits = np.full((e_n, r_n, b_n), -1, dtype=np.int64)
-        self.scan_poses = np.zeros((e_n, r_n, 3))
-        self.scan_time = np.zeros(e_n)
-        self.has_scan = np.zeros(e_n, dtype=bool)
+        self.radii = np.tile(np.array([spec.radius_m for spec in self.robot_specs]), (e_n, 1))
+        self.travelled = np.zeros((e_n, r_n))  # [m] odometry distance since the reset, per robot
+        self._motion_noise = np.zeros((e_n, cfg.physics_substeps, r_n, 2))
+        o, sf = cfg.odometry, cfg.safety
+        self.limits = robot_limits(self.robot_specs)
+        self._motion_params = MotionParams(
+            cfg.control_period_s, cfg.control_period_s / cfg.physics_substeps, self.sps,
+            np.array([o.wheel_noise_var_per_m, o.left_scale_error, o.right_scale_error]),
+            np.array([sf.brake_decel_mps2, sf.standoff_m, sf.ttc_s, sf.track_end_margin_m]))
         # each world's occupancy grid and ray caster (sim.raycast.Caster fields), packed
         self._blocked = PackedArrays(e_n, np.uint8, 2)
         self._opaque = PackedArrays(e_n, np.uint8, 2)
@@ -130,20 +184,40 @@ class BatchSim:
         self._res = np.ones(e_n)
         self._ox = np.zeros(e_n)
         self._oy = np.zeros(e_n)
-        self._motion_noise = np.zeros((e_n, cfg.physics_substeps, r_n, 2))
+
+    def _init_lasers(self) -> None:
+        """Every robot's laser as arrays (robot ``r`` uses its first ``n_beams[r]`` of ``B`` columns)
+        and the latest scans."""
+        e_n, r_n, specs = self.num_worlds, self.n_robots, self.laser_specs
+        b_n = max(las.n_beams for las in specs)
+        cos_b, sin_b = np.ones((r_n, b_n)), np.zeros((r_n, b_n))
+        for r, las in enumerate(specs):
+            cos_b[r, :las.n_beams] = np.cos(las.beam_angles_rad)
+            sin_b[r, :las.n_beams] = np.sin(las.beam_angles_rad)
+        scans = np.ones(r_n, dtype=bool)
+        scans[0] = self.leader_scans
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(las, name) for las in specs], dtype=np.float64)
+
+        self.lasers = Lasers(cos_b, sin_b, np.array([las.n_beams for las in specs], dtype=np.int64), col("mount_x_m"),
+                             col("max_range_m"), col("min_range_m"), col("range_noise_std_m"), scans)
+        self._range_noise = bool((self.lasers.noise_std > 0).any())
+        self.scan_ranges = np.zeros((e_n, r_n, b_n))
+        self.scan_hits = np.full((e_n, r_n, b_n), -1, dtype=np.int64)
+        self.scan_poses = np.zeros((e_n, r_n, 3))
+        self.scan_time = np.zeros(e_n)
+        self.has_scan = np.zeros(e_n, dtype=bool)
+        self.clearance = np.zeros((e_n, r_n))  # [m] forward clearance on each robot's latest scan
         self._normals = np.zeros((e_n, r_n, b_n))
-        self._cmds = np.zeros((e_n, r_n, 2))
-        sf = cfg.safety
-        self._safety_params = np.array([sf.brake_decel_mps2, sf.standoff_m, sf.ttc_s, sf.track_end_margin_m])
-        o, rb = cfg.odometry, cfg.robot
-        self._odo_params = np.array([o.wheel_noise_var_per_m, o.left_scale_error, o.right_scale_error])
-        self._robot_params = np.array([rb.track_width_m, rb.max_speed_mps, rb.max_yaw_rate_radps, rb.max_accel_mps2,
-                                       rb.max_yaw_accel_radps2, rb.max_wheel_speed_mps])
-        self._scans_robot = np.ones(r_n, dtype=bool)
-        self._scans_robot[0] = self.leader_scans
-        self._cos_b = np.cos(cfg.laser.beam_angles_rad)
-        self._sin_b = np.sin(cfg.laser.beam_angles_rad)
-        # ---- clock, leader, formation
+        n_sectors = self.config.observation.scan_sectors
+        self._sector_edges = np.stack([np.linspace(0, las.n_beams, n_sectors + 1).astype(np.int64) for las in specs])
+
+    def _init_episode(self) -> None:
+        """Clock, leader, formation and the leader's truth (its track every control step, its pose at
+        every broadcast); the per-episode arrays grow with the longest episode
+        (:meth:`_ensure_world_capacity`)."""
+        e_n, f_n = self.num_worlds, self.n_followers
         self.steps = np.zeros(e_n, dtype=np.int64)
         self.time_s = np.zeros(e_n)
         self.max_steps = np.zeros(e_n, dtype=np.int64)
@@ -160,36 +234,45 @@ class BatchSim:
         self._ph_rates = np.zeros((e_n, 2))
         self.d1 = np.zeros((e_n, f_n))
         self.d2 = np.zeros((e_n, f_n))
-        self.odom_prev = np.zeros((e_n, r_n, 3))
-        self.own_vel = np.zeros((e_n, r_n, 2))
         self.new_scan = np.zeros(e_n, dtype=bool)
-        self.travelled = np.zeros((e_n, r_n))  # [m] odometry distance since the reset, per robot
-        self.clearance = np.zeros((e_n, r_n))  # [m] forward clearance on each robot's latest scan
-        # ---- the leader's truth: its track every control step, its pose at every broadcast
         self.tt_x = np.zeros((e_n, 1))
         self.tt_y = np.zeros((e_n, 1))
         self.tt_s = np.zeros((e_n, 1))
         self.tt_n = np.zeros(e_n, dtype=np.int64)
         self.truth_hint = np.zeros((e_n, f_n), dtype=np.int64)
         self.leader_truth = np.zeros((e_n, 1, 3))
-        # ---- followers: channel, localisation, paths, episode state
-        self.channel = ChannelBatch(cfg.comms, e_n, f_n, b_n)
-        self.loc = LocalizationBatch(cfg, e_n, f_n)
-        self.paths = PathBatch(e_n, f_n, cfg.path, cfg.observation)
-        self.faults = WorldFaults(cfg, e_n, r_n, b_n)
-        self._glass_casters: dict[int, tuple] = {}
+
+    def _init_outputs(self) -> None:
+        """What a step returns (:class:`StepArrays`), the per-step record and the task's scratch."""
+        e_n, f_n, plan, oc = self.num_worlds, self.n_followers, self.plan, self.config.observation
         self.live = np.zeros((e_n, f_n), dtype=bool)
         self.prev_action = np.zeros((e_n, f_n, 2))
         self._own_xy = np.zeros((e_n, f_n, 2))
-        n_info = len(INFO_FIELDS)
         self.out = StepArrays(np.zeros((e_n, f_n, self.layout.size), dtype=np.float32), np.zeros((e_n, f_n)),
                               np.zeros((e_n, f_n), dtype=bool), np.zeros((e_n, f_n), dtype=bool),
-                              np.zeros((e_n, f_n, n_info)), np.zeros((e_n, f_n), dtype=bool))
-        n_sectors = cfg.observation.scan_sectors
-        self._sector_edges = np.linspace(0, b_n, n_sectors + 1).astype(np.int64)
-        rc = cfg.reward
-        self._reward_weights = np.array([rc.alive_bonus, rc.tracking_weight_per_m2, rc.gap_weight_per_m2,
-                                         rc.effort_weight, rc.rate_weight, rc.collision_penalty, rc.error_clip_m])
+                              np.zeros((e_n, f_n, N_FIELDS)), np.zeros((e_n, f_n, len(plan.reward_names))),
+                              np.full((e_n, f_n), -1, dtype=np.int64), np.zeros((e_n, f_n), dtype=bool))
+        self._lookahead = np.zeros((e_n, f_n, oc.lookahead_points, 2))
+        self._sectors = np.zeros((e_n, f_n, oc.scan_sectors if plan.needs_scan else 0))
+        self._ends = np.zeros(e_n, dtype=bool)
+        self._builtin_terms = np.zeros((e_n, f_n, 6))
+        self._rec_live = np.zeros((e_n, f_n), dtype=bool)
+        self.record = Record(self.out.record, self._lookahead, self._sectors, self._rec_live, self.config)
+
+    # ------------------------------------------------------------------ bundles for the kernels
+    def _bodies(self) -> Bodies:
+        return Bodies(self.poses, self.velocities, self.odometry, self.collided, self.own_vel, self.travelled,
+                      self.odom_prev, self.radii)
+
+    def _episode(self) -> Episode:
+        return Episode(self.steps, self.time_s, self.max_steps, self.leader_finished, self.new_scan, self.d1, self.d2)
+
+    def _truth(self) -> Truth:
+        return Truth(self.tt_x, self.tt_y, self.tt_s, self.tt_n, self.truth_hint, self.leader_truth)
+
+    def _casters(self) -> Casters:
+        return Casters(*self._opaque.args, *self._segments.args, *self._families.args, *self._dist.args,
+                       self._sweep, self._res, self._ox, self._oy)
 
     # ------------------------------------------------------------------ global state
     @property
@@ -198,9 +281,9 @@ class BatchSim:
 
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of :meth:`state` (positions within ±1000 m; speeds, rates, errors as the observation)."""
-        rb = self.config.robot
-        g = self.layout.gap_bound_m
-        robot_hi = [1000.0, 1000.0, 1.0, 1.0, 2.0 * rb.max_speed_mps, 2.0 * rb.max_yaw_rate_radps]
+        c = self.bound_context
+        g = c.gap_bound_m
+        robot_hi = [1000.0, 1000.0, 1.0, 1.0, 2.0 * c.max_speed_mps, 2.0 * c.max_yaw_rate_radps]
         hi = np.array(robot_hi * self.n_robots + [g, g, 3.0, g] * self.n_followers
                       + [1000.0, 1000.0] * self.config.people.count + [1.0], dtype=np.float32)
         return -hi, hi
@@ -220,8 +303,8 @@ class BatchSim:
         for r in range(self.n_robots):
             x, y, th = self.poses[e, r]
             out += [x, y, math.cos(th), math.sin(th), self.velocities[e, r, 0], self.velocities[e, r, 1]]
-        info = self.out.info[e]
-        lat, gap = INFO_FIELDS.index("lateral_offset_m"), INFO_FIELDS.index("gap_error_m")
+        info = self.out.record[e]
+        lat, gap = INDEX["lateral_offset_m"], INDEX["gap_error_m"]
         for f in range(self.n_followers):
             if self.live[e, f]:
                 out += [info[f, lat] - self.d1[e, f], info[f, gap], self.d1[e, f], self.d2[e, f]]
@@ -349,12 +432,12 @@ class BatchSim:
         if self.static_scenario:
             sc = self._probe
         else:
-            sc = make_scenario(cfg.scenario, rng_scenario, cfg.n_followers)
+            sc = self.scenario.build(rng_scenario, cfg.n_followers)
         old = self.scenarios[e]
         self.scenarios[e] = sc
         if self.worlds[e] is None or old is None or old.occ_map is not sc.occ_map:
             shared = next((w for w in self.worlds if w is not None and w.map is sc.occ_map), None)
-            view = World(sc.occ_map, self.n_robots, cfg.robot, cfg.laser, cfg.odometry, like=shared)
+            view = World(sc.occ_map, self.n_robots, self.robot_specs, self.laser_specs, cfg.odometry, like=shared)
             view._bind(self.poses, self.velocities, self.odometry, self.collided, self.radii, self.scan_ranges,
                        self.scan_hits, self.scan_poses, self.scan_time, self.has_scan, e)
             self.worlds[e] = view
@@ -381,16 +464,17 @@ class BatchSim:
             max_steps = min(max_steps, cfg.max_cycles)
         self.max_steps[e] = max_steps
         d1_0, d2_0 = sc.schedule.setpoints(0.0)
-        prehistory = float(d2_0.max()) + PREHISTORY_EXTRA_M
-        pre_points = int(math.ceil(prehistory / PREHISTORY_SPACING_M)) + 2
+        prehistory_m = float(d2_0.max()) + PREHISTORY_EXTRA_M
+        prehistory = prehistory_poses(route, sc.start_s_m, prehistory_m, PREHISTORY_SPACING_M)
+        pre_points = prehistory.shape[0] + 2
         starts, d1s, d2s = sc.schedule.arrays()
         self._ensure_world_capacity(max_steps, pre_points, starts.shape[0])
         p = starts.shape[0]
         self._ph_start[e, :p], self._ph_d1[e, :p], self._ph_d2[e, :p] = starts, d1s, d2s
         self._ph_n[e] = p
         self._ph_rates[e] = (sc.schedule.d1_rate_mps, sc.schedule.d2_rate_mps)
-        self.tt_n[e] = true_track_seed(self.tt_x[e], self.tt_y[e], self.tt_s[e], float(poses0[0, 0]),
-                                       float(poses0[0, 1]), float(poses0[0, 2]), prehistory, PREHISTORY_SPACING_M)
+        self.tt_n[e] = true_track_seed_points(self.tt_x[e], self.tt_y[e], self.tt_s[e], prehistory[:, 0],
+                                              prehistory[:, 1])
         self.loc.reset_world(e, poses0[1:], poses0[0], prehistory, rng_slam.spawn(self.n_followers))
         self.faults.reset_world(e, extra, sc.occ_map, np.column_stack([route.x, route.y]), poses0, self.n_robots)
         self.channel.reset_world(e)
@@ -423,15 +507,15 @@ class BatchSim:
             self._motion_noise[e] = self._streams[e][0].standard_normal(self._motion_noise.shape[1:])
         fl = self.faults
         fl.before_motion(par, act_idx, active, self.time_s, cfg.control_period_s, self.poses, self.radii, self.worlds)
-        motion_kernel(par, active, stepped, actions, *self._routes.args, self.leader_hint, self.leader_s,
-                      self.leader_finished, self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m,
-                      cfg.robot.max_speed_mps, cfg.robot.max_yaw_rate_radps, self._cmds, self.poses, self.velocities,
-                      self.odometry, self.collided, cfg.control_period_s / cfg.physics_substeps, self._motion_noise,
-                      self._odo_params, self._robot_params, *self._blocked.args, self._res, self._ox, self._oy,
-                      self.radii, self.steps, self.time_s, cfg.control_period_s, self.sps, self.odom_prev,
-                      self.own_vel, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self._ph_start, self._ph_d1,
-                      self._ph_d2, self._ph_n, self._ph_rates, self.d1, self.d2, self.new_scan, fl.act, fl.gains,
-                      fl.gm, fl.slip_u, fl.slip, fl.slip_par, fl.people, self.travelled, self._safety_params)
+        motion_kernel(par, active, stepped, actions,
+                      LeaderState(*self._routes.args, self.leader_hint, self.leader_s, self.leader_finished,
+                                  self.leader_speed, cfg.gains.k1_per_m2, cfg.gains.k2_per_m),
+                      self._bodies(), self._episode(),
+                      Formation(self._ph_start, self._ph_d1, self._ph_d2, self._ph_n, self._ph_rates),
+                      self._truth(), self._motion_params, self.limits,
+                      Grids(*self._blocked.args, self._res, self._ox, self._oy),
+                      Disturbances(self._motion_noise, fl.act, fl.gains, fl.gm, fl.slip_u, fl.slip, fl.slip_par,
+                                   fl.people))
         for e in act_idx:
             self.worlds[e].time_s = float(self.time_s[e])
         # 4. every scan period: scans, the leader's broadcast, localisation and target paths
@@ -443,11 +527,9 @@ class BatchSim:
         return self.out
 
     def _scan_cycle(self, worlds: np.ndarray, live: np.ndarray | None = None) -> None:
-        cfg = self.config
-        lsr = cfg.laser
         scanning = np.zeros(self.num_worlds, dtype=bool)
         scanning[worlds] = True
-        if lsr.range_noise_std_m > 0:
+        if self._range_noise:
             # each world's range noise from its own stream (numpy fills release the GIL: ~40 us a
             # world for the 3 x 1081 draws, the largest serial cost of a scan cycle, so threads share it)
             normals, streams = self._normals, self._streams
@@ -455,11 +537,9 @@ class BatchSim:
         par = use_parallel(worlds.size)
         fl = self.faults
         fl.draw_laser(worlds)
-        scan_worlds(par, scanning, self._scans_robot, self.poses, self.radii, *self._opaque.args,
-                    *self._segments.args, *self._families.args, *self._dist.args, self._sweep, self._res, self._ox,
-                    self._oy, lsr.mount_x_m, self._cos_b, self._sin_b, lsr.max_range_m, lsr.min_range_m,
-                    lsr.range_noise_std_m, self._normals, self.scan_ranges, self.scan_hits, self.scan_poses,
-                    fl.people, fl.dead, fl.laser_params, fl.beam_u, self.clearance)
+        scan_worlds(par, scanning, self.poses, self.radii, self._casters(), self.lasers, self._normals,
+                    BeamFaults(fl.dead, fl.laser_params, fl.beam_u, fl.people),
+                    ScanOut(self.scan_ranges, self.scan_hits, self.scan_poses, self.clearance))
         self.has_scan[worlds] = True
         self.scan_time[worlds] = self.time_s[worlds]
         seqs = self.steps // self.sps
@@ -467,10 +547,11 @@ class BatchSim:
         # a follower that left the episode earlier (it collided) no longer localises
         process = (live | ~self.collided[:, 1:]) & scanning[:, None]
         ch = self.channel
+        leader_beams = ch.ranges.shape[2]
         for e in worlds:
             seq = int(seqs[e])
             self.leader_truth[e, seq] = self.poses[e, 0]
-            ch.send(e, seq, self.scan_ranges[e, 0], self.odometry[e, 0], float(self.own_vel[e, 0, 0]),
+            ch.send(e, seq, self.scan_ranges[e, 0, :leader_beams], self.odometry[e, 0], float(self.own_vel[e, 0, 0]),
                     float(self.time_s[e]), self._streams[e][2], self._streams[e][3])
             ch.receive(e, seq)
         self.loc.on_scan(par, worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
@@ -480,25 +561,77 @@ class BatchSim:
         self.paths.update(par, process, loc.track, loc.track_s_m, loc.track_n, self._own_xy, self.d1)
 
     def _observe(self, active: np.ndarray, with_reward: bool, actions: np.ndarray | None = None) -> None:
-        cfg, loc, p, out = self.config, self.loc, self.paths, self.out
+        """The record, then the task: observations, and with ``with_reward`` (a step, not a reset)
+        rewards, termination flags and the reward terms, of the live followers of ``active``."""
+        loc, p, out = self.loc, self.paths, self.out
         if actions is None:
             actions = np.zeros((self.num_worlds, self.n_followers, 2))
         live = out.stepped if with_reward else self.live & active[:, None]
-        observe_kernel(
-            use_parallel(int(np.count_nonzero(active))), active, live, loc.mode, actions, self.prev_action, self.poses,
-            self.odometry, self.collided, self.own_vel, self.d1, self.d2, self.time_s, self.steps, self.max_steps,
-            self.leader_finished, loc.pose_at_scan, loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps,
-            loc.track_time_s, loc.track_seq, loc.track_n, self.leader_truth, p.target, p.leader, p.n_target, p.n_leader,
-            p.same, p.lookahead_s, self.tt_x, self.tt_y, self.tt_s, self.tt_n, self.truth_hint, self.scan_ranges,
-            self.scan_hits, self.new_scan, cfg.observation.include_scan, cfg.observation.safety, self._sector_edges,
-            cfg.laser.max_range_m, self.obs_low, self.obs_high, self._reward_weights, with_reward, self.travelled,
-            loc.clearance_at_scan, loc.travelled_at_scan, loc.sigma, out.obs, out.reward, out.terminated,
-            out.truncated, out.info)
+        np.copyto(self._rec_live, live)
+        par = use_parallel(int(np.count_nonzero(active)))
+        rec = RecordArrays(out.record, self._lookahead, self._sectors, self._ends)
+        record_kernel(
+            par, active, live, with_reward, COLUMNS,
+            self._episode(), self._bodies(),
+            Estimates(loc.mode, loc.pose_at_scan, loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps,
+                      loc.track_time_s, loc.track_seq, loc.track_n, loc.sigma, loc.clearance_at_scan,
+                      loc.travelled_at_scan),
+            Paths(p.target, p.leader, p.n_target, p.n_leader, p.same, p.lookahead_s),
+            self._truth(), Scans(self.scan_ranges, self.scan_hits, self._sector_edges, self.lasers.max_range),
+            Actions(actions, self.prev_action), rec)
+        task_kernel(par, active, live, with_reward, COLUMNS, rec, self._task_arrays,
+                    TaskOut(out.obs, self._builtin_terms, out.reward, out.terminated, out.truncated))
+        plan = self.plan
+        fired = self._user_task(live, with_reward) if plan.has_user_parts else {}
         if with_reward:
+            for i, (slot, _name) in enumerate(plan.builtin_rewards):
+                out.terms[:, :, i] = self._builtin_terms[:, :, slot]
             stepped = out.stepped
             out.terminated &= stepped
             out.truncated &= stepped
+            self._ended_by(stepped, fired)
             self.live &= ~(out.terminated | out.truncated)
         else:
             out.terminated[active] = False
             out.truncated[active] = False
+            out.ended_by[active] = -1
+            out.terms[active] = 0.0
+
+    def _user_task(self, live: np.ndarray, with_reward: bool) -> dict[str, np.ndarray]:
+        """The task's user parts (numpy over every world; only the live followers' entries are kept).
+        Returns where each user rule fired."""
+        plan, out, rec = self.plan, self.out, self.record
+        for sl, term in plan.user_observations:
+            value = np.asarray(term.fn(rec), dtype=np.float64).reshape(live.shape + (term.size,))
+            clipped = np.clip(value, self.obs_low[sl].astype(np.float64), self.obs_high[sl].astype(np.float64))
+            out.obs[..., sl] = np.where(live[..., None], clipped.astype(np.float32), out.obs[..., sl])
+        fired: dict[str, np.ndarray] = {}
+        if not with_reward:
+            return fired
+        base = len(plan.builtin_rewards)
+        for i, (_name, weight, fn) in enumerate(plan.user_rewards):
+            value = weight * np.asarray(fn(rec), dtype=np.float64).reshape(live.shape)
+            out.terms[:, :, base + i] = np.where(live, value, 0.0)
+            out.reward += np.where(live, value, 0.0)
+        for rule in plan.user_rules:
+            now = fired[rule.name] = np.asarray(rule.fn(rec), dtype=bool).reshape(live.shape) & live
+            if rule.kind == "terminate":
+                out.terminated |= now
+                out.truncated &= ~now
+            else:
+                out.truncated |= now & ~out.terminated
+        return fired
+
+    def _ended_by(self, stepped: np.ndarray, fired: dict[str, np.ndarray]) -> None:
+        """``out.ended_by``: the first rule (task order) that ended each follower's episode now
+        (``fired``: where the user rules fired)."""
+        out, plan = self.out, self.plan
+        out.ended_by[stepped] = -1
+        ended = (out.terminated | out.truncated) & stepped
+        if not ended.any():
+            return
+        names = plan.rule_names
+        fired = {**fired, "collision": out.record[..., INDEX["collided"]] != 0.0,
+                 "episode_end": self._ends[:, None] & out.truncated}
+        for i in range(len(names) - 1, -1, -1):  # the first rule in task order wins
+            out.ended_by[ended & fired[names[i]]] = i

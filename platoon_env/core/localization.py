@@ -35,7 +35,7 @@ from platoon_env.util.threads import run_chunked
 
 __all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_M", "MODES", "own_pose_estimate",
            "own_positions",
-           "leader_track_append", "leader_track_seed"]
+           "leader_track_append", "leader_track_seed", "leader_track_seed_points"]
 
 PREHISTORY_SPACING_M = 0.05  # [m] spacing of the assumed track behind the leader's start pose
 MODES = {"ground_truth": 0, "odometry": 1, "slam": 2}
@@ -54,6 +54,15 @@ def leader_track_append(track, times, ss, seqs, n, x, y, th, time_s, seq):
     seqs[n] = seq
     ss[n] = 0.0 if n == 0 else ss[n - 1] + math.hypot(x - track[0, n - 1], y - track[1, n - 1])
     return n + 1
+
+
+@njit(cache=True)
+def leader_track_seed_points(track, times, ss, seqs, poses, time_s):
+    """Start a leader track with ``poses (n, 3)`` (oldest first, broadcast number 0); returns the count."""
+    n = 0
+    for k in range(poses.shape[0]):
+        n = leader_track_append(track, times, ss, seqs, n, poses[k, 0], poses[k, 1], poses[k, 2], time_s, 0)
+    return n
 
 
 @njit(cache=True)
@@ -138,7 +147,8 @@ class LocalizationBatch:
     is that follower's :class:`~platoon_env.slam.FollowerSLAM`.
     """
 
-    def __init__(self, config: EnvConfig, n_worlds: int, n_followers: int, capacity: int = 1024) -> None:
+    def __init__(self, config: EnvConfig, n_worlds: int, n_followers: int, lasers=None,
+                 capacity: int = 1024) -> None:
         self.config = config
         self.mode = MODES[config.localization]
         self.n_worlds, self.n_followers = n_worlds, n_followers
@@ -160,9 +170,19 @@ class LocalizationBatch:
         self.sigma = np.zeros((e, f, 2))
         self.slam: list[list] = [[None] * f for _ in range(e)]
         self.last_result: list[list] = [[None] * f for _ in range(e)]
-        self._geometry = None
+        # each follower's scan geometry and the leader's (whose broadcast scans it matches)
+        lasers = tuple(lasers) if lasers is not None else config.laser_specs(1 + n_followers)
+        self._geometries: list = []
         if self.mode == 2:
-            self._geometry = slam_geometry(config.laser)
+            leader = slam_geometry(lasers[0])
+            own = [slam_geometry(las) for las in lasers[1:]]
+            if any(las != lasers[0] for las in lasers[1:]):
+                from platoon_env.config import ConfigError
+
+                raise ConfigError("EnvConfig.lasers: SLAM matches the leader's scans with the follower's own laser "
+                                  "geometry; followers with lasers unlike the leader's need SLAM with separate scan "
+                                  "geometries")
+            self._geometries = [(leader, g) for g in own]
 
     def ensure_capacity(self, needed: int) -> None:
         """Room for ``needed`` poses in every track (grows the arrays, keeping their contents)."""
@@ -176,15 +196,15 @@ class LocalizationBatch:
             new[..., :cap] = old
             setattr(self, name, new)
 
-    def reset_world(self, e: int, own_poses0: np.ndarray, leader_pose0: np.ndarray, prehistory_m: float,
+    def reset_world(self, e: int, own_poses0: np.ndarray, leader_pose0: np.ndarray, prehistory: np.ndarray,
                     slam_rngs) -> None:
-        """Start world ``e``'s followers at their known initial poses with the assumed straight
-        leader track of ``prehistory_m`` behind the leader."""
-        lx, ly, lth = (float(v) for v in leader_pose0)
-        self.ensure_capacity(int(math.ceil(prehistory_m / PREHISTORY_SPACING_M)) + 2)
+        """Start world ``e``'s followers at their known initial poses with the leader's path behind
+        its start, ``prehistory (n, 3)`` (oldest first, ending at the leader's start pose), as the
+        known leader track."""
+        self.ensure_capacity(prehistory.shape[0] + 2)
         for f in range(self.n_followers):
-            self.track_n[e, f] = leader_track_seed(self.track[e, f], self.track_time_s[e, f], self.track_s_m[e, f],
-                                                   self.track_seq[e, f], lx, ly, lth, float(prehistory_m), 0.0)
+            self.track_n[e, f] = leader_track_seed_points(self.track[e, f], self.track_time_s[e, f],
+                                                          self.track_s_m[e, f], self.track_seq[e, f], prehistory, 0.0)
             self.leader_speed_mps[e, f] = 0.0
             self.pose_at_scan[e, f] = own_poses0[f]
             self.odom_at_scan[e, f] = own_poses0[f]
@@ -198,7 +218,7 @@ class LocalizationBatch:
 
                 slam = self.slam[e][f]
                 if slam is None:
-                    slam = FollowerSLAM(self.config.slam, self._geometry, rng=slam_rngs[f])
+                    slam = FollowerSLAM(self.config.slam, self._geometries[f][1], rng=slam_rngs[f])
                     self.slam[e][f] = slam
                 slam.reset(np.asarray(own_poses0[f], dtype=float), np.asarray(leader_pose0, dtype=float),
                            rng=slam_rngs[f])

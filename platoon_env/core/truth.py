@@ -18,7 +18,8 @@ from numba import njit
 
 from platoon_env.control.path import project_polyline
 
-__all__ = ["TrueLeaderTrack", "true_track_append", "true_track_seed", "true_track_errors"]
+__all__ = ["TrueLeaderTrack", "true_track_append", "true_track_seed", "true_track_seed_points", "true_track_errors",
+           "prehistory_poses"]
 
 _WINDOW = 400  # [samples] searched around the previous projection (loops cross themselves)
 
@@ -34,6 +35,37 @@ def true_track_append(xs, ys, ss, n, x, y):
     ys[n] = y
     ss[n] = 0.0 if n == 0 else ss[n - 1] + math.hypot(x - xs[n - 1], y - ys[n - 1])
     return n + 1
+
+
+@njit(cache=True)
+def true_track_seed_points(xs, ys, ss, px, py):
+    """Start the polyline with the points ``(px, py)`` (oldest first); returns the count."""
+    n = 0
+    for k in range(px.shape[0]):
+        n = true_track_append(xs, ys, ss, n, px[k], py[k])
+    return n
+
+
+def prehistory_poses(route, start_s_m: float, length_m: float, spacing_m: float) -> np.ndarray:
+    """The leader's path behind its start, ``(n, 3)`` poses (x, y, heading) oldest first, a pose every
+    ``spacing_m`` over ``length_m`` and ending at the start: along the route where it exists (so a
+    long platoon lined up round a corner has the corner behind it), straight back along the route's
+    first heading before the route's beginning."""
+    n_back = max(int(math.ceil(length_m / spacing_m)), 1)
+    back = spacing_m * np.arange(n_back, -1, -1, dtype=np.float64)
+    s = start_s_m - back
+    on = s >= 0.0
+    out = np.empty((back.size, 3))
+    out[on, :2] = route.point_at(s[on])
+    out[on, 2] = route.heading_at(s[on])
+    if not on.all():
+        x0, y0 = route.point_at(np.array([0.0]))[0]
+        h0 = float(route.heading_at(np.array([0.0]))[0])
+        before = -s[~on]
+        out[~on, 0] = x0 - before * math.cos(h0)
+        out[~on, 1] = y0 - before * math.sin(h0)
+        out[~on, 2] = h0
+    return out
 
 
 @njit(cache=True)

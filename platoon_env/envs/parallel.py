@@ -15,34 +15,17 @@ from pettingzoo import ParallelEnv
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import FollowerNavigator
-from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, BatchSim
+from platoon_env.core import BatchSim
 from platoon_env.core.localization import Localizer
 from platoon_env.core.truth import TrueLeaderTrack
+from platoon_env.envs.actions import validated_action
+from platoon_env.envs.agents import agent_names
+from platoon_env.envs.info import InfoConverter
 from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.sim.world import World
-from platoon_env.task.scenarios import Scenario
+from platoon_env.task.scenarios import Setup
 
-__all__ = ["PlatoonParallelEnv", "parallel_env", "env", "validated_action", "info_dict"]
-
-_BOOL_COLUMNS = frozenset(INFO_FIELDS.index(k) for k in BOOL_INFO_FIELDS)
-
-
-def validated_action(agent: str, action) -> np.ndarray:
-    """``action`` as a float64 ``(2,)`` array clipped to [-1, 1]; a wrong shape or a non-finite
-    value raises ``ValueError`` naming the agent and the value."""
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.shape != (2,):
-        raise ValueError(f"action of {agent!r} must have shape (2,), got {np.shape(action)}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
-    return np.clip(a, -1.0, 1.0)
-
-
-def info_dict(row: np.ndarray) -> dict[str, Any]:
-    """One follower's info dict from its row of the batch's info array (flags as bool)."""
-    values = row.tolist()
-    return {k: (bool(v) if i in _BOOL_COLUMNS else v) for i, (k, v) in enumerate(zip(INFO_FIELDS, values))}
-
+__all__ = ["PlatoonParallelEnv", "parallel_env", "env"]
 
 class PlatoonParallelEnv(ParallelEnv):
     """Leader-follower platooning of differential-drive robots (Esaka et al.), PettingZoo parallel API.
@@ -60,59 +43,35 @@ class PlatoonParallelEnv(ParallelEnv):
     (1.5 rad/s). Finite values outside [-1, 1] are clipped; non-finite values raise ``ValueError``.
     The robot then follows the command within its acceleration and wheel-speed limits.
 
-    **Observation** (per agent): ``Box(float32)``, everything from the follower's *estimates*
-    (never the true state):
+    **Task** (``task``, default :meth:`platoon_env.task.Task.default`): what each follower observes,
+    how it is rewarded and when its episode ends; the tables below are the default task's, generated
+    from the code (:mod:`platoon_env.task`). A task of your own adds or removes observation entries,
+    reward terms and termination rules (``env.layout`` names the entries of yours).
 
-    =====  ===================  ======  =====================================================
-    index  name                 unit    meaning
-    =====  ===================  ======  =====================================================
-    0      own_speed            m/s     own linear speed from wheel odometry
-    1      own_yaw_rate         rad/s   own yaw rate from wheel odometry
-    2      leader_speed         m/s     leader speed ``v_t`` from its latest broadcast
-    3      offset_setpoint      m       formation offset ``d1`` (positive = left)
-    4      gap_setpoint         m       formation gap ``d2``
-    5      lateral_error        m       ``y_d``, lateral error from the target path (left +)
-    6      heading_error        rad     ``theta_d``, own heading minus path heading
-    7      path_curvature       1/m     target-path curvature at the projection, ``1/rho_d``
-    8      gap_error            m       ``l_t - d2``, gap along the leader's track minus ``d2``
-    9      path_remaining       m       known target path ahead of the projection (to the
-                                        newest leader pose it has)
-    10     forward_clearance    m       how far it can drive straight ahead before its disc
-                                        touches a return of its own latest scan (less what
-                                        it drove since that scan)
-    11     leader_age           s       age of the newest leader pose on its track
-    12..   lookahead x, y       m       ``lookahead_points`` (5) target-path points every
-                                        ``lookahead_spacing_m`` (0.5 m) ahead, own frame
-    ..     scan (optional)      -       ``observation.include_scan``: own scan reduced to
-                                        ``scan_sectors`` minima, divided by the max range
-    =====  ===================  ======  =====================================================
+    **Observation** (per agent): ``Box(float32)``, everything from the follower's *estimates* (never
+    the true state), clipped to the bounds (shown for the default configuration of ``"paper"``):
 
-    Values are clipped to the space's bounds. Names and slices: ``env.layout``. Entries 9-11 are
-    the speed governor's inputs (``observation.safety``, on by default; without them the lookahead
-    starts at 9, the v0 layout).
+    {observation_table}
 
-    **Reward** (per agent, per step, from the *true* errors, see
-    :class:`platoon_env.config.RewardConfig`)::
+    **Reward** (per agent, per step): the sum of the task's named, weighted terms; each step's terms
+    are in ``info[agent]["reward_terms"]``. ``e_track``, ``e_gap`` are the *true* errors, clipped at
+    ``RewardConfig.error_clip_m`` (2 m); ``a`` the normalised action:
 
-        r = alive_bonus - 10 e_track^2 - 10 e_gap^2 - 0.01 a_omega^2 - 0.05 |a - a_prev|^2 - 1000 [collided]
+    {reward_table}
 
-    **Episode end**: an agent is *terminated* when it collides (with a wall or a robot: both robots
-    of a robot-robot contact are stopped, whichever moved into whom, and each follower involved is
-    terminated); all are *truncated* at ``max_cycles`` steps, at the end of the scenario (722 s in
-    ``"paper"``), or when the leader is stopped by a follower running into it.
+    **Episode end** (``info[agent]["ended_by"]`` names the rule): an agent is *terminated* when it
+    collides (with a wall or a robot: both robots of a robot-robot contact are stopped, whichever
+    moved into whom, and each follower involved is terminated); all are *truncated* at
+    ``max_cycles`` steps, at the end of the scenario (722 s in ``"paper"``), or when the leader is
+    stopped by a follower running into it:
 
-    **Info** (per agent, every step): ``time_s``; ``tracking_error_m`` (``|y - d1|``, true);
-    ``lateral_offset_m`` (true signed ``y``); ``gap_error_m`` (true ``l - d2``, signed); ``gap_m``;
-    ``pose_error_m`` and ``heading_error_rad`` (own estimate vs truth; 0 with ground truth);
-    ``leader_pose_error_m`` (latest leader-track pose vs the leader's truth at that scan);
-    ``leader_visible`` (the follower's latest scan has a beam on the leader's body); ``collided``;
-    ``d1_m``, ``d2_m`` (set-points); ``new_scan`` (a scan period ended this step);
-    ``path_tracking_error_m`` (the paper's path-tracking error: the *true* pose's lateral distance
-    from the follower's own target path); ``pose_uncertainty_m`` and ``leader_pose_uncertainty_m``
-    (1-sigma position uncertainty of the own and the newest leader estimate: 0 with ground truth,
-    a dead-reckoning bound with odometry, the SLAM's own figure with SLAM); ``leader_age_s``,
-    ``path_remaining_m``, ``forward_clearance_m`` (as in the observation) and
-    ``time_to_collision_s`` (forward clearance / own speed, 999 when not closing in).
+    {rules_table}
+
+    **Info** (per agent, every step): these fields of the per-step record
+    (:mod:`platoon_env.task.record`, which holds more: the own pose estimate, the true pose and
+    speed, the actions), plus ``reward_terms`` and ``ended_by``:
+
+    {info_table}
 
     **Faults and realism** (all configuration, seeded, see :mod:`platoon_env.config` and
     :class:`~platoon_env.config.CommsSpec`): actuation noise in the true motion (``motion``, 2 % on
@@ -178,9 +137,11 @@ class PlatoonParallelEnv(ParallelEnv):
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / cfg.control_period_s}
         self.core = BatchSim(cfg, 1)
         self.n_followers = self.core.n_followers
-        self.possible_agents = [f"follower_{k + 1}" for k in range(self.n_followers)]
+        self.possible_agents = agent_names(self.n_followers)
         self.agents: list[str] = []
         self.layout = self.core.layout
+        self.task = self.core.task
+        self._info = InfoConverter.for_core(self.core)
         self.scaler = self.core.scaler
         # spaces built once: PettingZoo wants the same object every call
         self._obs_space = observation_space(self.layout)
@@ -234,7 +195,7 @@ class PlatoonParallelEnv(ParallelEnv):
         return self.core.worlds[0]
 
     @property
-    def scenario(self) -> Scenario:
+    def scenario(self) -> Setup:
         return self.core.scenarios[0] or self.core._probe
 
     @property
@@ -260,7 +221,7 @@ class PlatoonParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         out = core.out
         observations = {a: out.obs[0, k].copy() for k, a in enumerate(self.possible_agents)}
-        infos = {a: info_dict(out.info[0, k]) for k, a in enumerate(self.possible_agents)}
+        infos = dict(zip(self.possible_agents, self._info.dicts(out.record[0], out.terms[0], out.ended_by[0])))
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -281,7 +242,7 @@ class PlatoonParallelEnv(ParallelEnv):
             rewards[agent] = float(out.reward[0, k])
             terminations[agent] = bool(out.terminated[0, k])
             truncations[agent] = bool(out.truncated[0, k])
-            infos[agent] = info_dict(out.info[0, k])
+            infos[agent] = self._info.one(out.record[0, k], out.terms[0, k], int(out.ended_by[0, k]))
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         if self.render_mode == "human":
             self.render()
@@ -334,3 +295,21 @@ def env(**kwargs: Any):
     from pettingzoo.utils.conversions import parallel_to_aec
 
     return parallel_to_aec(parallel_env(**kwargs))
+
+
+def _docstring_tables() -> dict[str, str]:
+    from platoon_env.config import ObservationConfig
+    from platoon_env.task.observation import BoundContext, ObservationLayout
+    from platoon_env.task.record import RECORD_FIELDS
+    from platoon_env.task.reward import rewards_table
+    from platoon_env.task.termination import rules_table
+
+    info = ["| field | unit | meaning |", "|---|---|---|"]
+    info += [f"| `{f.name}` | {f.unit} | {f.meaning} |" for f in RECORD_FIELDS if f.info]
+    tables = {"observation_table": ObservationLayout.default(ObservationConfig(), BoundContext()).markdown(),
+              "reward_table": rewards_table(), "rules_table": rules_table(), "info_table": "\n".join(info)}
+    return {k: v.replace("\n", "\n    ") for k, v in tables.items()}
+
+
+PlatoonParallelEnv.__doc__ = (PlatoonParallelEnv.__doc__ or "").format(**_docstring_tables())
+

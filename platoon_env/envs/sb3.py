@@ -29,24 +29,10 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from platoon_env.config import EnvConfig
-from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS
 from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.envs.vector import EpisodeSeeds, FollowerBatch
 
 __all__ = ["PlatoonVecEnv"]
-
-_BOOL = tuple(INFO_FIELDS.index(k) for k in BOOL_INFO_FIELDS)
-
-
-def _info_dicts(rows: np.ndarray) -> list[dict[str, Any]]:
-    out = []
-    for row in rows.tolist():
-        d = dict(zip(INFO_FIELDS, row))
-        for i in _BOOL:
-            d[INFO_FIELDS[i]] = bool(row[i])
-        out.append(d)
-    return out
-
 
 class PlatoonVecEnv(VecEnv):
     """``num_envs`` worlds x their followers as one SB3 ``VecEnv`` (see the module docstring).
@@ -100,8 +86,10 @@ class PlatoonVecEnv(VecEnv):
     def _reset_infos(self, worlds: np.ndarray) -> list[dict[str, Any]]:
         """Info of every entry of ``worlds`` right after their reset, with ``episode_seed``."""
         f_n = self.n_followers
-        rows = self.batch.core.out.info[worlds].reshape(-1, len(INFO_FIELDS))
-        infos = _info_dicts(rows)
+        out = self.batch.core.out
+        n = worlds.size * f_n
+        infos = self.batch.info.dicts(out.record[worlds].reshape(n, -1), out.terms[worlds].reshape(n, -1),
+                                      out.ended_by[worlds].reshape(n))
         for i, info in enumerate(infos):
             info["episode_seed"] = self.batch.episode_seed[int(worlds[i // f_n])]
         return infos
@@ -123,7 +111,8 @@ class PlatoonVecEnv(VecEnv):
         term, stepped = out.terminated.copy(), out.stepped.copy()  # the auto-reset below overwrites them
         ended = term.any(axis=1) | ~b.core.live.any(axis=1)
         rewards = out.reward.reshape(-1).astype(np.float32)
-        infos = _info_dicts(out.info.reshape(-1, len(INFO_FIELDS)))
+        infos = b.info.dicts(out.record.reshape(self.num_envs, -1), out.terms.reshape(self.num_envs, -1),
+                             out.ended_by.reshape(self.num_envs))
         dones = np.repeat(ended, self.n_followers)
         final_obs = b.obs.copy()
         b.ended_worlds(ended)

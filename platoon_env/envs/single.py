@@ -18,15 +18,10 @@ import numpy as np
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.controller import PaperControlLaw
-from platoon_env.envs.parallel import PlatoonParallelEnv, validated_action
+from platoon_env.envs.actions import check_residual_scale, combine_residual, validated_action
+from platoon_env.envs.parallel import PlatoonParallelEnv
 
-__all__ = ["PlatoonFollowerEnv", "combine_residual"]
-
-
-def combine_residual(base_action: np.ndarray, policy_action: np.ndarray, scale: float) -> np.ndarray:
-    """Residual action ``clip(base + scale * policy, -1, 1)`` (float32, shape (2,))."""
-    a = np.asarray(base_action, dtype=np.float64) + scale * np.asarray(policy_action, dtype=np.float64)
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
+__all__ = ["PlatoonFollowerEnv"]
 
 
 class PlatoonFollowerEnv(gymnasium.Env):
@@ -58,11 +53,9 @@ class PlatoonFollowerEnv(gymnasium.Env):
         self.parallel_env = PlatoonParallelEnv(config=config, render_mode=render_mode, **kwargs)
         if agent not in self.parallel_env.possible_agents:
             raise ValueError(f"agent must be one of {self.parallel_env.possible_agents}, got {agent!r}")
-        if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale >= 0):
-            raise ValueError(f"residual_scale must be None or a finite number >= 0, got {residual_scale!r}")
         self.metadata = {**type(self).metadata, "render_fps": self.parallel_env.metadata["render_fps"]}
         self.agent = agent
-        self.residual_scale = float(residual_scale or 0.0)
+        self.residual_scale = check_residual_scale(residual_scale)
         self.render_mode = render_mode
         self.observation_space = self.parallel_env.observation_space(agent)
         self.action_space = self.parallel_env.action_space(agent)

@@ -25,7 +25,10 @@ from gymnasium.vector.utils import batch_space
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.controller import PaperControlLaw
-from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, BatchSim
+from platoon_env.core import BatchSim
+from platoon_env.envs.actions import check_residual_scale, combine_residual, validated_batch
+from platoon_env.envs.agents import agent_names, follower_index
+from platoon_env.envs.info import InfoConverter
 from platoon_env.envs.spaces import action_space, observation_space
 
 __all__ = ["FollowerBatch", "PlatoonFollowerVectorEnv", "EpisodeSeeds"]
@@ -53,14 +56,13 @@ class FollowerBatch:
     def __init__(self, config: EnvConfig, num_worlds: int, *, learner: int | None = None,
                  residual_scale: float | None = None, episode_seeds: EpisodeSeeds = None,
                  leader_scans: bool = False, safety_shield: bool = False) -> None:
-        if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale >= 0):
-            raise ValueError(f"residual_scale must be None or a finite number >= 0, got {residual_scale!r}")
+        scale = check_residual_scale(residual_scale)
         if isinstance(episode_seeds, Sequence) and len(episode_seeds) == 0:
             raise ValueError("episode_seeds must not be empty")
         self.core = core = BatchSim(config, num_worlds, leader_scans=leader_scans)
         self.config = config
         self.num_worlds, self.n_followers = core.num_worlds, core.n_followers
-        self.agents = [f"follower_{k + 1}" for k in range(self.n_followers)]
+        self.agents = agent_names(self.n_followers)
         if learner is not None and not 0 <= learner < self.n_followers:
             raise ValueError(f"learner must be a follower index in [0, {self.n_followers - 1}], got {learner!r}")
         self.learner = learner
@@ -69,7 +71,8 @@ class FollowerBatch:
             self.learns[:] = True
         else:
             self.learns[learner] = True
-        self.residual_scale = float(residual_scale or 0.0)
+        self.residual_scale = scale
+        self.info = InfoConverter.for_core(core)
         self.law = PaperControlLaw.for_config(config, core.layout.index, n_slots=self.num_worlds * self.n_followers)
         self.episode_seeds = episode_seeds
         self.obs = np.zeros(core.out.obs.shape, dtype=np.float32)
@@ -78,7 +81,9 @@ class FollowerBatch:
         self._actions = np.zeros((self.num_worlds, self.n_followers, 2))
         self._slots = np.arange(self.num_worlds * self.n_followers).reshape(self.num_worlds, self.n_followers)
         self.final_obs = np.zeros_like(self.obs)
-        self.final_info = np.zeros_like(core.out.info)
+        self.final_record = np.zeros_like(core.out.record)
+        self.final_terms = np.zeros_like(core.out.terms)
+        self.final_ended_by = np.zeros_like(core.out.ended_by)
         self.final_mask = np.zeros((self.num_worlds, self.n_followers), dtype=bool)
         self.shield = None
         if safety_shield:
@@ -116,19 +121,8 @@ class FollowerBatch:
     # ------------------------------------------------------------------ step
     def validate(self, actions, shape: tuple[int, ...]) -> np.ndarray:
         """``actions`` as float64 of ``shape`` (learners only), finite, clipped to [-1, 1]; errors
-        name the world and the agent."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != shape:
-            raise ValueError(f"actions must have shape {shape} (worlds x learning followers x 2), got "
-                             f"{np.shape(actions)}")
-        bad = ~np.isfinite(a).all(axis=-1)
-        if bad.any():
-            idx = np.argwhere(bad.reshape(self.num_worlds, -1))[0]
-            e, j = int(idx[0]), int(idx[1])
-            agent = self.agents[np.flatnonzero(self.learns)[j]]
-            raise ValueError(f"action of world {e}, agent {agent!r} must be finite, got "
-                             f"{a.reshape(self.num_worlds, -1, 2)[e, j].tolist()}")
-        return np.clip(a, -1.0, 1.0)
+        name the world and the agent (:func:`platoon_env.envs.actions.validated_batch`)."""
+        return validated_batch(actions, shape, [self.agents[j] for j in np.flatnonzero(self.learns)])
 
     def step(self, learner_actions: np.ndarray) -> None:
         """One step of every world with a live follower: ``learner_actions (E, L, 2)`` for the
@@ -143,9 +137,8 @@ class FollowerBatch:
             base = self.law.act_slots(self.obs.reshape(-1, self.obs.shape[2]), slots).reshape(acts.shape)
             acts[scripted] = base[scripted]
         learn = self.learns
-        if self.residual_scale > 0:  # float32, as combine_residual gives it to the single env
-            residual = np.clip(acts[:, learn] + self.residual_scale * learner_actions, -1.0, 1.0)
-            acts[:, learn] = residual.astype(np.float32)
+        if self.residual_scale > 0:
+            acts[:, learn] = combine_residual(acts[:, learn], learner_actions, self.residual_scale)
         else:
             acts[:, learn] = learner_actions
         np.clip(acts, -1.0, 1.0, out=acts)
@@ -153,7 +146,8 @@ class FollowerBatch:
             live_learners = core.live & learn[None, :]
             flat = acts.reshape(-1, 2)
             sel = np.flatnonzero(live_learners.reshape(-1))
-            flat[sel] = self.shield.apply_batch(self.obs.reshape(-1, self.obs.shape[2])[sel], flat[sel])
+            flat[sel] = self.shield.apply_batch(self.obs.reshape(-1, self.obs.shape[2])[sel], flat[sel],
+                                                sel % self.n_followers)
         out = core.step(acts)
         stepped = out.stepped
         self.obs[stepped] = out.obs[stepped]
@@ -166,26 +160,11 @@ class FollowerBatch:
         if idx.size == 0:
             return
         self.final_obs[idx] = self.obs[idx]
-        self.final_info[idx] = out.info[idx]
+        self.final_record[idx] = out.record[idx]
+        self.final_terms[idx] = out.terms[idx]
+        self.final_ended_by[idx] = out.ended_by[idx]
         self.final_mask[idx] = out.stepped[idx]
         self.reset_worlds(idx)
-
-
-def _follower_index(agent) -> int | None:
-    """``k - 1`` for ``"follower_k"``, else None."""
-    if isinstance(agent, str) and agent.startswith("follower_") and agent[9:].isdigit():
-        return int(agent[9:]) - 1
-    return None
-
-
-def info_arrays(info: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
-    """Gymnasium vector infos: ``{key: (N,) array, "_key": mask}`` from the info rows ``(N, K)``."""
-    out: dict[str, np.ndarray] = {}
-    for i, k in enumerate(INFO_FIELDS):
-        col = info[:, i]
-        out[k] = col.astype(bool) if k in BOOL_INFO_FIELDS else col.copy()
-        out[f"_{k}"] = mask.copy()
-    return out
 
 
 class PlatoonFollowerVectorEnv(VectorEnv):
@@ -222,7 +201,7 @@ class PlatoonFollowerVectorEnv(VectorEnv):
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = cfg
         self.num_envs = int(num_envs)
-        k = _follower_index(agent)
+        k = follower_index(agent)
         try:
             if k is None:
                 raise ValueError
@@ -232,7 +211,7 @@ class PlatoonFollowerVectorEnv(VectorEnv):
             if k is not None and "learner" not in str(exc):
                 raise
             n = BatchSim(cfg, 1).n_followers
-            raise ValueError(f"agent must be one of {[f'follower_{i + 1}' for i in range(n)]}, got {agent!r}") from None
+            raise ValueError(f"agent must be one of {agent_names(n)}, got {agent!r}") from None
         self.batch = batch
         self.agent = agent
         self._k = k
@@ -257,7 +236,9 @@ class PlatoonFollowerVectorEnv(VectorEnv):
         self.batch.reset(seeds)
         self._started = True
         k = self._k
-        return self.batch.obs[:, k].copy(), info_arrays(self.batch.core.out.info[:, k], np.ones(self.num_envs, bool))
+        out = self.batch.core.out
+        return self.batch.obs[:, k].copy(), self.batch.info.arrays(out.record[:, k], out.terms[:, k],
+                                                                   out.ended_by[:, k], np.ones(self.num_envs, bool))
 
     def step(self, actions):
         if not self._started:
@@ -269,22 +250,19 @@ class PlatoonFollowerVectorEnv(VectorEnv):
         reward = out.reward[:, k].copy()
         term = out.terminated[:, k].copy()
         trunc = out.truncated[:, k].copy()
-        info = out.info[:, k].copy()
         ended = term | trunc
-        b.ended_worlds(ended)
-        infos = info_arrays(info, np.ones(self.num_envs, bool))
+        b.ended_worlds(ended)  # the ended worlds' rows are their new episodes' first ones now
+        everyone = np.ones(self.num_envs, bool)
+        infos = b.info.arrays(out.record[:, k], out.terms[:, k], out.ended_by[:, k], everyone)
         if ended.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
             for e in np.flatnonzero(ended):
                 final_obs[e] = b.final_obs[e, k].copy()
             infos["final_obs"] = final_obs
             infos["_final_obs"] = ended.copy()
-            infos["final_info"] = info_arrays(info, ended)
+            infos["final_info"] = b.info.arrays(b.final_record[:, k], b.final_terms[:, k], b.final_ended_by[:, k],
+                                                ended)
             infos["_final_info"] = ended.copy()
-            for e in np.flatnonzero(ended):  # the first info of the new episode
-                infos_row = b.core.out.info[e, k]
-                for i, key in enumerate(INFO_FIELDS):
-                    infos[key][e] = bool(infos_row[i]) if key in BOOL_INFO_FIELDS else infos_row[i]
         return b.obs[:, k].copy(), reward, term, trunc, infos
 
     def close_extras(self, **kwargs: Any) -> None:

@@ -23,6 +23,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.safety import governed_speed
+from platoon_env.envs.agents import follower_index
 from platoon_env.task.observation import ObservationLayout
 
 __all__ = ["ActionShield", "SafetyShield", "SafetyShieldWrapper"]
@@ -39,25 +40,28 @@ class ActionShield:
         self._i_rem, self._i_clear = idx["path_remaining"], idx["forward_clearance"]
         s = config.safety
         self._params = (s.brake_decel_mps2, s.standoff_m, s.ttc_s, s.track_end_margin_m)
-        self._max_speed = config.robot.max_speed_mps
+        followers = config.robots[1:] if config.robots else (config.robot,)
+        self._max_speed = np.array([r.max_speed_mps for r in followers])  # per follower (cycled)
 
-    def limit(self, obs: np.ndarray) -> float:
-        """The highest normalised forward speed ``a[0]`` the governor allows for this observation."""
+    def limit(self, obs: np.ndarray, follower: int = 0) -> float:
+        """The highest normalised forward speed ``a[0]`` the governor allows for this observation of
+        follower ``follower`` (0-based; its robot's speed limit normalises)."""
         v = governed_speed(float(obs[self._i_rem]), float(obs[self._i_clear]), *self._params)
-        return min(v / self._max_speed, 1.0)
+        return min(v / self._max_speed[follower % self._max_speed.size], 1.0)
 
-    def apply(self, obs: np.ndarray, action) -> np.ndarray:
+    def apply(self, obs: np.ndarray, action, follower: int = 0) -> np.ndarray:
         """``action`` with its speed part capped (float32 copy)."""
         a = np.array(action, dtype=np.float32).reshape(-1)
         if a.shape == (2,) and np.all(np.isfinite(a)):
-            a[0] = min(a[0], np.float32(self.limit(obs)))
+            a[0] = min(a[0], np.float32(self.limit(obs, follower)))
         return a
 
-    def apply_batch(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Actions ``(N, 2)`` for observations ``(N, D)``, speed parts capped."""
+    def apply_batch(self, obs: np.ndarray, actions: np.ndarray, followers: np.ndarray | None = None) -> np.ndarray:
+        """Actions ``(N, 2)`` for observations ``(N, D)`` of ``followers (N,)`` (0-based; default
+        all 0), speed parts capped."""
         out = np.array(actions, dtype=np.float64, copy=True)
         for i in range(out.shape[0]):
-            out[i, 0] = min(out[i, 0], self.limit(obs[i]))
+            out[i, 0] = min(out[i, 0], self.limit(obs[i], 0 if followers is None else int(followers[i])))
         return out
 
 
@@ -76,7 +80,8 @@ class SafetyShield(BaseParallelWrapper):
         return obs, infos
 
     def step(self, actions: dict[str, Any]):
-        shielded = {a: (self.shield.apply(self._obs[a], act) if a in self._obs else act) for a, act in actions.items()}
+        shielded = {a: (self.shield.apply(self._obs[a], act, follower_index(a) or 0) if a in self._obs else act)
+                    for a, act in actions.items()}
         obs, rew, term, trunc, infos = self.env.step(shielded)
         self._obs.update(obs)
         return obs, rew, term, trunc, infos
@@ -104,4 +109,5 @@ class SafetyShieldWrapper(gymnasium.ActionWrapper):
         return obs, rew, term, trunc, info
 
     def action(self, action):
-        return action if self._obs is None else self.shield.apply(self._obs, action)
+        agent = getattr(self.env.unwrapped, "agent", None)
+        return action if self._obs is None else self.shield.apply(self._obs, action, follower_index(agent) or 0)

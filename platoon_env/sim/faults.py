@@ -126,9 +126,9 @@ def _segment_distance(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> float
 class WorldFaults:
     """Realism and fault state of ``n_worlds`` worlds of one configuration (see the module docstring)."""
 
-    def __init__(self, config: EnvConfig, n_worlds: int, n_robots: int, n_beams: int) -> None:
+    def __init__(self, config: EnvConfig, n_worlds: int, n_robots: int, lasers) -> None:
         cfg = self.config = config
-        e, r, b = n_worlds, n_robots, n_beams
+        e, r, b = n_worlds, n_robots, max(las.n_beams for las in lasers)
         sub = cfg.physics_substeps
         mn = cfg.motion
         dt_sub = cfg.control_period_s / sub
@@ -151,9 +151,11 @@ class WorldFaults:
         # laser faults: per-beam uniforms (dropout, spurious, spurious range)
         lf = cfg.laser_faults
         self.beam_u = np.zeros((e, r, b, 3) if lf.per_beam else (e, r, 0, 3))
-        angles = cfg.laser.beam_angles_rad
-        dev = np.abs((angles - lf.dead_sector_center_rad + math.pi) % (2 * math.pi) - math.pi)
-        self.dead = dev <= 0.5 * lf.dead_sector_width_rad if lf.dead_sector_width_rad > 0 else np.zeros(b, bool)
+        self.dead = np.zeros((r, b), dtype=bool)  # each robot's beams in the dead sector
+        if lf.dead_sector_width_rad > 0:
+            for k, las in enumerate(lasers):
+                dev = np.abs((las.beam_angles_rad - lf.dead_sector_center_rad + math.pi) % (2 * math.pi) - math.pi)
+                self.dead[k, :las.n_beams] = dev <= 0.5 * lf.dead_sector_width_rad
         self.laser_params = np.array([lf.dropout_probability, lf.spurious_probability, lf.spurious_max_range_m])
         # kidnappings not yet applied, per world
         self._pending: list[list] = [[] for _ in range(e)]

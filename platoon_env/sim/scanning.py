@@ -10,6 +10,7 @@ range read the maximum range). Parallel over (world, robot) pairs.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -18,7 +19,7 @@ from platoon_env.sim.raycast import cast_scan
 from platoon_env.util.kernels import world_kernel
 from platoon_env.util.packed import view1, view2
 
-__all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M"]
+__all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M", "Lasers", "Casters", "BeamFaults", "ScanOut"]
 
 CLEARANCE_MARGIN_M = 0.05  # [m] widening of the swept disc when measuring the forward clearance
 CONSISTENT_RANGE_M = 0.05  # [m] a return counts as an obstacle only if a neighbouring beam reads within
@@ -55,68 +56,115 @@ def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
     return max(best, 0.0)
 
 
-@world_kernel
-def scan_worlds(active, scans_robot, poses, radii, opaque_d, opaque_o, opaque_s, segments_d, segments_o, segments_s,
-                family_d, family_o, family_s, dist_d, dist_o, dist_s, sweep_limit, res, ox, oy, mount_x_m, cos_b,
-                sin_b, max_range_m, min_range_m, noise_std_m, normals, out_ranges, out_hits, out_poses, people, dead,
-                fault_params, beam_u, out_clearance):
-    """Scans of robot ``r`` of world ``e`` for every ``active[e]`` and ``scans_robot[r]``.
+#: every robot's laser, a row per robot: beam directions ``cos_b, sin_b (R, B)`` in the sensor frame
+#: (``B`` the largest beam count; robot ``r`` uses its first ``n_beams[r]``), the sensor's offset
+#: ahead of the robot centre ``mount_x (R,)`` [m], ``max_range, min_range, noise_std (R,)`` [m], and
+#: whether the robot scans at all ``scans (R,)``
+Lasers = namedtuple("Lasers", ["cos_b", "sin_b", "n_beams", "mount_x", "max_range", "min_range", "noise_std",
+                               "scans"])
+#: each world's :class:`~platoon_env.sim.raycast.Caster` fields: ``opaque``, ``segments``,
+#: ``families``, ``dist`` as packed arrays (``_d, _o, _s`` triples of :mod:`platoon_env.util.packed`:
+#: numba's parallel kernels take no tuple nested in a tuple), ``sweep, res, ox, oy (E,)``
+Casters = namedtuple("Casters", ["opaque_d", "opaque_o", "opaque_s", "segments_d", "segments_o", "segments_s",
+                                 "families_d", "families_o", "families_s", "dist_d", "dist_o", "dist_s", "sweep", "res",
+                                 "ox", "oy"])
+#: the laser faults' per-scan state (:class:`platoon_env.config.LaserFaults`, runtime in
+#: :mod:`platoon_env.sim.faults`): ``dead (R, B)`` beams of the dead sector; ``params`` = (dropout
+#: probability, spurious probability, spurious maximum range [m]); per-beam uniforms ``beam_u (E, R,
+#: B, 3)`` (no beams: no draws); ``people (E, P, 3)`` discs the beams hit (hit ids ``R + p``)
+BeamFaults = namedtuple("BeamFaults", ["dead", "params", "beam_u", "people"])
+#: what a scan writes: ``ranges (E, R, B)``, the robot each beam hit ``hits (E, R, B)`` (-1: wall,
+#: nothing, a dropped or spurious reading), the true poses at the scan ``poses (E, R, 3)`` and each
+#: robot's forward clearance ``clearance (E, R)`` on its noisy scan
+ScanOut = namedtuple("ScanOut", ["ranges", "hits", "poses", "clearance"])
 
-    ``poses`` ``(E, R, 3)`` true poses, ``radii`` ``(E, R)`` disc radii; each world's
-    :class:`~platoon_env.sim.raycast.Caster` fields: ``opaque``, ``segments``, ``family_start``,
-    ``dist`` as packed arrays (``(data, offsets, shapes)`` triples, :mod:`platoon_env.util.packed`)
-    and ``sweep_limit``, ``res``, ``ox``, ``oy`` ``(E,)`` arrays; the sensor sits ``mount_x_m``
-    ahead of the robot centre; beam directions ``cos_b``, ``sin_b`` ``(B,)`` in the sensor frame.
-    ``normals`` ``(E, R, B)`` are standard normal draws (unused when ``noise_std_m == 0``).
-    ``people (E, P, 3)`` are further discs ``(x, y, r)`` the beams hit (hit ids ``R + p``). Laser
-    faults (:class:`platoon_env.config.LaserFaults`): beams with ``dead[k]`` read no return; with
-    per-beam uniforms ``beam_u (E, R, B, 3)`` (no columns: no draws), a beam reads no return if
-    ``u0 < fault_params[0]`` and a spurious return ``min_range + u2 (fault_params[2] - min_range)``
-    if ``u1 < fault_params[1]`` and that is nearer. Writes the ranges, the robot hit by each beam
-    (-1: wall, nothing, a dropped or spurious reading), the true poses at the scan and each robot's
-    forward clearance (:func:`forward_clearance`) on its noisy scan."""
-    n_worlds, n_robots, n_beams = out_ranges.shape
+
+@njit(cache=True)
+def _circles(e, poses, radii, people):
+    """The discs the beams of world ``e`` can hit: every robot, then every person."""
+    n_robots = poses.shape[1]
+    n_people = people.shape[1]
+    circles = np.empty((n_robots + n_people, 3))
+    for m in range(n_robots):
+        circles[m, 0] = poses[e, m, 0]
+        circles[m, 1] = poses[e, m, 1]
+        circles[m, 2] = radii[e, m]
+    for q in range(n_people):
+        for k in range(3):
+            circles[n_robots + q, k] = people[e, q, k]
+    return circles
+
+
+@njit(cache=True)
+def _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits):
+    """Range noise on robot ``r``'s first ``nb`` beams, then the laser faults (see :func:`scan_worlds`)."""
+    max_range = las.max_range[r]
+    min_range = las.min_range[r]
+    std = las.noise_std[r]
+    top = np.nextafter(max_range, 0.0)
+    per_beam = flt.beam_u.shape[2] > 0
+    p = flt.params
+    for k in range(nb):
+        true_r = ranges[k]
+        noisy = true_r + (0.0 + std * normals[e, r, k]) if std > 0.0 else true_r
+        if true_r >= max_range or noisy < min_range:
+            ranges[k] = max_range
+        else:
+            ranges[k] = min(max(noisy, 0.0), top)
+        if flt.dead[r, k] or (per_beam and flt.beam_u[e, r, k, 0] < p[0]):
+            ranges[k] = max_range
+            hits[k] = -1
+        elif per_beam and flt.beam_u[e, r, k, 1] < p[1]:
+            spurious = min_range + flt.beam_u[e, r, k, 2] * (p[2] - min_range)
+            if spurious < ranges[k]:
+                ranges[k] = spurious
+                hits[k] = -1
+
+
+@njit(cache=True)
+def _scan_one(e, r, poses, radii, cst, las, normals, flt, out):
+    """Robot ``r`` of world ``e`` takes its scan."""
+    for q in range(3):
+        out.poses[e, r, q] = poses[e, r, q]
+    if not las.scans[r]:
+        return
+    nb = las.n_beams[r]
+    ranges = out.ranges[e, r]
+    hits = out.hits[e, r]
+    th = poses[e, r, 2]
+    sx = poses[e, r, 0] + las.mount_x[r] * math.cos(th)
+    sy = poses[e, r, 1] + las.mount_x[r] * math.sin(th)
+    cos_b = las.cos_b[r, :nb]
+    sin_b = las.sin_b[r, :nb]
+    opaque = view2(cst.opaque_d, cst.opaque_o, cst.opaque_s, e)
+    segments = view2(cst.segments_d, cst.segments_o, cst.segments_s, e)
+    families = view1(cst.families_d, cst.families_o, cst.families_s, e)
+    cast_scan(opaque, segments, families, view2(cst.dist_d, cst.dist_o, cst.dist_s, e),
+              cst.sweep[e], cst.res[e], cst.ox[e], cst.oy[e], sx, sy, th, cos_b, sin_b, las.max_range[r],
+              _circles(e, poses, radii, flt.people), r, ranges[:nb], hits[:nb])
+    _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits)
+    for k in range(nb, ranges.shape[0]):  # beams robot r's laser does not have
+        ranges[k] = las.max_range[r]
+        hits[k] = -1
+    out.clearance[e, r] = forward_clearance(ranges[:nb], cos_b, sin_b, las.mount_x[r], las.max_range[r], radii[e, r])
+
+
+@world_kernel
+def scan_worlds(active, poses, radii, cst, las, normals, flt, out):
+    """The scans of robot ``r`` of world ``e`` for every ``active[e]`` and ``las.scans[r]``, in
+    parallel over (world, robot) pairs.
+
+    ``poses (E, R, 3)`` true poses, ``radii (E, R)`` disc radii; ``cst`` the worlds' casters
+    (:data:`Casters`), ``las`` every robot's laser (:data:`Lasers`); ``normals (E, R, B)`` standard
+    normal draws of the range noise (unused where the noise is 0); ``flt`` the laser faults
+    (:data:`BeamFaults`): beams with ``dead[r, k]`` read no return; with per-beam uniforms
+    ``(u0, u1, u2)`` a beam reads no return if ``u0 < params[0]`` and a spurious return
+    ``min_range + u2 (params[2] - min_range)`` if ``u1 < params[1]`` and that is nearer. Writes
+    ``out`` (:data:`ScanOut`)."""
+    n_worlds = poses.shape[0]
+    n_robots = poses.shape[1]
     for idx in prange(n_worlds * n_robots):
         e = np.int64(idx) // n_robots
         r = np.int64(idx) % n_robots
-        if not active[e]:
-            continue
-        for q in range(3):
-            out_poses[e, r, q] = poses[e, r, q]
-        if not scans_robot[r]:
-            continue
-        n_people = people.shape[1]
-        circles = np.empty((n_robots + n_people, 3))
-        for m in range(n_robots):
-            circles[m, 0] = poses[e, m, 0]
-            circles[m, 1] = poses[e, m, 1]
-            circles[m, 2] = radii[e, m]
-        for p in range(n_people):
-            for q in range(3):
-                circles[n_robots + p, q] = people[e, p, q]
-        th = poses[e, r, 2]
-        sx = poses[e, r, 0] + mount_x_m * math.cos(th)
-        sy = poses[e, r, 1] + mount_x_m * math.sin(th)
-        ranges = out_ranges[e, r]
-        cast_scan(view2(opaque_d, opaque_o, opaque_s, e), view2(segments_d, segments_o, segments_s, e),
-                  view1(family_d, family_o, family_s, e), view2(dist_d, dist_o, dist_s, e), sweep_limit[e], res[e],
-                  ox[e], oy[e], sx, sy, th, cos_b, sin_b, max_range_m, circles, r, ranges, out_hits[e, r])
-        top = np.nextafter(max_range_m, 0.0)
-        hits = out_hits[e, r]
-        per_beam = beam_u.shape[2] > 0
-        for k in range(n_beams):
-            true_r = ranges[k]
-            noisy = true_r + (0.0 + noise_std_m * normals[e, r, k]) if noise_std_m > 0.0 else true_r
-            if true_r >= max_range_m or noisy < min_range_m:
-                ranges[k] = max_range_m
-            else:
-                ranges[k] = min(max(noisy, 0.0), top)
-            if dead[k] or (per_beam and beam_u[e, r, k, 0] < fault_params[0]):
-                ranges[k] = max_range_m
-                hits[k] = -1
-            elif per_beam and beam_u[e, r, k, 1] < fault_params[1]:
-                spurious = min_range_m + beam_u[e, r, k, 2] * (fault_params[2] - min_range_m)
-                if spurious < ranges[k]:
-                    ranges[k] = spurious
-                    hits[k] = -1
-        out_clearance[e, r] = forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radii[e, r])
+        if active[e]:
+            _scan_one(e, r, poses, radii, cst, las, normals, flt, out)

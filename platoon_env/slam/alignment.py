@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from platoon_env.util.geometry import transform_points
 from platoon_env.slam._se2 import wrap
+from platoon_env.util.geometry import transform_points
 
 __all__ = ["dominant_orientation", "GridFrame"]
 

@@ -42,9 +42,9 @@ from pathlib import Path
 import numpy as np
 
 from platoon_env.config._validate import ConfigError
-from platoon_env.util.geometry import relative, wrap_angle
 from platoon_env.slam.carmen import log_duration_s, read_carmen_log, read_reference_poses
 from platoon_env.slam.config import PRESETS, SlamConfig, preset
+from platoon_env.util.geometry import relative, wrap_angle
 
 __all__ = ["TrajectoryErrors", "LogRunResult", "compare_trajectories", "reference_path_for", "run_log",
            "write_trajectory_tsv", "read_trajectory_tsv", "register_cli", "MAX_MAP_CELLS", "OUTPUT_FILES"]

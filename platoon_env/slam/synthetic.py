@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from platoon_env.util.geometry import compose, relative, wrap_angle
 from platoon_env.slam.scan import ScanGeometry
+from platoon_env.util.geometry import compose, relative, wrap_angle
 
 __all__ = ["corridor_loop_world", "cast_scan", "loop_trajectory", "noisy_odometry", "sim_geometry",
            "box_world"]
