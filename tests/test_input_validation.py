@@ -153,7 +153,7 @@ def test_no_line_of_the_shared_logs_is_skipped(path):
     (lambda: SlamConfig(recovery_lambda_ratio=0.5, spread_xy_base_m=8.0, recovery_spread_xy_m=5.0),
      "spread_xy_base_m + recovery_spread_xy_m", "8.0 + 5.0"),
     (lambda: PathConfig(sample_spacing_m=1e-9), "PathConfig.sample_spacing_m", "1e-09"),
-    (lambda: PathConfig(knot_spacing_m=1e-6, sample_spacing_m=1e-6), "PathConfig.sample_spacing_m", "1e-06"),
+    (lambda: PathConfig(knot_spacing_m=0.01, sample_spacing_m=1e-6), "PathConfig.sample_spacing_m", "1e-06"),
     (lambda: PathConfig(knot_spacing_m=1e4), "PathConfig.knot_spacing_m", "10000.0"),
     (lambda: LaserSpec(n_beams=10**7), "LaserSpec.n_beams", "10000000"),
     (lambda: LaserSpec(max_range_m=1e9), "LaserSpec.max_range_m", "1000000000.0"),

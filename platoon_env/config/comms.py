@@ -5,11 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from platoon_env.config import _validate as v
-from platoon_env.config._validate import ConfigError
+from platoon_env.config._validate import Flag, Integer, Real, Windows, spec_field
 
-__all__ = ["CommsSpec", "MAX_LATENCY_SCANS"]
+__all__ = ["CommsSpec", "MAX_LATENCY_SCANS", "MAX_OUTAGES"]
 
 MAX_LATENCY_SCANS = 1000  # [scan periods] the channel keeps this many messages in flight at most
+MAX_OUTAGES = 1000  # outage windows (every message sent is tested against each)
+MAX_OUTAGE_TIME_S = 1.0e7  # [s] latest start and longest duration of an outage (115 days)
 
 
 @dataclass(frozen=True)
@@ -30,33 +32,20 @@ class CommsSpec:
       arrive through the platoon.
     """
 
-    loss_probability: float = 0.0  # [-] each copy is dropped with this probability (good state)
-    latency_scans: int = 0  # [scan periods] delivery delay
-    p_good_to_bad: float = 0.0  # [-] per scan period and link: a burst of losses starts (0: no bursts)
-    p_bad_to_good: float = 0.25  # [-] per scan period and link: the burst ends
-    burst_loss_probability: float = 1.0  # [-] loss probability of a copy during a burst
-    outages: tuple[tuple[float, float], ...] = ()  # [s] (start, duration) windows with no delivery
-    relay: bool = False  # followers forward the leader's messages down the platoon
+    # [-] each copy is dropped with this probability (good state)
+    loss_probability: float = spec_field(0.0, Real(0.0, 1.0))
+    latency_scans: int = spec_field(0, Integer(0, MAX_LATENCY_SCANS))  # [scan periods] delivery delay
+    # [-] per scan period and link: a burst of losses starts (0: no bursts) / the burst ends
+    p_good_to_bad: float = spec_field(0.0, Real(0.0, 1.0))
+    p_bad_to_good: float = spec_field(0.25, Real(0.0, 1.0, lo_open=True))
+    burst_loss_probability: float = spec_field(1.0, Real(0.0, 1.0))  # [-] loss probability of a copy during a burst
+    # [s] (start, duration) windows with no delivery
+    outages: tuple[tuple[float, float], ...] = spec_field(
+        (), Windows(Real(0.0, MAX_OUTAGE_TIME_S), Real(0.0, MAX_OUTAGE_TIME_S), MAX_OUTAGES))
+    relay: bool = spec_field(False, Flag())  # followers forward the leader's messages down the platoon
 
     def __post_init__(self) -> None:
-        o = "CommsSpec"
-        v.in_range(o, "loss_probability", self.loss_probability, 0.0, 1.0)
-        if isinstance(self.latency_scans, bool) or not isinstance(self.latency_scans, int) \
-                or not 0 <= self.latency_scans <= MAX_LATENCY_SCANS:
-            raise ConfigError(f"{o}.latency_scans must be an integer in [0, {MAX_LATENCY_SCANS}], got "
-                              f"{self.latency_scans!r}")
-        v.in_range(o, "p_good_to_bad", self.p_good_to_bad, 0.0, 1.0)
-        v.in_range(o, "p_bad_to_good", self.p_bad_to_good, 0.0, 1.0, lo_open=True)
-        v.in_range(o, "burst_loss_probability", self.burst_loss_probability, 0.0, 1.0)
-        try:
-            windows = tuple((float(a), float(b)) for a, b in self.outages)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{o}.outages must be (start_s, duration_s) pairs, got {self.outages!r}") from None
-        for k, (start, dur) in enumerate(windows):
-            v.non_negative(o, f"outages[{k}].start_s", start)
-            v.non_negative(o, f"outages[{k}].duration_s", dur)
-        object.__setattr__(self, "outages", windows)
-        v.boolean(o, "relay", self.relay)
+        v.check_fields(self)
 
     @property
     def bursty(self) -> bool:

@@ -16,11 +16,13 @@ import math
 from dataclasses import dataclass
 
 from platoon_env.config import _validate as v
-from platoon_env.config._validate import ConfigError
+from platoon_env.config._validate import Integer, Real, spec_field
 
 __all__ = ["MotionNoise", "LaserFaults", "PeopleSpec", "Kidnapping", "MAX_PEOPLE"]
 
 MAX_PEOPLE = 32  # pedestrians per world (each is a disc every laser beam is tested against)
+MAX_KIDNAP_TIME_S = 1.0e7  # [s] latest kidnapping (115 days, beyond any episode)
+MAX_KIDNAP_ROBOT = 1000  # largest robot index a Kidnapping takes (the platoon size is checked later)
 
 
 @dataclass(frozen=True)
@@ -43,19 +45,14 @@ class MotionNoise:
     paper's reported maxima. ``MotionNoise.off()`` is the noise-free motion of platoon_v0.
     """
 
-    wheel_speed_noise: float = 0.02  # [-] std of each wheel's ground-speed gain error
-    noise_correlation_s: float = 0.5  # [s] correlation time of that error
-    slip_rate_per_s: float = 0.0  # [1/s] wheel-slip events per robot and second
-    slip_duration_s: float = 0.5  # [s] length of one event
-    slip_loss: float = 0.5  # [-] fraction of the slipping wheel's travel lost during an event
+    wheel_speed_noise: float = spec_field(0.02, Real(0.0, 0.5))  # [-] std of each wheel's ground-speed gain error
+    noise_correlation_s: float = spec_field(0.5, Real(0.0, 3600.0, lo_open=True))  # [s] correlation time of that error
+    slip_rate_per_s: float = spec_field(0.0, Real(0.0, 10.0))  # [1/s] wheel-slip events per robot and second
+    slip_duration_s: float = spec_field(0.5, Real(0.0, 60.0, lo_open=True))  # [s] length of one event
+    slip_loss: float = spec_field(0.5, Real(0.0, 1.0))  # [-] fraction of the slipping wheel's travel lost in an event
 
     def __post_init__(self) -> None:
-        o = "MotionNoise"
-        v.in_range(o, "wheel_speed_noise", self.wheel_speed_noise, 0.0, 0.5)
-        v.in_range(o, "noise_correlation_s", self.noise_correlation_s, 0.0, 3600.0, lo_open=True)
-        v.in_range(o, "slip_rate_per_s", self.slip_rate_per_s, 0.0, 10.0)
-        v.in_range(o, "slip_duration_s", self.slip_duration_s, 0.0, 60.0, lo_open=True)
-        v.in_range(o, "slip_loss", self.slip_loss, 0.0, 1.0)
+        v.check_fields(self)
 
     @classmethod
     def off(cls) -> MotionNoise:
@@ -81,23 +78,17 @@ class LaserFaults:
       glass: solid to robots, transparent to the laser.
     """
 
-    dropout_probability: float = 0.0  # [-] per beam and scan
-    dead_sector_width_rad: float = 0.0  # [rad]
-    dead_sector_center_rad: float = 0.0  # [rad] sensor frame
-    spurious_probability: float = 0.0  # [-] per beam and scan
-    spurious_max_range_m: float = 2.0  # [m]
-    glass_fraction: float = 0.0  # [-] of the map's wall runs
-    glass_seed: int = 0
+    dropout_probability: float = spec_field(0.0, Real(0.0, 1.0))  # [-] per beam and scan
+    dead_sector_width_rad: float = spec_field(0.0, Real(0.0, 2.0 * math.pi))  # [rad]
+    dead_sector_center_rad: float = spec_field(0.0, Real(-math.pi, math.pi))  # [rad] sensor frame
+    spurious_probability: float = spec_field(0.0, Real(0.0, 1.0))  # [-] per beam and scan
+    # [m] (EnvConfig keeps it beyond LaserSpec.min_range_m when spurious returns are on)
+    spurious_max_range_m: float = spec_field(2.0, Real(0.0, 1000.0, lo_open=True))
+    glass_fraction: float = spec_field(0.0, Real(0.0, 1.0))  # [-] of the map's wall runs
+    glass_seed: int = spec_field(0, Integer(0, 2**63 - 1))
 
     def __post_init__(self) -> None:
-        o = "LaserFaults"
-        v.in_range(o, "dropout_probability", self.dropout_probability, 0.0, 1.0)
-        v.in_range(o, "dead_sector_width_rad", self.dead_sector_width_rad, 0.0, 2.0 * math.pi)
-        v.in_range(o, "dead_sector_center_rad", self.dead_sector_center_rad, -math.pi, math.pi)
-        v.in_range(o, "spurious_probability", self.spurious_probability, 0.0, 1.0)
-        v.in_range(o, "spurious_max_range_m", self.spurious_max_range_m, 0.0, 1000.0, lo_open=True)
-        v.in_range(o, "glass_fraction", self.glass_fraction, 0.0, 1.0)
-        v.positive_int(o, "glass_seed", self.glass_seed, minimum=0)
+        v.check_fields(self)
 
     @property
     def per_beam(self) -> bool:
@@ -119,23 +110,15 @@ class PeopleSpec:
     do not walk into robots; robots that drive into people collide).
     """
 
-    count: int = 0
-    speed_mps: float = 1.0  # [m/s]
-    radius_m: float = 0.25  # [m] body disc
-    pause_s: float = 2.0  # [s] mean pause at a waypoint
-    keep_clear_m: float = 0.5  # [m] a person waits while a robot is this close in front
-    spread_m: float = 3.0  # [m] waypoints lie within this distance of the route
+    count: int = spec_field(0, Integer(0, MAX_PEOPLE))
+    speed_mps: float = spec_field(1.0, Real(0.0, 5.0, lo_open=True))  # [m/s]
+    radius_m: float = spec_field(0.25, Real(0.05, 1.0))  # [m] body disc
+    pause_s: float = spec_field(2.0, Real(0.0, 600.0))  # [s] mean pause at a waypoint
+    keep_clear_m: float = spec_field(0.5, Real(0.0, 10.0))  # [m] a person waits while a robot is this close in front
+    spread_m: float = spec_field(3.0, Real(0.0, 50.0))  # [m] waypoints lie within this distance of the route
 
     def __post_init__(self) -> None:
-        o = "PeopleSpec"
-        v.positive_int(o, "count", self.count, minimum=0)
-        if self.count > MAX_PEOPLE:
-            raise ConfigError(f"{o}.count must be <= {MAX_PEOPLE}, got {self.count!r}")
-        v.in_range(o, "speed_mps", self.speed_mps, 0.0, 5.0, lo_open=True)
-        v.in_range(o, "radius_m", self.radius_m, 0.05, 1.0)
-        v.in_range(o, "pause_s", self.pause_s, 0.0, 600.0)
-        v.in_range(o, "keep_clear_m", self.keep_clear_m, 0.0, 10.0)
-        v.in_range(o, "spread_m", self.spread_m, 0.0, 50.0)
+        v.check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -145,16 +128,12 @@ class Kidnapping:
     odometry does not. If the new footprint overlaps a wall or a robot the displacement is
     shortened until it does not."""
 
-    time_s: float
-    robot: int = 1
-    dx_m: float = 0.0
-    dy_m: float = 0.0
-    dtheta_rad: float = 0.0
+    time_s: float = spec_field(domain=Real(0.0, MAX_KIDNAP_TIME_S))  # [s]
+    robot: int = spec_field(1, Integer(0, MAX_KIDNAP_ROBOT))
+    dx_m: float = spec_field(0.0, Real(-100.0, 100.0))  # [m]
+    dy_m: float = spec_field(0.0, Real(-100.0, 100.0))  # [m]
+    dtheta_rad: float = spec_field(0.0, Real(-math.pi, math.pi))  # [rad]
 
     def __post_init__(self) -> None:
-        o = "Kidnapping"
-        v.non_negative(o, "time_s", self.time_s)
-        v.positive_int(o, "robot", self.robot, minimum=0)
-        for name in ("dx_m", "dy_m"):
-            v.in_range(o, name, getattr(self, name), -100.0, 100.0)
-        v.in_range(o, "dtheta_rad", self.dtheta_rad, -math.pi, math.pi)
+        v.check_fields(self)
+

@@ -5,9 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from platoon_env.config import _validate as v
-from platoon_env.config._validate import ConfigError
+from platoon_env.config._validate import Flag, Integer, Real, spec_field
 
 __all__ = ["RewardConfig", "ObservationConfig"]
+
+# a step's reward is a sum of weight * (clipped error)^2 terms: these bounds keep it finite and within
+# what a learner's float32 value estimates resolve
+MAX_REWARD_WEIGHT = 1.0e6
+MAX_COLLISION_PENALTY = 1.0e9
 
 
 @dataclass(frozen=True)
@@ -21,39 +26,32 @@ class RewardConfig:
     with errors in metres clipped at ``error_clip_m`` and ``a`` the normalised action in [-1, 1].
     """
 
-    alive_bonus: float = 0.0
-    tracking_weight_per_m2: float = 10.0  # [1/m^2]
-    gap_weight_per_m2: float = 10.0  # [1/m^2]
-    effort_weight: float = 0.01
-    rate_weight: float = 0.05
-    collision_penalty: float = 1000.0  # large: with 100 a learner found crashing cheaper than a transient
-    error_clip_m: float = 2.0  # [m]
+    alive_bonus: float = spec_field(0.0, Real(-MAX_REWARD_WEIGHT, MAX_REWARD_WEIGHT))
+    tracking_weight_per_m2: float = spec_field(10.0, Real(0.0, MAX_REWARD_WEIGHT))  # [1/m^2]
+    gap_weight_per_m2: float = spec_field(10.0, Real(0.0, MAX_REWARD_WEIGHT))  # [1/m^2]
+    effort_weight: float = spec_field(0.01, Real(0.0, MAX_REWARD_WEIGHT))
+    rate_weight: float = spec_field(0.05, Real(0.0, MAX_REWARD_WEIGHT))
+    # large: with 100 a learner found crashing cheaper than a transient
+    collision_penalty: float = spec_field(1000.0, Real(0.0, MAX_COLLISION_PENALTY))
+    error_clip_m: float = spec_field(2.0, Real(0.0, 100.0, lo_open=True))  # [m]
 
     def __post_init__(self) -> None:
-        v.finite("RewardConfig", "alive_bonus", self.alive_bonus)
-        for name in ("tracking_weight_per_m2", "gap_weight_per_m2", "effort_weight", "rate_weight",
-                     "collision_penalty"):
-            v.non_negative("RewardConfig", name, getattr(self, name))
-        v.positive("RewardConfig", "error_clip_m", self.error_clip_m)
+        v.check_fields(self)
 
 
 @dataclass(frozen=True)
 class ObservationConfig:
     """What each follower's observation vector holds (see the env docstring for the table)."""
 
-    lookahead_points: int = 5  # target-path points ahead of the follower, in its own frame
-    lookahead_spacing_m: float = 0.5  # [m] arc length between them
-    include_scan: bool = False  # append the follower's own (decimated, normalised) laser scan
-    scan_sectors: int = 54  # the scan is reduced to this many sectors (min range per sector)
-    safety: bool = True  # path_remaining, forward_clearance and leader_age (the speed governor's inputs)
+    # target-path points ahead of the follower, in its own frame
+    lookahead_points: int = spec_field(5, Integer(0, 1000))
+    lookahead_spacing_m: float = spec_field(0.5, Real(0.0, 100.0, lo_open=True))  # [m] arc length between them
+    # append the follower's own (decimated, normalised) laser scan
+    include_scan: bool = spec_field(False, Flag())
+    # the scan is reduced to this many sectors (min range per sector; at most LaserSpec.n_beams)
+    scan_sectors: int = spec_field(54, Integer(1, 10_000))
+    # path_remaining, forward_clearance and leader_age (the speed governor's inputs)
+    safety: bool = spec_field(True, Flag())
 
     def __post_init__(self) -> None:
-        v.boolean("ObservationConfig", "safety", self.safety)
-        v.positive_int("ObservationConfig", "lookahead_points", self.lookahead_points, minimum=0)
-        v.positive("ObservationConfig", "lookahead_spacing_m", self.lookahead_spacing_m)
-        v.boolean("ObservationConfig", "include_scan", self.include_scan)
-        v.positive_int("ObservationConfig", "scan_sectors", self.scan_sectors)
-        if self.lookahead_points > 1000:
-            raise ConfigError(f"ObservationConfig.lookahead_points must be <= 1000, got {self.lookahead_points!r}")
-        if self.scan_sectors > 10_000:
-            raise ConfigError(f"ObservationConfig.scan_sectors must be <= 10000, got {self.scan_sectors!r}")
+        v.check_fields(self)
