@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+import platoon_env
 from platoon_env.config import (
     CommsSpec,
     ConfigError,
@@ -25,6 +26,16 @@ from platoon_env.config import (
     SafetySpec,
 )
 from platoon_env.config._validate import Flag, Integer, Real, Windows, domains
+from platoon_env.control.path import fillet_polyline
+from platoon_env.core.checks import (
+    FORMATION_MARGIN_M,
+    RANDOM_MIN_SPACING_M,
+    check_scenario_fits,
+    formation_min_distance,
+)
+from platoon_env.maps.grid import OccupancyMap
+from platoon_env.task.formation import FormationPhase, FormationSchedule, column_schedule
+from platoon_env.task.scenarios import SCENARIOS, Scenario, make_scenario
 
 SPECS = [f.default_factory for f in dataclasses.fields(EnvConfig)
          if f.default_factory is not dataclasses.MISSING and domains(f.default_factory)] + [Kidnapping]
@@ -107,3 +118,132 @@ def test_numbers_are_stored_as_python_floats_and_windows_as_float_pairs():
     spec = RobotSpec(radius_m=np.float64(0.3), max_speed_mps=1)
     assert type(spec.radius_m) is float and type(spec.max_speed_mps) is float
     assert CommsSpec(outages=[[1, 2]]).outages == ((1.0, 2.0),)
+
+
+# ---------------------------------------------------------------------- checks between fields
+@pytest.mark.parametrize("kwargs, start", [
+    ({"laser_faults": LaserFaults(spurious_probability=0.1, spurious_max_range_m=0.02)},
+     "LaserFaults.spurious_max_range_m must be > LaserSpec.min_range_m (0.02)"),
+    ({"robot": RobotSpec(max_accel_mps2=0.3)}, "SafetySpec.brake_decel_mps2 must be <= RobotSpec.max_accel_mps2 (0.3)"),
+    ({"n_followers": 2, "kidnappings": (Kidnapping(time_s=1.0, robot=3),)},
+     "EnvConfig.kidnappings[0].robot must be in [0, 2] (0 = the leader; n_followers = 2), got 3"),
+])
+def test_env_config_refuses_inconsistent_specs(kwargs, start):
+    with pytest.raises(ConfigError) as exc:
+        EnvConfig(**kwargs)
+    assert str(exc.value).startswith(start), str(exc.value)
+
+
+def test_a_spurious_range_below_the_minimum_range_is_fine_while_spurious_returns_are_off():
+    EnvConfig(laser_faults=LaserFaults(spurious_max_range_m=0.01))
+
+
+# ---------------------------------------------------------------------- the scenario checks
+@pytest.mark.parametrize("scenario", ["paper", "corridor", "office"])
+def test_a_robot_too_big_for_the_formation_is_refused_when_the_env_is_built(scenario):
+    """Radius 1.0 used to pass construction and fail at reset ("robot overlaps a wall or robot")."""
+    with pytest.raises(ConfigError) as exc:
+        platoon_env.parallel_env(scenario=scenario, robot=RobotSpec(radius_m=1.0))
+    assert str(exc.value) == (f"RobotSpec.radius_m = 1.0 does not fit scenario {scenario!r}: robots 0 and 1 "
+                              "(0 = the leader) start 1.500 m apart, less than 2 radii")
+
+
+def test_the_largest_radius_the_column_leaves_room_for_runs():
+    """The column is 1.5 m apart: 2 * 0.7 + 0.1 m fits exactly; 0.71 does not."""
+    env = platoon_env.parallel_env(scenario="paper", robot=RobotSpec(radius_m=0.7), max_cycles=20)
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step({a: np.array([0.2, 0.0]) for a in env.agents})
+    with pytest.raises(ConfigError, match=r"RobotSpec.radius_m = 0.71 does not fit scenario 'paper': its formation "
+                                          r"puts robots 0 and 1 .* 1.500 m apart at t = 0.0 s, less than 2 radii"):
+        platoon_env.parallel_env(scenario="paper", robot=RobotSpec(radius_m=0.71))
+
+
+def test_the_random_scenario_is_checked_for_every_seed_not_only_the_probe():
+    cfg = EnvConfig(scenario="random", robot=RobotSpec(radius_m=0.65))
+    probe = make_scenario("random", np.random.default_rng(0))
+    assert formation_min_distance(probe.schedule)[0] >= 2 * 0.65 + FORMATION_MARGIN_M  # the probe alone passes
+    with pytest.raises(ConfigError, match=r"RobotSpec.radius_m = 0.65 does not fit scenario 'random': its formations "
+                                          r"\(drawn per episode\) put consecutive robots as close as 1.3 m"):
+        check_scenario_fits(cfg, probe)
+
+
+def test_random_formations_keep_the_spacing_the_check_assumes():
+    for seed in range(60):
+        sc = make_scenario("random", np.random.default_rng(seed), int(1 + seed % 8))
+        assert formation_min_distance(sc.schedule)[0] >= RANDOM_MIN_SPACING_M - 1e-9, seed
+
+
+def test_a_radius_that_fits_every_random_formation_resets_on_many_seeds():
+    env = platoon_env.parallel_env(scenario="random", robot=RobotSpec(radius_m=0.6), n_followers=4, max_cycles=2)
+    for seed in range(8):
+        env.reset(seed=seed)
+
+
+def _corridor_scenario(half_width_m: float, schedule: FormationSchedule) -> Scenario:
+    """A straight corridor along y = 5 m whose free band is |y - 5| < half_width_m (cell edges)."""
+    res = 0.05
+    occ = np.ones((200, 600), dtype=bool)
+    rows = int(round((5.0 - half_width_m) / res)), int(round((5.0 + half_width_m) / res))
+    occ[rows[0]:rows[1], 10:-10] = False
+    route = fillet_polyline(np.array([[1.0, 5.0], [29.0, 5.0]]), 2.0, 0.05, False)
+    start = float(max(schedule.phases[0].d2_m)) + 1.0
+    return Scenario("narrow", OccupancyMap(occ, res), route, 0.2, 60.0, schedule, start, False)
+
+
+def test_the_start_must_be_free_for_the_disc_and_the_error_says_how_much_room_there_is():
+    sc = _corridor_scenario(0.6, column_schedule(2, 1.6))
+    check_scenario_fits(EnvConfig(robot=RobotSpec(radius_m=0.6)), sc)  # exactly the half width
+    with pytest.raises(ConfigError) as exc:
+        check_scenario_fits(EnvConfig(robot=RobotSpec(radius_m=0.65)), sc)
+    assert str(exc.value) == ("RobotSpec.radius_m = 0.65 does not fit scenario 'narrow': robot 0's start "
+                              "(5.20, 5.00) m has room for a radius of 0.600 m only (0 = the leader)")
+
+
+def test_robots_that_would_start_on_each_other_are_refused():
+    side_by_side = FormationSchedule((FormationPhase(0.0, (0.3, -0.3), (1.5, 1.5)),))
+    sc = _corridor_scenario(2.0, side_by_side)
+    with pytest.raises(ConfigError, match=r"robots 1 and 2 \(0 = the leader\) start 0.600 m apart, less than 2 radii"):
+        check_scenario_fits(EnvConfig(robot=RobotSpec(radius_m=0.31, track_width_m=0.4)), sc)
+
+
+def test_formation_min_distance_is_exact_between_breakpoints():
+    # followers 1 and 2 swap sides at the same gap: they meet half way, 10 s after the change
+    swap = FormationSchedule((FormationPhase(0.0, (1.0, -1.0), (2.0, 2.0)),
+                              FormationPhase(100.0, (-1.0, 1.0), (2.0, 2.0))))
+    d, t, i, j = formation_min_distance(swap)
+    assert (i, j) == (1, 2) and d == pytest.approx(0.0, abs=1e-12) and t == pytest.approx(110.0)
+    # one follower crosses behind the leader at gap 1 m: closest (1 m) in the middle of its ramp
+    cross = FormationSchedule((FormationPhase(0.0, (-1.0,), (1.0,)), FormationPhase(50.0, (1.0,), (1.0,))))
+    assert formation_min_distance(cross) == pytest.approx((1.0, 60.0, 0, 1))
+    assert formation_min_distance(column_schedule(3, 1.7))[0] == pytest.approx(1.7)
+
+
+def test_the_paper_formation_leaves_room_for_the_default_robot():
+    d, *_ = formation_min_distance(make_scenario("paper", np.random.default_rng(0)).schedule)
+    assert d == pytest.approx(1.5) and d >= 2 * RobotSpec().radius_m + FORMATION_MARGIN_M
+
+
+@pytest.mark.parametrize("n_followers", [None, 1])
+def test_a_kidnapping_of_a_robot_the_platoon_lacks_is_refused_when_the_env_is_built(n_followers):
+    robot = 99 if n_followers is None else 2
+    kw = {} if n_followers is None else {"n_followers": n_followers}
+    with pytest.raises(ConfigError) as exc:
+        platoon_env.parallel_env(kidnappings=(Kidnapping(time_s=1.0, robot=robot),), **kw)
+    assert str(exc.value).startswith("EnvConfig.kidnappings[0].robot must be in [0, ")
+    assert str(exc.value).endswith(f"got {robot}")
+
+
+def test_a_kidnapping_of_the_last_follower_runs():
+    env = platoon_env.parallel_env(kidnappings=(Kidnapping(time_s=0.2, robot=2, dx_m=0.3),), max_cycles=5)
+    env.reset(seed=0)
+    x0 = env.world.poses[2, 0]
+    for _ in range(5):
+        env.step({a: np.zeros(2) for a in env.agents})
+    assert env.world.poses[2, 0] == pytest.approx(x0 + 0.3, abs=0.05)
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_every_scenario_fits_the_default_robot_with_up_to_eight_followers(scenario):
+    for n in (1, 2, 8):
+        check_scenario_fits(EnvConfig(), make_scenario(scenario, np.random.default_rng(0), n))

@@ -8,7 +8,7 @@ from platoon_env.config import _validate as v
 from platoon_env.config._validate import ConfigError
 from platoon_env.config.comms import CommsSpec
 from platoon_env.config.control import ControllerGains, PathConfig
-from platoon_env.config.faults import Kidnapping, LaserFaults, MotionNoise, PeopleSpec
+from platoon_env.config.faults import Kidnapping, LaserFaults, MotionNoise, PeopleSpec, check_kidnapped_robots
 from platoon_env.config.robot import LaserSpec, OdometryNoise, RobotSpec
 from platoon_env.config.safety import SafetySpec
 from platoon_env.config.task import ObservationConfig, RewardConfig
@@ -97,6 +97,22 @@ class EnvConfig:
         if self.observation.include_scan and self.observation.scan_sectors > self.laser.n_beams:
             raise ConfigError(f"ObservationConfig.scan_sectors must be <= LaserSpec.n_beams "
                               f"({self.laser.n_beams}), got {self.observation.scan_sectors!r}")
+        self._check_cross_fields()
+
+    def _check_cross_fields(self) -> None:
+        """Constraints between fields of different specs (those that need the built scenario are
+        checked when the env is built: :func:`platoon_env.core.checks.check_scenario_fits`)."""
+        if self.n_followers is not None:
+            check_kidnapped_robots(self.kidnappings, self.n_followers, f"n_followers = {self.n_followers}")
+        lf = self.laser_faults
+        if lf.spurious_probability > 0.0 and lf.spurious_max_range_m <= self.laser.min_range_m:
+            raise ConfigError(f"LaserFaults.spurious_max_range_m must be > LaserSpec.min_range_m "
+                              f"({self.laser.min_range_m}) when spurious returns are on, got "
+                              f"{lf.spurious_max_range_m!r}")
+        if self.safety.brake_decel_mps2 > self.robot.max_accel_mps2:
+            raise ConfigError(f"SafetySpec.brake_decel_mps2 must be <= RobotSpec.max_accel_mps2 "
+                              f"({self.robot.max_accel_mps2}): the governor plans stops the robot can "
+                              f"make, got {self.safety.brake_decel_mps2!r}")
 
     @classmethod
     def v0(cls, **fields) -> EnvConfig:

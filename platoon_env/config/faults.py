@@ -16,9 +16,9 @@ import math
 from dataclasses import dataclass
 
 from platoon_env.config import _validate as v
-from platoon_env.config._validate import Integer, Real, spec_field
+from platoon_env.config._validate import ConfigError, Integer, Real, spec_field
 
-__all__ = ["MotionNoise", "LaserFaults", "PeopleSpec", "Kidnapping", "MAX_PEOPLE"]
+__all__ = ["MotionNoise", "LaserFaults", "PeopleSpec", "Kidnapping", "MAX_PEOPLE", "check_kidnapped_robots"]
 
 MAX_PEOPLE = 32  # pedestrians per world (each is a disc every laser beam is tested against)
 MAX_KIDNAP_TIME_S = 1.0e7  # [s] latest kidnapping (115 days, beyond any episode)
@@ -126,7 +126,8 @@ class Kidnapping:
     """At ``time_s`` robot ``robot`` (0 the leader, ``k`` follower ``k``) is picked up and set down
     ``(dx_m, dy_m)`` away (map frame) and turned by ``dtheta_rad``: its true pose jumps, its
     odometry does not. If the new footprint overlaps a wall or a robot the displacement is
-    shortened until it does not."""
+    shortened until it does not. ``robot`` must exist in the platoon (checked by EnvConfig when it
+    gives ``n_followers``, else against the scenario's platoon when the env is built)."""
 
     time_s: float = spec_field(domain=Real(0.0, MAX_KIDNAP_TIME_S))  # [s]
     robot: int = spec_field(1, Integer(0, MAX_KIDNAP_ROBOT))
@@ -137,3 +138,11 @@ class Kidnapping:
     def __post_init__(self) -> None:
         v.check_fields(self)
 
+
+def check_kidnapped_robots(kidnappings: tuple[Kidnapping, ...], n_followers: int, platoon: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first of ``kidnappings`` whose robot is not in a platoon
+    of ``n_followers`` followers (robots 0 .. n_followers; ``platoon`` says where that size comes from)."""
+    for k, kid in enumerate(kidnappings):
+        if kid.robot > n_followers:
+            raise ConfigError(f"EnvConfig.kidnappings[{k}].robot must be in [0, {n_followers}] (0 = the leader"
+                              f"{'; ' + platoon if platoon else ''}), got {kid.robot!r}")

@@ -28,6 +28,7 @@ import numpy as np
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
+from platoon_env.core.checks import check_scenario_fits
 from platoon_env.core.kernels import INFO_FIELDS, motion_kernel, observe_kernel
 from platoon_env.core.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
 from platoon_env.core.truth import true_track_seed
@@ -88,6 +89,7 @@ class BatchSim:
         self.num_worlds = e_n = int(num_worlds)
         # the scenario fixes the number of followers; a probe build gives the agents and bounds
         probe = make_scenario(cfg.scenario, np.random.default_rng(0), cfg.n_followers)
+        check_scenario_fits(cfg, probe)
         self.n_followers = f_n = probe.n_followers
         self.n_robots = r_n = 1 + f_n
         self.static_scenario = cfg.scenario != "random"

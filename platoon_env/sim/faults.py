@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from platoon_env.config import EnvConfig
+from platoon_env.config.faults import check_kidnapped_robots
 from platoon_env.maps.grid import OccupancyMap
 from platoon_env.util.kernels import world_kernel
 
@@ -128,6 +129,7 @@ class WorldFaults:
 
     def __init__(self, config: EnvConfig, n_worlds: int, n_robots: int, n_beams: int) -> None:
         cfg = self.config = config
+        check_kidnapped_robots(cfg.kidnappings, n_robots - 1, f"the platoon has {n_robots - 1} followers")
         e, r, b = n_worlds, n_robots, n_beams
         sub = cfg.physics_substeps
         mn = cfg.motion
@@ -179,10 +181,6 @@ class WorldFaults:
             if mn.wheel_speed_noise > 0 else 0.0
         self.slip[e] = 0.0
         self._pending[e] = sorted(cfg.kidnappings, key=lambda k: k.time_s)
-        for k in self._pending[e]:
-            if k.robot >= n_robots:
-                raise ValueError(f"EnvConfig.kidnappings: robot must be in [0, {n_robots - 1}] (0 = the leader), "
-                                 f"got {k.robot!r}")
         ps = cfg.people
         for p in range(ps.count):
             xy = self._free_point(e, away_from=poses0, min_dist_m=3.0)
