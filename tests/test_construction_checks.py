@@ -33,6 +33,7 @@ from platoon_env.core.checks import (
     check_scenario_fits,
     formation_min_distance,
 )
+from platoon_env.envs.parallel import validated_action
 from platoon_env.maps.grid import OccupancyMap
 from platoon_env.task.formation import FormationPhase, FormationSchedule, column_schedule
 from platoon_env.task.scenarios import SCENARIOS, Scenario, make_scenario
@@ -247,3 +248,70 @@ def test_a_kidnapping_of_the_last_follower_runs():
 def test_every_scenario_fits_the_default_robot_with_up_to_eight_followers(scenario):
     for n in (1, 2, 8):
         check_scenario_fits(EnvConfig(), make_scenario(scenario, np.random.default_rng(0), n))
+
+
+# ---------------------------------------------------------------------- actions and seeds
+@pytest.mark.parametrize("bad", [np.array([1 + 1j, 0.0]), np.array([True, False]), ["a", "b"], "ab", None,
+                                 np.array([object(), object()]), {"v": 1.0}])
+def test_actions_that_are_not_real_numbers_are_refused(bad):
+    with pytest.raises(ValueError, match=r"action of 'follower_1' must hold real numbers"):
+        validated_action("follower_1", bad)
+
+
+def test_int_and_float32_actions_are_taken():
+    assert validated_action("f", [1, -3]).tolist() == [1.0, -1.0]
+    assert validated_action("f", np.array([0.5, 0.25], np.float32)).tolist() == [0.5, 0.25]
+
+
+def test_the_vector_env_refuses_complex_actions():
+    env = platoon_env.vector_env(1, max_cycles=5)
+    env.reset()
+    with pytest.raises(ValueError, match="actions must hold real numbers"):
+        env.step(np.zeros((env.num_envs, 2), dtype=complex))
+
+
+def _aec_cycle(env, actions):
+    for _ in range(env.num_agents):
+        env.step(actions[env.agent_selection])
+
+
+def test_a_bad_aec_action_is_refused_at_once_and_changes_nothing():
+    """The bad action raises for the agent that gives it; a valid action follows and the episode
+    goes on exactly as one that never saw the bad action."""
+    ref, env = platoon_env.env(max_cycles=10), platoon_env.env(max_cycles=10)
+    ref.reset(seed=4)
+    env.reset(seed=4)
+    go = {"follower_1": np.array([0.3, 0.1]), "follower_2": np.array([0.2, -0.1])}
+    for bad in (np.array([np.nan, 0.0]), np.array([1 + 1j, 0.0]), np.zeros(3), "ab"):
+        with pytest.raises(ValueError, match="action of 'follower_1'"):
+            env.step(bad)
+        assert env.agent_selection == "follower_1"
+    env.step(go["follower_1"])
+    with pytest.raises(ValueError, match=r"action of 'follower_2' must be finite, got \[0.0, inf\]"):
+        env.step(np.array([0.0, np.inf]))
+    env.step(go["follower_2"])
+    _aec_cycle(ref, go)
+    for _ in range(3):
+        _aec_cycle(env, go)
+        _aec_cycle(ref, go)
+    for agent in env.agents:
+        np.testing.assert_array_equal(env.observe(agent), ref.observe(agent))
+
+
+def test_a_done_aec_agent_takes_only_none():
+    env = platoon_env.env(max_cycles=1)
+    env.reset(seed=0)
+    _aec_cycle(env, {a: np.zeros(2) for a in env.agents})
+    assert env.truncations[env.agent_selection]
+    with pytest.raises(ValueError, match=r"action of 'follower_1' must be None: the agent is done"):
+        env.step(np.zeros(2))
+    env.step(None)
+
+
+@pytest.mark.parametrize("seed", [-1, 2.5, True, "3"])
+def test_vector_env_seed_refuses_what_reset_would(seed):
+    env = platoon_env.vector_env(2, max_cycles=3)
+    with pytest.raises(ValueError, match=f"seed must be None or an integer >= 0, got {seed!r}"):
+        env.seed(seed)
+    assert env.seed(7) == [7, 7, 8, 8]
+    env.reset()

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import FollowerNavigator
@@ -22,15 +24,26 @@ from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.sim.world import World
 from platoon_env.task.scenarios import Scenario
 
-__all__ = ["PlatoonParallelEnv", "parallel_env", "env", "validated_action", "info_dict"]
+__all__ = ["PlatoonParallelEnv", "PlatoonAECEnv", "parallel_env", "env", "validated_action", "real_array", "info_dict"]
 
 _BOOL_COLUMNS = frozenset(INFO_FIELDS.index(k) for k in BOOL_INFO_FIELDS)
 
 
+def real_array(what: str, value) -> np.ndarray:
+    """``value`` as a float64 array; ``ValueError`` naming ``what`` and the value unless it holds
+    ints or floats (complex, bool, string and object arrays are refused)."""
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must hold real numbers (ints or floats), got {value!r} (dtype {raw.dtype})")
+    return raw.astype(np.float64)
+
+
 def validated_action(agent: str, action) -> np.ndarray:
-    """``action`` as a float64 ``(2,)`` array clipped to [-1, 1]; a wrong shape or a non-finite
-    value raises ``ValueError`` naming the agent and the value."""
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    """``action`` as a float64 ``(2,)`` array clipped to [-1, 1]. Raises ``ValueError`` naming the
+    agent and the value for a wrong shape, a non-finite value or a value that is not a real number:
+    complex, bool, string and object arrays are refused (a bool is not a command, and a complex
+    number would silently lose its imaginary part); Python and numpy ints and floats are taken."""
+    a = real_array(f"action of {agent!r}", action).reshape(-1)
     if a.shape != (2,):
         raise ValueError(f"action of {agent!r} must have shape (2,), got {np.shape(action)}")
     if not np.all(np.isfinite(a)):
@@ -329,8 +342,25 @@ def parallel_env(**kwargs: Any) -> PlatoonParallelEnv:
     return PlatoonParallelEnv(**kwargs)
 
 
-def env(**kwargs: Any):
-    """The AEC form of :func:`parallel_env` (``pettingzoo.utils.parallel_to_aec``, order-enforced)."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+class PlatoonAECEnv(OrderEnforcingWrapper):
+    """The AEC form of :class:`PlatoonParallelEnv` (PettingZoo's ``parallel_to_aec``, order-enforced)
+    that checks every action when it is given: :meth:`step` raises ``ValueError`` for the agent
+    selecting now (:func:`validated_action`; a done agent's action must be ``None``) before any
+    state changes, so the agent can give a valid action next. (Without this, the converter buffers
+    the bad action until the last agent acts; the parallel step then fails for every later step
+    until ``reset()``.)"""
 
-    return parallel_to_aec(parallel_env(**kwargs))
+    def step(self, action) -> None:
+        if self._has_reset and self.agents:
+            agent = self.agent_selection
+            if self.terminations[agent] or self.truncations[agent]:
+                if action is not None:
+                    raise ValueError(f"action of {agent!r} must be None: the agent is done, got {action!r}")
+            else:
+                validated_action(agent, action)
+        super().step(action)
+
+
+def env(**kwargs: Any) -> PlatoonAECEnv:
+    """The AEC form of :func:`parallel_env` (:class:`PlatoonAECEnv`)."""
+    return PlatoonAECEnv(parallel_to_aec_wrapper(parallel_env(**kwargs)))

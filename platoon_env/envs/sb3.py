@@ -29,7 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from platoon_env.config import EnvConfig
-from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS
+from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, make_generator
 from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.envs.vector import EpisodeSeeds, FollowerBatch
 
@@ -83,9 +83,12 @@ class PlatoonVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ VecEnv API
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """World ``e`` is reset with ``seed + e`` at the next :meth:`reset` (returned per entry)."""
+        """World ``e`` is reset with ``seed + e`` at the next :meth:`reset` (returned per entry).
+        ``seed``: None (fresh entropy) or an integer >= 0, as for ``reset(seed=...)``; anything else
+        raises ``ValueError`` naming it, here rather than at the next reset."""
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
+        make_generator(seed)  # the check reset(seed=...) makes: ValueError unless an integer >= 0
         self._world_seeds = [int(seed) + e for e in range(self.n_worlds)]
         return [self._world_seeds[e] for e, _ in self.slots]
 

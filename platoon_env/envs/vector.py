@@ -26,6 +26,7 @@ from gymnasium.vector.utils import batch_space
 from platoon_env.config import EnvConfig
 from platoon_env.control.controller import PaperControlLaw
 from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS, BatchSim
+from platoon_env.envs.parallel import real_array
 from platoon_env.envs.spaces import action_space, observation_space
 
 __all__ = ["FollowerBatch", "PlatoonFollowerVectorEnv", "EpisodeSeeds"]
@@ -117,7 +118,7 @@ class FollowerBatch:
     def validate(self, actions, shape: tuple[int, ...]) -> np.ndarray:
         """``actions`` as float64 of ``shape`` (learners only), finite, clipped to [-1, 1]; errors
         name the world and the agent."""
-        a = np.asarray(actions, dtype=np.float64)
+        a = real_array("actions", actions)
         if a.shape != shape:
             raise ValueError(f"actions must have shape {shape} (worlds x learning followers x 2), got "
                              f"{np.shape(actions)}")
