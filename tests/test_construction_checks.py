@@ -5,6 +5,7 @@ strict JSON."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -315,3 +316,25 @@ def test_vector_env_seed_refuses_what_reset_would(seed):
         env.seed(seed)
     assert env.seed(7) == [7, 7, 8, 8]
     env.reset()
+
+
+# ---------------------------------------------------------------------- results files
+def _no_constants(name):
+    raise AssertionError(f"results.json holds the bare constant {name}")
+
+
+def test_evaluate_writes_strict_json_with_counts_where_a_figure_is_undefined(tmp_path):
+    from training.evaluate import PolicySpec, evaluate
+
+    evaluate([PolicySpec("baseline", "baseline")], tmp_path / "ev", episodes=1, paper_episodes=1, max_cycles=50,
+             progress=False)
+    data = json.loads((tmp_path / "ev" / "results.json").read_text(), parse_constant=_no_constants)
+    for block in data["scenarios"].values():
+        res = block["results"]["baseline"]
+        for row in res["per_follower"]:
+            assert row["steps"] == 50 and row["steady_samples"] == 0  # 5 s: no steady state yet
+            assert row["track_rms_ss"] is None and row["gap_max_ss"] is None
+            assert row["track_rms"] is not None and math.isfinite(row["track_rms"])
+        assert res["summary"]["track_rms_ss"] == {"mean": None, "std": None, "n": 0}
+        assert res["summary"]["track_rms"]["n"] == len(res["per_follower"])
+    assert "–" in (tmp_path / "ev" / "results.md").read_text()

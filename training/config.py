@@ -281,10 +281,11 @@ def env_config_from_dict(data: dict[str, Any], where: str = "env_config", strict
 
 
 def save_json(path: Path, data: Any) -> None:
-    """Write ``data`` as JSON under a temporary name renamed to ``path`` when complete."""
-    from platoon_env.util.files import atomic_write_text
+    """Write ``data`` as strict JSON (a non-finite number is ``null``) under a temporary name renamed
+    to ``path`` when complete (:func:`platoon_env.util.files.atomic_save_json`)."""
+    from platoon_env.util.files import atomic_save_json
 
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
+    atomic_save_json(path, data)
 
 
 def load_run_config(model_path: Path) -> tuple[Path, dict[str, Any]] | None:

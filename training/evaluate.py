@@ -25,6 +25,7 @@ import numpy as np
 
 from platoon_env.analysis.metrics import STEADY_STATE_EXCLUDE_S
 from platoon_env.config import MAX_CYCLES, EnvConfig, ObservationConfig
+from platoon_env.util.files import atomic_path, atomic_write_text
 from training.config import env_config_to_dict, save_json
 from training.seeds import TEST_SEED_START
 
@@ -166,9 +167,11 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
             for seed in seeds:
                 log = run_episode(env, policy, seed=seed)
                 for agent in log.agents:
-                    row = _follower_row(follower_summary(log, agent))
-                    rows.append({"seed": seed, "agent": agent, **row})
                     inf, mask = log.infos[agent], log.steady_mask(agent)
+                    summary = follower_summary(log, agent)
+                    # a figure over no samples (an episode too short for a steady state) is null
+                    rows.append({"seed": seed, "agent": agent, **_follower_row(summary),
+                                 "steps": summary["steps"], "steady_samples": int(np.count_nonzero(mask))})
                     track_ss.append(inf["tracking_error_m"][mask])
                     gap_ss.append(np.abs(inf["gap_error_m"][mask]))
             env.close()
@@ -195,13 +198,14 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
                        "steady_state_exclude_s": STEADY_STATE_EXCLUDE_S,
                        "statistic": "mean ± std over follower-episodes"}
     save_json(out / "results.json", results)
-    (out / "results.md").write_text(markdown_report(results))
-    plot_errors(samples, out / "errors.png")
+    atomic_write_text(out / "results.md", markdown_report(results))
+    with atomic_path(out / "errors.png") as tmp:
+        plot_errors(samples, tmp)
     return results
 
 
 def _fmt(stat: dict[str, float], unit: str) -> str:
-    if not np.isfinite(stat["mean"]):
+    if stat["mean"] is None or not np.isfinite(stat["mean"]):  # no samples (null in results.json)
         return "–"
     if unit == "m":  # the table shows millimetres
         return f"{1e3 * stat['mean']:.1f} ± {1e3 * stat['std']:.1f}"
