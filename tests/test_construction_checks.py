@@ -219,6 +219,13 @@ def test_formation_min_distance_is_exact_between_breakpoints():
     cross = FormationSchedule((FormationPhase(0.0, (-1.0,), (1.0,)), FormationPhase(50.0, (1.0,), (1.0,))))
     assert formation_min_distance(cross) == pytest.approx((1.0, 60.0, 0, 1))
     assert formation_min_distance(column_schedule(3, 1.7))[0] == pytest.approx(1.7)
+    # with steps (infinite rates) the swap is a jump, checked as a straight move: they meet at the change
+    steps = FormationSchedule(swap.phases, math.inf, math.inf)
+    assert formation_min_distance(steps)[:1] == pytest.approx((0.0,))
+    # and the new set-points after a step are checked too: here follower 1 jumps next to the leader
+    jump = FormationSchedule((FormationPhase(0.0, (0.0,), (2.0,)), FormationPhase(10.0, (0.0,), (0.4,))),
+                             math.inf, math.inf)
+    assert formation_min_distance(jump)[0] == pytest.approx(0.4)
 
 
 def test_the_paper_formation_leaves_room_for_the_default_robot():

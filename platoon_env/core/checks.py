@@ -94,7 +94,8 @@ def formation_min_distance(schedule: FormationSchedule) -> tuple[float, float, i
     """``(distance [m], t [s], i, j)``: the smallest distance between the set-points of two robots
     ``i < j`` (0 the leader at offset 0, gap 0) over the whole schedule, in formation coordinates
     (offset, gap), and when it occurs. Exact: between the phase starts and the instants a ramp
-    ends, every set-point moves on a straight line."""
+    ends, every set-point moves on a straight line (a step, at an infinite rate, is checked as a
+    straight move from the old set-points to the new ones)."""
     times = _breakpoints(schedule)
     pts = np.stack([_setpoint_positions(schedule, t) for t in times])  # (T, R, 2)
     rel = pts[:, :, None, :] - pts[:, None, :, :]  # (T, R, R, 2)
@@ -128,7 +129,8 @@ def _breakpoints(schedule: FormationSchedule) -> list[float]:
         times.add(ph.start_s)
         d1, d2 = schedule.setpoints(ph.start_s)
         for now, target, rate in ((d1, ph.d1_m, schedule.d1_rate_mps), (d2, ph.d2_m, schedule.d2_rate_mps)):
-            if np.isinf(rate):
+            if np.isinf(rate):  # a step: the new set-points hold from just after the start
+                times.add(float(np.nextafter(ph.start_s, np.inf)))
                 continue
             reach = ph.start_s + np.abs(np.asarray(target) - now) / rate
             times.update(float(t) for t in reach if t < end)
