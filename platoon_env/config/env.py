@@ -10,7 +10,7 @@ from platoon_env.config import _validate as v
 from platoon_env.config._validate import ConfigError
 from platoon_env.config.comms import CommsSpec
 from platoon_env.config.control import ControllerGains, PathConfig
-from platoon_env.config.faults import Kidnapping, LaserFaults, MotionNoise, PeopleSpec
+from platoon_env.config.faults import Kidnapping, LaserFaults, MotionNoise, PeopleSpec, check_kidnapped_robots
 from platoon_env.config.robot import LaserSpec, OdometryNoise, RobotSpec
 from platoon_env.config.safety import SafetySpec
 from platoon_env.config.task import ObservationConfig, RewardConfig
@@ -108,6 +108,22 @@ class EnvConfig:
         if self.observation.include_scan and self.observation.scan_sectors > fewest:
             raise ConfigError(f"ObservationConfig.scan_sectors must be <= the fewest LaserSpec.n_beams ({fewest}), "
                               f"got {self.observation.scan_sectors!r}")
+        self._check_cross_fields()
+
+    def _check_cross_fields(self) -> None:
+        """Constraints between fields of different specs (those that need the built scenario are
+        checked when the env is built: :func:`platoon_env.core.checks.check_scenario_fits`)."""
+        if self.n_followers is not None:
+            check_kidnapped_robots(self.kidnappings, self.n_followers, f"n_followers = {self.n_followers}")
+        lf = self.laser_faults
+        nearest = max(las.min_range_m for las in (self.lasers or (self.laser,)))
+        if lf.spurious_probability > 0.0 and lf.spurious_max_range_m <= nearest:
+            raise ConfigError(f"LaserFaults.spurious_max_range_m must be > LaserSpec.min_range_m ({nearest}) when "
+                              f"spurious returns are on, got {lf.spurious_max_range_m!r}")
+        weakest = min(r.max_accel_mps2 for r in (self.robots or (self.robot,)))
+        if self.safety.brake_decel_mps2 > weakest:
+            raise ConfigError(f"SafetySpec.brake_decel_mps2 must be <= RobotSpec.max_accel_mps2 ({weakest}): the "
+                              f"governor plans stops the robot can make, got {self.safety.brake_decel_mps2!r}")
 
     def _check_per_robot(self) -> None:
         """``robots`` / ``lasers``: tuples of specs, one per robot when ``n_followers`` says how many;

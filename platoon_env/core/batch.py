@@ -28,6 +28,7 @@ import numpy as np
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import PathBatch
+from platoon_env.core.checks import check_scenario_fits
 from platoon_env.core.kernels import motion_kernel, record_kernel, task_kernel
 from platoon_env.core.localization import PREHISTORY_SPACING_M, LocalizationBatch, own_positions
 from platoon_env.core.state import (
@@ -111,6 +112,7 @@ class BatchSim:
         # the scenario fixes the number of followers; a probe build gives the agents and bounds
         self.scenario = get_scenario(cfg.scenario)
         probe = self._probe = self.scenario.build(np.random.default_rng(0), cfg.n_followers)
+        check_scenario_fits(cfg, probe)
         self.n_followers = f_n = probe.n_followers
         self.n_robots = 1 + f_n
         self.static_scenario = not self.scenario.randomized

@@ -14,13 +14,24 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["validated_action", "validated_batch", "combine_residual", "check_residual_scale"]
+__all__ = ["validated_action", "validated_batch", "real_array", "combine_residual", "check_residual_scale"]
+
+
+def real_array(what: str, value) -> np.ndarray:
+    """``value`` as a float64 array; ``ValueError`` naming ``what`` and the value unless it holds
+    ints or floats (complex, bool, string and object arrays are refused)."""
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must hold real numbers (ints or floats), got {value!r} (dtype {raw.dtype})")
+    return raw.astype(np.float64)
 
 
 def validated_action(agent: str, action) -> np.ndarray:
-    """``action`` as a float64 ``(2,)`` array clipped to [-1, 1]; a wrong shape or a non-finite
-    value raises ``ValueError`` naming the agent and the value."""
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    """``action`` as a float64 ``(2,)`` array clipped to [-1, 1]. Raises ``ValueError`` naming the
+    agent and the value for a wrong shape, a non-finite value or a value that is not a real number:
+    complex, bool, string and object arrays are refused (a bool is not a command, and a complex
+    number would silently lose its imaginary part); Python and numpy ints and floats are taken."""
+    a = real_array(f"action of {agent!r}", action).reshape(-1)
     if a.shape != (2,):
         raise ValueError(f"action of {agent!r} must have shape (2,), got {np.shape(action)}")
     if not np.all(np.isfinite(a)):
@@ -31,7 +42,7 @@ def validated_action(agent: str, action) -> np.ndarray:
 def validated_batch(actions, shape: tuple[int, ...], agents: Sequence[str]) -> np.ndarray:
     """``actions`` as float64 of ``shape`` (worlds x agents x 2), finite, clipped to [-1, 1]; errors
     name the world and the agent (``agents[j]`` is column ``j``)."""
-    a = np.asarray(actions, dtype=np.float64)
+    a = real_array("actions", actions)
     if a.shape != shape:
         raise ValueError(f"actions must have shape {shape} (worlds x learning followers x 2), got "
                          f"{np.shape(actions)}")

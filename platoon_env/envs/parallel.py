@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from platoon_env.config import EnvConfig
 from platoon_env.control.navigator import FollowerNavigator
@@ -25,7 +27,8 @@ from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.sim.world import World
 from platoon_env.task.scenarios import Setup
 
-__all__ = ["PlatoonParallelEnv", "parallel_env", "env"]
+__all__ = ["PlatoonParallelEnv", "PlatoonAECEnv", "parallel_env", "env"]
+
 
 class PlatoonParallelEnv(ParallelEnv):
     """Leader-follower platooning of differential-drive robots (Esaka et al.), PettingZoo parallel API.
@@ -290,11 +293,28 @@ def parallel_env(**kwargs: Any) -> PlatoonParallelEnv:
     return PlatoonParallelEnv(**kwargs)
 
 
-def env(**kwargs: Any):
-    """The AEC form of :func:`parallel_env` (``pettingzoo.utils.parallel_to_aec``, order-enforced)."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+class PlatoonAECEnv(OrderEnforcingWrapper):
+    """The AEC form of :class:`PlatoonParallelEnv` (PettingZoo's ``parallel_to_aec``, order-enforced)
+    that checks every action when it is given: :meth:`step` raises ``ValueError`` for the agent
+    selecting now (:func:`validated_action`; a done agent's action must be ``None``) before any
+    state changes, so the agent can give a valid action next. (Without this, the converter buffers
+    the bad action until the last agent acts; the parallel step then fails for every later step
+    until ``reset()``.)"""
 
-    return parallel_to_aec(parallel_env(**kwargs))
+    def step(self, action) -> None:
+        if self._has_reset and self.agents:
+            agent = self.agent_selection
+            if self.terminations[agent] or self.truncations[agent]:
+                if action is not None:
+                    raise ValueError(f"action of {agent!r} must be None: the agent is done, got {action!r}")
+            else:
+                validated_action(agent, action)
+        super().step(action)
+
+
+def env(**kwargs: Any) -> PlatoonAECEnv:
+    """The AEC form of :func:`parallel_env` (:class:`PlatoonAECEnv`)."""
+    return PlatoonAECEnv(parallel_to_aec_wrapper(parallel_env(**kwargs)))
 
 
 def _docstring_tables() -> dict[str, str]:

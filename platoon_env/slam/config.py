@@ -254,7 +254,8 @@ class SlamConfig:
         v.positive_int(o, "n_candidates", self.n_candidates)
         v.positive_int(o, "rounds", self.rounds)
         v.in_range(o, "round_shrink", self.round_shrink, 0.0, 1.0, lo_open=True)
-        for name in ("spread_xy_base_m", "spread_xy_per_m", "spread_xy_per_rad", "spread_theta_base_rad",
+        v.positive(o, "spread_xy_base_m", self.spread_xy_base_m)  # the candidates' scale: zero divides
+        for name in ("spread_xy_per_m", "spread_xy_per_rad", "spread_theta_base_rad",
                      "spread_theta_per_rad", "spread_theta_per_m"):
             v.non_negative(o, name, getattr(self, name))
         v.one_of(o, "sampling", self.sampling, SAMPLINGS)
