@@ -76,15 +76,15 @@ lint: $(STAMP)-test
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache runs
 
-# The shipped policy policies/ppo_residual (training/RESULTS.md): PPO in residual mode on the random
+# The shipped policy training/policies/ppo_residual (training/RESULTS.md): PPO in residual mode on the random
 # scenario, ground truth, 1.5M follower steps on the batched vector env; then its evaluation on the
 # held-out seeds.
 .PHONY: train-policy
 train-policy: $(STAMP)-test
 	nice -n 10 $(VENV)/bin/platoon train --algo ppo --residual --reward gap_weight_per_m2=40 --timesteps 1500000 \
 		--seed 0 --overwrite --out runs/ppo_residual
-	mkdir -p policies/ppo_residual
+	mkdir -p training/policies/ppo_residual
 	cp runs/ppo_residual/model.zip runs/ppo_residual/vecnormalize.pkl runs/ppo_residual/config.json \
-		runs/ppo_residual/train_summary.json policies/ppo_residual/
-	nice -n 10 $(VENV)/bin/platoon evaluate --policy baseline --policy random --policy policies/ppo_residual \
+		runs/ppo_residual/train_summary.json training/policies/ppo_residual/
+	nice -n 10 $(VENV)/bin/platoon evaluate --policy baseline --policy random --policy ppo_residual \
 		--episodes 20 --paper-episodes 1 --out runs/eval_ppo_residual

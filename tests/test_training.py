@@ -258,7 +258,7 @@ def test_cli_errors_are_one_line(argv, message, capsys, tmp_path, monkeypatch):
         assert not (tmp_path / "x").exists()  # rejected before anything is written
 
 
-SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "ppo_residual"
+SHIPPED = Path(__file__).resolve().parents[1] / "training" / "policies" / "ppo_residual"
 
 
 @pytest.mark.skipif(not (SHIPPED / "model.zip").is_file(), reason="no shipped policy")

@@ -22,7 +22,8 @@ module                 what it holds
 
 The Gymnasium single-agent view is :class:`platoon_env.envs.single.PlatoonFollowerEnv`
 (``gymnasium.make("platoon_env/PlatoonFollower-v1")`` after ``import platoon_env.envs``).
-The shipped policy lives in ``policies/`` (see ``training/RESULTS.md``).
+The shipped policies live in ``training/policies/`` (package data; :func:`training.policy.shipped_policy`,
+see ``training/RESULTS.md``).
 """
 
 __all__: list[str] = []

@@ -10,6 +10,11 @@ A run folder written by ``platoon train`` holds::
 
 :func:`load_policy` finds the statistics and the configuration beside the zip (or one folder up
 for the configuration), so the residual mode and the observation layout come with the model.
+
+The policies shipped with the package are run folders of the same shape in ``training/policies/``
+(package data, installed with the wheel): :func:`shipped_policy` gives the folder of one by name,
+and :func:`resolve_model_path` takes that name wherever it takes a path (``platoon evaluate
+--policy ppo_residual``) unless a file or folder of that name exists.
 """
 
 from __future__ import annotations
@@ -28,7 +33,11 @@ from platoon_env.config import EnvConfig
 from platoon_env.envs.single import combine_residual
 from training.config import env_config_from_dict, load_run_config
 
-__all__ = ["LoadedModel", "LearnedPolicy", "load_model", "resolve_model_path"]
+__all__ = ["LoadedModel", "LearnedPolicy", "load_model", "resolve_model_path", "shipped_policy",
+           "shipped_policy_names", "SHIPPED_POLICIES_DIR"]
+
+#: the folder of the shipped policies (one run folder per policy; package data)
+SHIPPED_POLICIES_DIR = Path(__file__).resolve().parent / "policies"
 
 
 @dataclass
@@ -43,9 +52,27 @@ class LoadedModel:
     run_config: dict[str, Any] | None
 
 
+def shipped_policy_names() -> tuple[str, ...]:
+    """Names of the policies shipped with the package (folders of :data:`SHIPPED_POLICIES_DIR`)."""
+    if not SHIPPED_POLICIES_DIR.is_dir():
+        return ()
+    return tuple(sorted(p.name for p in SHIPPED_POLICIES_DIR.iterdir() if (p / "model.zip").is_file()))
+
+
+def shipped_policy(name: str = "ppo_residual") -> Path:
+    """The run folder of the shipped policy ``name`` (pass it to :func:`load_model`)."""
+    names = shipped_policy_names()
+    if name not in names:
+        raise ValueError(f"no shipped policy {name!r}; shipped: {', '.join(names) or 'none'}")
+    return SHIPPED_POLICIES_DIR / name
+
+
 def resolve_model_path(spec: str | Path) -> Path:
-    """``PATH.zip``, or a run folder (its ``model.zip``)."""
+    """``PATH.zip``, a run folder (its ``model.zip``), or the name of a shipped policy
+    (:func:`shipped_policy_names`) when no file or folder of that name exists."""
     p = Path(spec)
+    if not p.exists() and str(spec) in shipped_policy_names():
+        p = shipped_policy(str(spec))
     if p.is_dir():
         p = p / "model.zip"
     if p.suffix != ".zip":
