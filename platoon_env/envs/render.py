@@ -35,7 +35,7 @@ class Renderer:
         self.scale = min(1.0, max_size_px / max(h, w))  # pixels per cell
         self.size = (max(int(round(w * self.scale)), 1), max(int(round(h * self.scale)), 1))
         grey = np.where(m.blocked, 40, 245).astype(np.uint8)[::-1]  # row 0 is the bottom
-        self._background = Image.fromarray(grey, mode="L").resize(self.size, Image.NEAREST).convert("RGB")
+        self._background = Image.fromarray(grey).resize(self.size, Image.Resampling.NEAREST).convert("RGB")
         self._map = m
         self._fig = None
         self._im = None
