@@ -32,6 +32,7 @@ import argparse
 import json
 import math
 import platform
+import sys
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -88,7 +89,7 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
 
     env = platoon_env.parallel_env(scenario=scenario, localization=localization,
                                    render_mode="rgb_array" if figures else None)
-    _compile_kernels(env.config, seed)
+    _compile_kernels(env.config, seed, progress)
     policy = PaperController.for_env(env)
     frame_every = max(int(round(env.scenario.duration_s / env.config.control_period_s / GIF_FRAMES)), 1)
     log = run_episode(env, policy, seed=seed, progress=progress, frame_every=frame_every if figures else None)
@@ -107,6 +108,8 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
     }
     if figures:
+        if progress:
+            print(f"writing {', '.join(OUTPUT_FILES[1:])} ...", file=sys.stderr, flush=True)
         files, summary["figures_wall_time_s"] = _figures(env, log, folder)
         summary["files"] = {k: str(out / Path(v).name) for k, v in files.items()}  # where they end up
     summary["total_wall_time_s"] = log.wall_time_s + summary.get("figures_wall_time_s", 0.0)
@@ -115,10 +118,12 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
     return summary
 
 
-def _compile_kernels(config, seed: int) -> None:
+def _compile_kernels(config, seed: int, progress: bool = False) -> None:
     """On a fresh install, compile the SLAM kernel in a second process while this one compiles the
     rest by stepping a ground-truth copy of the env (:mod:`platoon_env.core.precompile`: the first run
-    waits for the larger of the two instead of their sum). A no-op once the kernels are cached."""
+    waits for the larger of the two instead of their sum). A no-op once the kernels are cached.
+    With ``progress`` it says so on stderr (the wait has no progress to show)."""
+    import time
     from dataclasses import replace
 
     import platoon_env
@@ -128,12 +133,18 @@ def _compile_kernels(config, seed: int) -> None:
     job = start_slam_compile(config)
     if job is None:
         return
+    t0 = time.perf_counter()
+    if progress:
+        print("compiling the simulation kernels (first run only, 20-30 s on two free cores; cached afterwards) ...",
+              file=sys.stderr, flush=True)
     gt = platoon_env.parallel_env(config=replace(config, localization="ground_truth"))
     policy = PaperController.for_env(gt)
     obs, _ = gt.reset(seed=seed)
     for _ in range(2 * config.steps_per_scan + 1):
         obs, *_ = gt.step(policy.act(obs))
     job.wait()
+    if progress:
+        print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 
 def _figures(env, log, out: Path) -> tuple[dict[str, str], float]:

@@ -48,7 +48,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
                    help="cap every episode at this many steps")
     p.add_argument("--seed-start", type=int_arg("--seed-start", 0, MAX_SEED - MAX_EPISODES), default=TEST_SEED_START,
                    help=f"first episode seed (default {TEST_SEED_START}: the test seeds, disjoint from training)")
-    p.add_argument("--quiet", action="store_true", help="no per-policy progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no per-policy lines")
 
 
 def run_from_args(args: argparse.Namespace) -> int:

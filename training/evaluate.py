@@ -141,6 +141,11 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
     from training.policy import LearnedPolicy
 
     plan = [(sc, n) for sc, n in (("paper", paper_episodes), ("random", episodes)) if n > 0]
+    bar = None
+    if progress:  # one bar over every episode of every policy (its ETA is the whole evaluation's)
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs) * sum(n for _, n in plan), unit="episode", desc="evaluate", mininterval=1.0)
     results: dict[str, Any] = {"scenarios": {}, "policies": {}}
     samples: dict[str, dict[str, dict[str, list[np.ndarray]]]] = {}
     for scenario, n in plan:
@@ -165,6 +170,8 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
             t0 = time.perf_counter()
             for seed in seeds:
                 log = run_episode(env, policy, seed=seed)
+                if bar is not None:
+                    bar.update(1)
                 for agent in log.agents:
                     row = _follower_row(follower_summary(log, agent))
                     rows.append({"seed": seed, "agent": agent, **row})
@@ -180,11 +187,13 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
             res_sc[spec.name] = {"summary": agg, "per_follower": rows, "wall_time_s": wall,
                                  "env_config": env_config_to_dict(cfg)}
             samples[scenario][spec.name] = {"track": track_ss, "gap": gap_ss}
-            if progress:
-                print(f"{scenario:>6} {spec.name:<24} {n} episodes in {wall:5.1f} s: steady RMS tracking "
-                      f"{agg['track_rms_ss']['mean']:.4f} m, gap {agg['gap_rms_ss']['mean']:.4f} m, "
-                      f"collisions {agg['collisions']}", file=sys.stderr)
+            if bar is not None:
+                bar.write(f"{scenario:>6} {spec.name:<24} {n} episodes in {wall:5.1f} s: steady RMS tracking "
+                          f"{agg['track_rms_ss']['mean']:.4f} m, gap {agg['gap_rms_ss']['mean']:.4f} m, "
+                          f"collisions {agg['collisions']}", file=sys.stderr)
         results["scenarios"][scenario] = {"seeds": seeds, "results": res_sc}
+    if bar is not None:
+        bar.close()
     for spec in specs:
         entry: dict[str, Any] = {"kind": spec.kind, "path": str(spec.path) if spec.path else None}
         if spec.kind == "learned":
