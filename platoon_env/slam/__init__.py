@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib
 
+import platoon_env.config  # noqa: F401  (first: it imports slam.config itself; the other order is a cycle)
 from platoon_env.slam.config import PRESETS, SlamConfig, preset
 
 __all__ = [
