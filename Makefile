@@ -1,12 +1,15 @@
 # Set-up and entry points. `make test` and `make demo` work on a fresh clone: they create .venv,
 # install what the target needs (skipping what is already there) and run.
 #
-#   make test              install core + render + train + rllib + slam + dev extras, run the test suite
+#   make test              install core + render + train + rllib + slam + dev + docs extras, run the test suite
 #   make demo              install core + render, run the paper's experiment (`platoon demo`)
 #   make bench             speed benchmarks (ray casting, SLAM update, vector env vs v0, the demo's run and compile)
 #   make bench-paper       accuracy of the paper's experiment over 6 seeds (benchmarks/bench_paper.py)
 #   make bench-logs        SLAM on the nine real laser logs, three presets, 8 seeds (benchmarks/bench_slam_logs.py)
 #   make lint              ruff
+#   make docs              the documentation site, built strictly (a warning is an error) into build/site
+#   make check-wheel       build the sdist and wheel, install the wheel in a fresh venv outside the repo,
+#                          run `platoon demo` and load the shipped policy from there (tests/test_wheel.py)
 #
 # Variables a user can override:
 #   PYTHON=python3.11      interpreter used to create the venv
@@ -22,7 +25,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check
 STAMP := $(VENV)/.stamp
 
-.PHONY: test demo bench bench-paper bench-logs lint install-core install-test clean
+.PHONY: test demo bench bench-paper bench-logs lint docs check-wheel install-core install-test clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -38,8 +41,8 @@ $(STAMP)-torch: | $(PY)
 $(STAMP)-test: pyproject.toml $(STAMP)-torch | $(PY)
 	@# pin torch to the build already installed, so no extra (ray's included) can swap in a CUDA build
 	$(PY) -c "import torch; print('torch==' + torch.__version__)" > $(VENV)/torch-constraint.txt
-	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,slam,dev]"
-	@touch $@ $(STAMP)-core
+	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,slam,dev,docs]"
+	@touch $@ $(STAMP)-core $(STAMP)-docs
 
 install-core: $(STAMP)-core
 install-test: $(STAMP)-test
@@ -71,10 +74,23 @@ bench-logs: $(STAMP)-slam
 	$(PY) benchmarks/bench_slam_logs.py --jobs 2
 
 lint: $(STAMP)-test
-	$(PY) -m ruff check platoon_env baselines training tests benchmarks platoon_cli
+	$(PY) -m ruff check platoon_env baselines training tests benchmarks platoon_cli docs/hooks
+
+$(STAMP)-docs: pyproject.toml $(STAMP)-core | $(PY)
+	$(PIP) install -q -e ".[render,docs]"
+	@touch $@
+
+# offline: no web fonts or CDN (mkdocs.yml); the reference pages are generated from the code
+# (the test install has the docs extra too: after `make test` this installs nothing)
+docs: $(STAMP)-docs
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
+
+# ~3-4 min on 2 cores (the fresh venv's install and the first demo's compile); TORCH as above
+check-wheel: $(STAMP)-test
+	PLATOON_CHECK_WHEEL=1 PLATOON_TORCH="$(TORCH)" $(PY) -m pytest -q -s -p no:cacheprovider --durations=3 tests/test_wheel.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache runs
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache runs
 
 # The shipped policy training/policies/ppo_residual (training/RESULTS.md): PPO in residual mode on the random
 # scenario, ground truth, 1.5M follower steps on the batched vector env; then its evaluation on the
