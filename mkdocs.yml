@@ -77,6 +77,6 @@ nav:
   - SLAM on real logs: slam-logs.md
   - CLI reference: cli.md
   - API reference:
-      - api/index.md
+      - Overview: api/index.md
   - Changelog: changelog.md
   - History: history.md

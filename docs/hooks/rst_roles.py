@@ -6,7 +6,7 @@ literally; before mkdocstrings renders them this extension rewrites
 * roles ``:class:`~a.b.C```, ``:func:`a.b```, ``:data:`x```, ... as code spans (`` `C` ``,
   `` `a.b` ``; ``~`` keeps the last name, ``text <target>`` the text);
 * a paragraph ending in ``::`` (a literal block follows) to end in ``:``;
-* simple tables (rows of ``=====  ====`` borders) as fenced text blocks, aligned as written;
+* simple tables (between ``=====  ====`` borders) as fenced text blocks, aligned as written;
 * an argument entry naming several parameters (``sx, sy: sensor position``) as one entry per name
   (the second ``sy: as sx``), so the Google-style parser can check each name against the signature.
 
@@ -35,18 +35,20 @@ def _role(match: re.Match) -> str:
 
 
 def _fence_tables(text: str) -> str:
-    """Wrap each reST simple table (three border lines: top, under the header, bottom) in a fence."""
+    """Wrap each reST simple table in a fence: from a border line to the border line that a blank
+    line (or the end) follows — a header's underline is followed by rows, the closing border is not."""
     lines = text.split("\n")
     out: list[str] = []
     i = 0
     while i < len(lines):
         if TABLE_BORDER.match(lines[i]):
-            borders = [j for j in range(i, len(lines)) if TABLE_BORDER.match(lines[j])][:3]
-            if len(borders) == 3:
+            end = next((j for j in range(i + 1, len(lines)) if TABLE_BORDER.match(lines[j])
+                        and (j + 1 == len(lines) or not lines[j + 1].strip())), None)
+            if end is not None:
                 indent = len(lines[i]) - len(lines[i].lstrip())
-                block = [line[indent:] for line in lines[i:borders[2] + 1]]
+                block = [line[indent:] for line in lines[i:end + 1]]
                 out += [" " * indent + "```text", *(" " * indent + b for b in block), " " * indent + "```"]
-                i = borders[2] + 1
+                i = end + 1
                 continue
         out.append(lines[i])
         i += 1
@@ -87,7 +89,10 @@ def markdown_of(docstring: str) -> str:
 
 
 class RstRoles(griffe.Extension):
-    def on_object(self, *, obj, loader, **kwargs) -> None:
+    def on_object(self, *, obj, loader, **kwargs) -> None:  # every object below a top-level package
         if obj.is_alias or obj.docstring is None:
             return
         obj.docstring.value = markdown_of(obj.docstring.value)
+
+    def on_package(self, *, pkg, loader, **kwargs) -> None:  # a top-level package itself
+        self.on_object(obj=pkg, loader=loader)
