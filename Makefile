@@ -85,7 +85,8 @@ $(STAMP)-docs: pyproject.toml $(STAMP)-core | $(PY)
 docs: $(STAMP)-docs
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
 
-# ~3-4 min on 2 cores (the fresh venv's install and the first demo's compile); TORCH as above
+# minutes, not seconds (a fresh venv with torch, then a first demo that compiles every kernel): its own
+# target, not part of `make test`; TORCH as above
 check-wheel: $(STAMP)-test
 	PLATOON_CHECK_WHEEL=1 PLATOON_TORCH="$(TORCH)" $(PY) -m pytest -q -s -p no:cacheprovider --durations=3 tests/test_wheel.py
 
