@@ -268,13 +268,18 @@ class ScanMatcherSLAM:
             return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
         return self._initial.copy() if self._tracker is None else self.grid_frame.to_world(self._tracker.pose)
 
-    def update(self, ranges_m, odom_pose) -> SlamStep:
-        """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
+    def update(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
+        """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan.
+
+        ``odometry_known=False``: the odometry step since the previous scan is unknown (an
+        implausible jump of a logged odometry): the prediction is the previous pose, searched with
+        the recovery search's spread (``SlamConfig.recovery_search``; the correlative front end:
+        its ``csm_recover_*`` window), the uncertainty grown by that spread."""
         if self.submap_slam is not None:
-            return self._update_submaps(ranges_m, odom_pose)
+            return self._update_submaps(ranges_m, odom_pose, odometry_known)
         core = self._core
         if core is None:
-            return self._update_reference(ranges_m, odom_pose)
+            return self._update_reference(ranges_m, odom_pose, odometry_known)
         r = _ranges(self.geometry, ranges_m)
         odom = _odometry(odom_pose)
         first = not core.init[0]
@@ -284,24 +289,39 @@ class ScanMatcherSLAM:
                                                  self.config)
                 core.set_frame(self.grid_frame)
             core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
-        row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+        if odometry_known or first:
+            row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+        else:
+            row = self._run_without_odometry(core, r, odom)
         guard = self.config.guard
         sigma = (0.0 if first else row[fused.O_SIGMA]) if guard else math.nan
         return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row, guard),
                         sigma)
 
-    def _update_submaps(self, ranges_m, odom_pose) -> SlamStep:
+    def _run_without_odometry(self, core: _FusedCore, r: np.ndarray, odom: np.ndarray) -> list:
+        """One fused update with a zero increment (the stored odometry set to ``odom``) and the
+        recovery search's base spreads in place of the search's."""
+        fp = core.fp
+        saved = fp[fused.F_XY_BASE], fp[fused.F_TH_BASE]
+        core.trk[0, 3:6] = odom
+        fp[fused.F_XY_BASE], fp[fused.F_TH_BASE] = fp[fused.F_REC_XY_BASE], fp[fused.F_REC_TH_BASE]
+        try:
+            return core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+        finally:
+            fp[fused.F_XY_BASE], fp[fused.F_TH_BASE] = saved
+
+    def _update_submaps(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
         """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
         its quality (mean likelihood-field value at the returns, 0..1)."""
         first = not self.submap_slam.poses
-        st = self.submap_slam.update(_ranges(self.geometry, ranges_m), _odometry(odom_pose))
+        st = self.submap_slam.update(_ranges(self.geometry, ranges_m), _odometry(odom_pose), odometry_known)
         if first:
             return SlamStep(st.pose, None, 0.0)
         m = MatchResult._of(st.pose.copy(), st.prediction, st.quality, math.nan, st.accepted, 0, 0, st.recovered,
                             False, st.uncertainty_m, st.quality, st.rejected)
         return SlamStep(st.pose, m, st.uncertainty_m)
 
-    def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
+    def _update_reference(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
         """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
         pts = scan_points(ranges_m, self.geometry, self.config)
         match = None
@@ -309,7 +329,11 @@ class ScanMatcherSLAM:
             self.grid_frame = _initial_frame(self._initial, pts.hits_xy_m, self.config)
             self._tracker = PoseTracker(self.grid_frame.to_grid(self._initial), odom_pose)
         else:
-            match = self._tracker.step(odom_pose, pts.hits_xy_m, self.env_map, self.config, self._rng)
+            cfg = self.config
+            if not odometry_known:
+                self._tracker.odom = as_pose(odom_pose, "odometry pose")
+                cfg = cfg.recovery_search
+            match = self._tracker.step(odom_pose, pts.hits_xy_m, self.env_map, cfg, self._rng)
         self.env_map.merge(build_measurement_map(pts, self._tracker.pose, self.config, self._p_add))
         self.env_map.add_hits(pts.hits_xy_m, self._tracker.pose)
         return SlamStep(self.pose, _to_world(match, self.grid_frame))

@@ -299,7 +299,10 @@ class SubmapSLAM:
         return True
 
     # ------------------------------------------------------------------ update
-    def update(self, ranges_m, odom_pose) -> SubmapStep:
+    def update(self, ranges_m, odom_pose, odometry_known: bool = True) -> SubmapStep:
+        """One scan (module docstring). ``odometry_known=False``: the odometry step since the previous
+        scan is unknown: the prediction is the previous pose and the search spans the recovery
+        window (``csm_recover_xy_m``, ``csm_recover_theta_rad``), a third of it the prior's sigma."""
         cfg = self.config
         odom = np.asarray(odom_pose, dtype=np.float64)
         self._ranges_log.append(np.array(ranges_m, dtype=np.float64))
@@ -318,13 +321,16 @@ class SubmapSLAM:
                 self.graph.add_node(0, pose, prior_sigmas=(1e-3, 1e-3, 1e-4))
                 self.graph.update()
             return SubmapStep(pose.copy(), 0.0, math.nan, False, False, False, 0, pose.copy())
-        inc = relative3(self._prev_odom, odom)
+        inc = relative3(self._prev_odom, odom) if odometry_known else np.zeros(3)
         self._prev_odom = odom.copy()
         prev = self.poses[-1]
         pred = compose3(prev, inc)
         model_xy, model_th = odometry_sigmas(cfg, inc)
         sxy, sth = self._odometry_scale()
         sig_xy, sig_th = model_xy * sxy, model_th * sth
+        if not odometry_known:
+            sig_xy = cfg.csm_recover_xy_m / cfg.csm_window_sigmas
+            sig_th = cfg.csm_recover_theta_rad / cfg.csm_window_sigmas
         accepted = recovered = False
         quality = 0.0
         cov = None
@@ -349,7 +355,7 @@ class SubmapSLAM:
                     est, cov, quality, accepted, recovered = np.array([x, y, th]), c2, q2, True, True
         if accepted:
             self._rejects = 0
-            if not recovered:  # the odometry's error on this step, in units of the model's sigma
+            if not recovered and odometry_known:  # the odometry's error on this step, in units of the model's sigma
                 self._odo_res.append((math.hypot(est[0] - pred[0], est[1] - pred[1]) / model_xy,
                                       abs(wrap(est[2] - pred[2])) / model_th))
                 if len(self._odo_res) > cfg.odom_adapt_history:
