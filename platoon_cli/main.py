@@ -26,12 +26,11 @@ def build_parser() -> ArgumentParser:
         epilog=EXIT_STATUS_HELP)
     parser.add_argument("--version", action="version", version=f"platoon_env {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
-    from platoon_cli import demo
-    from platoon_env.slam import logrun
+    from platoon_cli import demo, slam_log
     from training import cli as training_cli
 
     demo.register_cli(sub)
-    logrun.register_cli(sub)
+    slam_log.register_cli(sub)
     training_cli.register_cli(sub)
     return parser
 

@@ -151,15 +151,16 @@ def test_slam_log_truncated_gzip_is_one_line(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("bad_x", [1e4, 1e6])
-def test_slam_log_skips_a_corrupt_odometry_value(tmp_path, capsys, bad_x):
+def test_slam_log_keeps_a_scan_with_a_corrupt_odometry_value(tmp_path, capsys, bad_x):
     log = _small_log(tmp_path / "x.log", corrupt={12: bad_x})
     code, out, err = run(["slam-log", log, "--out", tmp_path / "o"], capsys)
     assert code == 0, err
-    assert_one_line(err, "platoon slam-log: warning:", "skipped 1 of 30 FLASER", "line 13")
-    assert "29 scans" in out and "1 implausible log lines skipped" in out
-    assert (tmp_path / "o" / "map.pgm").stat().st_size < 1_000_000  # 169 MB before
+    assert_one_line(err, "platoon slam-log: warning:", "every scan kept; 2 of 29 odometry steps implausible",
+                    "line 13")
+    assert "30 scans" in out and "2 odometry steps unknown" in out
+    assert (tmp_path / "o" / "map.pgm").stat().st_size < 1_000_000  # 169 MB with the corrupt value in the map
     summary = (tmp_path / "o" / "summary.yaml").read_text()
-    assert "skipped_log_lines" in summary and "line: 13" in summary
+    assert "implausible_odometry_steps: 2" in summary and "line: 13" in summary
 
 
 def test_slam_log_checks_out_before_reading_the_log(tmp_path, capsys, monkeypatch):

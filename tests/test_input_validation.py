@@ -1,4 +1,4 @@
-"""Implausible inputs are refused early, naming what is wrong: CARMEN log lines (skipped with a
+"""Implausible inputs are handled early, naming what is wrong: CARMEN log values (repaired with a
 warning and a count, or a one-line error) and config values that would exhaust memory or time."""
 
 from __future__ import annotations
@@ -7,23 +7,17 @@ import gzip
 import math
 import warnings
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import SHARED_DATA
 
 from platoon_env._validate import ConfigError
 from platoon_env.config import EnvConfig, LaserSpec, ObservationConfig, PathConfig
-from platoon_env.slam.carmen import (
-    CARMEN_JUMP_FLOOR_M,
-    CARMEN_MAX_CONSECUTIVE_SKIPS,
-    CARMEN_MAX_SPEED_MPS,
-    CarmenLogWarning,
-    read_carmen_log,
-)
+from platoon_env.slam.carmen import CARMEN_JUMP_FLOOR_M, CARMEN_MAX_SPEED_MPS, CarmenLogWarning, read_carmen_log
 from platoon_env.slam.config import SlamConfig
 
-DATA = Path("/work/shared/data")
+DATA = SHARED_DATA
 LOGS = sorted(DATA.glob("*.log.gz")) if DATA.is_dir() else []
 
 
@@ -45,60 +39,71 @@ def _walk(n=20, step_m=0.5, dt_s=0.5, corrupt=None):
 
 # ---------------------------------------------------------------------- CARMEN reader
 @pytest.mark.parametrize("bad_x", [1e4, 1e6, -3e3])
-def test_one_corrupt_odometry_value_is_skipped_with_a_warning(tmp_path, bad_x):
+def test_one_corrupt_odometry_value_is_flagged_with_a_warning(tmp_path, bad_x):
     path = tmp_path / "x.log"
     text = _walk()
     lines = text.splitlines(True)
     lines[10] = _flaser([1.0, 2.0, 3.0], (bad_x, 0.0, 0.0), t=102.5)  # scan 5
     lines[13] = f"ODOM {bad_x} 0.0 0.0 0.5 0 0 103.0 host 0\n"  # odometry record 6
     path.write_text("".join(lines))
-    with pytest.warns(CarmenLogWarning, match=r"skipped 1 of 20 FLASER and 1 of 20 ODOM lines") as rec:
+    with pytest.warns(CarmenLogWarning, match=r"every scan kept; 2 of 19 odometry steps implausible .* 2 of 19 "
+                                              r"ODOM steps implausible") as rec:
         log = read_carmen_log(path)
     assert len(rec) == 1 and "line 11" in str(rec[0].message)
-    assert log.n_scans == 19 and len(log.odom_records) == 19
-    assert [n for n, _ in log.skipped_lines] == [11, 14]
-    assert np.abs(log.odom_poses[:, 0]).max() <= 9.5  # the map stays the size of the walk
+    assert log.n_scans == 20 and len(log.odom_records) == 20
+    assert np.flatnonzero(log.odometry_unknown).tolist() == [5, 6]  # the steps into and out of scan 5
+    assert np.flatnonzero(log.odom_record_jumps).tolist() == [6, 7]
+    assert [n for n, _ in log.notes] == [11, 11, 13, 13, 14, 16]  # odometry and laser pose of scans 5, 6
+    assert np.abs(log.dead_reckoning[:, 0]).max() <= 9.5  # the map stays the size of the walk
 
 
 def test_the_bound_follows_the_timestamps_and_has_a_floor(tmp_path):
     path = tmp_path / "x.log"
-    # 8 m in 1 s: under 5 m/s x 1 s + 3 m; 8 m with no time at all: over the floor
-    ok = _flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (7.9, 0.0, 0.0), t=2.0)
-    path.write_text(ok)
+    # 7.9 m in 1 s: under 5 m/s x 1 s + 3 m
+    path.write_text(_flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (7.9, 0.0, 0.0), t=2.0))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert read_carmen_log(path).n_scans == 2
+        assert not read_carmen_log(path).odometry_unknown.any()
+    # no usable timestamps: a scan every 0.3 s (nominal period), so 5 m/s x 0.3 s + 3 m = 4.5 m
     path.write_text(_flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (7.9, 0.0, 0.0), t=1.0))
-    with pytest.warns(CarmenLogWarning, match=f"more than the {CARMEN_JUMP_FLOOR_M:g} m"):
-        assert read_carmen_log(path).n_scans == 1
+    with pytest.warns(CarmenLogWarning, match=f"more than the 4.5 m .*{CARMEN_JUMP_FLOOR_M:g} m"):
+        log = read_carmen_log(path)
+    assert log.n_scans == 2 and log.odometry_unknown.tolist() == [False, True]
     # a corrupt (wrapped) timestamp does not open the bound: at most 10 s are counted
     path.write_text(_flaser([1.0], (0.0, 0.0, 0.0), t=1.0) + _flaser([1.0], (100.0, 0.0, 0.0), t=4.3e9))
     with pytest.warns(CarmenLogWarning, match=f"{CARMEN_MAX_SPEED_MPS:g} m/s"):
-        assert read_carmen_log(path).n_scans == 1
+        assert read_carmen_log(path).odometry_unknown.tolist() == [False, True]
 
 
 def test_the_laser_pose_is_checked_too(tmp_path):
     path = tmp_path / "x.log"
     path.write_text(_flaser([1.0], t=1.0) + _flaser([1.0], (0.1, 0, 0), t=1.1, pose=(1e5, 0.0, 0.0))
                     + _flaser([1.0], (0.2, 0, 0), t=1.2))
-    with pytest.warns(CarmenLogWarning, match="laser pose moves"):
-        assert read_carmen_log(path).n_scans == 2
-
-
-def test_negative_ranges_are_skipped(tmp_path):
-    path = tmp_path / "x.log"
-    path.write_text(_flaser([1.0, 2.0]) + _flaser([1.0, -0.5]) + _flaser([1.0, 3.0]))
-    with pytest.warns(CarmenLogWarning, match=r"line 2: FLASER has a negative range reading -0\.5"):
+    with pytest.warns(CarmenLogWarning, match="2 of 2 laser-pose steps implausible"):
         log = read_carmen_log(path)
-    np.testing.assert_array_equal(log.ranges_m, [[1.0, 2.0], [1.0, 3.0]])
+    assert log.n_scans == 3 and log.laser_pose_jumps.tolist() == [False, True, True]
+    assert not log.odometry_unknown.any()  # the SLAM uses the odometry only
 
 
-def test_an_odometry_reset_rejects_the_log(tmp_path):
+def test_negative_and_non_finite_readings_are_cleaned_per_beam(tmp_path):
     path = tmp_path / "x.log"
-    n = CARMEN_MAX_CONSECUTIVE_SKIPS + 5
-    path.write_text(_walk(n, corrupt={k: 1e4 + k for k in range(3, n)}))
-    with pytest.raises(ValueError, match=r"x\.log:\d+: 11 FLASER lines in a row are implausible .* cannot be used"):
-        read_carmen_log(path)
+    path.write_text(_flaser([1.0, 2.0]) + _flaser([1.0, -0.5]) + _flaser([1.0, 3.0]) + _flaser(["nan", "inf"]))
+    with pytest.warns(CarmenLogWarning, match=r"3 readings of 2 scans not finite or negative .* line 2: FLASER "
+                                              r"has 1 readings"):
+        log = read_carmen_log(path)
+    np.testing.assert_array_equal(log.ranges_m, [[1.0, 2.0], [1.0, np.nan], [1.0, 3.0], [np.nan, np.nan]])
+    assert log.cleaned_readings.tolist() == [0, 1, 0, 2]
+
+
+def test_an_odometry_reset_is_one_unknown_step(tmp_path):
+    path = tmp_path / "x.log"
+    n = 25
+    path.write_text(_walk(n, corrupt={k: 1e4 + 0.5 * k for k in range(3, n)}))  # the odometry jumps by 1e4 m
+    with pytest.warns(CarmenLogWarning, match="1 of 24 odometry steps implausible"):
+        log = read_carmen_log(path)
+    assert log.n_scans == n and np.flatnonzero(log.odometry_unknown).tolist() == [3]
+    # the steps after the reset keep their own increments: the walk, less the one unknown step
+    np.testing.assert_allclose(log.dead_reckoning[:, 0], np.r_[0.5 * np.arange(3), 0.5 * np.arange(2, n - 1)])
 
 
 def test_structural_errors_are_still_errors(tmp_path):
@@ -126,12 +131,12 @@ def test_truncated_or_corrupt_gzip_is_a_one_line_error(tmp_path, damage):
 
 @pytest.mark.skipif(not LOGS, reason="shared data sets not available")
 @pytest.mark.parametrize("path", LOGS, ids=[p.name for p in LOGS])
-def test_no_line_of_the_shared_logs_is_skipped(path):
+def test_nothing_of_the_shared_logs_is_repaired(path):
     with warnings.catch_warnings():
         warnings.simplefilter("error", CarmenLogWarning)
         log = read_carmen_log(path)
-    assert log.skipped_lines == ()
-    assert len(log.odom_records) == log.n_scans  # every ODOM record of these logs kept too
+    assert log.notes == () and not log.odometry_unknown.any()
+    assert len(log.odom_records) == log.n_scans
 
 
 # ---------------------------------------------------------------------- config bounds

@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import gzip
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import SHARED_DATA
 
-from platoon_env.slam.carmen import carmen_scan_geometry, read_carmen_log, read_reference_poses
+from platoon_env.geometry import compose, relative
+from platoon_env.slam.carmen import (
+    CarmenLogWarning,
+    carmen_scan_geometry,
+    implausible_steps,
+    read_carmen_log,
+    read_reference_poses,
+    scan_clock,
+)
 
-DATA = Path("/work/shared/data")
+DATA = SHARED_DATA
 
 
 def _flaser(ranges, pose=(0.0, 0.0, 0.0), odom=(0.0, 0.0, 0.0), t=1.0):
@@ -51,7 +59,6 @@ def test_reads_plain_and_gzip_logs(tmp_path, gz):
     ("FLASER three 1 2 3 0 0 0 0 0 0 1.0\n", r"x\.log:2: FLASER reading count 'three' is not an integer"),
     ("FLASER 0 0 0 0 0 0 0 1.0\n", r"x\.log:2: FLASER reading count must be >= 1"),
     ("FLASER 2 1.0 abc 0 0 0 0 0 0 1.0 h 1.0\n", r"x\.log:2: FLASER has a non-numeric range reading"),
-    ("FLASER 2 1.0 nan 0 0 0 0 0 0 1.0 h 1.0\n", r"x\.log:2: FLASER has a NaN range reading"),
     ("FLASER 2 1.0 2.0 0 0 inf 0 0 0 1.0 h 1.0\n", r"x\.log:2: FLASER has a non-finite pose value"),
     ("ODOM 1 2 3\n", r"x\.log:2: ODOM needs x y theta tv rv accel ipc_timestamp"),
     ("ODOM 1 2 x 0 0 0 1.0 h 1.0\n", r"x\.log:2: ODOM has a non-numeric field"),
@@ -71,6 +78,83 @@ def test_inconsistent_beam_counts_and_empty_logs(tmp_path):
     path.write_text("ODOM 0 0 0 0 0 0 1.0 h 1.0\n")
     with pytest.raises(ValueError, match="no FLASER records"):
         read_carmen_log(path)
+
+
+def test_scan_clock_from_timestamps_or_the_nominal_period():
+    # usable stamps: seconds since the first scan; a zero step counts as the median, a jump at most 10 x it
+    clock, how = scan_clock([5.0, 6.0, 6.0, 7.0, 1e9, 1e9 + 1.0])
+    assert how == "timestamps"
+    np.testing.assert_allclose(clock, [0.0, 1.0, 2.0, 3.0, 13.0, 14.0])
+    # a reversed clock counts forward
+    np.testing.assert_allclose(scan_clock([-0.4, -0.9, -1.4])[0], [0.0, 0.5, 1.0])
+    # fewer than half the steps usable: scan k at k x period
+    clock, how = scan_clock(np.zeros(4), period_s=0.25)
+    assert how == "nominal period 0.25 s" and clock.tolist() == [0.0, 0.25, 0.5, 0.75]
+    assert scan_clock(np.zeros(3))[1] == "nominal period 0.3 s"
+    for bad in (0.0, -1.0, math.nan, "x", True):
+        with pytest.raises(ValueError, match="period_s must be a number of seconds"):
+            scan_clock([0.0, 0.0], period_s=bad)
+
+
+def test_implausible_steps_closed_form():
+    xy = [[0.0, 0.0], [4.4, 0.0], [4.4, 4.6], [4.4, 4.6]]
+    flag, moved, allowed = implausible_steps(xy, [0.0, 0.3, 0.6, 100.0])
+    np.testing.assert_allclose(moved, [0.0, 4.4, 4.6, 0.0])
+    np.testing.assert_allclose(allowed, [3.0, 4.5, 4.5, 53.0])  # 3 m + 5 m/s x min(dt, 10 s)
+    assert flag.tolist() == [False, False, True, False]
+
+
+def _zero_time_walk(n: int, jumps: dict[int, float]) -> tuple[str, np.ndarray]:
+    """``n`` scans 1 m apart along x, every timestamp 0; odometry step k is ``jumps[k]`` metres
+    instead. Returns the log text and the odometry poses."""
+    steps = np.array([0.0] + [jumps.get(k, 1.0) for k in range(1, n)])
+    x = np.cumsum(steps)
+    text = "".join(_flaser([1.0 + 0.1 * k, 2.0], (x[k], 0.0, 0.0), (x[k], 0.0, 0.0), t=0.0) for k in range(n))
+    return text, np.stack([x, np.zeros(n), np.zeros(n)], axis=1)
+
+
+def test_a_log_without_timestamps_keeps_every_scan(tmp_path):
+    # all timestamps 0, two real 3.2 m steps: under the bound of the nominal period (4.5 m)
+    text, odom = _zero_time_walk(12, {4: 3.2, 8: 3.2})
+    path = tmp_path / "x.log"
+    path.write_text(text)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        log = read_carmen_log(path)
+    assert log.n_scans == 12 and log.clock_from == "nominal period 0.3 s"
+    np.testing.assert_allclose(log.scan_clock_s, 0.3 * np.arange(12))
+    assert log.duration_s == pytest.approx(3.3) and not log.odometry_unknown.any()
+    np.testing.assert_array_equal(log.dead_reckoning, odom)
+    # with --period 0.1 the bound is 3.5 m; 5 m jumps are beyond it either way: flagged, kept
+    text, odom = _zero_time_walk(12, {4: 5.0, 8: 5.0})
+    path.write_text(text)
+    with pytest.warns(CarmenLogWarning, match=r"every scan kept; 2 of 11 odometry steps implausible"):
+        log = read_carmen_log(path, period_s=0.1)
+    assert log.n_scans == 12 and np.flatnonzero(log.odometry_unknown).tolist() == [4, 8]
+    assert log.reader_counts()["scans_with_unknown_odometry"] == [4, 8]
+    # the dead reckoning drops the two unknown steps and keeps every other increment
+    np.testing.assert_allclose(log.dead_reckoning[:, 0], [0, 1, 2, 3, 3, 4, 5, 6, 6, 7, 8, 9])
+
+
+def test_dead_reckoning_continues_after_an_unknown_step_in_any_heading(tmp_path):
+    rng = np.random.default_rng(3)
+    inc = np.column_stack([rng.uniform(0.5, 1.0, 9), rng.normal(0, 0.1, 9), rng.normal(0, 0.3, 9)])
+    odom = [np.zeros(3)]
+    for d in inc:
+        odom.append(compose(odom[-1], d))
+    odom = np.array(odom)
+    odom[5:] = compose(np.array([40.0, -30.0, 2.0]), odom[5:])  # the odometry frame jumps before scan 5
+    path = tmp_path / "x.log"
+    path.write_text("".join(_flaser([1.0, 2.0], tuple(p), tuple(p), t=float(k)) for k, p in enumerate(odom)))
+    with pytest.warns(CarmenLogWarning):
+        log = read_carmen_log(path)
+    assert np.flatnonzero(log.odometry_unknown).tolist() == [5]
+    dr = log.dead_reckoning
+    np.testing.assert_allclose(dr[:5], odom[:5])
+    np.testing.assert_allclose(dr[5], dr[4])  # no motion over the unknown step
+    np.testing.assert_allclose(relative(dr[5:-1], dr[6:]), relative(odom[5:-1], odom[6:]), atol=1e-12)
 
 
 def test_scan_geometry_of_the_front_laser():

@@ -8,6 +8,38 @@ Formats (metres, radians)::
 In a raw log the FLASER poses are wheel odometry. The front laser covers 180°, beam 0 at -90°
 (right of the heading) unless told otherwise (:meth:`CarmenLog.scan_geometry`).
 
+**Every scan is kept**: scan ``k`` of :class:`CarmenLog` is the ``k``-th FLASER line of the file,
+whatever it holds, so a trajectory and a reference align by index. What is wrong in a line is
+repaired where it stands and counted (:meth:`CarmenLog.reader_counts`, one
+:class:`CarmenLogWarning` per file, every case in :attr:`CarmenLog.notes`):
+
+* a reading that is not finite or is negative is an invalid beam (stored as NaN, which the SLAM
+  ignores); the rest of the scan is used;
+* an **implausible odometry step** — the FLASER odometry moves farther from the previous scan's
+  than a robot can drive in the time between them::
+
+      |Δxy| > CARMEN_JUMP_FLOOR_M + CARMEN_MAX_SPEED_MPS · min(Δt, CARMEN_MAX_GAP_S)
+
+  (a corrupt value, an odometry reset, a robot carried) — is flagged in
+  :attr:`CarmenLog.odometry_unknown`: the step's odometry is unknown.
+  :attr:`CarmenLog.dead_reckoning` replaces it by no motion (the steps after it keep their own
+  increments), and :func:`~platoon_env.slam.logrun.run_log` tells the estimator so. A single
+  corrupt value flags two steps (into and out of it). The same test on the FLASER laser pose and
+  on the ODOM records (neither is used by the SLAM) only counts.
+
+5 m/s is several times what the robots of the public CARMEN data sets drive (at most ~1 m/s,
+2.8 m/s between two scans of edmonton with timestamp jitter); the 3 m floor covers timestamp
+jitter; ``Δt`` is capped at 10 s so a wrapped clock does not lift the bound. On the nine logs of
+the shared data sets nothing is flagged or cleaned.
+
+**Clock** (:func:`scan_clock`). ``Δt`` and every time written out come from a clock in seconds
+since the first scan, robust to the ways the timestamps break: steps of zero, a reversed or
+wrapped clock (infinite-corridor counts down from -0.4 s, then wraps to 4.3e9 s), single jumps
+(each step is capped at 10 x the median step, a zero step counts as the median). When fewer than
+half the steps have a usable time (csail's stamps are truncated to two values, freiburg-campus's
+are all 0), the log has no timestamps: scan ``k`` is at ``k x period_s`` (``CARMEN_NOMINAL_PERIOD_S``
+by default). The log's duration (the real-time factor's reference) is the clock's last value.
+
 **No-return code.** Each scanner reports "no return" as its own maximum code (50, about 51.1,
 81.91, 32.767, ...). :func:`no_return_threshold` reads it off the log itself: the largest reading
 ``m`` of the whole log, and every reading at or above ``m - max(5 cm, 1 % of m)`` is a no-return
@@ -15,34 +47,10 @@ In a raw log the FLASER poses are wheel odometry. The front laser covers 180°, 
 51.1 m scanners). A log without any no-return loses only the few returns that close to its
 farthest one.
 
-**Duration.** :func:`log_duration_s` estimates how long the robot took from the scans'
-timestamps, robust to the ways they break: steps of zero (csail's stamps are truncated to two
-values), a wrapped or reversed clock (infinite-corridor counts down from -0.4 s, then wraps to
-4.3e9 s), single jumps (each step is capped at 10 x the median step). When fewer than half the
-steps have a usable time, the duration is the odometry path length at ``CARMEN_NOMINAL_SPEED_MPS``
-(1 m/s, more than the data sets' robots drive: a shorter duration, so a stricter speed test).
-Lines starting with ``#`` and
-other record types are skipped; a malformed ODOM or FLASER line raises ValueError naming the
-file, the line number and the problem. Files ending in ``.gz`` are read through gzip; a truncated
-or corrupt gzip file raises ValueError (one line, naming the file and the last line read).
-
-**Implausible lines are skipped** (with one :class:`CarmenLogWarning` per file giving the count,
-and listed in :attr:`CarmenLog.skipped_lines`): a FLASER line with a negative range reading, and
-an ODOM or FLASER line whose odometry (or FLASER laser pose) is farther from the last accepted
-line's than a robot can drive in the time between them::
-
-    |Δxy| > (k + 1) · CARMEN_JUMP_FLOOR_M + CARMEN_MAX_SPEED_MPS · min(max(Δt, 0), (k + 1) · CARMEN_MAX_GAP_S)
-
-with ``Δt`` the difference of the ipc timestamps and ``k`` the lines of that record type skipped
-since the last accepted one (so one corrupt line does not make its good neighbours look far off).
-5 m/s is several times what the robots of the public CARMEN data sets drive (at most ~1 m/s, 2.8 m/s
-between two scans of edmonton with timestamp jitter); the 3 m floor covers logs whose timestamps are
-all zero or repeated (freiburg-campus, csail: up to 1.66 m between scans with Δt = 0); ``Δt`` is
-capped at 10 s so a corrupt or wrapped timestamp (infinite-corridor has a jump of 4.3e9 s) does not
-lift the bound. On the nine logs of the shared data sets no line is skipped. A single corrupt value
-(x = 1e4) is thus skipped instead of growing the SLAM map by kilometres; when more than
-``CARMEN_MAX_CONSECUTIVE_SKIPS`` lines in a row are implausible (the odometry was reset, or the last
-accepted line was the corrupt one) the log is rejected with ValueError.
+Lines starting with ``#`` and other record types are skipped. A line whose structure is broken (a
+missing field, a non-numeric value, a non-finite pose, a changing beam count) raises ValueError
+naming the file, the line number and the problem. Files ending in ``.gz`` are read through gzip; a
+truncated or corrupt gzip file raises ValueError (one line, naming the file and the last line read).
 """
 
 from __future__ import annotations
@@ -56,37 +64,46 @@ from pathlib import Path
 
 import numpy as np
 
+from platoon_env.geometry import compose, relative
 from platoon_env.slam.scan import ScanGeometry
 
 __all__ = ["CarmenLog", "read_carmen_log", "carmen_scan_geometry", "read_reference_poses", "no_return_threshold",
-           "log_duration_s", "CARMEN_NOMINAL_SPEED_MPS", "CARMEN_NO_RETURN_M", "CarmenLogWarning",
-           "CARMEN_MAX_SPEED_MPS", "CARMEN_JUMP_FLOOR_M",
-           "CARMEN_MAX_GAP_S", "CARMEN_MAX_CONSECUTIVE_SKIPS"]
+           "scan_clock", "implausible_steps", "CARMEN_NO_RETURN_M", "CarmenLogWarning", "CARMEN_MAX_SPEED_MPS",
+           "CARMEN_JUMP_FLOOR_M", "CARMEN_MAX_GAP_S", "CARMEN_NOMINAL_PERIOD_S"]
 
 CARMEN_NO_RETURN_M = 50.0  # [m] readings >= this are no-returns when nothing else is known
-CARMEN_NOMINAL_SPEED_MPS = 1.0  # [m/s] speed a log without usable timestamps is timed at
+CARMEN_NOMINAL_PERIOD_S = 0.3  # [s] time between two scans of a log without usable timestamps
 CARMEN_MAX_SPEED_MPS = 5.0  # [m/s] fastest plausible robot between two records (see the module docstring)
-CARMEN_JUMP_FLOOR_M = 3.0  # [m] jump always allowed between two records (logs with zero or repeated stamps)
+CARMEN_JUMP_FLOOR_M = 3.0  # [m] jump always allowed between two records (timestamp jitter)
 CARMEN_MAX_GAP_S = 10.0  # [s] time between two records counted at most (corrupt or wrapped timestamps)
-CARMEN_MAX_CONSECUTIVE_SKIPS = 10  # more implausible lines in a row: the log is rejected
 
 
 class CarmenLogWarning(UserWarning):
-    """Lines of a CARMEN log were skipped as implausible (the message gives the count)."""
+    """Values of a CARMEN log were implausible and were repaired (the message gives the counts)."""
 
 
 @dataclass(frozen=True, eq=False)
 class CarmenLog:
-    """The laser scans and odometry of a CARMEN log.
+    """The laser scans and odometry of a CARMEN log, one entry per FLASER line (module docstring).
 
     Attributes:
         path: the file read.
-        ranges_m: ``(n_scans, n_beams)`` FLASER readings [m].
+        ranges_m: ``(n_scans, n_beams)`` FLASER readings [m]; NaN where a reading was not finite or
+            negative.
         laser_poses: ``(n_scans, 3)`` FLASER ``x y theta``.
-        odom_poses: ``(n_scans, 3)`` FLASER ``odom_x odom_y odom_theta`` (dead reckoning at the scan).
-        scan_times_s: ``(n_scans,)`` FLASER ipc timestamps [s].
+        odom_poses: ``(n_scans, 3)`` FLASER ``odom_x odom_y odom_theta`` (dead reckoning at the scan, as
+            logged).
+        scan_times_s: ``(n_scans,)`` FLASER ipc timestamps [s], as logged.
         odom_records: ``(n_odom, 7)`` ODOM ``x y theta tv rv accel ipc_timestamp``.
-        skipped_lines: ``(line number, reason)`` of the implausible lines left out (module docstring).
+        scan_clock_s: ``(n_scans,)`` seconds since the first scan (:func:`scan_clock`).
+        clock_from: ``"timestamps"`` or ``"nominal period P s"``.
+        odometry_unknown: ``(n_scans,)`` bool: the odometry step from scan ``k - 1`` to ``k`` is
+            implausible (False for scan 0).
+        laser_pose_jumps: ``(n_scans,)`` bool: the same for the FLASER laser pose.
+        odom_record_jumps: ``(n_odom,)`` bool: the same for the ODOM records.
+        cleaned_readings: ``(n_scans,)`` number of readings of each scan set to NaN.
+        scan_lines: ``(n_scans,)`` line number of each FLASER record.
+        notes: ``(line number, what)`` of every repaired value, in file order.
     """
 
     path: Path
@@ -95,7 +112,14 @@ class CarmenLog:
     odom_poses: np.ndarray
     scan_times_s: np.ndarray
     odom_records: np.ndarray
-    skipped_lines: tuple[tuple[int, str], ...] = ()  # (line number, why) of every skipped line
+    scan_clock_s: np.ndarray
+    clock_from: str
+    odometry_unknown: np.ndarray
+    laser_pose_jumps: np.ndarray
+    odom_record_jumps: np.ndarray
+    cleaned_readings: np.ndarray
+    scan_lines: np.ndarray
+    notes: tuple[tuple[int, str], ...] = ()
 
     @property
     def n_scans(self) -> int:
@@ -114,8 +138,53 @@ class CarmenLog:
 
     @property
     def duration_s(self) -> float:
-        """:func:`log_duration_s` of this log [s]."""
-        return log_duration_s(self.scan_times_s, self.odom_poses)[0]
+        """How long the robot took [s]: the clock's last value (module docstring)."""
+        return float(self.scan_clock_s[-1])
+
+    @property
+    def dead_reckoning(self) -> np.ndarray:
+        """``(n_scans, 3)`` the odometry with every implausible step replaced by no motion: each run
+        of scans after such a step keeps its own increments, continued from the scan before it
+        (equal to ``odom_poses`` when no step is flagged)."""
+        out = self.odom_poses.copy()
+        for k in np.flatnonzero(self.odometry_unknown):
+            # scans k.. : the increments from odom_poses[k] on, composed onto the pose of scan k - 1
+            out[k:] = compose(out[k - 1], relative(self.odom_poses[k], self.odom_poses[k:]))
+        return out
+
+    def reader_counts(self) -> dict:
+        """What the reader found and repaired, for a summary file (plain ints, lists and strings)."""
+        n, m = self.n_scans, self.odom_records.shape[0]
+        unknown = np.flatnonzero(self.odometry_unknown)
+        return {
+            "scans": n, "odom_records": m, "clock": self.clock_from,
+            "implausible_odometry_steps": int(unknown.size),
+            "scans_with_unknown_odometry": [int(k) for k in unknown],
+            "implausible_laser_pose_steps": int(self.laser_pose_jumps.sum()),
+            "implausible_odom_record_steps": int(self.odom_record_jumps.sum()),
+            "cleaned_readings": int(self.cleaned_readings.sum()),
+            "scans_with_cleaned_readings": int(np.count_nonzero(self.cleaned_readings)),
+            "notes": [{"line": int(line), "what": what} for line, what in self.notes],
+        }
+
+    def warning_text(self) -> str | None:
+        """One line giving the counts of :meth:`reader_counts` and the first note (None: nothing to
+        say)."""
+        if not self.notes:
+            return None
+        n_steps, n_rec = max(0, self.n_scans - 1), max(0, self.odom_records.shape[0] - 1)
+        parts = []
+        for count, total, what in (
+                (int(self.odometry_unknown.sum()), n_steps, "odometry steps implausible (treated as unknown)"),
+                (int(self.laser_pose_jumps.sum()), n_steps, "laser-pose steps implausible (unused)"),
+                (int(self.odom_record_jumps.sum()), n_rec, "ODOM steps implausible (unused)")):
+            if count:
+                parts.append(f"{count} of {total} {what}")
+        if self.cleaned_readings.any():
+            parts.append(f"{int(self.cleaned_readings.sum())} readings of {np.count_nonzero(self.cleaned_readings)} "
+                         f"scans not finite or negative (ignored)")
+        line, what = self.notes[0]
+        return f"{self.path}: every scan kept; {', '.join(parts)} (first: line {line}: {what})"
 
 
 def no_return_threshold(ranges_m) -> float:
@@ -129,22 +198,41 @@ def no_return_threshold(ranges_m) -> float:
     return m - max(0.05, 0.01 * m)
 
 
-def log_duration_s(times_s, odom_poses=None) -> tuple[float, str]:
-    """``(duration [s], how)`` of a log from its scan timestamps (module docstring); ``how`` is
-    ``"timestamps"`` or ``"odometry path at 1 m/s"``."""
-    t = np.asarray(times_s, dtype=np.float64)
+def check_period(period_s) -> float:
+    """``period_s`` as a float if it is a number of seconds in (0, 3600], else ValueError naming it."""
+    if isinstance(period_s, bool) or not isinstance(period_s, (int, float)) or not math.isfinite(period_s) \
+            or not 0.0 < period_s <= 3600.0:
+        raise ValueError(f"period_s must be a number of seconds in (0, 3600], got {period_s!r}")
+    return float(period_s)
+
+
+def scan_clock(times_s, period_s: float = CARMEN_NOMINAL_PERIOD_S) -> tuple[np.ndarray, str]:
+    """``(seconds since the first record, how)`` of records stamped ``times_s`` (module docstring);
+    ``how`` is ``"timestamps"`` or ``"nominal period P s"``. The clock always increases."""
+    period_s = check_period(period_s)
+    t = np.asarray(times_s, dtype=np.float64).reshape(-1)
     if t.size >= 2:
         dt = np.abs(np.diff(t))
         good = np.isfinite(dt) & (dt > 0.0)
         if good.mean() >= 0.5:
             med = float(np.median(dt[good]))
-            use = np.where(good, np.minimum(dt, 10.0 * med), med)
-            return float(use.sum()), "timestamps"
-    if odom_poses is None:
-        return math.nan, "unknown"
-    p = np.asarray(odom_poses, dtype=np.float64)
-    path = float(np.hypot(*np.diff(p[:, :2], axis=0).T).sum()) if p.shape[0] > 1 else 0.0
-    return path / CARMEN_NOMINAL_SPEED_MPS, f"odometry path at {CARMEN_NOMINAL_SPEED_MPS:g} m/s"
+            steps = np.where(good, np.minimum(dt, 10.0 * med), med)
+            return np.concatenate([[0.0], np.cumsum(steps)]), "timestamps"
+    return period_s * np.arange(t.size, dtype=np.float64), f"nominal period {period_s:g} s"
+
+
+def implausible_steps(xy, clock_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(flag, moved [m], allowed [m])`` per record of positions ``xy`` ``(n, 2)`` at times
+    ``clock_s``: ``flag[k]`` when the step from record ``k - 1`` to ``k`` is farther than a robot can
+    drive (module docstring); entry 0 is never flagged."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    moved = np.zeros(p.shape[0])
+    allowed = np.full(p.shape[0], CARMEN_JUMP_FLOOR_M)
+    if p.shape[0] >= 2:
+        moved[1:] = np.hypot(*np.diff(p, axis=0).T)
+        dt = np.clip(np.diff(np.asarray(clock_s, dtype=np.float64)), 0.0, CARMEN_MAX_GAP_S)
+        allowed[1:] += CARMEN_MAX_SPEED_MPS * dt
+    return ~(moved <= allowed), moved, allowed
 
 
 def carmen_scan_geometry(n_beams: int, max_range_m: float = CARMEN_NO_RETURN_M,
@@ -171,12 +259,12 @@ def _open_text(path: Path):
     return open(path, encoding="ascii", errors="replace")
 
 
-def _floats(tokens: list[str], path: Path, lineno: int, record: str, what: str) -> list[float]:
+def _floats(tokens: list[str], path: Path, lineno: int, record: str, what: str, finite: bool = True) -> list[float]:
     try:
         values = [float(t) for t in tokens]
     except ValueError as exc:
         raise ValueError(f"{path}:{lineno}: {record} has a non-numeric {what}: {exc}") from None
-    if not all(math.isfinite(x) for x in values) and what != "range reading":
+    if finite and not all(math.isfinite(x) for x in values):
         raise ValueError(f"{path}:{lineno}: {record} has a non-finite {what}: {tokens}")
     return values
 
@@ -194,11 +282,9 @@ def _parse_flaser(tok: list[str], path: Path, lineno: int):
     if len(tok) < need:
         raise ValueError(f"{path}:{lineno}: FLASER with {n} readings needs at least {need} fields "
                          f"(readings, x y theta odom_x odom_y odom_theta, timestamps), got {len(tok)}")
-    ranges = _floats(tok[2:2 + n], path, lineno, "FLASER", "range reading")
-    if any(math.isnan(r) for r in ranges):
-        raise ValueError(f"{path}:{lineno}: FLASER has a NaN range reading")
+    ranges = _floats(tok[2:2 + n], path, lineno, "FLASER", "range reading", finite=False)
     poses = _floats(tok[2 + n:2 + n + 6], path, lineno, "FLASER", "pose value")
-    stamp = _floats(tok[2 + n + 6:2 + n + 7], path, lineno, "FLASER", "ipc timestamp")
+    stamp = _floats(tok[2 + n + 6:2 + n + 7], path, lineno, "FLASER", "ipc timestamp", finite=False)
     return ranges, poses, stamp[0]
 
 
@@ -206,63 +292,16 @@ def _parse_odom(tok: list[str], path: Path, lineno: int):
     if len(tok) < 8:
         raise ValueError(f"{path}:{lineno}: ODOM needs x y theta tv rv accel ipc_timestamp "
                          f"(at least 8 fields), got {len(tok)}")
-    return _floats(tok[1:8], path, lineno, "ODOM", "field")
+    rec = _floats(tok[1:7], path, lineno, "ODOM", "field")
+    return rec + _floats(tok[7:8], path, lineno, "ODOM", "ipc timestamp", finite=False)
 
 
-class _JumpCheck:
-    """Odometry of one record stream against its last accepted record (module docstring)."""
-
-    def __init__(self, path: Path, what: str) -> None:
-        self.path = path
-        self.what = what
-        self.last_xy: list[tuple[float, float]] = []  # positions of the last accepted record
-        self.last_stamp = 0.0
-        self.last_line = 0
-        self.skipped_since = 0  # records skipped since then
-
-    def implausible(self, xy: list[tuple[str, float, float]], stamp: float) -> str | None:
-        """Why the record is implausible (None: plausible). ``xy``: (name, x, y) of each position checked."""
-        if not self.last_xy:
-            return None
-        k = self.skipped_since
-        elapsed = stamp - self.last_stamp
-        counted = min(max(elapsed, 0.0), (k + 1) * CARMEN_MAX_GAP_S)
-        allowed = (k + 1) * CARMEN_JUMP_FLOOR_M + CARMEN_MAX_SPEED_MPS * counted
-        for (name, x, y), (lx, ly) in zip(xy, self.last_xy):
-            d = math.hypot(x - lx, y - ly)
-            if not d <= allowed:
-                return (f"{self.what} {name} moves {d:.4g} m in {elapsed:.4g} s from line {self.last_line}, more than "
-                        f"the {allowed:.4g} m a robot can drive ({CARMEN_MAX_SPEED_MPS:g} m/s x time + "
-                        f"{CARMEN_JUMP_FLOOR_M:g} m)")
-        return None
-
-    def accept(self, xy: list[tuple[str, float, float]], stamp: float, lineno: int) -> None:
-        self.last_xy = [(x, y) for _, x, y in xy]
-        self.last_stamp = stamp
-        self.last_line = lineno
-        self.skipped_since = 0
-
-    def skip(self, lineno: int, why: str) -> None:
-        self.skipped_since += 1
-        if self.skipped_since > CARMEN_MAX_CONSECUTIVE_SKIPS:
-            raise ValueError(f"{self.path}:{lineno}: {self.skipped_since} {self.what} lines in a row are implausible "
-                             f"({why}): the odometry was reset or line {self.last_line} is corrupt; the log cannot "
-                             f"be used")
-
-
-def read_carmen_log(path) -> CarmenLog:
-    """Read the ODOM and FLASER records of a CARMEN log (plain or ``.gz``); implausible lines are
-    skipped with a :class:`CarmenLogWarning` (see the module docstring)."""
-    path = Path(path)
-    ranges: list[list[float]] = []
-    laser: list[list[float]] = []
-    odom_p: list[list[float]] = []
-    stamps: list[float] = []
-    odom: list[list[float]] = []
-    skipped: list[tuple[int, str]] = []
+def _read_records(path: Path):
+    """The FLASER and ODOM records of the file as lists, with their line numbers."""
+    flaser: list[tuple[list[float], list[float], float, int]] = []
+    odom: list[tuple[list[float], int]] = []
     n_beams = None
     lineno = 0
-    flaser_check, odom_check = _JumpCheck(path, "FLASER"), _JumpCheck(path, "ODOM")
     try:
         with _open_text(path) as fh:
             for lineno, line in enumerate(fh, start=1):
@@ -276,46 +315,65 @@ def read_carmen_log(path) -> CarmenLog:
                     elif len(r) != n_beams:
                         raise ValueError(f"{path}:{lineno}: FLASER has {len(r)} readings, earlier scans "
                                          f"have {n_beams}")
-                    xy = [("odometry", p[3], p[4]), ("laser pose", p[0], p[1])]
-                    why = next((f"FLASER has a negative range reading {x!r}" for x in r if x < 0.0), None)
-                    why = why or flaser_check.implausible(xy, t)
-                    if why is not None:
-                        skipped.append((lineno, why))
-                        flaser_check.skip(lineno, why)
-                        continue
-                    flaser_check.accept(xy, t, lineno)
-                    ranges.append(r)
-                    laser.append(p[:3])
-                    odom_p.append(p[3:])
-                    stamps.append(t)
+                    flaser.append((r, p, t, lineno))
                 elif tok[0] == "ODOM":
-                    rec = _parse_odom(tok, path, lineno)
-                    xy = [("odometry", rec[0], rec[1])]
-                    why = odom_check.implausible(xy, rec[6])
-                    if why is not None:
-                        skipped.append((lineno, why))
-                        odom_check.skip(lineno, why)
-                        continue
-                    odom_check.accept(xy, rec[6], lineno)
-                    odom.append(rec)
+                    odom.append((_parse_odom(tok, path, lineno), lineno))
     except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
         raise ValueError(f"{path}: truncated or corrupt gzip file ({exc}; {lineno} lines read)") from None
-    if not ranges:
+    if not flaser:
         raise ValueError(f"{path}: no FLASER records")
-    if skipped:
-        n_fl = sum(why.startswith("FLASER") for _, why in skipped)
-        first = skipped[0]
-        warnings.warn(f"{path}: skipped {n_fl} of {n_fl + len(ranges)} FLASER and {len(skipped) - n_fl} of "
-                      f"{len(skipped) - n_fl + len(odom)} ODOM lines with implausible values (first: line "
-                      f"{first[0]}: {first[1]})", CarmenLogWarning, stacklevel=2)
-    return CarmenLog(path, np.array(ranges, dtype=np.float64), np.array(laser, dtype=np.float64),
-                     np.array(odom_p, dtype=np.float64), np.array(stamps, dtype=np.float64),
-                     np.array(odom, dtype=np.float64).reshape(-1, 7), tuple(skipped))
+    return flaser, odom
+
+
+def _jump_notes(flags, moved, allowed, clock, lines, what: str, consequence: str) -> list[tuple[int, str]]:
+    return [(int(lines[k]), f"{what} moves {moved[k]:.4g} m in {clock[k] - clock[k - 1]:.4g} s from line "
+             f"{int(lines[k - 1])}, more than the {allowed[k]:.4g} m a robot can drive ({CARMEN_MAX_SPEED_MPS:g} "
+             f"m/s x time + {CARMEN_JUMP_FLOOR_M:g} m): {consequence}") for k in np.flatnonzero(flags)]
+
+
+def read_carmen_log(path, period_s: float = CARMEN_NOMINAL_PERIOD_S) -> CarmenLog:
+    """Read every ODOM and FLASER record of a CARMEN log (plain or ``.gz``), repairing implausible
+    values with one :class:`CarmenLogWarning` (module docstring). ``period_s``: the time between two
+    scans of a log without usable timestamps [s]."""
+    path = Path(path)
+    period_s = check_period(period_s)
+    flaser, odom = _read_records(path)
+    ranges = np.array([f[0] for f in flaser], dtype=np.float64)
+    poses = np.array([f[1] for f in flaser], dtype=np.float64).reshape(-1, 6)
+    stamps = np.array([f[2] for f in flaser], dtype=np.float64)
+    lines = np.array([f[3] for f in flaser], dtype=np.int64)
+    records = np.array([o[0] for o in odom], dtype=np.float64).reshape(-1, 7)
+    odom_lines = np.array([o[1] for o in odom], dtype=np.int64)
+
+    bad = ~(ranges >= 0.0)  # NaN, -inf and negative readings
+    bad |= np.isinf(ranges)
+    ranges[bad] = np.nan
+    cleaned = bad.sum(axis=1)
+    notes = [(int(lines[k]), f"FLASER has {int(cleaned[k])} readings that are not finite or negative (ignored)")
+             for k in np.flatnonzero(cleaned)]
+
+    clock, how = scan_clock(stamps, period_s)
+    unknown, moved, allowed = implausible_steps(poses[:, 3:5], clock)
+    notes += _jump_notes(unknown, moved, allowed, clock, lines, "FLASER odometry", "its odometry step is unknown")
+    laser_jumps, moved, allowed = implausible_steps(poses[:, 0:2], clock)
+    notes += _jump_notes(laser_jumps, moved, allowed, clock, lines, "FLASER laser pose", "unused")
+    odom_clock, _ = scan_clock(records[:, 6], period_s)
+    odom_jumps, moved, allowed = implausible_steps(records[:, 0:2], odom_clock)
+    notes += _jump_notes(odom_jumps, moved, allowed, odom_clock, odom_lines, "ODOM odometry", "unused")
+    notes.sort(key=lambda note: note[0])
+
+    log = CarmenLog(path, ranges, poses[:, :3].copy(), poses[:, 3:].copy(), stamps, records, clock, how, unknown,
+                    laser_jumps, odom_jumps, cleaned, lines, tuple(notes))
+    text = log.warning_text()
+    if text is not None:
+        warnings.warn(text, CarmenLogWarning, stacklevel=2)
+    return log
 
 
 def read_reference_poses(path) -> np.ndarray:
     """``(n, 3)`` reference poses ``x y theta`` of a ``NAME.gt.tsv`` file (rows ``index x y theta``,
-    ``#`` comments). Raises ValueError naming the file and line for a malformed or out-of-order row."""
+    ``#`` comments; row ``k`` has index ``k``: the pose of scan ``k`` of the log). Raises ValueError
+    naming the file and line for a malformed or out-of-order row."""
     path = Path(path)
     rows: list[list[float]] = []
     with open(path, encoding="ascii", errors="replace") as fh:
