@@ -1,6 +1,6 @@
-"""``platoon slam-log LOG --out DIR``: the SLAM on a real CARMEN laser log, compared with its reference.
+"""platoon slam-log LOG --out DIR: the SLAM on a real CARMEN laser log, compared with its reference.
 
-Runs :func:`platoon_env.slam.logrun.run_log` over every FLASER scan of LOG and writes into DIR:
+Runs the SLAM (platoon_env.slam.logrun.run_log) over every FLASER scan of LOG and writes into DIR:
 trajectory.tsv (index x y theta sigma_xy, one row per scan of the log, index = the scan's position
 in the log), trajectory.tum (the same poses in the TUM format, for evo), map.yaml + map.pgm (ROS
 map_server map), map.png and summary.yaml. With a reference NAME.gt.tsv beside NAME.log.gz (one
