@@ -16,7 +16,8 @@ reader's clock over the run time). ``--table`` also prints them as Markdown tabl
 Checks on every run: ``trajectory.tsv`` has one row per FLASER line of the log (counted in the file
 itself, not by the reader) with the indexes 0..n-1, and — when ``evo`` is installed (the ``bench``
 extra) — evo's own APE/RPE on the written ``trajectory.tum`` against the reference agree with the
-library's to 1e-5 (the file holds micrometres) (``evo`` column: ok / off / "-" when not installed).
+library's to 1e-5 (the file holds micrometres) (``evo`` column: ok / off / "-" when not installed;
+evo's ATE is not compared when its 3-D alignment mirrors the plane, which no SE(2) alignment does).
 
 **Karto anchor** (``--karto``, on by default when ``karto_scanmatcher`` is installed): OpenKarto's
 correlative scan matcher (the ``karto-scanmatcher`` package) as a sequential front end, the way
@@ -70,7 +71,8 @@ def flaser_lines(log_path: str) -> int:
 def evo_errors(tum_path: Path, reference: np.ndarray) -> dict | None:
     """evo's ATE (APE translation RMSE after ``align(correct_scale=False)``) and RPE (delta 1 frame:
     translation RMSE [m], rotation angle RMSE [rad]) of a TUM file against ``reference``; None
-    without evo."""
+    without evo. The ATE is left out when evo's 3-D alignment turns the plane over (it does for a
+    diverged trajectory whose mirror image fits the reference better)."""
     try:
         from evo.core import metrics
         from evo.core.trajectory import PoseTrajectory3D
@@ -87,10 +89,11 @@ def evo_errors(tum_path: Path, reference: np.ndarray) -> dict | None:
         rpe = metrics.RPE(rel, delta=1, delta_unit=metrics.Unit.frames)
         rpe.process_data((ref, est))
         out[key] = rpe.get_statistic(metrics.StatisticsType.rmse)
-    est.align(ref, correct_scale=False)
-    ape = metrics.APE(metrics.PoseRelation.translation_part)
-    ape.process_data((ref, est))
-    out["ate_rmse_m"] = ape.get_statistic(metrics.StatisticsType.rmse)
+    rotation, _, _ = est.align(ref, correct_scale=False)
+    if rotation[2, 2] > 0.0:  # a 3-D alignment may mirror the plane (turn it over): no SE(2) motion does
+        ape = metrics.APE(metrics.PoseRelation.translation_part)
+        ape.process_data((ref, est))
+        out["ate_rmse_m"] = ape.get_statistic(metrics.StatisticsType.rmse)
     return out
 
 

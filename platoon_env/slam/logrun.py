@@ -72,7 +72,8 @@ class TrajectoryErrors:
       trajectories expressed relative to their own first pose: evo's ``align_origin``);
     * ``ate_rmse_m``: absolute trajectory error, RMSE of the position error (evo's APE, translation
       part) after an SE(2) Umeyama alignment without scale (:func:`align_se2`; what evo's
-      ``align=True, correct_scale=False`` gives for planar trajectories);
+      ``align=True, correct_scale=False`` gives for planar trajectories, unless evo's 3-D rotation
+      turns the plane over — it does for a diverged trajectory whose mirror image fits better);
     * ``rpe_translation_rmse_m``, ``rpe_rotation_rmse_rad``: relative pose error over ``rpe_delta``
       scans (evo's RPE with ``delta_unit=frames``, consecutive pairs ``(0, Δ), (Δ, 2Δ), ...``): RMSE
       of the translation and of the rotation angle of ``(Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j)``, ``Q`` the
