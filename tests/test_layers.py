@@ -18,9 +18,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-#: modules still being moved: the slam-log command's argument parsing is leaving platoon_env/slam/logrun.py
-#: for platoon_cli (this set must be empty)
-MOVING = {"platoon_env/slam/logrun.py"}
 #: package -> the project packages it must not import
 FORBIDDEN = {
     "platoon_env": {"baselines", "training", "platoon_cli"},
@@ -72,8 +69,6 @@ def _layer(sub: str) -> int | None:
 def test_no_upward_imports(package):
     bad = []
     for path in _modules(package):
-        if str(path.relative_to(ROOT)) in MOVING:
-            continue
         for line, name in _imports(path):
             top = name.split(".")[0]
             if top in FORBIDDEN[package]:
@@ -109,7 +104,6 @@ def test_no_upward_imports_inside_platoon_env():
 
 def test_the_library_never_parses_a_command_line():
     bad = [f"{path.relative_to(ROOT)}:{line}" for path in _modules("platoon_env")
-           if str(path.relative_to(ROOT)) not in MOVING
            for line, name in _imports(path) if name.split(".")[0] in ("argparse", "optparse", "getopt")]
     assert not bad, "command-line parsing belongs to platoon_cli:\n" + "\n".join(bad)
 
