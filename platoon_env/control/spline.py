@@ -1,13 +1,13 @@
-"""The smoothing cubic spline of §4.1: fitted by FITPACK, sampled by a compiled de Boor evaluation.
+"""The smoothing cubic spline of §4.1: fitted and sampled by compiled kernels.
 
-The fit is FITPACK's ``parcur`` (the routine behind ``scipy.interpolate.splprep``) called directly,
-with exactly the arguments ``splprep(..., u=chord, k=degree, s=s_param)`` passes, so the knots and
-coefficients are those of ``splprep`` bit for bit; skipping ``splprep``'s Python wrapper takes the
-fit from ~11 us to ~5 us. The evaluation — points, first and second derivatives at evenly spaced
-parameter values, heading and curvature — is a hand-written numba kernel (Cox-de Boor recursion
-for the k + 1 B-splines that are non-zero at a parameter, and their derivatives), because the
-batched simulator evaluates hundreds of splines per step and ``BSpline.__call__`` costs ~20 us a
-call from Python; it agrees with ``scipy.interpolate.BSpline`` to ~1e-15 m (test_control.py).
+The fit is Dierckx's smoothing parametric spline (FITPACK's ``parcur``, the routine behind
+``scipy.interpolate.splprep``) as a numba kernel (:mod:`platoon_env.control.smoothing`): the same
+knots, coefficients and residual as ``splprep(..., u=chord, k=degree, s=s_param)``, to the last bit
+on the inputs of tests/test_spline.py, without the GIL and without a Python call per path. The
+evaluation — points, first and second derivatives at evenly spaced parameter values, heading and
+curvature — is a numba kernel too (Cox-de Boor recursion for the k + 1 B-splines that are non-zero
+at a parameter, and their derivatives); it agrees with ``scipy.interpolate.BSpline`` to ~1e-15 m
+(test_control.py).
 """
 
 from __future__ import annotations
@@ -16,33 +16,63 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.interpolate import _fitpack
 
-__all__ = ["parcur_fit", "bspline_basis", "sample_spline", "MAX_DEGREE"]
+from platoon_env.control.smoothing import (
+    IER_INVALID,
+    _differentiate,
+    _raise_degree,
+    bspline_basis,
+    parcur,
+    workspace_size,
+)
+
+__all__ = ["parcur_fit", "fit_curve", "bspline_basis", "sample_spline", "MAX_DEGREE"]
 
 MAX_DEGREE = 3  # cubic
 
 
+@njit(cache=True, nogil=True)
+def fit_curve(xy, u, w, s, k):
+    """:func:`~platoon_env.control.smoothing.parcur` with its scratch allocated here and
+    ``nest = max(m + 2 k, 2 k + 3)`` (what ``splprep`` passes): returns ``(t, c, fp, ier)``, the
+    knots ``(n,)`` and coefficients ``(n - k - 1, idim)`` as new arrays (empty when ``ier == 10``)."""
+    m, idim = xy.shape
+    nest = max(m + 2 * k, 2 * k + 3)
+    t = np.empty(nest)
+    c = np.empty((nest, idim))
+    work = np.empty(workspace_size(m, k, idim, nest))
+    iwork = np.empty(nest, dtype=np.int64)
+    n, fp, ier = parcur(xy, u, w, s, k, nest, t, c, work, iwork)
+    return t[:n].copy(), c[:max(n - k - 1, 0)].copy(), fp, ier
+
+
 def parcur_fit(knots_xy: np.ndarray, chord: np.ndarray, smoothing: float, degree: int,
                weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """FITPACK ``parcur``: smoothing spline of ``degree`` through the points ``knots_xy`` ``(m, 2)``
-    at the parameter values ``chord`` ``(m,)`` (increasing) with smoothing factor ``smoothing``
-    (the bound on the sum of squared residuals). Returns ``(t, c)``: the knot vector ``(n,)`` and
+    """Smoothing spline of ``degree`` through the points ``knots_xy`` ``(m, 2)`` at the parameter
+    values ``chord`` ``(m,)`` (strictly increasing) with smoothing factor ``smoothing`` (the bound on
+    the sum of squared residuals; 0 interpolates). Returns ``(t, c)``: the knot vector ``(n,)`` and
     the coefficients ``(n - degree - 1, 2)`` (x and y columns).
 
-    Same computation as ``scipy.interpolate.splprep([x, y], u=chord, k=degree, s=smoothing)``.
-    ``weights``: ``m`` ones (pass a preallocated array to save the allocation).
+    Same result as ``scipy.interpolate.splprep([x, y], u=chord, k=degree, s=smoothing)``: FITPACK's
+    warnings (``s`` too small for the knots or the iteration) are accepted as ``splprep`` accepts
+    them; invalid input (fewer than ``degree + 1`` points, parameters not increasing, ``smoothing <
+    0``, weights not positive, degree outside 1..5) raises ``ValueError``.
+    ``weights``: ``m`` positive values (default ones).
     """
-    m = knots_xy.shape[0]
-    w = np.ones(m) if weights is None else weights
-    nest = max(m + 2 * degree, 2 * degree + 3)
-    u = np.array(chord, dtype=np.float64)
-    t, c, out = _fitpack._parcur(np.ravel(knots_xy), w, u, float(u[0]), float(u[-1]), int(degree), 0, 1,
-                                 float(smoothing), np.zeros(0), nest, np.zeros(0), np.zeros(0, dtype=np.int32), 0)
-    if out["ier"] > 3:  # 10: bad input (FITPACK's documented error code); 1-3: warnings splprep also accepts
-        raise ValueError(f"FITPACK parcur failed (ier={out['ier']}) on {m} knots")
-    n = t.shape[0]
-    return t, np.ascontiguousarray(c.reshape(2, n - degree - 1).T)
+    xy = np.ascontiguousarray(knots_xy, dtype=np.float64)
+    u = np.ascontiguousarray(chord, dtype=np.float64)
+    if xy.ndim != 2 or u.shape != (xy.shape[0],):
+        raise ValueError(f"parcur_fit: knots_xy must be (m, dim) and chord (m,), got {xy.shape} and {u.shape}")
+    m = xy.shape[0]
+    w = np.ones(m) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
+    if w.shape != (m,):
+        raise ValueError(f"parcur_fit: weights must be ({m},), got {w.shape}")
+    t, c, _, ier = fit_curve(xy, u, w, float(smoothing), int(degree))
+    if ier == IER_INVALID:
+        raise ValueError(f"parcur_fit: invalid input for a degree-{degree} fit of {m} points"
+                         f" (needs m > degree, 1 <= degree <= 5, increasing chord, smoothing >= 0,"
+                         f" positive weights; smoothing={smoothing!r})")
+    return t, c
 
 
 @njit(cache=True)
@@ -57,55 +87,6 @@ def _find_interval(t, k, x, prev):
     while x >= t[l] and l != n:
         l += 1
     return l - 1
-
-
-@njit(cache=True, inline="always")
-def _raise_degree(t, x, ell, j, h, work):
-    """One step of the triangular recursion: B-splines of degree ``j - 1`` in ``h[:j]`` become those
-    of degree ``j`` in ``h[:j + 1]``."""
-    for q in range(j):
-        work[q] = h[q]
-    h[0] = 0.0
-    for q in range(1, j + 1):
-        right = t[ell + q]
-        left = t[ell + q - j]
-        if right == left:
-            h[q] = 0.0
-            continue
-        w = work[q - 1] / (right - left)
-        h[q - 1] += w * (right - x)
-        h[q] = w * (x - left)
-
-
-@njit(cache=True, inline="always")
-def _differentiate(t, ell, j, h, work):
-    """One differencing step: ``h[:j]`` (a derivative of the degree ``j - 1`` B-splines) becomes the
-    next derivative of the degree ``j`` B-splines in ``h[:j + 1]``."""
-    for q in range(j):
-        work[q] = h[q]
-    h[0] = 0.0
-    for q in range(1, j + 1):
-        right = t[ell + q]
-        left = t[ell + q - j]
-        if right == left:
-            h[q] = 0.0
-            continue
-        w = j * work[q - 1] / (right - left)
-        h[q - 1] -= w
-        h[q] = w
-
-
-@njit(cache=True)
-def bspline_basis(t, k, x, ell, nu, out, work):
-    """Values at ``x`` of the ``nu``-th derivative of the ``k + 1`` B-splines of degree ``k`` that
-    are non-zero on the knot interval ``ell``, written to ``out[:k + 1]`` (``work`` is scratch of at
-    least ``k + 1``). Cox-de Boor: B-splines of degree ``k - nu`` by the triangular recursion, then
-    ``nu`` differencing steps ``d/dx B_{i,j} = j (B_{i,j-1}/(t_{i+j}-t_i) - B_{i+1,j-1}/(t_{i+j+1}-t_{i+1}))``."""
-    out[0] = 1.0
-    for j in range(1, k - nu + 1):
-        _raise_degree(t, x, ell, j, out, work)
-    for j in range(k - nu + 1, k + 1):
-        _differentiate(t, ell, j, out, work)
 
 
 @njit(cache=True)
