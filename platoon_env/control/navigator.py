@@ -7,14 +7,16 @@ errors that enter eq. (8) and eq. (9) and a few target points ahead.
 
 :class:`PathBatch` keeps the paths of every follower of every world as arrays (the batched
 simulator's form); :class:`FollowerNavigator` is one follower's path as a view into a batch of one.
-Knot selection and sampling are compiled kernels; the fit itself is FITPACK's (see
-:mod:`platoon_env.control.spline`), called once per path update.
+One compiled kernel, parallel over (world, follower) pairs and without the GIL, updates the paths
+of a batch: knot selection, the smoothing fit (:mod:`platoon_env.control.smoothing`, FITPACK's
+algorithm) and sampling.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -22,7 +24,8 @@ from numba import njit, prange
 from platoon_env._kernels import world_kernel
 from platoon_env.config import ObservationConfig, PathConfig
 from platoon_env.control.path import PathSamples, interp_clamped, project_polyline, project_pose
-from platoon_env.control.spline import parcur_fit, sample_spline
+from platoon_env.control.smoothing import parcur, workspace_size
+from platoon_env.control.spline import sample_spline
 
 __all__ = ["FollowerNavigator", "PathErrors", "PathBatch", "path_errors", "TRACK_WINDOW"]
 
@@ -152,71 +155,161 @@ def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, pt
     return lateral, dth, kappa, gap, ts[tn - 1] - s_t
 
 
-@world_kernel
-def _knots_kernel(process, track, track_s, track_n, own_xy, hint, d1, behind_m, spacing_m, knots, chord, counts):
-    """Knots of both paths of every follower ``process[e, f]`` (path 0: the leader's path, knots not
-    offset; path 1: the target path, offset ``d1`` — 0 knots when ``d1 == 0``, the target path is
-    then the leader's): projection of the own position on the raw track (updating ``hint``), knots
-    from ``behind_m`` behind it to the newest track pose. ``knots (E, F, 2, K, 2)``, ``chord (E, F,
-    2, K)``, ``counts (E, F, 2)``."""
-    for e in prange(process.shape[0]):
-        for f in range(process.shape[1]):
-            if not process[e, f]:
-                continue
-            n = track_n[e, f]
-            tx = track[e, f, 0]
-            ty = track[e, f, 1]
-            tth = track[e, f, 2]
-            s_own, h = _track_projection(tx, ty, track_s[e, f], n, hint[e, f], own_xy[e, f, 0], own_xy[e, f, 1])
-            hint[e, f] = h
-            s_from = s_own - behind_m
-            counts[e, f, 0] = _knots(tx, ty, tth, track_s[e, f], n, s_from, spacing_m, 0.0, knots[e, f, 0],
-                                     chord[e, f, 0])
-            counts[e, f, 1] = 0
-            if d1[e, f] != 0.0:
-                counts[e, f, 1] = _knots(tx, ty, tth, track_s[e, f], n, s_from, spacing_m, d1[e, f], knots[e, f, 1],
-                                         chord[e, f, 1])
+class _Inputs(NamedTuple):
+    """What a path update reads: the followers' leader tracks (``(E, F, 3, T)`` rows x, y,
+    heading; arc lengths; lengths), own positions and offsets."""
+
+    track: np.ndarray
+    track_s: np.ndarray
+    track_n: np.ndarray
+    own_xy: np.ndarray
+    d1: np.ndarray
+
+
+class _Fits(NamedTuple):
+    """Per follower and path (0: the leader's path, 1: the target path): the knots (``(E, F, 2, K,
+    2)``, chord parameter, count), the fitted spline (knots ``spl_t``, coefficients ``spl_c``, knot
+    count ``spl_n``, FITPACK's ``ier``), the samples each follower needs (``need``), the projection
+    hint on the raw track and unit weights (``K``)."""
+
+    knots: np.ndarray
+    chord: np.ndarray
+    counts: np.ndarray
+    spl_t: np.ndarray
+    spl_c: np.ndarray
+    spl_n: np.ndarray
+    ier: np.ndarray
+    need: np.ndarray
+    hint: np.ndarray
+    ones: np.ndarray
+
+
+class _Paths(NamedTuple):
+    """The sampled paths (see :class:`PathBatch`) and the followers whose sampling waits for
+    more capacity (``pending``)."""
+
+    leader: np.ndarray
+    target: np.ndarray
+    n_leader: np.ndarray
+    n_target: np.ndarray
+    same: np.ndarray
+    has_path: np.ndarray
+    pending: np.ndarray
+
+
+@njit(cache=True)
+def _pair_knots(e, f, inp, fits, behind_m, spacing_m):
+    """Knots of both paths of follower ``(e, f)`` (path 0: the leader's path, knots not offset;
+    path 1: the target path, offset ``d1`` — 0 knots when ``d1 == 0``, the target path is then the
+    leader's): projection of the own position on the raw track (updating the hint), knots from
+    ``behind_m`` behind it to the newest track pose."""
+    n = inp.track_n[e, f]
+    tx = inp.track[e, f, 0]
+    ty = inp.track[e, f, 1]
+    tth = inp.track[e, f, 2]
+    ts = inp.track_s[e, f]
+    s_own, h = _track_projection(tx, ty, ts, n, fits.hint[e, f], inp.own_xy[e, f, 0], inp.own_xy[e, f, 1])
+    fits.hint[e, f] = h
+    s_from = s_own - behind_m
+    fits.counts[e, f, 0] = _knots(tx, ty, tth, ts, n, s_from, spacing_m, 0.0, fits.knots[e, f, 0], fits.chord[e, f, 0])
+    fits.counts[e, f, 1] = 0
+    d1 = inp.d1[e, f]
+    if d1 != 0.0:
+        fits.counts[e, f, 1] = _knots(tx, ty, tth, ts, n, s_from, spacing_m, d1, fits.knots[e, f, 1],
+                                      fits.chord[e, f, 1])
+
+
+@njit(cache=True)
+def _pair_fits(e, f, fits, smoothing_var_m2, sample_spacing_m):
+    """Fit the splines of follower ``(e, f)`` with three knots or more (degree ``min(3, m - 1)``,
+    smoothing ``s = m std^2``); returns the samples its paths need."""
+    m_max = max(fits.counts[e, f, 0], fits.counts[e, f, 1])
+    work = np.empty(workspace_size(m_max, 3, 2, m_max + 6))  # scratch for the larger fit (cubic)
+    iwork = np.empty(m_max + 6, dtype=np.int64)
+    need = 0
+    for p in range(2):
+        fits.ier[e, f, p] = 0
+        m = fits.counts[e, f, p]
+        if m < 2:
+            continue
+        need = max(need, int(math.ceil(fits.chord[e, f, p, m - 1] / sample_spacing_m)) + 1, 2)
+        if m < 3:
+            continue
+        k = min(3, m - 1)
+        nest = max(m + 2 * k, 2 * k + 3)
+        n, _, ier = parcur(fits.knots[e, f, p, :m], fits.chord[e, f, p, :m], fits.ones[:m], m * smoothing_var_m2, k,
+                           nest, fits.spl_t[e, f, p], fits.spl_c[e, f, p], work, iwork)
+        fits.spl_n[e, f, p] = n
+        fits.ier[e, f, p] = ier
+    return need
+
+
+@njit(cache=True)
+def _pair_samples(e, f, fits, paths, sample_spacing_m, max_curvature):
+    """Sample the fitted splines (or straight segments for two knots) of follower ``(e, f)`` into
+    its leader and target paths; a path with fewer than two distinct knots (or a failed fit) keeps
+    the previous paths."""
+    counts = fits.counts
+    is_same = counts[e, f, 1] == 0
+    if counts[e, f, 0] < 2 or (not is_same and counts[e, f, 1] < 2):
+        return
+    if fits.ier[e, f, 0] > 3 or fits.ier[e, f, 1] > 3:
+        return
+    for p in range(1 if is_same else 2):
+        m = counts[e, f, p]
+        total = fits.chord[e, f, p, m - 1]
+        n_samples = max(int(math.ceil(total / sample_spacing_m)) + 1, 2)
+        row = paths.leader[e, f] if p == 0 else paths.target[e, f]
+        degree = min(3, m - 1)
+        if degree == 1:
+            kn = fits.knots[e, f, p]
+            _straight(kn[0, 0], kn[0, 1], kn[m - 1, 0], kn[m - 1, 1], n_samples, row[0], row[1], row[3], row[4])
+        else:
+            nt = fits.spl_n[e, f, p]
+            sample_spline(fits.spl_t[e, f, p, :nt], fits.spl_c[e, f, p, : nt - degree - 1], degree, total, n_samples,
+                          max_curvature, row[0], row[1], row[3], row[4])
+        _arc_lengths(row[0], row[1], n_samples, row[2])
+        if p == 0:
+            paths.n_leader[e, f] = n_samples
+        else:
+            paths.n_target[e, f] = n_samples
+    if is_same:
+        n = paths.n_leader[e, f]
+        for q in range(5):
+            for i in range(n):
+                paths.target[e, f, q, i] = paths.leader[e, f, q, i]
+        paths.n_target[e, f] = n
+    paths.same[e, f] = is_same
+    paths.has_path[e, f] = True
+
+
+@njit(cache=True)
+def _pair_update(e, f, inp, fits, paths, params):
+    """Knots, fits and (when the paths have room) samples of follower ``(e, f)``."""
+    behind_m, spacing_m, smoothing_var_m2, sample_spacing_m, max_curvature = params
+    _pair_knots(e, f, inp, fits, behind_m, spacing_m)
+    need = _pair_fits(e, f, fits, smoothing_var_m2, sample_spacing_m)
+    fits.need[e, f] = need
+    fit_in = need <= paths.target.shape[3]
+    paths.pending[e, f] = not fit_in
+    if fit_in:
+        _pair_samples(e, f, fits, paths, sample_spacing_m, max_curvature)
 
 
 @world_kernel
-def _sample_kernel(process, counts, knots, chord, spl_t, spl_c, spl_n, sample_spacing_m, max_curvature, leader,
-                   target, n_leader, n_target, same, has_path):
-    """Sample the fitted splines (or straight segments for two knots) of every follower
-    ``process[e, f]`` into its leader and target paths; a path with fewer than two distinct knots
-    keeps the previous paths."""
-    for e in prange(process.shape[0]):
-        for f in range(process.shape[1]):
-            if not process[e, f]:
-                continue
-            is_same = counts[e, f, 1] == 0
-            if counts[e, f, 0] < 2 or (not is_same and counts[e, f, 1] < 2):
-                continue
-            for p in range(1 if is_same else 2):
-                m = counts[e, f, p]
-                total = chord[e, f, p, m - 1]
-                n_samples = max(int(math.ceil(total / sample_spacing_m)) + 1, 2)
-                row = leader[e, f] if p == 0 else target[e, f]
-                degree = min(3, m - 1)
-                if degree == 1:
-                    kn = knots[e, f, p]
-                    _straight(kn[0, 0], kn[0, 1], kn[m - 1, 0], kn[m - 1, 1], n_samples, row[0], row[1], row[3], row[4])
-                else:
-                    nt = spl_n[e, f, p]
-                    sample_spline(spl_t[e, f, p, :nt], spl_c[e, f, p, : nt - degree - 1], degree, total, n_samples,
-                                  max_curvature, row[0], row[1], row[3], row[4])
-                _arc_lengths(row[0], row[1], n_samples, row[2])
-                if p == 0:
-                    n_leader[e, f] = n_samples
-                else:
-                    n_target[e, f] = n_samples
-            if is_same:
-                n = n_leader[e, f]
-                for q in range(5):
-                    for i in range(n):
-                        target[e, f, q, i] = leader[e, f, q, i]
-                n_target[e, f] = n
-            same[e, f] = is_same
-            has_path[e, f] = True
+def _update_kernel(select, inp, fits, paths, params, refit):
+    """Path update of every follower ``select[e, f]``, parallel over (world, follower) pairs:
+    knots, fits and samples (``refit``), or only the samples of fits made before (the followers
+    whose paths waited for more capacity)."""
+    n_f = select.shape[1]
+    for i in prange(select.shape[0] * n_f):
+        e = i // n_f
+        f = i - e * n_f
+        if select[e, f]:
+            if refit:
+                _pair_update(e, f, inp, fits, paths, params)
+            else:
+                _pair_samples(e, f, fits, paths, params[3], params[4])
 
 
 class PathBatch:
@@ -227,8 +320,7 @@ class PathBatch:
     is True when the offset is 0 and the leader path is the target path. ``has_path[e, f]`` is
     False until the first update. Capacities grow when a longer path is needed.
 
-    :meth:`update` rebuilds the paths of many followers at once: knot selection in one compiled
-    call, FITPACK's fit per path, sampling in one compiled call.
+    :meth:`update` rebuilds the paths of many followers at once in one compiled call.
     """
 
     def __init__(self, n_worlds: int, n_followers: int, path: PathConfig, observation: ObservationConfig,
@@ -245,6 +337,11 @@ class PathBatch:
         self.has_path = np.zeros((e, f), dtype=bool)
         self.hint = np.zeros((e, f), dtype=np.int64)
         self._counts = np.zeros((e, f, 2), dtype=np.int64)
+        self._ier = np.zeros((e, f, 2), dtype=np.int64)
+        self._need = np.zeros((e, f), dtype=np.int64)
+        self._pending = np.zeros((e, f), dtype=bool)
+        self._params = (path.behind_m, path.knot_spacing_m, path.smoothing_std_m ** 2, path.sample_spacing_m,
+                        path.max_curvature_per_m)
         self._alloc_knots(32)
 
     def _alloc_knots(self, k: int) -> None:
@@ -271,13 +368,21 @@ class PathBatch:
             new[..., : old.shape[3]] = old
             setattr(self, name, new)
 
+    def _fits(self) -> _Fits:
+        return _Fits(self._knots, self._chord, self._counts, self._spl_t, self._spl_c, self._spl_n, self._ier,
+                     self._need, self.hint, self._ones)
+
+    def _paths(self) -> _Paths:
+        return _Paths(self.leader, self.target, self.n_leader, self.n_target, self.same, self.has_path, self._pending)
+
     def update(self, parallel: bool, process: np.ndarray, track: np.ndarray, track_s: np.ndarray, track_n: np.ndarray,
                own_xy: np.ndarray, d1_m: np.ndarray) -> None:
         """Rebuild both splines of every follower ``process[e, f]`` from its leader track
         ``track[e, f, :, :track_n[e, f]]`` (rows x, y, heading) with arc lengths ``track_s``, for
         the own position ``own_xy[e, f]`` and offset ``d1_m[e, f]``. A follower whose knots are
-        fewer than two distinct points keeps its paths. ``parallel``: run the kernels parallel over
-        worlds."""
+        fewer than two distinct points keeps its paths. ``parallel``: run the kernel parallel over
+        (world, follower) pairs. Raises ``ValueError`` if a fit's input is invalid (its knot
+        parameters not increasing); the other followers' paths are updated."""
         c = self.cfg
         sel = np.flatnonzero(process.reshape(-1))
         if sel.size == 0:
@@ -288,32 +393,17 @@ class PathBatch:
         bound = int(min(np.max(n_flat) + 2, math.ceil((np.max(s_last) + c.behind_m) / c.knot_spacing_m) + 3))
         if bound > self._knots.shape[3]:
             self._alloc_knots(2 * bound)
-        _knots_kernel(parallel, process, track, track_s, track_n, own_xy, self.hint, d1_m, c.behind_m, c.knot_spacing_m,
-                      self._knots, self._chord, self._counts)
-        counts = self._counts
-        longest = 0.0
-        ones = self._ones
-        for flat in sel:
-            e, f = divmod(int(flat), self.n_followers)
-            for p in range(2):
-                m = int(counts[e, f, p])
-                if m < 2:
-                    continue
-                longest = max(longest, float(self._chord[e, f, p, m - 1]))
-                if m < 3:
-                    continue
-                t, coeffs = parcur_fit(self._knots[e, f, p, :m], self._chord[e, f, p, :m],
-                                       m * c.smoothing_std_m ** 2, min(3, m - 1), ones[:m])
-                nt = t.shape[0]
-                self._spl_t[e, f, p, :nt] = t
-                self._spl_c[e, f, p, : coeffs.shape[0]] = coeffs
-                self._spl_n[e, f, p] = nt
-        needed = max(int(math.ceil(longest / c.sample_spacing_m)) + 1, 2)
-        if needed > self.target.shape[3]:
-            self._grow(needed)
-        _sample_kernel(parallel, process, counts, self._knots, self._chord, self._spl_t, self._spl_c, self._spl_n,
-                       c.sample_spacing_m, c.max_curvature_per_m, self.leader, self.target, self.n_leader,
-                       self.n_target, self.same, self.has_path)
+        self._ier.fill(0)
+        inputs, fits = _Inputs(track, track_s, track_n, own_xy, d1_m), self._fits()
+        _update_kernel(parallel, process, inputs, fits, self._paths(), self._params, True)
+        if self._pending.any():  # a path longer than the sample arrays: grow them, sample those paths
+            self._grow(int(self._need[self._pending].max()))
+            _update_kernel(parallel, self._pending, inputs, fits, self._paths(), self._params, False)
+            self._pending.fill(False)
+        if self._ier.max() > 3:
+            e, f, p = (int(i) for i in np.argwhere(self._ier > 3)[0])
+            raise ValueError(f"PathBatch.update: invalid spline input for world {e} follower {f}"
+                             f" ({'target' if p else 'leader'} path, {int(self._counts[e, f, p])} knots)")
 
     def errors(self, e: int, f: int, own_pose, leader_advance_m: float = 0.0) -> PathErrors:
         if not self.has_path[e, f]:
@@ -367,10 +457,8 @@ class FollowerNavigator:
         n = poses.shape[0]
         track = np.ascontiguousarray(poses.T)[None, None]
         s = np.ascontiguousarray(track_s, dtype=np.float64)[None, None]
-        before = b._counts.copy()
         b.update(False, np.ones((1, 1), dtype=bool), track, s, np.array([[n]]), np.array([[[own_pose[0], own_pose[1]]]],
                  dtype=np.float64), np.array([[float(d1_m)]]))
-        del before
         m = b._counts[0, 0]
         return bool(m[0] >= 2 and (m[1] == 0 and d1_m == 0.0 or m[1] >= 2))
 
