@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from _boundscheck import run_checked
 from scipy.interpolate import _fitpack, splev
 
 from platoon_env.config import ObservationConfig, PathConfig
@@ -91,16 +92,16 @@ def test_fit_equals_fitpack_bit_for_bit_and_samples_agree():
     assert {0, -1, -2, 3} <= seen_ier  # converged, interpolating, polynomial, iteration limit
 
 
-def test_weights_and_higher_dimension_match_fitpack():
+def test_weights_match_fitpack():
     rng = np.random.default_rng(3)
     for _ in range(40):
         m = int(rng.integers(8, 60))
-        xyz = rng.normal(size=(m, 3)).cumsum(0)
+        xy = rng.normal(size=(m, 2)).cumsum(0)
         u = np.cumsum(rng.uniform(0.1, 1.0, m))
         w = rng.uniform(0.2, 3.0, m)
         s = float(m * rng.choice([1e-3, 0.1, 1.0]))
-        t_ref, c_ref, fp_ref, ier_ref = _scipy_parcur(xyz, u, s, 3, w)
-        t, c, fp, ier = fit_curve(xyz, u, w, s, 3)
+        t_ref, c_ref, fp_ref, ier_ref = _scipy_parcur(xy, u, s, 3, w)
+        t, c, fp, ier = fit_curve(xy, u, w, s, 3)
         assert (ier, fp) == (ier_ref, fp_ref)
         np.testing.assert_array_equal(t, t_ref)
         np.testing.assert_array_equal(c, c_ref)
@@ -123,6 +124,35 @@ def test_few_points_match_fitpack(xy, k, s):
     np.testing.assert_array_equal(c, c_ref)
 
 
+@pytest.mark.parametrize("case", ["nan point", "inf point", "all points equal", "tiny parameters",
+                                  "huge parameters", "tiny coordinates"])
+@pytest.mark.parametrize("s", [0.0, 0.1, 1e3])
+def test_degenerate_numbers_give_what_fitpack_gives(case, s):
+    """IEEE arithmetic throughout (no exception on a division by zero): NaN, inf and extreme scales
+    come out as FITPACK's."""
+    rng = np.random.default_rng(0)
+    xy = rng.normal(size=(12, 2)).cumsum(0)
+    u = np.arange(12.0)
+    if case == "nan point":
+        xy[5, 0] = np.nan
+    elif case == "inf point":
+        xy[3] = np.inf
+    elif case == "all points equal":
+        xy[:] = 1.0
+    elif case == "tiny parameters":
+        u *= 1e-300
+    elif case == "huge parameters":
+        u *= 1e300
+    else:
+        xy *= 1e-300
+    t_ref, c_ref, fp_ref, ier_ref = _scipy_parcur(xy, u, s, 3)
+    t, c, fp, ier = fit_curve(xy, u, np.ones(12), s, 3)
+    assert ier == ier_ref
+    np.testing.assert_array_equal(t, t_ref)
+    np.testing.assert_array_equal(c, c_ref)
+    assert fp == fp_ref or (math.isnan(fp) and math.isnan(fp_ref))
+
+
 @pytest.mark.parametrize("xy, u, s, k", [
     ([[0.0, 0.0], [1.0, 1.0]], [0.0, 1.4], 1e-3, 2),  # fewer points than degree + 1
     ([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0], [3.0, 3.0]], [0.0, 1.4, 1.4, 4.0], 1e-2, 3),  # repeated parameter
@@ -139,6 +169,8 @@ def test_invalid_input_is_rejected_as_fitpack_rejects_it(xy, u, s, k):
 
 
 def test_parcur_fit_checks_shapes():
+    with pytest.raises(ValueError, match="chord"):
+        parcur_fit(np.zeros((5, 3)), np.arange(5.0), 0.1, 3)  # planar curves only
     with pytest.raises(ValueError, match="chord"):
         parcur_fit(np.zeros((5, 2)), np.arange(4.0), 0.1, 3)
     with pytest.raises(ValueError, match="weights"):
@@ -243,3 +275,29 @@ def test_follower_navigator_is_a_batch_of_one():
             want = batch.path_samples(e, 0)
             np.testing.assert_array_equal(got.x, want.x)
             np.testing.assert_array_equal(got.curvature, want.curvature)
+
+
+BOUNDS_CODE = r"""
+import numpy as np
+from platoon_env.control.spline import fit_curve
+rng = np.random.default_rng(1)
+count = 0
+for i in range(400):
+    m = int(rng.integers(2, 60))
+    k = int(rng.integers(1, 6))
+    xy = rng.normal(size=(m, 2)).cumsum(0) * rng.choice([1e-3, 1.0, 1e3])
+    u = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    s = m * float(rng.choice([0.0, 1e-9, 1e-4, 1e-2, 1.0, 1e6]))
+    t, c, fp, ier = fit_curve(xy, u, np.ones(m), s, k)
+    count += ier != 10
+print("fits", count)
+"""
+
+
+def test_fit_stays_in_bounds():
+    """Every index of the fit checked (numba bounds checking in a child process) on fits of every
+    degree and size, from interpolation to the polynomial."""
+    out = run_checked(BOUNDS_CODE)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "IndexError" not in out.stderr, out.stderr[-3000:]
+    assert int(out.stdout.split()[-1]) > 300

@@ -24,13 +24,14 @@ from numba import njit, prange
 from platoon_env._kernels import world_kernel
 from platoon_env.config import ObservationConfig, PathConfig
 from platoon_env.control.path import PathSamples, interp_clamped, project_polyline, project_pose
-from platoon_env.control.smoothing import parcur, workspace_size
+from platoon_env.control.smoothing import parcur
 from platoon_env.control.spline import sample_spline
 
 __all__ = ["FollowerNavigator", "PathErrors", "PathBatch", "path_errors", "TRACK_WINDOW"]
 
 TRACK_WINDOW = 200  # [track poses] searched around the previous projection on the raw track
 _KNOT_DEDUP_M = 1e-6  # [m] consecutive knots closer than this are one knot
+_INTERNAL = dict(no_cpython_wrapper=True, no_cfunc_wrapper=True)  # helpers only called from compiled code
 
 
 @dataclass(frozen=True)
@@ -197,7 +198,7 @@ class _Paths(NamedTuple):
     pending: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, **_INTERNAL)
 def _pair_knots(e, f, inp, fits, behind_m, spacing_m):
     """Knots of both paths of follower ``(e, f)`` (path 0: the leader's path, knots not offset;
     path 1: the target path, offset ``d1`` — 0 knots when ``d1 == 0``, the target path is then the
@@ -219,32 +220,7 @@ def _pair_knots(e, f, inp, fits, behind_m, spacing_m):
                                       fits.chord[e, f, 1])
 
 
-@njit(cache=True)
-def _pair_fits(e, f, fits, smoothing_var_m2, sample_spacing_m):
-    """Fit the splines of follower ``(e, f)`` with three knots or more (degree ``min(3, m - 1)``,
-    smoothing ``s = m std^2``); returns the samples its paths need."""
-    m_max = max(fits.counts[e, f, 0], fits.counts[e, f, 1])
-    work = np.empty(workspace_size(m_max, 3, 2, m_max + 6))  # scratch for the larger fit (cubic)
-    iwork = np.empty(m_max + 6, dtype=np.int64)
-    need = 0
-    for p in range(2):
-        fits.ier[e, f, p] = 0
-        m = fits.counts[e, f, p]
-        if m < 2:
-            continue
-        need = max(need, int(math.ceil(fits.chord[e, f, p, m - 1] / sample_spacing_m)) + 1, 2)
-        if m < 3:
-            continue
-        k = min(3, m - 1)
-        nest = max(m + 2 * k, 2 * k + 3)
-        n, _, ier = parcur(fits.knots[e, f, p, :m], fits.chord[e, f, p, :m], fits.ones[:m], m * smoothing_var_m2, k,
-                           nest, fits.spl_t[e, f, p], fits.spl_c[e, f, p], work, iwork)
-        fits.spl_n[e, f, p] = n
-        fits.ier[e, f, p] = ier
-    return need
-
-
-@njit(cache=True)
+@njit(cache=True, **_INTERNAL)
 def _pair_samples(e, f, fits, paths, sample_spacing_m, max_curvature):
     """Sample the fitted splines (or straight segments for two knots) of follower ``(e, f)`` into
     its leader and target paths; a path with fewer than two distinct knots (or a failed fit) keeps
@@ -283,33 +259,48 @@ def _pair_samples(e, f, fits, paths, sample_spacing_m, max_curvature):
     paths.has_path[e, f] = True
 
 
-@njit(cache=True)
-def _pair_update(e, f, inp, fits, paths, params):
-    """Knots, fits and (when the paths have room) samples of follower ``(e, f)``."""
-    behind_m, spacing_m, smoothing_var_m2, sample_spacing_m, max_curvature = params
-    _pair_knots(e, f, inp, fits, behind_m, spacing_m)
-    need = _pair_fits(e, f, fits, smoothing_var_m2, sample_spacing_m)
-    fits.need[e, f] = need
-    fit_in = need <= paths.target.shape[3]
-    paths.pending[e, f] = not fit_in
-    if fit_in:
-        _pair_samples(e, f, fits, paths, sample_spacing_m, max_curvature)
+@njit(cache=True, **_INTERNAL)
+def _pair_need(e, f, fits, sample_spacing_m):
+    """Samples the longest path of follower ``(e, f)`` needs (0 without a path of 2 knots)."""
+    need = 0
+    for p in range(2):
+        m = fits.counts[e, f, p]
+        if m >= 2:
+            need = max(need, int(math.ceil(fits.chord[e, f, p, m - 1] / sample_spacing_m)) + 1, 2)
+    return need
 
 
 @world_kernel
 def _update_kernel(select, inp, fits, paths, params, refit):
     """Path update of every follower ``select[e, f]``, parallel over (world, follower) pairs:
-    knots, fits and samples (``refit``), or only the samples of fits made before (the followers
+    knots, smoothing fits (degree ``min(3, m - 1)`` for ``m >= 3`` knots, ``s = m std^2``) and, when
+    the paths have room, samples (``refit``); or only the samples of fits made before (followers
     whose paths waited for more capacity)."""
+    behind_m, spacing_m, smoothing_var_m2, sample_spacing_m, max_curvature = params
+    counts, knots, chord, ones = fits.counts, fits.knots, fits.chord, fits.ones
+    spl_t, spl_c, spl_n, ier, need, pending = fits.spl_t, fits.spl_c, fits.spl_n, fits.ier, fits.need, paths.pending
+    capacity = paths.target.shape[3]
     n_f = select.shape[1]
     for i in prange(select.shape[0] * n_f):
         e = i // n_f
         f = i - e * n_f
-        if select[e, f]:
-            if refit:
-                _pair_update(e, f, inp, fits, paths, params)
-            else:
-                _pair_samples(e, f, fits, paths, params[3], params[4])
+        if not select[e, f]:
+            continue
+        if refit:
+            _pair_knots(e, f, inp, fits, behind_m, spacing_m)
+            for p in range(2):
+                ier[e, f, p] = 0
+                m = counts[e, f, p]
+                if m >= 3:
+                    k = min(3, m - 1)
+                    spl_n[e, f, p], _, ier[e, f, p] = parcur(knots[e, f, p, :m], chord[e, f, p, :m], ones[:m],
+                                                             m * smoothing_var_m2, k, max(m + 2 * k, 2 * k + 3),
+                                                             spl_t[e, f, p], spl_c[e, f, p])
+            need[e, f] = _pair_need(e, f, fits, sample_spacing_m)
+            pending[e, f] = need[e, f] > capacity
+            if pending[e, f]:
+                continue
+        _pair_samples(e, f, fits, paths, sample_spacing_m, max_curvature)
 
 
 class PathBatch:

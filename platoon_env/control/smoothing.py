@@ -1,6 +1,6 @@
 """Smoothing parametric spline curves, compiled: Dierckx's algorithm as FITPACK's ``parcur`` runs it.
 
-Given points ``x_i`` (``m x idim``) at increasing parameters ``u_i`` with weights ``w_i`` and a
+Given points ``x_i`` in the plane (``m x 2``) at increasing parameters ``u_i`` with weights ``w_i`` and a
 smoothing factor ``s``, :func:`parcur` finds a spline curve ``c(u)`` of degree ``k`` on knots it
 chooses itself with ``F = sum (w_i |x_i - c(u_i)|)^2 = s`` (to a relative tolerance of ``TOL``):
 among the curves on those knots, the one with the smallest jumps of the ``k``-th derivative at the
@@ -21,20 +21,28 @@ Both least-squares problems are solved by Givens rotations of the banded observa
 added one at a time). The arithmetic is FITPACK's, operation for operation and in the same order,
 including its single-precision constants (``TOL``, the step factors of the ``p`` iteration), so the
 knots, coefficients and residual agree with ``scipy.interpolate.splprep`` to the last bit on the
-inputs tested (tests/test_spline.py). Only what ``splprep(u=..., s=...)`` with a fresh fit uses is
-here: given parameters (FITPACK's ``ipar = 1``), a new fit (``iopt = 0``).
+inputs tested (tests/test_spline.py). Only what ``splprep(u=..., s=...)`` of a planar curve with a
+fresh fit uses is here: two coordinates, given parameters (FITPACK's ``ipar = 1``), a new fit
+(``iopt = 0``).
 
-The B-spline basis recursion (Cox-de Boor) used by the fit lives here too; the sampling kernels of
-:mod:`platoon_env.control.spline` share it.
+The fit is one C function (numba ``cfunc``, compiled once, IEEE arithmetic: a division by zero
+gives inf or NaN as in FITPACK) that :func:`parcur`, callable from Python and from compiled code,
+calls by its symbol name. The B-spline basis recursion (Cox-de Boor) used by the fit lives here
+too; the sampling kernels of :mod:`platoon_env.control.spline` share it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import math
+
+import llvmlite.binding as llvm
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
 
-__all__ = ["bspline_basis", "parcur", "workspace_size", "TOL", "MAXIT", "MAX_FIT_DEGREE", "IER_INVALID"]
+__all__ = ["bspline_basis", "parcur", "DIM", "TOL", "MAXIT", "MAX_FIT_DEGREE", "IER_INVALID"]
 
+DIM = 2  # planar curves
 MAX_FIT_DEGREE = 5
 MAXIT = 20  # iterations of the smoothing parameter
 # FITPACK writes these as single-precision literals; as doubles they are the float32 values
@@ -44,9 +52,13 @@ _W_NEAR = float(np.float32(0.9))  # the weights of a step that would leave the b
 _W_FAR = float(np.float32(0.1))
 IER_INVALID = 10  # FITPACK's code for invalid input
 _INT32_INDEFINITE = -2147483648  # what x86's float -> int32 conversion gives out of range
+# IEEE arithmetic as in FITPACK (a division by zero gives inf or nan, no exception); helpers only
+# called from compiled code get no Python entry points (less code for numba to compile)
+_IEEE = dict(cache=True, error_model="numpy")
+_INTERNAL = dict(_IEEE, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_INTERNAL)
 def _raise_degree(t, x, ell, j, h, work):
     """One step of the triangular recursion: B-splines of degree ``j - 1`` in ``h[:j]`` become those
     of degree ``j`` in ``h[:j + 1]``."""
@@ -64,7 +76,7 @@ def _raise_degree(t, x, ell, j, h, work):
         h[q] = w * (x - left)
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_INTERNAL)
 def _differentiate(t, ell, j, h, work):
     """One differencing step: ``h[:j]`` (a derivative of the degree ``j - 1`` B-splines) becomes the
     next derivative of the degree ``j`` B-splines in ``h[:j + 1]``."""
@@ -82,7 +94,7 @@ def _differentiate(t, ell, j, h, work):
         h[q] = w
 
 
-@njit(cache=True)
+@njit(**_IEEE)
 def bspline_basis(t, k, x, ell, nu, out, work):
     """Values at ``x`` of the ``nu``-th derivative of the ``k + 1`` B-splines of degree ``k`` that
     are non-zero on the knot interval ``ell``, written to ``out[:k + 1]`` (``work`` is scratch of at
@@ -96,27 +108,27 @@ def bspline_basis(t, k, x, ell, nu, out, work):
 
 
 # ------------------------------------------------------------------ Givens rotations, back substitution
-@njit(cache=True, inline="always")
+@njit(**_INTERNAL)
 def _givens(piv, ww):
     """Rotation that zeroes ``piv`` against the diagonal element ``ww``: ``(cos, sin, new ww)``."""
     store = abs(piv)
     dd = 0.0
     if store >= ww:
         r = ww / piv
-        dd = store * np.sqrt(1.0 + r * r)
+        dd = store * math.sqrt(1.0 + r * r)
     if store < ww:
         r = piv / ww
-        dd = ww * np.sqrt(1.0 + r * r)
+        dd = ww * math.sqrt(1.0 + r * r)
     return ww / dd, piv / dd, dd
 
 
-@njit(cache=True, inline="always")
+@njit(**_INTERNAL)
 def _rotate(cos, sin, a, b):
     """``(a, b)`` rotated: ``(cos a - sin b, cos b + sin a)``."""
     return cos * a - sin * b, cos * b + sin * a
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _back_substitute(a, z, n, bw, c):
     """Solve ``A c = z`` for the upper triangular band matrix ``A`` (``a[i, j]`` = ``A[i, i + j]``,
     bandwidth ``bw``) of order ``n``; ``c`` may be ``z``."""
@@ -136,7 +148,7 @@ def _back_substitute(a, z, n, bw, c):
 
 
 # ------------------------------------------------------------------ part 1: knots and least squares
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _interpolation_knots(u, m, k, t):
     """Interior knots of the interpolating spline: at the data parameters (odd ``k``) or halfway
     between them (even ``k``)."""
@@ -149,18 +161,18 @@ def _interpolation_knots(u, m, k, t):
             t[k2 - 1 + q] = (u[j - 1 + q] + u[j - 2 + q]) * 0.5
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _least_squares(x, u, w, t, n, k, a, z, q, h, hh, xi):
     """Least-squares spline curve on the knots ``t[:n]`` (end knots set here): the observation
-    matrix, triangularised row by row, in ``a``, the rotated right-hand sides in ``z (idim, .)``,
+    matrix, triangularised row by row, in ``a``, the rotated right-hand sides in ``z (2, .)``,
     the B-spline values at each ``u_i`` in ``q``. Returns the residual sum of squares."""
-    m, idim = x.shape
+    m = x.shape[0]
     k1 = k + 1
     nk1 = n - k1
     for j in range(k1):
         t[j] = u[0]
         t[n - 1 - j] = u[m - 1]
-    for d in range(idim):
+    for d in range(DIM):
         for i in range(z.shape[1]):
             z[d, i] = 0.0
     for i in range(nk1):
@@ -171,7 +183,7 @@ def _least_squares(x, u, w, t, n, k, a, z, q, h, hh, xi):
     for it in range(m):
         ui = u[it]
         wi = w[it]
-        for d in range(idim):
+        for d in range(DIM):
             xi[d] = x[it, d] * wi
         while not (ui < t[ell + 1] or ell + 1 == nk1):
             ell += 1
@@ -185,20 +197,20 @@ def _least_squares(x, u, w, t, n, k, a, z, q, h, hh, xi):
             if piv == 0.0:
                 continue
             cs, sn, a[r, 0] = _givens(piv, a[r, 0])
-            for d in range(idim):
+            for d in range(DIM):
                 xi[d], z[d, r] = _rotate(cs, sn, xi[d], z[d, r])
             for i1 in range(i + 1, k1):
                 h[i1], a[r, i1 - i] = _rotate(cs, sn, h[i1], a[r, i1 - i])
-        for d in range(idim):
+        for d in range(DIM):
             fp = fp + xi[d] * xi[d]
     return fp
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _interval_residuals(x, u, w, t, n, k, c, q, fpint):
     """Share of the residual sum of squares of each knot interval into ``fpint[:nrint]`` (a data
     point on a knot counts half to either side)."""
-    m, idim = x.shape
+    m = x.shape[0]
     k1 = k + 1
     k2 = k + 2
     nk1 = n - k1
@@ -212,7 +224,7 @@ def _interval_residuals(x, u, w, t, n, k, c, q, fpint):
             ell += 1
         term = 0.0
         l0 = ell - k2
-        for d in range(idim):
+        for d in range(DIM):
             fac = 0.0
             for j in range(k1):
                 fac = fac + c[d, l0 + j] * q[it, j]
@@ -227,7 +239,7 @@ def _interval_residuals(x, u, w, t, n, k, c, q, fpint):
     fpint[n - 2 * k1] = fpart
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _add_knot(u, t, n, fpint, nrdata, nrint):
     """One knot more, at the middle data point of the interval with the largest residual share
     among those holding data points (``nrdata``: interior data points per interval). Returns the
@@ -264,7 +276,7 @@ def _add_knot(u, t, n, fpint, nrdata, nrint):
     return n + 1, nrint + 1
 
 
-@njit(cache=True, inline="always")
+@njit(**_INTERNAL)
 def _knots_to_add(nplus, fp, fpold, fpms, acc):
     """Knots to add next round: the count that would bring ``F`` to ``s`` if it kept falling as in
     the last round, at most twice and at least half the last count."""
@@ -276,7 +288,7 @@ def _knots_to_add(nplus, fp, fpold, fpms, acc):
 
 
 # ------------------------------------------------------------------ part 2: the smoothing parameter
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _discontinuity(t, n, k2, b, h):
     """``b[l, :]``: the jumps of the ``k``-th derivative of the B-splines at interior knot ``l``,
     scaled by the number of intervals over the parameter range (``h``: scratch of ``2 (k + 1)``)."""
@@ -298,10 +310,10 @@ def _discontinuity(t, n, k2, b, h):
             lp += 1
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _residual(x, u, w, t, n, k, c, q):
-    """``F``: the weighted residual sum of squares of the curve with coefficients ``c (idim, .)``."""
-    m, idim = x.shape
+    """``F``: the weighted residual sum of squares of the curve with coefficients ``c (2, .)``."""
+    m = x.shape[0]
     k1 = k + 1
     k2 = k + 2
     nk1 = n - k1
@@ -312,7 +324,7 @@ def _residual(x, u, w, t, n, k, c, q):
             ell += 1
         l0 = ell - k2
         term = 0.0
-        for d in range(idim):
+        for d in range(DIM):
             fac = 0.0
             for j in range(k1):
                 fac = fac + c[d, l0 + j] * q[it, j]
@@ -322,7 +334,7 @@ def _residual(x, u, w, t, n, k, c, q):
     return fp
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _smoothed(n, k, p, a, b, z, g, c, h, xi):
     """Coefficients ``c`` of the curve minimising ``F + sum (jump / p)^2``: the rows of ``b``
     weighted ``1/p`` rotated into the triangularised observation matrix ``a`` (a copy in ``g``)."""
@@ -330,9 +342,8 @@ def _smoothed(n, k, p, a, b, z, g, c, h, xi):
     k2 = k + 2
     nk1 = n - k1
     n8 = n - 2 * k1
-    idim = z.shape[0]
     pinv = 1.0 / p
-    for d in range(idim):
+    for d in range(DIM):
         for i in range(z.shape[1]):
             c[d, i] = z[d, i]
     for i in range(nk1):
@@ -342,11 +353,11 @@ def _smoothed(n, k, p, a, b, z, g, c, h, xi):
     for it in range(n8):
         for i in range(k2):
             h[i] = b[it, i] * pinv
-        for d in range(idim):
+        for d in range(DIM):
             xi[d] = 0.0
         for j in range(it, nk1):
             cs, sn, g[j, 0] = _givens(h[0], g[j, 0])
-            for d in range(idim):
+            for d in range(DIM):
                 xi[d], c[d, j] = _rotate(cs, sn, xi[d], c[d, j])
             if j == nk1 - 1:
                 break
@@ -355,11 +366,11 @@ def _smoothed(n, k, p, a, b, z, g, c, h, xi):
                 h[i + 1], g[j, i + 1] = _rotate(cs, sn, h[i + 1], g[j, i + 1])
                 h[i] = h[i + 1]
             h[i2] = 0.0
-    for d in range(idim):
+    for d in range(DIM):
         _back_substitute(g, c[d], nk1, k2, c[d])
 
 
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _rational_root(p1, f1, p2, f2, p3, f3):
     """Zero of the rational function ``(u p + v) / (p + w)`` through ``(p_i, f_i)`` (``p3 < 0``:
     ``p3`` is infinity); then ``(p2, f2)`` replaces the bracket end of the same sign. Returns
@@ -380,11 +391,11 @@ def _rational_root(p1, f1, p2, f2, p3, f3):
     return p, p1, f1, p3, f3
 
 
-@njit(cache=True)
-def _smoothing_iteration(x, u, w, s, t, n, k, fp0, fpms, work):
+@njit(**_INTERNAL)
+def _smoothing_iteration(x, u, w, s, t, n, k, fp0, fpms, scratch):
     """Part 2: ``p`` such that ``F(p) = s`` (``fp0``: ``F`` of the polynomial, ``fpms``: ``F - s`` of
     the least-squares spline). Leaves the coefficients in ``c``; returns ``(F, ier)``."""
-    fpint, z, c, a, b, g, q, h, hh, xi = work
+    fpint, z, c, a, b, g, q, h, hh, xi = scratch
     acc = TOL * s
     k2 = k + 2
     nk1 = n - k - 1
@@ -438,44 +449,10 @@ def _smoothing_iteration(x, u, w, s, t, n, k, fp0, fpms, work):
 
 
 # ------------------------------------------------------------------ driver
-@njit(cache=True)
-def workspace_size(m, k, idim, nest):
-    """Length of the float workspace :func:`parcur` needs (the int workspace is ``nest`` long)."""
-    k1 = k + 1
-    return nest * (1 + 2 * idim + k1 + 2 * (k1 + 1)) + m * k1 + 2 * (k1 + 1) + k1 + idim
-
-
-@njit(cache=True)
-def _partition(work, m, k, idim, nest):
-    k1 = k + 1
-    k2 = k + 2
-    o = 0
-    fpint = work[o:o + nest]
-    o += nest
-    z = work[o:o + idim * nest].reshape((idim, nest))
-    o += idim * nest
-    c = work[o:o + idim * nest].reshape((idim, nest))
-    o += idim * nest
-    a = work[o:o + nest * k1].reshape((nest, k1))
-    o += nest * k1
-    b = work[o:o + nest * k2].reshape((nest, k2))
-    o += nest * k2
-    g = work[o:o + nest * k2].reshape((nest, k2))
-    o += nest * k2
-    q = work[o:o + m * k1].reshape((m, k1))
-    o += m * k1
-    h = work[o:o + 2 * k2]
-    o += 2 * k2
-    hh = work[o:o + k1]
-    o += k1
-    xi = work[o:o + idim]
-    return fpint, z, c, a, b, g, q, h, hh, xi
-
-
-@njit(cache=True)
+@njit(**_INTERNAL)
 def _valid(x, u, w, s, k, nest):
     m = x.shape[0]
-    if k < 1 or k > MAX_FIT_DEGREE or m < k + 1 or nest < 2 * k + 2 or x.shape[1] < 1 or x.shape[1] > 10:
+    if k < 1 or k > MAX_FIT_DEGREE or m < k + 1 or nest < 2 * k + 2 or x.shape[1] != DIM:
         return False
     if w[0] <= 0.0:
         return False
@@ -485,11 +462,11 @@ def _valid(x, u, w, s, k, nest):
     return not (s < 0.0 or (s == 0.0 and nest < m + k + 1))
 
 
-@njit(cache=True)
-def _find_knots(x, u, w, s, k, nest, t, work, nrdata):
+@njit(**_INTERNAL)
+def _find_knots(x, u, w, s, k, nest, t, scratch, nrdata):
     """Part 1: the knots (``t``), the least-squares fit on them and the polynomial's ``F``.
     Returns ``(n, fp, fp0, ier, done)``; ``done``: the least-squares fit is the answer."""
-    fpint, z, c, a, b, g, q, h, hh, xi = work
+    fpint, z, c, a, b, g, q, h, hh, xi = scratch
     m = x.shape[0]
     k1 = k + 1
     nmin = 2 * k1
@@ -515,7 +492,7 @@ def _find_knots(x, u, w, s, k, nest, t, work, nrdata):
             fp = _least_squares(x, u, w, t, n, k, a, z, q, h, hh, xi)
             if ier == -2:
                 fp0 = fp
-            for d in range(x.shape[1]):
+            for d in range(DIM):
                 _back_substitute(a, z[d], nk1, k1, c[d])
             fpms = fp - s
             if abs(fpms) < acc:
@@ -546,29 +523,67 @@ def _find_knots(x, u, w, s, k, nest, t, work, nrdata):
     return n, fp, fp0, ier, ier == -2
 
 
-@njit(cache=True, nogil=True)
-def parcur(x, u, w, s, k, nest, t, c_out, work, iwork):
-    """Smoothing spline curve of degree ``k`` through the points ``x (m, idim)`` at the strictly
+# The fit is compiled once, as a C function, and compiled code calls it by its symbol name. Linked
+# into the kernels that use it instead, numba would re-optimise and re-emit its code at every level
+# of calls (and twice more in a parallel build): several times the cost of compiling it once. The
+# symbol's name carries a hash of the signature, so a kernel cached against another signature
+# fails to link instead of calling with the wrong arguments; a kernel cached against an older fit
+# calls the current one.
+_F8P = types.CPointer(types.float64)
+_NATIVE_SIG = types.int64(_F8P, _F8P, _F8P, types.int64, types.float64, types.int64, types.int64, _F8P, _F8P, _F8P,
+                          types.CPointer(types.int64))
+_SYMBOL = "platoon_env_parcur_" + hashlib.sha1(str(_NATIVE_SIG).encode()).hexdigest()[:12]
+
+
+@cfunc(_NATIVE_SIG, **_IEEE)
+def _parcur_native(xp, up, wp, m, s, k, nest, tp, cp, fp_out, n_out):
+    """:func:`parcur` on valid input in C-contiguous buffers: ``fp`` and ``n`` to ``fp_out[0]`` and
+    ``n_out[0]``, returns ``ier``."""
+    x = carray(xp, (m, DIM))
+    u = carray(up, m)
+    w = carray(wp, m)
+    t = carray(tp, nest)
+    k1 = k + 1
+    scratch = (np.empty(nest), np.empty((DIM, nest)), np.empty((DIM, nest)), np.empty((nest, k1)),
+               np.empty((nest, k1 + 1)), np.empty((nest, k1 + 1)), np.empty((m, k1)), np.empty(2 * k1 + 2),
+               np.empty(k1), np.empty(DIM))
+    n, fp, fp0, ier, done = _find_knots(x, u, w, s, k, nest, t, scratch, np.empty(nest, dtype=np.int64))
+    if not done:
+        fp, ier = _smoothing_iteration(x, u, w, s, t, n, k, fp0, fp - s, scratch)
+    c = scratch[2]
+    c_out = carray(cp, (nest, DIM))
+    for d in range(DIM):
+        for i in range(n - k - 1):
+            c_out[i, d] = c[d, i]
+    fp_out[0] = fp
+    n_out[0] = n
+    return ier
+
+
+llvm.add_symbol(_SYMBOL, _parcur_native.address)
+_parcur_call = types.ExternalFunction(_SYMBOL, _NATIVE_SIG)
+
+
+@njit(nogil=True, **_IEEE)
+def parcur(x, u, w, s, k, nest, t, c_out):
+    """Smoothing spline curve of degree ``k`` through the points ``x (m, 2)`` at the strictly
     increasing parameters ``u (m,)`` with weights ``w (m,)`` and smoothing factor ``s`` (the bound
     on ``sum (w_i |x_i - c(u_i)|)^2``; 0: interpolation), on at most ``nest`` knots — FITPACK's
     ``parcur`` with given parameters (``splprep(x.T, w=w, u=u, k=k, s=s, nest=nest)``).
 
-    Writes the knots to ``t[:n]`` and the coefficients to ``c_out[:n - k - 1, :idim]``; ``work`` is
-    float scratch of :func:`workspace_size` (or more), ``iwork`` int scratch of ``nest``. Returns
-    ``(n, fp, ier)``: ``fp`` the weighted residual sum of squares; ``ier`` FITPACK's code: 0
-    ``|fp - s| <= TOL s``, -1 interpolating, -2 the least-squares polynomial (``s`` at least its
-    ``fp``), 1 out of knots (``nest`` too small), 2 and 3 the ``p`` iteration failed or did not
-    converge (the fit returned nevertheless), 10 invalid input (nothing written, ``n = 0``).
+    Writes the knots to ``t[:n]`` and the coefficients to ``c_out[:n - k - 1, :2]`` (``t`` of
+    ``nest`` at least, ``c_out`` of ``(nest, 2)``; all arrays C-contiguous). Returns ``(n, fp,
+    ier)``: ``fp`` the weighted residual sum of squares; ``ier`` FITPACK's code: 0 ``|fp - s| <= TOL
+    s``, -1 interpolating, -2 the least-squares polynomial (``s`` at least its ``fp``), 1 out of
+    knots (``nest`` too small), 2 and 3 the ``p`` iteration failed or did not converge (the fit
+    returned nevertheless), 10 invalid input or arrays (nothing written, ``n = 0``).
     """
-    m, idim = x.shape
-    if not _valid(x, u, w, s, k, nest):
+    m = x.shape[0]
+    if not (x.flags.c_contiguous and u.flags.c_contiguous and w.flags.c_contiguous and t.flags.c_contiguous
+            and c_out.flags.c_contiguous and u.shape[0] == m and w.shape[0] == m and t.shape[0] >= nest
+            and c_out.shape[0] >= nest and c_out.shape[1] == DIM and _valid(x, u, w, s, k, nest)):
         return 0, 0.0, IER_INVALID
-    parts = _partition(work, m, k, idim, nest)
-    n, fp, fp0, ier, done = _find_knots(x, u, w, s, k, nest, t, parts, iwork)
-    if not done:
-        fp, ier = _smoothing_iteration(x, u, w, s, t, n, k, fp0, fp - s, parts)
-    c = parts[2]
-    for d in range(idim):
-        for i in range(n - k - 1):
-            c_out[i, d] = c[d, i]
-    return n, fp, ier
+    fp = np.empty(1)
+    n = np.empty(1, dtype=np.int64)
+    ier = _parcur_call(x.ctypes, u.ctypes, w.ctypes, m, s, k, nest, t.ctypes, c_out.ctypes, fp.ctypes, n.ctypes)
+    return n[0], fp[0], ier

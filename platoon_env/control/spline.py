@@ -17,14 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from platoon_env.control.smoothing import (
-    IER_INVALID,
-    _differentiate,
-    _raise_degree,
-    bspline_basis,
-    parcur,
-    workspace_size,
-)
+from platoon_env.control.smoothing import DIM, IER_INVALID, _differentiate, _raise_degree, bspline_basis, parcur
 
 __all__ = ["parcur_fit", "fit_curve", "bspline_basis", "sample_spline", "MAX_DEGREE"]
 
@@ -33,16 +26,14 @@ MAX_DEGREE = 3  # cubic
 
 @njit(cache=True, nogil=True)
 def fit_curve(xy, u, w, s, k):
-    """:func:`~platoon_env.control.smoothing.parcur` with its scratch allocated here and
-    ``nest = max(m + 2 k, 2 k + 3)`` (what ``splprep`` passes): returns ``(t, c, fp, ier)``, the
-    knots ``(n,)`` and coefficients ``(n - k - 1, idim)`` as new arrays (empty when ``ier == 10``)."""
-    m, idim = xy.shape
+    """:func:`~platoon_env.control.smoothing.parcur` of the points ``xy (m, 2)`` with ``nest = max(m
+    + 2 k, 2 k + 3)`` (what ``splprep`` passes): returns ``(t, c, fp, ier)``, the knots ``(n,)`` and
+    coefficients ``(n - k - 1, 2)`` as new arrays (empty when ``ier == 10``)."""
+    m = xy.shape[0]
     nest = max(m + 2 * k, 2 * k + 3)
     t = np.empty(nest)
-    c = np.empty((nest, idim))
-    work = np.empty(workspace_size(m, k, idim, nest))
-    iwork = np.empty(nest, dtype=np.int64)
-    n, fp, ier = parcur(xy, u, w, s, k, nest, t, c, work, iwork)
+    c = np.empty((nest, DIM))
+    n, fp, ier = parcur(xy, u, w, s, k, nest, t, c)
     return t[:n].copy(), c[:max(n - k - 1, 0)].copy(), fp, ier
 
 
@@ -61,8 +52,8 @@ def parcur_fit(knots_xy: np.ndarray, chord: np.ndarray, smoothing: float, degree
     """
     xy = np.ascontiguousarray(knots_xy, dtype=np.float64)
     u = np.ascontiguousarray(chord, dtype=np.float64)
-    if xy.ndim != 2 or u.shape != (xy.shape[0],):
-        raise ValueError(f"parcur_fit: knots_xy must be (m, dim) and chord (m,), got {xy.shape} and {u.shape}")
+    if xy.ndim != 2 or xy.shape[1] != DIM or u.shape != (xy.shape[0],):
+        raise ValueError(f"parcur_fit: knots_xy must be (m, 2) and chord (m,), got {xy.shape} and {u.shape}")
     m = xy.shape[0]
     w = np.ones(m) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
     if w.shape != (m,):
@@ -75,7 +66,7 @@ def parcur_fit(knots_xy: np.ndarray, chord: np.ndarray, smoothing: float, degree
     return t, c
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _find_interval(t, k, x, prev):
     """Index ``l`` with ``t[l] <= x < t[l + 1]`` among the spline's inner knot intervals
     (``k <= l < n - k - 1``); ``x`` at the right end belongs to the last interval."""
