@@ -29,13 +29,14 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
                         help="import MODULE first (repeat): a module of yours that registers scenarios or tasks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
-    from platoon_cli import demo, evaluate, rllib, slam_log, train
+    from platoon_cli import benchmark, demo, evaluate, rllib, slam_log, train
 
     demo.register_cli(sub)
     slam_log.register_cli(sub)
     train.register_cli(sub)
     evaluate.register_cli(sub)
     rllib.register_cli(sub)
+    benchmark.register_cli(sub)
     return parser
 
 

@@ -329,14 +329,19 @@ def no_envs(monkeypatch):
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["--hparam", "n_steps=abc"], "--hparam n_steps=abc: must be an integer in [1, 1_000_000]"),
-    (["--hparam", "learning_rate=-1"], "--hparam learning_rate=-1: must be a number in (0, 1]"),
-    (["--hparam", "policy_kwargs=3"], "--hparam policy_kwargs=3: must be a JSON object"),
+    (["--hparam", "n_steps=abc"], "train.hparams.n_steps must be an integer in [1, 1_000_000], got abc"),
+    (["--hparam", "learning_rate=-1"], "train.hparams.learning_rate must be a number in (0, 1], got -1"),
+    (["--hparam", "policy_kwargs=3"], "train.hparams.policy_kwargs must be a JSON object"),
     (["--timesteps", "abc"], "--timesteps must be an integer"),
     (["--n-envs", "100000"], "--n-envs must be an integer >= 1 and <= 1024"),
-    (["--max-cycles", "1000000000"], "EnvConfig.max_cycles must be <= 1000000"),
+    (["--max-cycles", "1000000000"], "command line: env.max_cycles must be <= 1000000"),
     (["--seed", "-1"], "--seed must be an integer >= 0"),
-    (["--reward", "collision_penalty=abc"], "RewardConfig.collision_penalty must be a finite number"),
+    (["--reward", "collision_penalty=abc"], "command line: env.reward.collision_penalty must be a finite number"),
+    (["--set", "env.comms.loss_probability=2"], "command line: env.comms.loss_probability must be in [0.0, 1.0]"),
+    (["--seeds", "3-1"], "train.seeds must be a range"),
+    (["--seed", "1", "--seeds", "0-2"], "give --seed or --seeds, not both"),
+    (["--task", "no_such_module_x:task"], "env.task: cannot import 'no_such_module_x:task'"),
+    (["--config", "missing.toml"], "missing.toml: cannot read the experiment file"),
 ])
 def test_train_bad_values_are_one_line_before_any_work(tmp_path, capsys, no_envs, argv, needle):
     code, _, err = run(["train", "--out", tmp_path / "run", *argv], capsys)
@@ -402,6 +407,9 @@ def test_train_ctrl_c_saves_a_resumable_run(tmp_path, capsys, monkeypatch):
     code, _, err = run(["train", "--resume", out, "--algo", "sac", "--timesteps", "5"], capsys)
     assert code == 2
     assert_one_line(err, "--algo, --timesteps cannot be given with it")
+    code, _, err = run(["train", "--resume", out, "--config", "x.toml", "--set", "env.max_cycles=3"], capsys)
+    assert code == 2
+    assert_one_line(err, "--config, --set cannot be given with it")
     (tmp_path / "notarun").mkdir()
     code, _, err = run(["train", "--resume", tmp_path / "notarun"], capsys)
     assert code == 2

@@ -95,19 +95,55 @@ def test_train_table(full):
     assert (t.algorithm, t.timesteps, t.seeds, t.residual, t.safety_shield) == ("sac", 20000, (0, 1, 2, 3, 4),
                                                                                False, False)
     assert t.hparams == {"learning_rate": 1e-3, "policy_kwargs": {"net_arch": [32, 32]}}
-    config = t.train_config(3, "runs/sac_3")
-    assert (config.seed, config.algo, config.residual_scale) == (3, "sac", None)
+    config = t.train_config(3, "runs/sac_3", full.env)
+    assert (config.seed, config.algo, config.residual_scale, config.safety_shield) == (3, "sac", None, False)
     assert config.algo_hparams()["learning_rate"] == 1e-3
 
 
-def test_train_config_carries_the_env_or_says_what_it_cannot(full):
+def test_train_config_carries_the_whole_env(full):
     simple = loads('[env]\nscenario = "random"\nlocalization = "odometry"\nmax_cycles = 50\n'
                    '[env.reward]\ngap_weight_per_m2 = 3.0\n[train]\nseeds = [4]\n')
     config = simple.train_config(4, "runs/x")
-    assert config.env_config() == simple.env and config.seed == 4
-    with pytest.raises(ExperimentError, match=r"faults: training.config.TrainConfig cannot carry env.comms, "
-                                              r"env.kidnappings, env.laser, env.motion, env.n_followers, env.slam"):
-        full.train_config(0, "runs/y")
+    assert config.env == simple.env and config.seed == 4
+    config = full.train_config(0, "runs/y")  # faults, kidnappings, SLAM, platoon size: all of [env]
+    assert config.env == full.env and config.env.comms.outages == ((30.0, 5.0),)
+
+
+def test_train_mix_parts_are_overrides_on_env():
+    exp = loads('[env]\nscenario = "random"\n[train]\nseeds = [1]\n'
+                '[[train.mix]]\nname = "clean"\nworlds = 2\n'
+                '[[train.mix]]\nname = "lossy"\nworlds = 3\n[train.mix.env.comms]\nloss_probability = 0.4\n')
+    assert [(m.name, m.worlds) for m in exp.train.mix] == [("clean", 2), ("lossy", 3)]
+    assert exp.train.mix[0].env == exp.env and exp.train.mix[1].env.comms.loss_probability == 0.4
+    config = exp.train_config(1, "runs/m")
+    assert config.n_envs == 5 and config.mix == exp.train.mix
+    assert loads(dump(exp)) == exp
+    with pytest.raises(ExperimentError, match=r"train.n_envs cannot be given with train.mix"):
+        loads('[train]\nn_envs = 4\n[[train.mix]]\nname = "a"\nworlds = 2\n')
+    with pytest.raises(ExperimentError, match=r"train.mix\[0\].worlds must be an integer in \[1, 1024\], got 0"):
+        loads('[[train.mix]]\nname = "a"\nworlds = 0\n')
+
+
+def test_matrix_expands_every_condition_and_sweeps_keep_their_level():
+    exp = loads('[env]\nscenario = "random"\n[evaluation]\nepisodes = 2\n'
+                '[evaluation.matrix]\nlocalization = ["ground_truth", "slam"]\nn_followers = [2, 8]\n'
+                '[[evaluation.conditions]]\nname = "nominal"\n'
+                '[[evaluation.conditions]]\nname = "loss"\nsweep = "loss"\nlevel = 0.5\nmatrix = false\n'
+                '[evaluation.conditions.env.comms]\nloss_probability = 0.5\n')
+    names = [c.name for c in exp.conditions]
+    assert names == ["nominal-gt-n2", "nominal-gt-n8", "nominal-slam-n2", "nominal-slam-n8", "loss"]
+    c = exp.condition("nominal-slam-n8")
+    assert (c.env.localization, c.env.n_followers) == ("slam", 8)
+    assert (exp.condition("loss").sweep, exp.condition("loss").level) == ("loss", 0.5)
+    assert loads(dump(exp)) == exp
+    with pytest.raises(ExperimentError, match=r"evaluation.conditions\[0\].env.localization is also a key of "
+                                              r"evaluation.matrix"):
+        loads('[evaluation.matrix]\nlocalization = ["slam"]\n[[evaluation.conditions]]\nname = "a"\n'
+              '[evaluation.conditions.env]\nlocalization = "slam"\n')
+    with pytest.raises(ExperimentError, match=r"evaluation.matrix: 'bogus' is not a field of EnvConfig"):
+        loads('[evaluation.matrix]\nbogus = [1]\n')
+    with pytest.raises(ExperimentError, match=r"evaluation.conditions\[0\].sweep and level go together"):
+        loads('[[evaluation.conditions]]\nname = "a"\nsweep = "x"\n')
 
 
 def test_conditions_inherit_and_override(full):
@@ -181,7 +217,7 @@ def test_load_from_file_with_overrides(tmp_path):
     ("[train]\nsafety_shield = 1\n", r"^exp.toml: train.safety_shield must be a bool, got 1$"),
     ("[train]\nseeds = '4-2'\n", r"^exp.toml: train.seeds must be a range \"a-b\" with a <= b"),
     ("[train]\nseeds = [1, 1]\n", r"^exp.toml: train.seeds must hold 1 to 100000 distinct seeds, got \(1, 1\)$"),
-    ("[train]\nseed = 3\n", r"^exp.toml: train: unknown field\(s\) \['seed'\] for TrainSpec$"),
+    ("[train]\nseed = 3\n", r"^exp.toml: train: unknown field\(s\) \['seed'\] for TrainSpec; its fields are "),
     ("[train.hparams]\nlearning_rate = 2.0\n",
      r"^exp.toml: train.hparams.learning_rate must be a number in \(0, 1\], got 2.0$"),
     ("[evaluation]\nseeds = '0-9'\n", r"^exp.toml: evaluation.seeds must be held-out test seeds \(>= 2000000"),
@@ -189,13 +225,17 @@ def test_load_from_file_with_overrides(tmp_path):
      r"^exp.toml: evaluation.episodes must equal the number of seeds \(10\), got 3$"),
     ("[evaluation]\nepisodes = 0\n", r"^exp.toml: evaluation.episodes must be an integer in \[1, 100000\], got 0$"),
     ("[evaluation]\npolicies = ['ppo']\n",
-     r"^exp.toml: evaluation.conditions\[0\].policies must be one of \(.*\), got 'ppo'$"),
+     r"^exp.toml: evaluation.conditions\[0\].policies: 'ppo' is not a policy: give one of paper, pure_pursuit"),
+    ("[evaluation]\npolicies = ['no_such_module_x:make']\n",
+     r"^exp.toml: evaluation.conditions\[0\].policies: policy 'no_such_module_x:make': cannot import"),
+    ("[evaluation]\npolicies = ['runs/missing/model.zip']\n",
+     r"^exp.toml: evaluation.conditions\[0\].policies: no model at 'runs/missing/model.zip'$"),
     ("[evaluation]\nconditions = []\n", r"^exp.toml: evaluation.conditions must be a non-empty array of tables"),
     ("[[evaluation.conditions]]\nname = 'a'\n[[evaluation.conditions]]\nname = 'a'\n",
      r"^exp.toml: evaluation.conditions must have distinct names, got \['a', 'a'\]$"),
     ("[[evaluation.conditions]]\nname = 'a b'\n", r"^exp.toml: evaluation.conditions\[0\].name must be a name"),
     ("[[evaluation.conditions]]\nname = 'a'\nrepeats = 2\n",
-     r"^exp.toml: evaluation.conditions\[0\]: unknown field\(s\) \['repeats'\] for Condition$"),
+     r"^exp.toml: evaluation.conditions\[0\]: unknown field\(s\) \['repeats'\] for Condition; its fields are "),
     ("[[evaluation.conditions]]\nname = 'x'\n[evaluation.conditions.env.comms]\nlatency_scans = 1.5\n",
      r"^exp.toml: evaluation.conditions\[0\].env.comms.latency_scans must be an integer in \[0, 1000\], got 1.5$"),
     ("[evaluation]\nrepeat = 1\n", r"^exp.toml: evaluation: unknown key\(s\) \['repeat'\]"),

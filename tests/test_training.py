@@ -142,8 +142,9 @@ def test_seed_ranges_are_disjoint():
 @pytest.fixture(scope="module")
 def residual_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "ppo_residual"
-    cfg = TrainConfig(out=str(out), timesteps=2048, max_cycles=60, n_envs=2, residual_scale=0.25,
-                      eval_freq=1024, eval_episodes=1, checkpoint_freq=1024, progress=False, hparams=TINY_PPO)
+    cfg = TrainConfig(out=str(out), env=EnvConfig(scenario="random", max_cycles=60), timesteps=2048, n_envs=2,
+                      residual_scale=0.25, eval_freq=1024, eval_episodes=1, checkpoint_freq=1024, progress=False,
+                      hparams=TINY_PPO)
     summary = train(cfg, ["test"])
     assert summary["timesteps"] >= 2048 and summary["timesteps_per_s"] > 0
     return out
@@ -160,7 +161,9 @@ def test_training_writes_everything(residual_run: Path):
     assert cfg["train"]["residual_scale"] == 0.25 and cfg["command"] == ["test"]
     assert cfg["env_config"]["scenario"] == "random" and cfg["algo_hparams"]["n_steps"] == 128
     assert cfg["seed_ranges"]["validation"] == validation_seeds(1)
-    assert cfg["env_config"]["reward"]["collision_penalty"] == 1000.0  # training reward (see TRAIN_REWARD_OVERRIDES)
+    assert cfg["env_config"]["reward"]["collision_penalty"] == 1000.0
+    assert cfg["train"]["safety_shield"] is True  # the shield is on by default
+    assert (residual_run / "experiment.toml").is_file() and (residual_run / "curve.csv").is_file()
 
 
 def test_saved_model_loads_with_its_residual_and_normaliser(residual_run: Path):
@@ -224,8 +227,8 @@ def test_cli_train_and_evaluate(tmp_path: Path, capsys):
 
 def test_sac_trains_and_evaluates(tmp_path: Path):
     out = tmp_path / "sac"
-    cfg = TrainConfig(out=str(out), algo="sac", timesteps=300, max_cycles=40, n_envs=1, eval_freq=0,
-                      checkpoint_freq=0, progress=False,
+    cfg = TrainConfig(out=str(out), env=EnvConfig(scenario="random", max_cycles=40), algo="sac", timesteps=300,
+                      n_envs=1, eval_freq=0, checkpoint_freq=0, progress=False,
                       hparams={"learning_starts": 100, "buffer_size": 1000, "batch_size": 32})
     train(cfg, ["test"])
     loaded = load_model(out)
@@ -237,11 +240,11 @@ def test_sac_trains_and_evaluates(tmp_path: Path):
 
 @pytest.mark.parametrize("argv, message", [
     (["train", "--out", "x", "--timesteps", "0"], "--timesteps must be an integer >= 1"),
-    (["train", "--out", "x", "--scenario", "moon"], "EnvConfig.scenario must be one of"),
-    (["train", "--out", "x", "--residual", "-1"], "--residual scale"),
+    (["train", "--out", "x", "--scenario", "moon"], "command line: env.scenario"),
+    (["train", "--out", "x", "--residual", "-1"], "command line: train.residual_scale must be in (0, 2], got -1.0"),
     (["train", "--out", "x", "--hparam", "oops"], "expected KEY=VALUE"),
-    (["train", "--out", "x", "--hparam", "n_stepz=512"], "--hparam: PPO has no argument n_stepz"),
-    (["train", "--out", "x", "--reward", "bogus=1"], "--reward: unknown field"),
+    (["train", "--out", "x", "--hparam", "n_stepz=512"], "train.hparams: PPO has no argument n_stepz"),
+    (["train", "--out", "x", "--reward", "bogus=1"], "command line: env.reward: unknown field(s) ['bogus']"),
     (["evaluate", "--policy", "missing.zip", "--out", "x"], "no model at"),
     (["evaluate", "--policy", "baseline", "--out", "x", "--episodes", "0", "--paper-episodes", "0"],
      "nothing to evaluate"),

@@ -13,10 +13,15 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-from platoon_env.util.files import atomic_path, temp_path
+from platoon_env.util.files import atomic_path, atomic_write_text, temp_path
 
 __all__ = ["TqdmCallback", "SaveVecNormalizeCallback", "ThroughputCallback", "StopOnRequestCallback",
-           "AtomicCheckpointCallback", "AtomicEvalCallback", "save_model", "save_vecnormalize"]
+           "AtomicCheckpointCallback", "AtomicEvalCallback", "CurveCallback", "read_curve", "CURVE_COLUMNS",
+           "save_model", "save_vecnormalize"]
+
+#: columns of the learning curve (``curve.csv``): timesteps, then the mean return and length of the
+#: latest training episodes (SB3's ``ep_info_buffer``: up to 100 follower-episodes) and their number
+CURVE_COLUMNS = ("timesteps", "return_mean", "length_mean", "episodes")
 
 
 def save_model(model: Any, path: Path) -> Path:
@@ -199,3 +204,50 @@ class ThroughputCallback(BaseCallback):
     @property
     def env_steps_per_s(self) -> float:
         return self.timesteps_per_s / self.followers_per_env
+
+
+def read_curve(path: Path) -> np.ndarray:
+    """The rows of a ``curve.csv`` as an array ``(rows, len(CURVE_COLUMNS))`` (empty if none)."""
+    path = Path(path)
+    if not path.is_file():
+        return np.zeros((0, len(CURVE_COLUMNS)))
+    lines = path.read_text().splitlines()
+    if not lines or tuple(lines[0].split(",")) != CURVE_COLUMNS:
+        raise ValueError(f"{path}: not a learning curve (header {CURVE_COLUMNS})")
+    rows = [[float(x) for x in line.split(",")] for line in lines[1:] if line.strip()]
+    return np.array(rows).reshape(-1, len(CURVE_COLUMNS))
+
+
+class CurveCallback(BaseCallback):
+    """The learning curve: every ``every`` timesteps (checked at the end of each rollout) a row of
+    :data:`CURVE_COLUMNS` is added to ``path`` (the file rewritten atomically). A resumed run
+    (``start`` > 0) keeps the rows up to ``start`` and continues them."""
+
+    def __init__(self, path: Path, every: int, start: int = 0) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self.every = int(every)
+        self.rows = [r for r in read_curve(self.path).tolist() if r[0] <= start] if start else []
+        self._last = int(self.rows[-1][0]) if self.rows else 0
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.num_timesteps - self._last >= self.every:
+            self._record()
+
+    def _on_training_end(self) -> None:
+        if self.num_timesteps > self._last:
+            self._record()
+
+    def _record(self) -> None:
+        infos = list(self.model.ep_info_buffer or [])
+        if not infos:
+            return
+        self._last = int(self.num_timesteps)
+        self.rows.append([self._last, float(np.mean([i["r"] for i in infos])),
+                          float(np.mean([i["l"] for i in infos])), len(infos)])
+        body = "\n".join(",".join(f"{int(v)}" if k in (0, 3) else repr(float(v)) for k, v in enumerate(row))
+                         for row in self.rows)
+        atomic_write_text(self.path, ",".join(CURVE_COLUMNS) + "\n" + body + "\n")

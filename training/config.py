@@ -13,26 +13,23 @@ import json
 import math
 import typing
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from platoon_env.config import LOCALIZATION_MODES, EnvConfig, MotionNoise, RewardConfig
+from platoon_env.config import EnvConfig, MotionNoise, RewardConfig
 
-__all__ = ["TrainConfig", "ALGOS", "TRAIN_REWARD_OVERRIDES", "DEFAULT_RESIDUAL_SCALE", "default_hparams",
-           "env_config_to_dict", "env_config_from_dict", "save_json", "load_run_config", "CONFIG_FILE",
+__all__ = ["TrainConfig", "MixEntry", "default_train_env", "ALGOS", "DEFAULT_RESIDUAL_SCALE", "default_hparams",
+           "with_reward", "env_config_to_dict", "env_config_from_dict", "save_json", "load_run_config", "CONFIG_FILE",
            "HPARAM_RULES", "MAX_TIMESTEPS", "MAX_N_ENVS", "MAX_ROLLOUT_STEPS"]
 
 ALGOS = ("ppo", "sac")
 DEFAULT_RESIDUAL_SCALE = 0.3  # [-] a = clip(a_baseline + 0.3 * a_policy): +-0.15 m/s, +-0.45 rad/s at most
 CONFIG_FILE = "config.json"
-#: Training reward: a collision penalty of 100 was cheaper than the discounted cost of riding out a
-#: formation change with large errors, so a direct-control policy learned to crash on purpose; 1000
-#: removes that incentive (now also the env's default; kept here so old runs stay reproducible).
-TRAIN_REWARD_OVERRIDES: dict[str, Any] = {"collision_penalty": 1000.0}
 
 MAX_TIMESTEPS = 10_000_000_000  # 6,700 x the shipped policy's 1.5 M; months at the measured ~1000 steps/s
-MAX_N_ENVS = 1024  # worlds stepped together (the default is 32)
+MAX_N_ENVS = 1024  # worlds stepped together (the default is 8)
 MAX_EVAL_EPISODES = 1000
 MAX_TORCH_THREADS = 256
 MAX_ROLLOUT_STEPS = 10_000_000  # PPO n_steps x VecEnv entries (the rollout buffer is held in memory)
@@ -92,17 +89,41 @@ def default_hparams(algo: str, residual: bool) -> dict[str, Any]:
 
 
 @dataclass(frozen=True)
+class MixEntry:
+    """One part of a training mix: ``worlds`` worlds of ``env`` (``name`` labels it in logs)."""
+
+    name: str
+    worlds: int
+    env: EnvConfig
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"MixEntry.name must be a non-empty string, got {self.name!r}")
+        if isinstance(self.worlds, bool) or not isinstance(self.worlds, int) or not 1 <= self.worlds <= MAX_N_ENVS:
+            raise ValueError(f"MixEntry.worlds must be an integer in [1, {MAX_N_ENVS}], got {self.worlds!r}")
+        if not isinstance(self.env, EnvConfig):
+            raise ValueError(f"MixEntry.env must be an EnvConfig, got {self.env!r}")
+
+
+def default_train_env() -> EnvConfig:
+    """The env ``platoon train`` trains on without ``--config``: procedural maps (``"random"``)."""
+    return EnvConfig(scenario="random")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
-    """Everything ``platoon train`` needs; saved (with the command line) as ``config.json``."""
+    """Everything ``platoon train`` needs; saved (with the command line) as ``config.json``.
+
+    ``env`` is the whole :class:`EnvConfig` the policy is trained on (faults, task, reward and
+    all) and validated on; with a ``mix`` the training worlds are the mix's (``n_envs`` is their
+    total) and ``env`` is the validation env."""
 
     out: str
+    env: EnvConfig = field(default_factory=default_train_env)
     algo: str = "ppo"
     timesteps: int = 200_000  # follower steps (SB3 timesteps: env steps x followers, summed over env copies)
-    localization: str = "ground_truth"
-    scenario: str = "random"
     seed: int = 0
     n_envs: int = 8  # worlds of the batched simulator; the VecEnv has n_envs x n_followers entries
-    max_cycles: int | None = None  # episode cap [steps]; None: the scenario's end (random: 1200)
     residual_scale: float | None = None  # None: direct control; > 0: residual on the paper controller
     normalize: bool = True  # VecNormalize on observations and rewards (statistics saved with the model)
     eval_freq: int = 100_000  # [timesteps] between evaluations on the validation seeds; 0: none
@@ -111,14 +132,12 @@ class TrainConfig:
     torch_threads: int = 1
     progress: bool = True
     hparams: dict[str, Any] = field(default_factory=dict)  # overrides of default_hparams
-    # overrides of the env's RewardConfig for training (evaluation always uses the env's default reward)
-    reward: dict[str, Any] = field(default_factory=lambda: dict(TRAIN_REWARD_OVERRIDES))
+    safety_shield: bool = True  # the speed governor caps the learned policy's speed (training and validation)
+    mix: tuple[MixEntry, ...] = ()  # training worlds of several envs (see the class docstring)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"--algo must be one of {ALGOS}, got {self.algo!r}")
-        if self.localization not in LOCALIZATION_MODES:
-            raise ValueError(f"--localization must be one of {LOCALIZATION_MODES}, got {self.localization!r}")
         if not isinstance(self.out, str) or not self.out.strip():
             raise ValueError(f"--out must be a folder name, got {self.out!r}")
         for name, high in (("timesteps", MAX_TIMESTEPS), ("n_envs", MAX_N_ENVS), ("eval_episodes", MAX_EVAL_EPISODES),
@@ -126,6 +145,8 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
                 raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1 and <= {high}, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**63:
+            raise ValueError(f"--seed must be an integer >= 0, got {self.seed!r}")
         for name in ("eval_freq", "checkpoint_freq"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_TIMESTEPS:
@@ -135,28 +156,60 @@ class TrainConfig:
                                                 or not isinstance(self.residual_scale, (int, float))
                                                 or not 0 < self.residual_scale <= 2):
             raise ValueError(f"--residual scale must be in (0, 2], got {self.residual_scale!r}")
-        for name in ("normalize", "progress"):
+        for name in ("normalize", "progress", "safety_shield"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"TrainConfig.{name} must be a bool, got {getattr(self, name)!r}")
-        if not isinstance(self.hparams, dict) or not isinstance(self.reward, dict):
-            raise ValueError("TrainConfig.hparams and TrainConfig.reward must be dicts")
-        self.env_config()  # validates scenario, max_cycles and the reward (ConfigError is a ValueError)
+        if not isinstance(self.hparams, dict):
+            raise ValueError(f"TrainConfig.hparams must be a dict, got {self.hparams!r}")
+        if not isinstance(self.env, EnvConfig):
+            raise ValueError(f"TrainConfig.env must be an EnvConfig, got {self.env!r}")
+        self._check_mix()
+        for env in self.envs():
+            env_config_to_dict(env)  # a run must be resumable: its scenario and task must be nameable
         _check_hparam_names(self.algo, self.hparams)
         for key, value in self.hparams.items():
             _check_hparam_value(key, value)
+
+    def _check_mix(self) -> None:
+        try:
+            mix = tuple(self.mix)
+        except TypeError:
+            raise ValueError(f"TrainConfig.mix must be a tuple of MixEntry, got {self.mix!r}") from None
+        for entry in mix:
+            if not isinstance(entry, MixEntry):
+                raise ValueError(f"TrainConfig.mix must hold MixEntry items, got {entry!r}")
+        names = [entry.name for entry in mix]
+        if len(set(names)) != len(names):
+            raise ValueError(f"TrainConfig.mix must have distinct names, got {names}")
+        object.__setattr__(self, "mix", mix)
+        if mix and sum(entry.worlds for entry in mix) != self.n_envs:
+            raise ValueError(f"--n-envs must be the mix's worlds in total ({sum(e.worlds for e in mix)}) when "
+                             f"training on a mix, got {self.n_envs!r}")
 
     @property
     def residual(self) -> bool:
         return self.residual_scale is not None
 
-    def env_config(self) -> EnvConfig:
-        try:
-            reward = dataclasses.replace(RewardConfig(), **self.reward)
-        except TypeError:
-            names = [f.name for f in dataclasses.fields(RewardConfig)]
-            raise ValueError(f"--reward: unknown field in {sorted(self.reward)}; fields are {names}") from None
-        return EnvConfig(scenario=self.scenario, localization=self.localization, max_cycles=self.max_cycles,
-                         reward=reward)
+    def envs(self) -> tuple[EnvConfig, ...]:
+        """The training envs: the mix's, or ``(env,)``."""
+        return tuple(entry.env for entry in self.mix) or (self.env,)
+
+    def record(self) -> dict[str, Any]:
+        """The JSON form (``config.json``'s ``"train"``): every field but the envs, which are
+        saved beside it (``"env_config"``, ``"mix"``)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("env", "mix")}
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any], where: str, **changes: Any) -> TrainConfig:
+        """The configuration saved in a ``config.json`` (:meth:`record` plus the envs) with
+        ``changes``; a field of an older version is left out."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        saved = {k: v for k, v in dict(record["train"]).items() if k in names and k not in ("env", "mix")}
+        env = env_config_from_dict(record["env_config"], f"{where} env_config")
+        mix = tuple(MixEntry(m["name"], int(m["worlds"]), env_config_from_dict(m["env_config"],
+                                                                                 f"{where} mix[{m['name']}]"))
+                    for m in record.get("mix", ()))
+        return cls(**{**saved, "env": env, "mix": mix, **changes})
 
     def algo_hparams(self) -> dict[str, Any]:
         hp = default_hparams(self.algo, self.residual)
@@ -165,6 +218,16 @@ class TrainConfig:
             hp["policy_kwargs"] = {**hp["policy_kwargs"], **extra.pop("policy_kwargs")}
         hp.update(extra)
         return hp
+
+
+def with_reward(env: EnvConfig, overrides: Mapping[str, Any]) -> EnvConfig:
+    """``env`` with the :class:`RewardConfig` fields ``overrides`` changed (``--reward KEY=VALUE``);
+    ValueError naming an unknown field, ConfigError naming a bad value."""
+    names = [f.name for f in dataclasses.fields(RewardConfig)]
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise ValueError(f"--reward: unknown field(s) {unknown}; the fields of RewardConfig are {names}")
+    return dataclasses.replace(env, reward=dataclasses.replace(env.reward, **overrides))
 
 
 def _check_hparam_value(key: str, value: Any) -> None:
@@ -274,7 +337,7 @@ def _from_dict(cls: type, data: dict[str, Any], where: str, strict: bool) -> Any
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown and strict:
-        raise ValueError(f"{where}: unknown field(s) {unknown} for {cls.__name__}")
+        raise ValueError(f"{where}: unknown field(s) {unknown} for {cls.__name__}; its fields are {sorted(names)}")
     if unknown:
         warnings.warn(f"{where}: ignoring field(s) {unknown} that {cls.__name__} no longer has", stacklevel=3)
     kwargs = {}

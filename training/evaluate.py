@@ -107,9 +107,12 @@ def _mean_std(values: list[float]) -> dict[str, float]:
 def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20, paper_episodes: int = 1,
              localization: str = "ground_truth", residual_scale: float | None = None,
              max_cycles: int | None = None, seed_start: int = TEST_SEED_START,
-             progress: bool = True, scenario: str = "random") -> dict[str, Any]:
+             progress: bool = True, scenario: str = "random", task: str | None = None,
+             safety_shield: bool = True) -> dict[str, Any]:
     """Run every policy on the same episodes (seeds ``seed_start + k``); write the comparison into the
     folder ``out`` (created; ValueError if it exists and is not an empty folder) and return it.
+    ``task``: the import path of the env's task; ``safety_shield``: learned policies run behind
+    the speed governor's shield (as they are trained; the baselines govern their speed themselves).
 
     Everything is checked first (ValueError naming the option), every policy loaded, before the
     first episode."""
@@ -125,26 +128,25 @@ def evaluate(specs: Sequence[PolicySpec], out: str | Path, *, episodes: int = 20
         raise ValueError("nothing to evaluate: --episodes and --paper-episodes are both 0")
     if residual_scale is not None and not 0 < residual_scale <= 2:
         raise ValueError(f"--residual scale must be in (0, 2], got {residual_scale!r}")
-    EnvConfig(scenario=scenario)  # an unknown scenario fails here, before any work
+    # an unknown scenario or task fails here, before any work
+    base = EnvConfig(scenario=scenario, localization=localization, max_cycles=max_cycles, task=task)
     folder = Path(out)
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         raise ValueError(f"--out {folder}: exists and is not an empty folder")
     loaded = {s.name: load_model(s.path, residual_scale) for s in specs if s.kind == "learned"}
     folder.mkdir(parents=True, exist_ok=True)
-    return _evaluate(specs, folder, loaded, episodes=episodes, paper_episodes=paper_episodes,
-                     localization=localization, max_cycles=max_cycles, seed_start=seed_start, progress=progress,
-                     scenario=scenario)
+    return _evaluate(specs, folder, loaded, base, episodes=episodes, paper_episodes=paper_episodes,
+                     seed_start=seed_start, progress=progress, safety_shield=safety_shield)
 
 
-def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *, episodes: int, paper_episodes: int,
-              localization: str, max_cycles: int | None, seed_start: int, progress: bool,
-              scenario: str = "random") -> dict[str, Any]:
+def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], base: EnvConfig, *, episodes: int,
+              paper_episodes: int, seed_start: int, progress: bool, safety_shield: bool) -> dict[str, Any]:
     from baselines import PaperController, RandomPolicy
     from platoon_env.analysis.episodes import follower_summary, run_episode
     from platoon_env.envs.parallel import PlatoonParallelEnv
     from training.policy import LearnedPolicy
 
-    plan = [(sc, n) for sc, n in (("paper", paper_episodes), (scenario, episodes)) if n > 0]
+    plan = [(sc, n) for sc, n in (("paper", paper_episodes), (base.scenario, episodes)) if n > 0]
     bar = None
     if progress:  # one bar over every episode of every policy (its ETA is the whole evaluation's)
         from tqdm import tqdm
@@ -159,15 +161,15 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
         for spec in specs:
             # the same env for every policy (default reward and physics); a model keeps its observation layout
             trained = loaded[spec.name].env_config if spec.kind == "learned" else None
-            cfg = EnvConfig(scenario=scenario, localization=localization, max_cycles=max_cycles,
-                            observation=trained.observation if trained is not None else ObservationConfig())
+            cfg = replace(base, scenario=scenario,
+                          observation=trained.observation if trained is not None else ObservationConfig())
             env = PlatoonParallelEnv(config=cfg)
             if spec.kind == "baseline":
                 policy: Any = PaperController.for_env(env)
             elif spec.kind == "random":
                 policy = RandomPolicy(np.random.default_rng(seed_start))
             else:
-                policy = LearnedPolicy(loaded[spec.name], env)
+                policy = LearnedPolicy(loaded[spec.name], env, safety_shield=safety_shield)
             rows: list[dict[str, Any]] = []
             track_ss: list[np.ndarray] = []
             gap_ss: list[np.ndarray] = []
@@ -204,9 +206,10 @@ def _evaluate(specs: Sequence[PolicySpec], out: Path, loaded: dict[str, Any], *,
         entry: dict[str, Any] = {"kind": spec.kind, "path": str(spec.path) if spec.path else None}
         if spec.kind == "learned":
             entry["residual_scale"] = loaded[spec.name].residual_scale
+        entry["safety_shield"] = safety_shield if spec.kind == "learned" else None
         results["policies"][spec.name] = entry
-    results["meta"] = {"localization": localization, "episodes": episodes, "paper_episodes": paper_episodes,
-                       "seed_start": seed_start, "max_cycles": max_cycles,
+    results["meta"] = {"localization": base.localization, "episodes": episodes, "paper_episodes": paper_episodes,
+                       "seed_start": seed_start, "max_cycles": base.max_cycles, "task": base.task,
                        "steady_state_exclude_s": STEADY_STATE_EXCLUDE_S,
                        "statistic": "mean ± std over follower-episodes"}
     save_json(out / "results.json", results)
@@ -229,6 +232,11 @@ def markdown_report(results: dict[str, Any]) -> str:
     lines = [f"Localisation `{meta['localization']}`; {meta['statistic']}; steady state leaves out "
              f"{meta['steady_state_exclude_s']:.0f} s after the start and after each set-point change; "
              f"errors in mm (results.json: metres); episode seeds from {meta['seed_start']}.", ""]
+    shields = [f"`{name}` {'on' if p['safety_shield'] else 'off'}" for name, p in results["policies"].items()
+               if p.get("safety_shield") is not None]
+    if shields:
+        lines += [f"Safety shield (the speed governor on the learned policy's actions): {', '.join(shields)}; the "
+                  "baselines govern their speed themselves.", ""]
     for scenario, block in results["scenarios"].items():
         res = block["results"]
         n_ep = len(block["seeds"])

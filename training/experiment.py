@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import re
 import types
 import typing
@@ -84,21 +85,24 @@ except ImportError:  # pragma: no cover - Python 3.10: the same parser as the to
 from platoon_env.config import EnvConfig
 from platoon_env.config import _validate as v
 from platoon_env.config._validate import ConfigError
-from training.config import DEFAULT_RESIDUAL_SCALE, TrainConfig, _from_dict
+from training.config import DEFAULT_RESIDUAL_SCALE, MixEntry, TrainConfig, _from_dict, _scenario_name
+from training.policy import BUILTIN_POLICIES, check_policy_spec
 from training.seeds import TEST_SEED_START, heldout_seeds
 
 __all__ = ["Experiment", "TrainSpec", "Condition", "ExperimentError", "POLICIES", "load", "loads", "resolve",
-           "apply_overrides", "dump", "parse_seeds"]
+           "apply_overrides", "set_values", "read_document", "parse_document", "dump", "parse_seeds",
+           "experiment_of"]
 
-#: policies a condition can evaluate: the two classical controllers, the policy trained by [train]
-#: (one per training seed), and the trivial lower bounds
-POLICIES = ("paper", "pure_pursuit", "learned", "random", "zero")
+#: the policies a condition names without a file: the two classical controllers, the trivial lower
+#: bounds and "learned" (the policies trained by [train], one per training seed); besides them a
+#: shipped policy's name, a model path or "module:attr" (:func:`training.policy.check_policy_spec`)
+POLICIES = BUILTIN_POLICIES
 DEFAULT_EPISODES = 10
 MAX_SEEDS = 100_000  # seeds in one list or range
 MAX_SEED = 2**63 - 1
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 TOP_KEYS = ("name", "env", "train", "evaluation")
-EVALUATION_KEYS = ("episodes", "seeds", "policies", "conditions")
+EVALUATION_KEYS = ("episodes", "seeds", "policies", "safety_shield", "matrix", "conditions")
 _TRAIN_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
 
 
@@ -169,26 +173,43 @@ class TrainSpec:
     eval_freq: int = _TRAIN_DEFAULTS["eval_freq"]  # [timesteps] validation episodes during training; 0: none
     eval_episodes: int = _TRAIN_DEFAULTS["eval_episodes"]
     checkpoint_freq: int = _TRAIN_DEFAULTS["checkpoint_freq"]
+    #: training worlds of several envs (``[[train.mix]]``: name, worlds, env overrides on ``[env]``);
+    #: empty: ``n_envs`` worlds of ``[env]``
+    mix: tuple[MixEntry, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seeds", parse_seeds(self.seeds, "TrainSpec.seeds"))
+        object.__setattr__(self, "mix", tuple(self.mix))
         for name in ("residual", "safety_shield", "normalize"):
             v.boolean("TrainSpec", name, getattr(self, name))
         if not isinstance(self.hparams, dict):
             raise ConfigError(f"TrainSpec.hparams must be a table, got {self.hparams!r}")
         try:
-            self.train_config(self.seeds[0], "experiment")
+            self.train_config(self.seeds[0], "experiment", self.mix[0].env if self.mix else EnvConfig())
         except ValueError as exc:
             raise ConfigError(_train_message(str(exc))) from None
 
-    def train_config(self, seed: int, out: str, **env_fields: Any) -> TrainConfig:
-        """The :class:`TrainConfig` of the run with ``seed``; ``env_fields``: its ``scenario``,
-        ``localization``, ``max_cycles``, ``reward`` (see :meth:`Experiment.train_config`)."""
-        return TrainConfig(out=out, algo=self.algorithm, timesteps=self.timesteps, seed=seed, n_envs=self.n_envs,
-                           residual_scale=self.residual_scale if self.residual else None, normalize=self.normalize,
-                           eval_freq=self.eval_freq, eval_episodes=self.eval_episodes,
+    @property
+    def worlds(self) -> int:
+        """Training worlds: the mix's in total, or ``n_envs``."""
+        return sum(m.worlds for m in self.mix) if self.mix else self.n_envs
+
+    def train_config(self, seed: int, out: str, env: EnvConfig) -> TrainConfig:
+        """The :class:`TrainConfig` of the run with ``seed`` on ``env`` (and this mix, if any)."""
+        return TrainConfig(out=out, env=env, algo=self.algorithm, timesteps=self.timesteps, seed=seed,
+                           n_envs=self.worlds, residual_scale=self.residual_scale if self.residual else None,
+                           normalize=self.normalize, eval_freq=self.eval_freq, eval_episodes=self.eval_episodes,
                            checkpoint_freq=self.checkpoint_freq, progress=False, hparams=dict(self.hparams),
-                           **env_fields)
+                           safety_shield=self.safety_shield, mix=self.mix)
+
+    @classmethod
+    def of(cls, cfg: TrainConfig) -> TrainSpec:
+        """The ``[train]`` table of one :class:`TrainConfig` (its seed as the only seed)."""
+        return cls(algorithm=cfg.algo, timesteps=cfg.timesteps, seeds=(cfg.seed,), hparams=dict(cfg.hparams),
+                   residual=cfg.residual, residual_scale=cfg.residual_scale or DEFAULT_RESIDUAL_SCALE,
+                   safety_shield=cfg.safety_shield, n_envs=cfg.n_envs if not cfg.mix else _TRAIN_DEFAULTS["n_envs"],
+                   normalize=cfg.normalize, eval_freq=cfg.eval_freq, eval_episodes=cfg.eval_episodes,
+                   checkpoint_freq=cfg.checkpoint_freq, mix=cfg.mix)
 
 
 _TRAIN_MESSAGES = ((re.compile(r"^--hparam (\S+?)=(.*?): (.*)$"), r"TrainSpec.hparams.\1 \3, got \2"),
@@ -212,12 +233,18 @@ def _train_message(message: str) -> str:
 @dataclass(frozen=True)
 class Condition:
     """One evaluation condition (a task of the benchmark): its env (``[env]`` with the condition's
-    overrides), its held-out episode seeds and the policies evaluated on them."""
+    overrides), its held-out episode seeds, the policies evaluated on them (see
+    :func:`training.policy.check_policy_spec`), whether learned policies run behind the safety
+    shield, and optionally its place on a fault sweep (``sweep`` names it, ``level`` is the x of
+    the error-vs-fault-level plot)."""
 
     name: str
     env: EnvConfig
     seeds: tuple[int, ...]
     policies: tuple[str, ...] = ("paper", "pure_pursuit", "learned")
+    safety_shield: bool = True  # learned policies run with the speed governor's shield
+    sweep: str | None = None
+    level: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or NAME_RE.fullmatch(self.name) is None:
@@ -226,10 +253,25 @@ class Condition:
         object.__setattr__(self, "seeds", parse_seeds(self.seeds, "Condition.seeds", TEST_SEED_START))
         policies = tuple(self.policies) if isinstance(self.policies, (list, tuple)) else (self.policies,)
         for p in policies:
-            v.one_of("Condition", "policies", p, POLICIES)
+            try:
+                check_policy_spec(p)
+            except (ValueError, OSError, ImportError) as exc:
+                raise ConfigError(f"Condition.policies: {exc}") from None
         if not policies or len(set(policies)) != len(policies):
             raise ConfigError(f"Condition.policies must name 1 or more distinct policies, got {self.policies!r}")
         object.__setattr__(self, "policies", policies)
+        v.boolean("Condition", "safety_shield", self.safety_shield)
+        if (self.sweep is None) != (self.level is None):
+            raise ConfigError(f"Condition.sweep and level go together (a sweep and the place on it), "
+                              f"got sweep={self.sweep!r}, level={self.level!r}")
+        if self.sweep is not None:
+            if not isinstance(self.sweep, str) or NAME_RE.fullmatch(self.sweep) is None:
+                raise ConfigError(f"Condition.sweep must be a name of letters, digits, '_', '.' or '-', "
+                                  f"got {self.sweep!r}")
+            if isinstance(self.level, bool) or not isinstance(self.level, (int, float)) \
+                    or not math.isfinite(self.level):
+                raise ConfigError(f"Condition.level must be a finite number, got {self.level!r}")
+            object.__setattr__(self, "level", float(self.level))
 
     @property
     def episodes(self) -> int:
@@ -253,23 +295,22 @@ class Experiment:
             raise ConfigError(f"Experiment.conditions must have distinct names, got {names}")
 
     def train_config(self, seed: int, out: str) -> TrainConfig:
-        """The :class:`TrainConfig` of the training run with ``seed`` on ``[env]``. A TrainConfig
-        carries only an env's scenario, localisation, episode cap and reward: ExperimentError if
-        ``[env]`` sets anything else (training would not run on the env the file describes)."""
-        config = self.train.train_config(seed, out, scenario=self.env.scenario, localization=self.env.localization,
-                                         max_cycles=self.env.max_cycles,
-                                         reward=dataclasses.asdict(self.env.reward))
-        lost = sorted(_diff(_toml_data(self.env, "env"), _toml_data(config.env_config(), "env")))
-        if lost:
-            raise ExperimentError(f"{self.name}: training.config.TrainConfig cannot carry env.{', env.'.join(lost)}; "
-                                  "only env.scenario, env.localization, env.max_cycles and env.reward reach training")
-        return config
+        """The :class:`TrainConfig` of the training run with ``seed``: the whole ``[env]`` (and the
+        ``[train]`` mix, if any)."""
+        return self.train.train_config(seed, out, self.env)
 
     def condition(self, name: str) -> Condition:
         for c in self.conditions:
             if c.name == name:
                 return c
         raise KeyError(f"no condition {name!r}; the conditions are {[c.name for c in self.conditions]}")
+
+
+def experiment_of(cfg: TrainConfig, name: str = "train") -> Experiment:
+    """The experiment of one training run: ``[env]`` = ``cfg.env``, ``[train]`` its options and
+    seed, one evaluation condition ("nominal": ``cfg.env`` on the first held-out seeds)."""
+    return Experiment(env=cfg.env, train=TrainSpec.of(cfg), name=name,
+                      conditions=(Condition("nominal", cfg.env, tuple(heldout_seeds(DEFAULT_EPISODES))),))
 
 
 # ---------------------------------------------------------------------- tables -> dataclasses
@@ -394,11 +435,45 @@ def _condition_seeds(table: Mapping[str, Any], path: str) -> tuple[int, ...]:
     return seeds
 
 
+#: short names of matrix values in condition names (``nominal-slam-n8``)
+_MATRIX_NAMES = {("localization", "ground_truth"): "gt", ("localization", "odometry"): "odom",
+                 ("localization", "slam"): "slam"}
+_MATRIX_PREFIX = {"n_followers": "n"}
+
+
+def _matrix(evaluation: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The combinations of ``[evaluation.matrix]`` (EnvConfig field -> array of values), in order
+    (the last key varies fastest); ``[{}]`` without one."""
+    table = evaluation.get("matrix", {})
+    if not isinstance(table, dict):
+        raise _KeyError(f"evaluation.matrix must be a table of EnvConfig fields -> arrays of values, got {table!r}")
+    fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    combos: list[dict[str, Any]] = [{}]
+    for key, values in table.items():
+        if key not in fields:
+            raise _KeyError(f"evaluation.matrix: {key!r} is not a field of EnvConfig")
+        if not isinstance(values, list) or not values or len({repr(x) for x in values}) != len(values) \
+                or any(isinstance(x, (dict, list)) for x in values):
+            raise _KeyError(f"evaluation.matrix.{key} must be a non-empty array of distinct plain values, got "
+                            f"{values!r}")
+        combos = [{**c, key: x} for c in combos for x in values]
+    return combos
+
+
+def _matrix_name(name: str, combo: Mapping[str, Any]) -> str:
+    parts = [name]
+    for key, value in combo.items():
+        text = _MATRIX_NAMES.get((key, value), f"{_MATRIX_PREFIX.get(key, key)}{value}")
+        parts.append(re.sub(r"[^A-Za-z0-9_.]", "_", text))
+    return "-".join(parts)
+
+
 def _conditions(evaluation: Any, env: EnvConfig) -> tuple[Condition, ...]:
     if not isinstance(evaluation, dict):
         raise _KeyError(f"evaluation must be a table, got {evaluation!r}")
     _check_keys(evaluation, EVALUATION_KEYS, "evaluation")
     defaults = _condition_seeds(evaluation, "evaluation")
+    combos = _matrix(evaluation)
     raw = evaluation.get("conditions", [{"name": "nominal"}])
     if not isinstance(raw, list) or not raw:
         raise _KeyError(f"evaluation.conditions must be a non-empty array of tables, got {raw!r}")
@@ -411,9 +486,47 @@ def _conditions(evaluation: Any, env: EnvConfig) -> tuple[Condition, ...]:
         own = {k: cond.pop(k) for k in ("episodes", "seeds") if k in cond}
         seeds = _condition_seeds(own, path) if own else defaults
         cond.setdefault("policies", evaluation.get("policies", list(Condition.policies)))
-        cond_env = _build(EnvConfig, cond.pop("env", {}), f"{path}.env", base=env)
-        out.append(_build(Condition, {**cond, "seeds": list(seeds), "env": cond_env}, path))
+        cond.setdefault("safety_shield", evaluation.get("safety_shield", Condition.safety_shield))
+        in_matrix = cond.pop("matrix", True)
+        if not isinstance(in_matrix, bool):
+            raise _KeyError(f"{path}.matrix must be true or false, got {in_matrix!r}")
+        env_table = cond.pop("env", {})
+        for combo in combos if in_matrix else [{}]:
+            clash = sorted(set(combo) & set(env_table if isinstance(env_table, dict) else {}))
+            if clash:
+                raise _KeyError(f"{path}.env.{clash[0]} is also a key of evaluation.matrix; set it in one place")
+            table = {**env_table, **combo} if isinstance(env_table, dict) else env_table
+            cond_env = _build(EnvConfig, table, f"{path}.env", base=env)
+            name = _matrix_name(cond["name"], combo) if isinstance(cond.get("name"), str) else cond.get("name")
+            out.append(_build(Condition, {**cond, "name": name, "seeds": list(seeds), "env": cond_env}, path))
     return tuple(out)
+
+
+def _train(table: Any, env: EnvConfig) -> TrainSpec:
+    """The ``[train]`` table; its ``[[train.mix]]`` parts are overrides on ``[env]``."""
+    if not isinstance(table, dict):
+        raise _KeyError(f"train must be a table, got {table!r}")
+    table = dict(table)
+    raw = table.pop("mix", [])
+    if not isinstance(raw, list):
+        raise _KeyError(f"train.mix must be an array of tables, got {raw!r}")
+    if raw and "n_envs" in table:
+        raise _KeyError("train.n_envs cannot be given with train.mix: the mix's worlds are the training worlds")
+    mix = []
+    for i, part in enumerate(raw):
+        path = f"train.mix[{i}]"
+        if not isinstance(part, dict):
+            raise _KeyError(f"{path} must be a table, got {part!r}")
+        _check_keys(part, ("name", "worlds", "env"), path)
+        part_env = _build(EnvConfig, part.get("env", {}), f"{path}.env", base=env)
+        mix.append(_build(MixEntry, {**part, "env": part_env}, path))
+    spec = _build(TrainSpec, table, "train")
+    if not mix:
+        return spec
+    try:
+        return dataclasses.replace(spec, mix=tuple(mix))
+    except ConfigError as exc:
+        raise _KeyError(_message(exc, {"TrainSpec": "train"}, "train")) from None
 
 
 def resolve(doc: Mapping[str, Any], source: str = "<experiment>") -> Experiment:
@@ -423,7 +536,7 @@ def resolve(doc: Mapping[str, Any], source: str = "<experiment>") -> Experiment:
             raise _KeyError(f"the document must be a table, got {doc!r}")
         _check_keys(doc, TOP_KEYS, "")
         env = _build(EnvConfig, doc.get("env", {}), "env")
-        train = _build(TrainSpec, doc.get("train", {}), "train")
+        train = _train(doc.get("train", {}), env)
         conditions = _conditions(doc.get("evaluation", {}), env)
         try:
             return Experiment(env=env, train=train, conditions=conditions, name=doc.get("name", Experiment.name))
@@ -436,20 +549,12 @@ def resolve(doc: Mapping[str, Any], source: str = "<experiment>") -> Experiment:
 
 def loads(text: str, source: str = "<experiment>", overrides: Sequence[str] = ()) -> Experiment:
     """Parse, override and resolve the TOML ``text``."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ExperimentError(f"{source}: not valid TOML ({exc})") from None
-    return resolve(apply_overrides(doc, overrides, source), source)
+    return resolve(apply_overrides(parse_document(text, source), overrides, source), source)
 
 
 def load(path: str | Path, overrides: Sequence[str] = ()) -> Experiment:
     """Read, override and resolve the experiment file ``path``."""
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ExperimentError(f"{path}: cannot read the experiment file ({exc.strerror or exc})") from None
-    return loads(text, str(path), overrides)
+    return resolve(apply_overrides(read_document(path), overrides, str(path)), str(path))
 
 
 # ---------------------------------------------------------------------- overrides
@@ -482,22 +587,52 @@ def _child(node: Any, key: str, item: str, source: str, walked: str) -> Any:
 
 def apply_overrides(doc: Mapping[str, Any], overrides: Sequence[str], source: str = "<experiment>") -> dict[str, Any]:
     """A copy of the document with every ``key.path=value`` of ``overrides`` set."""
+    values = []
+    for item in overrides:
+        key, sep, text = str(item).partition("=")
+        if not sep or not all(p.strip() for p in key.split(".")):
+            raise ExperimentError(f"{source}: override {item!r}: expected KEY.PATH=VALUE, e.g. train.timesteps=20000")
+        values.append((key.strip(), _override_value(text.strip(), item, source), item))
+    return _set_all(doc, values, source)
+
+
+def set_values(doc: Mapping[str, Any], values: Mapping[str, Any], source: str = "<experiment>") -> dict[str, Any]:
+    """A copy of the document with each ``values[key.path]`` (a TOML value) set, as
+    :func:`apply_overrides` does for ``key.path=value`` strings."""
+    return _set_all(doc, [(key, value, f"{key}={value!r}") for key, value in values.items()], source)
+
+
+def _set_all(doc: Mapping[str, Any], values: Sequence[tuple[str, Any, str]], source: str) -> dict[str, Any]:
     import copy
 
     out = copy.deepcopy(dict(doc))
-    for item in overrides:
-        key, sep, text = str(item).partition("=")
-        parts = key.strip().split(".")
-        if not sep or not all(p.strip() for p in parts):
-            raise ExperimentError(f"{source}: override {item!r}: expected KEY.PATH=VALUE, e.g. train.timesteps=20000")
+    for key, value, item in values:
+        parts = [p.strip() for p in key.split(".")]
         node: Any = out
         for depth, part in enumerate(parts[:-1]):
-            node = _child(node, part.strip(), item, source, ".".join(parts[:depth]) or "the document")
+            node = _child(node, part, item, source, ".".join(parts[:depth]) or "the document")
         if isinstance(node, list):
             raise ExperimentError(f"{source}: override {item!r}: {'.'.join(parts[:-1])} is an array; "
                                   "name an element (index or name) and its key")
-        node[parts[-1].strip()] = _override_value(text.strip(), item, source)
+        node[parts[-1]] = value
     return out
+
+
+def read_document(path: str | Path) -> dict[str, Any]:
+    """The parsed TOML of the experiment file ``path`` (before it is resolved)."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ExperimentError(f"{path}: cannot read the experiment file ({exc.strerror or exc})") from None
+    return parse_document(text, str(path))
+
+
+def parse_document(text: str, source: str = "<experiment>") -> dict[str, Any]:
+    """The parsed TOML ``text`` (before it is resolved)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ExperimentError(f"{source}: not valid TOML ({exc})") from None
 
 
 # ---------------------------------------------------------------------- dump
@@ -533,21 +668,36 @@ def _diff(new: Mapping[str, Any], old: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _named_env(env: EnvConfig) -> EnvConfig:
+    """``env`` with its scenario by name (a registered Scenario object cannot be written as TOML)."""
+    return env if isinstance(env.scenario, str) else dataclasses.replace(env, scenario=_scenario_name(env.scenario))
+
+
 def dump(experiment: Experiment) -> str:
-    """The resolved experiment as TOML: every field of ``[env]`` and ``[train]``, every condition
-    with its seeds, policies and its env's changes from ``[env]``. :func:`loads` of it gives an
-    equal :class:`Experiment`."""
+    """The resolved experiment as TOML: every field of ``[env]`` and ``[train]`` (each mix part as
+    its changes from ``[env]``), every condition with its seeds, policies, shield, sweep and its
+    env's changes from ``[env]``. :func:`loads` of it gives an equal :class:`Experiment`."""
     try:
         import tomli_w
     except ImportError:  # pragma: no cover - the bench extra is missing
         raise ImportError("dump() needs tomli_w: pip install 'platoon_env[bench]'") from None
-    base = _toml_data(experiment.env, "env")
-    train = _toml_data(experiment.train, "train")
-    train["seeds"] = _seeds_text(experiment.train.seeds)
+    base = _toml_data(_named_env(experiment.env), "env")
+    spec = experiment.train
+    train = _toml_data(dataclasses.replace(spec, mix=()), "train")
+    train.pop("mix", None)
+    train["seeds"] = _seeds_text(spec.seeds)
+    if spec.mix:
+        train.pop("n_envs", None)
+        train["mix"] = [{"name": m.name, "worlds": m.worlds,
+                         **({"env": d} if (d := _diff(_toml_data(_named_env(m.env), f"train.mix[{m.name}].env"),
+                                                      base)) else {})} for m in spec.mix]
     conditions = []
     for c in experiment.conditions:
-        entry: dict[str, Any] = {"name": c.name, "seeds": _seeds_text(c.seeds), "policies": list(c.policies)}
-        changes = _diff(_toml_data(c.env, f"conditions[{c.name}].env"), base)
+        entry: dict[str, Any] = {"name": c.name, "seeds": _seeds_text(c.seeds), "policies": list(c.policies),
+                                 "safety_shield": c.safety_shield, "matrix": False}
+        if c.sweep is not None:
+            entry.update(sweep=c.sweep, level=c.level)
+        changes = _diff(_toml_data(_named_env(c.env), f"conditions[{c.name}].env"), base)
         if changes:
             entry["env"] = changes
         conditions.append(entry)

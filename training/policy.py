@@ -31,13 +31,22 @@ import numpy as np
 
 from platoon_env.config import EnvConfig
 from platoon_env.envs.actions import combine_residual
+from platoon_env.envs.agents import follower_index
 from training.config import env_config_from_dict, load_run_config
 
 __all__ = ["LoadedModel", "LearnedPolicy", "load_model", "resolve_model_path", "shipped_policy",
-           "shipped_policy_names", "SHIPPED_POLICIES_DIR"]
+           "shipped_policy_names", "SHIPPED_POLICIES_DIR", "BUILTIN_POLICIES", "LEARNED", "SHIPPED", "check_policy_spec",
+           "import_policy", "is_import_path"]
 
 #: the folder of the shipped policies (one run folder per policy; package data)
 SHIPPED_POLICIES_DIR = Path(__file__).resolve().parent / "policies"
+#: policies named without a file: the paper's controller, pure pursuit, and the trivial lower bounds
+BUILTIN_POLICIES = ("paper", "pure_pursuit", "random", "zero")
+#: the policies trained by an experiment's ``[train]`` (found in the folder of ``platoon train --config``)
+LEARNED = "learned"
+#: every shipped policy (:func:`shipped_policy_names`), in name order
+SHIPPED = "shipped"
+_IMPORT_RE = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
 
 
 @dataclass
@@ -80,6 +89,53 @@ def resolve_model_path(spec: str | Path) -> Path:
     if not p.is_file():
         raise FileNotFoundError(f"no model at {str(p)!r}")
     return p
+
+
+def is_import_path(spec: str) -> bool:
+    """Whether ``spec`` reads as ``"module:attr"`` (and no file of that name exists)."""
+    return isinstance(spec, str) and _IMPORT_RE.fullmatch(spec) is not None and not Path(spec).exists()
+
+
+def import_policy(spec: str) -> Any:
+    """The object ``"module:attr"`` names: a policy class or factory (see :func:`check_policy_spec`);
+    ImportError / ValueError naming ``spec`` otherwise."""
+    import importlib
+
+    module_name, _, attr = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except Exception as exc:  # the user's module failed to import: name it
+        raise ImportError(f"policy {spec!r}: cannot import {module_name}: {type(exc).__name__}: {exc}") from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"policy {spec!r}: {module_name} has no attribute {attr}")
+        obj = getattr(obj, part)
+    if not (hasattr(obj, "for_config") or callable(obj)):
+        raise ValueError(f"policy {spec!r}: {attr} is neither a class with for_config(EnvConfig) nor a callable "
+                         "make(EnvConfig) -> policy")
+    return obj
+
+
+def check_policy_spec(spec: Any) -> None:
+    """ValueError (or FileNotFoundError / ImportError) naming ``spec`` unless it is a policy the
+    benchmark can run: one of :data:`BUILTIN_POLICIES`, :data:`LEARNED`, :data:`SHIPPED`, a shipped policy's name,
+    a model (``PATH.zip`` or a run folder) or ``"module:attr"`` naming a class with
+    ``for_config(EnvConfig)`` or a callable ``make(EnvConfig)``, either giving an object with
+    ``reset()`` and ``act(obs_dict)`` (one per world) or ``act_batch(obs (N, D)) -> (N, 2)``."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"a policy must be a non-empty string, got {spec!r}")
+    if spec in BUILTIN_POLICIES or spec in (LEARNED, SHIPPED) or spec in shipped_policy_names():
+        return
+    if is_import_path(spec):
+        import_policy(spec)
+        return
+    p = Path(spec)
+    if not p.exists() and p.suffix != ".zip" and "/" not in spec:
+        shipped = ", ".join(shipped_policy_names()) or "none"
+        names = ", ".join(BUILTIN_POLICIES + (LEARNED, SHIPPED))
+        raise ValueError(f"{spec!r} is not a policy: give one of {names}, a shipped policy ({shipped}), a model "
+                         "(PATH.zip or a run folder) or 'module:attr'")
+    resolve_model_path(spec)
 
 
 def _normalizer_path(model_path: Path) -> Path | None:
@@ -139,11 +195,18 @@ def _zip_class_name(path: Path) -> str:
 
 class LearnedPolicy:
     """Runs a :class:`LoadedModel` on the observation dicts of the parallel env (deterministic
-    actions; in residual mode added to the paper controller's)."""
+    actions; in residual mode added to the paper controller's; with ``safety_shield`` the speed
+    governor caps the result, as in training: :class:`platoon_env.envs.wrappers.ActionShield`)."""
 
-    def __init__(self, loaded: LoadedModel, env: Any, deterministic: bool = True) -> None:
+    def __init__(self, loaded: LoadedModel, env: Any, deterministic: bool = True, safety_shield: bool = True) -> None:
         self.loaded = loaded
         self.deterministic = deterministic
+        self.shield = None
+        if safety_shield:
+            from platoon_env.envs.wrappers import ActionShield
+
+            base = env.unwrapped if hasattr(env, "unwrapped") else env
+            self.shield = ActionShield(base.config, base.layout)
         self.controller = None
         if loaded.residual_scale:
             from baselines.paper_controller import PaperController
@@ -172,4 +235,7 @@ class LearnedPolicy:
             base = self.controller.act(observations)
             scale = float(self.loaded.residual_scale)
             out = {a: combine_residual(base[a], out[a], scale) for a in agents}
+        if self.shield is not None:
+            out = {a: self.shield.apply(observations[a], np.clip(out[a], -1.0, 1.0), follower_index(a) or 0)
+                   for a in agents}
         return out

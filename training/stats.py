@@ -28,6 +28,10 @@ tracking and gap errors, collisions: False). With ``higher_is_better=False`` "be
 ``P(X better than Y) = P(X < Y)``, the profile is the fraction of scores *below* ``tau``, and the
 optimality gap measures the excess over ``gamma``. IQM, mean and median do not depend on it.
 
+**Ragged tasks.** The ``*_columns`` variants take one score array per task instead of a matrix,
+so tasks may hold different numbers of runs (a benchmark cell whose figure is undefined for some
+episodes); the stratified bootstrap resamples each task's runs within it as before.
+
 **Determinism.** Every interval takes ``rng``, a :class:`numpy.random.Generator` or an integer
 seed; the same seed gives the same interval. Functions over several algorithms give the ``k``-th
 algorithm the ``k``-th child of ``rng.spawn`` (dict order), so an algorithm's interval does not
@@ -50,9 +54,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-__all__ = ["Interval", "Profile", "STATISTICS", "METHODS", "check_scores", "iqm", "mean", "median",
-           "optimality_gap", "probability_of_improvement", "interval_estimate", "aggregate_estimates",
-           "probability_of_improvement_ci", "performance_profile", "performance_profiles", "tau_grid"]
+__all__ = ["Interval", "Profile", "STATISTICS", "METHODS", "check_scores", "check_columns", "iqm", "mean", "median",
+           "optimality_gap", "probability_of_improvement", "interval_estimate", "interval_estimate_columns",
+           "aggregate_estimates", "probability_of_improvement_ci", "probability_of_improvement_columns",
+           "performance_profile", "performance_profile_columns", "performance_profiles", "tau_grid"]
 
 STATISTICS = ("iqm", "mean", "median", "optimality_gap")
 METHODS = ("percentile", "basic", "bca")
@@ -254,10 +259,37 @@ def interval_estimate(scores, statistic: str = "iqm", *, rng, higher_is_better: 
     """``statistic`` (one of :data:`STATISTICS`) of one score matrix ``(runs, tasks)`` with its
     stratified-bootstrap interval. ``gamma``: the optimality gap's threshold."""
     x = check_scores(scores, min_runs=2)
+    return interval_estimate_columns(list(x.T), statistic, rng=rng, higher_is_better=higher_is_better, gamma=gamma,
+                                     n_resamples=n_resamples, confidence=confidence, method=method)
+
+
+def check_columns(columns, name: str = "columns", min_runs: int = 1) -> list[np.ndarray]:
+    """``columns`` (a sequence of per-task score arrays, tasks with different numbers of runs) as
+    float64 1-D arrays; ValueError naming ``name`` if there is no task, a column is not 1-D, holds a
+    NaN or an infinity, or has fewer than ``min_runs`` runs."""
+    if isinstance(columns, np.ndarray) or not isinstance(columns, Sequence) or len(columns) == 0:
+        raise ValueError(f"{name} must be a non-empty sequence of per-task 1-D score arrays, got {columns!r}")
+    out = []
+    for j, col in enumerate(columns):
+        x = check_scores(np.asarray(col, dtype=np.float64).reshape(-1, 1) if np.ndim(col) == 1 else col,
+                         f"{name}[{j}]", min_runs)
+        if x.shape[1] != 1:
+            raise ValueError(f"{name}[{j}] must be 1-D (one task's runs), got shape {np.shape(col)}")
+        out.append(x[:, 0])
+    return out
+
+
+def interval_estimate_columns(columns, statistic: str = "iqm", *, rng, higher_is_better: bool = True,
+                              gamma: float | None = None, n_resamples: int = DEFAULT_RESAMPLES,
+                              confidence: float = 0.95, method: str = "percentile") -> Interval:
+    """:func:`interval_estimate` of per-task columns that may hold different numbers of runs
+    (:func:`check_columns`): each task's runs are resampled within it, the statistic pools them
+    (IQM) or averages the task means (mean, median)."""
+    cols = check_columns(columns, min_runs=2)
     fn = _statistic(statistic, gamma, higher_is_better)
-    low, high = _bootstrap(x.T, fn, rng=rng, n_resamples=n_resamples, confidence=confidence, method=method,
-                           per_resample=x.size)
-    return Interval(float(fn(*x.T)), float(low), float(high), float(confidence))
+    low, high = _bootstrap(cols, fn, rng=rng, n_resamples=n_resamples, confidence=confidence, method=method,
+                           per_resample=sum(c.size for c in cols))
+    return Interval(float(fn(*cols)), float(low), float(high), float(confidence))
 
 
 def aggregate_estimates(score_dict: Mapping[str, object], statistics: Sequence[str] = ("iqm", "mean", "median"),
@@ -284,11 +316,25 @@ def probability_of_improvement_ci(scores_x, scores_y, *, rng, higher_is_better: 
     """:func:`probability_of_improvement` with its interval: the runs of X and of Y are resampled
     independently, each within every task."""
     xs, ys = _pair(scores_x, scores_y, 2)
+    return probability_of_improvement_columns(list(xs.T), list(ys.T), rng=rng, higher_is_better=higher_is_better,
+                                              n_resamples=n_resamples, confidence=confidence, method=method)
+
+
+def probability_of_improvement_columns(columns_x, columns_y, *, rng, higher_is_better: bool = True,
+                                       n_resamples: int = DEFAULT_RESAMPLES, confidence: float = 0.95,
+                                       method: str = "percentile") -> Interval:
+    """:func:`probability_of_improvement_ci` of per-task columns (each task may hold different
+    numbers of runs of X and of Y)."""
+    xs = check_columns(columns_x, "columns_x", 2)
+    ys = check_columns(columns_y, "columns_y", 2)
+    if len(xs) != len(ys):
+        raise ValueError(f"columns_x and columns_y must have the same tasks, got {len(xs)} and {len(ys)}")
     s = _sign(higher_is_better)
-    fn = _improvement(xs.shape[1])
-    low, high = _bootstrap([*(s * xs).T, *(s * ys).T], fn, rng=rng, n_resamples=n_resamples,
-                           confidence=confidence, method=method, per_resample=xs.shape[0] * ys.shape[0] * xs.shape[1])
-    return Interval(float(fn(*(s * xs).T, *(s * ys).T)), float(low), float(high), float(confidence))
+    fn = _improvement(len(xs))
+    cols = [s * c for c in xs] + [s * c for c in ys]
+    low, high = _bootstrap(cols, fn, rng=rng, n_resamples=n_resamples, confidence=confidence, method=method,
+                           per_resample=sum(x.size * y.size for x, y in zip(xs, ys)))
+    return Interval(float(fn(*cols)), float(low), float(high), float(confidence))
 
 
 # ---------------------------------------------------------------------- performance profiles
@@ -324,6 +370,14 @@ def performance_profile(scores, taus, *, rng, higher_is_better: bool = True, n_r
     is better, ``< tau`` otherwise) with its pointwise stratified-bootstrap band. Monotone in
     ``tau``: non-increasing when higher is better, non-decreasing otherwise (the band too)."""
     x = check_scores(scores, min_runs=2)
+    return performance_profile_columns(list(x.T), taus, rng=rng, higher_is_better=higher_is_better,
+                                       n_resamples=n_resamples, confidence=confidence, method=method)
+
+
+def performance_profile_columns(columns, taus, *, rng, higher_is_better: bool = True, n_resamples: int = 2_000,
+                                confidence: float = 0.95, method: str = "percentile") -> Profile:
+    """:func:`performance_profile` of per-task columns (tasks may hold different numbers of runs)."""
+    cols = check_columns(columns, min_runs=2)
     t = _check_taus(taus)
     s = _sign(higher_is_better)
     signed_t = s * t
@@ -332,9 +386,9 @@ def performance_profile(scores, taus, *, rng, higher_is_better: bool = True, n_r
         pooled = s * np.concatenate(columns, axis=-1)
         return np.moveaxis((pooled[..., None, :] > signed_t[:, None]).mean(axis=-1), -1, 0)
 
-    low, high = _bootstrap(x.T, fraction, rng=rng, n_resamples=n_resamples, confidence=confidence, method=method,
-                           per_resample=x.size * t.size)
-    point = (s * x.reshape(1, -1) > signed_t[:, None]).mean(axis=-1)
+    low, high = _bootstrap(cols, fraction, rng=rng, n_resamples=n_resamples, confidence=confidence, method=method,
+                           per_resample=sum(c.size for c in cols) * t.size)
+    point = (s * np.concatenate(cols)[None, :] > signed_t[:, None]).mean(axis=-1)
     return Profile(t, point, low.reshape(t.shape), high.reshape(t.shape), bool(higher_is_better), float(confidence))
 
 

@@ -43,9 +43,11 @@ from training.config import (
 )
 from training.seeds import TRAIN_SEEDS, validation_seeds
 
-__all__ = ["train", "resume", "SUMMARY_FILE", "RESUME_FILE", "RUN_FILES"]
+__all__ = ["train", "resume", "SUMMARY_FILE", "RESUME_FILE", "RUN_FILES", "EXPERIMENT_FILE", "CURVE_FILE"]
 
 SUMMARY_FILE = "train_summary.json"
+EXPERIMENT_FILE = "experiment.toml"
+CURVE_FILE = "curve.csv"
 RESUME_FILE = "resume_state.pkl"
 REPLAY_FILE = "replay_buffer.pkl"
 #: files of a run folder (an existing --out holding one of them may be replaced with --overwrite)
@@ -93,19 +95,22 @@ def _set_global_rng_state(state: dict[str, Any]) -> None:
 
 # ---------------------------------------------------------------------- training
 def train(cfg: TrainConfig, command: Sequence[str] | None = None, *,
-          should_stop: Callable[[], bool] | None = None, on_saved: Callable[[], None] | None = None) -> dict[str, Any]:
+          should_stop: Callable[[], bool] | None = None, on_saved: Callable[[], None] | None = None,
+          experiment_text: str | None = None) -> dict[str, Any]:
     """Run one training into the folder ``cfg.out`` (created; ValueError if it exists and is not an
     empty folder); returns the summary written to ``train_summary.json``.
 
     ``should_stop()`` is polled every step (``platoon train``: the first Ctrl-C); when it is true, or
     on ``KeyboardInterrupt``, the model and the summary (``"interrupted": true``) are saved and
     returned; :func:`resume` continues such a run. ``on_saved()`` is called once every file of the
-    run is in place."""
+    run is in place. ``experiment_text``: the resolved experiment file the run comes from, kept as
+    ``experiment.toml`` (default: the one :func:`training.experiment.experiment_of` gives for ``cfg``)."""
     out = Path(cfg.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ValueError(f"--out {out}: exists and is not an empty folder")
     out.mkdir(parents=True, exist_ok=True)
-    return _run(cfg, out, command=command, should_stop=should_stop, on_saved=on_saved)
+    return _run(cfg, out, command=command, should_stop=should_stop, on_saved=on_saved,
+                experiment_text=experiment_text)
 
 
 def resume(run_dir: str | Path, *, progress: bool = True, torch_threads: int | None = None,
@@ -123,18 +128,19 @@ def resume(run_dir: str | Path, *, progress: bool = True, torch_threads: int | N
         record = json.loads((run / CONFIG_FILE).read_text())
         summary = json.loads((run / SUMMARY_FILE).read_text())
         saved = dict(record["train"])
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"--resume {run}: unreadable {CONFIG_FILE} or {SUMMARY_FILE} ({exc})") from None
     done = int(summary.get("timesteps", 0))
     target = int(saved.get("timesteps", summary.get("target_timesteps", 0)))
     if not summary.get("interrupted", False) or done >= target:
         raise ValueError(f"--resume {run}: the run is complete ({done} of {target} timesteps); nothing to resume")
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    saved = {k: v for k, v in saved.items() if k in names}
-    saved.update(out=str(run), progress=progress)
+    changes: dict[str, Any] = {"out": str(run), "progress": progress}
     if torch_threads is not None:
-        saved["torch_threads"] = torch_threads
-    cfg = TrainConfig(**saved)
+        changes["torch_threads"] = torch_threads
+    try:
+        cfg = TrainConfig.from_record(record, str(run / CONFIG_FILE), **changes)
+    except KeyError as exc:
+        raise ValueError(f"--resume {run}: {CONFIG_FILE} has no {exc}") from None
     state = None
     if (run / RESUME_FILE).is_file():
         with (run / RESUME_FILE).open("rb") as fh:
@@ -144,35 +150,35 @@ def resume(run_dir: str | Path, *, progress: bool = True, torch_threads: int | N
 
 
 def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, resume: dict[str, Any] | None = None,
-         should_stop: Callable[[], bool] | None = None, on_saved: Callable[[], None] | None = None) -> dict[str, Any]:
+         should_stop: Callable[[], bool] | None = None, on_saved: Callable[[], None] | None = None,
+         experiment_text: str | None = None) -> dict[str, Any]:
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    import platoon_env
-    from platoon_env.util.files import deferred_interrupt
+    from platoon_env.util.files import atomic_write_text, deferred_interrupt
     from training.callbacks import (
         AtomicCheckpointCallback,
         AtomicEvalCallback,
+        CurveCallback,
         StopOnRequestCallback,
         ThroughputCallback,
         TqdmCallback,
         save_model,
         save_vecnormalize,
     )
-    from training.vec_env import make_vec_env
+    from training.experiment import dump, experiment_of
+    from training.vec_env import make_train_env, make_vec_env
 
     torch.set_num_threads(cfg.torch_threads)
     set_random_seed(cfg.seed)
-    env_config = cfg.env_config()
     hparams = cfg.algo_hparams()
     state = (resume or {}).get("state")
 
     seeds = _train_seeds(cfg.seed, cfg.n_envs, state["episode_seeds"] if state else None)
-    venv = platoon_env.vector_env(cfg.n_envs, config=env_config, residual_scale=cfg.residual_scale,
-                                  episode_seeds=seeds)
+    venv = make_train_env(cfg, seeds)
     n_slots = venv.num_envs
     followers = n_slots // cfg.n_envs
     if cfg.algo == "ppo" and hparams["n_steps"] * n_slots > MAX_ROLLOUT_STEPS:
@@ -210,8 +216,9 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, resume: 
 
     if resume is None:
         record = {
-            "train": dataclasses.asdict(cfg),
-            "env_config": env_config_to_dict(env_config),
+            "train": cfg.record(),
+            "env_config": env_config_to_dict(cfg.env),
+            "mix": [{"name": m.name, "worlds": m.worlds, "env_config": env_config_to_dict(m.env)} for m in cfg.mix],
             "algo_hparams": hparams,
             "slots": n_slots,
             "followers_per_env": followers,
@@ -221,20 +228,23 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, resume: 
             "versions": _versions(),
         }
         save_json(out / CONFIG_FILE, record)
+        atomic_write_text(out / EXPERIMENT_FILE, experiment_text if experiment_text is not None
+                          else dump(experiment_of(cfg)))
 
     throughput = ThroughputCallback(followers)
-    callbacks: list = [StopOnRequestCallback(should_stop or (lambda: False)), throughput]
+    callbacks: list = [StopOnRequestCallback(should_stop or (lambda: False)), throughput,
+                       CurveCallback(out / CURVE_FILE, every=max(n_slots * 64, 1024), start=model.num_timesteps)]
     bar = None
     if cfg.progress:
-        bar = TqdmCallback(cfg.timesteps, desc=f"{cfg.algo} {cfg.localization}", initial=model.num_timesteps)
+        bar = TqdmCallback(cfg.timesteps, desc=f"{cfg.algo} {cfg.env.localization}", initial=model.num_timesteps)
         callbacks.append(bar)
     if cfg.checkpoint_freq:
         callbacks.append(AtomicCheckpointCallback(cfg.checkpoint_freq, out / "checkpoints",
                                                   save_vecnormalize=cfg.normalize))
     eval_env = None
     if cfg.eval_freq:
-        eval_venv = make_vec_env(env_config, 1, episode_seeds=validation_seeds(cfg.eval_episodes),
-                                 residual_scale=cfg.residual_scale)
+        eval_venv = make_vec_env(cfg.env, 1, episode_seeds=validation_seeds(cfg.eval_episodes),
+                                 residual_scale=cfg.residual_scale, safety_shield=cfg.safety_shield)
         eval_env = VecMonitor(eval_venv)
         if cfg.normalize:
             eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False)
@@ -277,7 +287,8 @@ def _run(cfg: TrainConfig, out: Path, *, command: Sequence[str] | None, resume: 
         "env_steps_per_s": throughput.env_steps_per_s,
         "followers_per_env": followers,
         "n_envs": cfg.n_envs,
-        "localization": cfg.localization,
+        "localization": cfg.env.localization,
+        "safety_shield": cfg.safety_shield,
         "includes_evaluation_time": bool(cfg.eval_freq),
         "segments": segments,
     }
