@@ -1,7 +1,7 @@
 # Set-up and entry points. `make test` and `make demo` work on a fresh clone: they create .venv,
 # install what the target needs (skipping what is already there) and run.
 #
-#   make test              install core + render + train + rllib + slam + dev + docs extras, run the test suite
+#   make test              install core + render + train + rllib + slam + bench + dev + docs extras, run the test suite
 #   make demo              install core + render, run the paper's experiment (`platoon demo`)
 #   make bench             speed benchmarks (ray casting, SLAM update, vector env vs v0, the demo's run and compile)
 #   make bench-paper       accuracy of the paper's experiment over 6 seeds (benchmarks/bench_paper.py)
@@ -9,7 +9,7 @@
 #   make lint              ruff
 #   make docs              the documentation site, built strictly (a warning is an error) into build/site
 #   make check-wheel       build the sdist and wheel, install the wheel in a fresh venv outside the repo,
-#                          run `platoon demo` and load the shipped policy from there (tests/test_wheel.py)
+#                          run `platoon demo` and load the shipped policy from there (checks/test_wheel.py)
 #
 # Variables a user can override:
 #   PYTHON=python3.11      interpreter used to create the venv
@@ -41,7 +41,7 @@ $(STAMP)-torch: | $(PY)
 $(STAMP)-test: pyproject.toml $(STAMP)-torch | $(PY)
 	@# pin torch to the build already installed, so no extra (ray's included) can swap in a CUDA build
 	$(PY) -c "import torch; print('torch==' + torch.__version__)" > $(VENV)/torch-constraint.txt
-	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,slam,dev,docs]"
+	$(PIP) install -q -c $(VENV)/torch-constraint.txt -e ".[render,train,rllib,slam,bench,dev,docs]"
 	@touch $@ $(STAMP)-core $(STAMP)-docs
 
 install-core: $(STAMP)-core
@@ -74,7 +74,7 @@ bench-logs: $(STAMP)-slam
 	$(PY) benchmarks/bench_slam_logs.py --jobs 2
 
 lint: $(STAMP)-test
-	$(PY) -m ruff check platoon_env baselines training tests benchmarks platoon_cli docs/hooks
+	$(PY) -m ruff check platoon_env baselines training tests checks benchmarks platoon_cli docs/hooks
 
 $(STAMP)-docs: pyproject.toml $(STAMP)-core | $(PY)
 	$(PIP) install -q -e ".[render,docs]"
@@ -88,7 +88,7 @@ docs: $(STAMP)-docs
 # minutes, not seconds (a fresh venv with torch, then a first demo that compiles every kernel): its own
 # target, not part of `make test`; TORCH as above
 check-wheel: $(STAMP)-test
-	PLATOON_CHECK_WHEEL=1 PLATOON_TORCH="$(TORCH)" $(PY) -m pytest -q -s -p no:cacheprovider --durations=3 tests/test_wheel.py
+	PLATOON_TORCH="$(TORCH)" $(PY) -m pytest -q -s -p no:cacheprovider --durations=3 checks/test_wheel.py
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache runs

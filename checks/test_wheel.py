@@ -2,8 +2,8 @@
 the repository, and the installed ``platoon demo`` and shipped policy work from there.
 
 Slow (a fresh venv with numpy, numba, torch and stable-baselines3, then a first demo that compiles
-every kernel), so it runs only when ``PLATOON_CHECK_WHEEL=1`` is set: ``make check-wheel``, which
-``.ci/run`` calls after ``make test``. torch is installed as ``$PLATOON_TORCH`` (default
+every kernel), so it lives outside the suite's ``tests/`` folder and runs as its own target:
+``make check-wheel``, which ``.ci/run`` calls after ``make test``. torch is installed as ``$PLATOON_TORCH`` (default
 ``torch==2.13.0``, the CPU build; a plain ``torch`` would pull a multi-GB CUDA build).
 """
 
@@ -21,8 +21,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.skipif(os.environ.get("PLATOON_CHECK_WHEEL") != "1",
-                                reason="set PLATOON_CHECK_WHEEL=1 (make check-wheel) to build and install the wheel")
 
 #: files that must be in the wheel and the sdist beside the Python modules
 DATA_FILES = ("platoon_env/py.typed", "training/policies/ppo_residual/model.zip",
