@@ -520,3 +520,134 @@ def test_train_and_evaluate_help_document_the_behaviour(capsys):
         text = capsys.readouterr().out
         for needle in needles:
             assert needle in text, (cmd, needle)
+
+
+# ---------------------------------------------------------------------- experiment files
+FAULTY = """
+name = "faulty"
+[env]
+scenario = "random"
+max_cycles = 40
+[env.comms]
+loss_probability = 0.3
+latency_scans = 1
+[env.laser_faults]
+dropout_probability = 0.2
+[train]
+timesteps = 1024
+n_envs = 1
+eval_freq = 512
+eval_episodes = 1
+checkpoint_freq = 256
+[train.hparams]
+n_steps = 128
+batch_size = 64
+n_epochs = 1
+[evaluation]
+episodes = 1
+policies = ["paper", "learned"]
+[[evaluation.conditions]]
+name = "faulty"
+[[evaluation.conditions]]
+name = "lossier"
+[evaluation.conditions.env.comms]
+loss_probability = 0.6
+"""
+
+
+def _has_the_faults(config, loss: float = 0.3) -> bool:
+    return (config.comms.loss_probability, config.comms.latency_scans,
+            config.laser_faults.dropout_probability) == (loss, 1, 0.2)
+
+
+@pytest.fixture
+def built_envs(monkeypatch):
+    """The EnvConfig of every VecEnv built (training and validation)."""
+    sb3("stable_baselines3")
+    import platoon_env
+
+    real, configs = platoon_env.vector_env, []
+
+    def record(*args, **kwargs):
+        configs.append(kwargs["config"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(platoon_env, "vector_env", record)
+    return configs
+
+
+def test_train_config_faults_reach_training_resume_and_evaluation(tmp_path, capsys, monkeypatch, built_envs):
+    from training import callbacks, rollout
+    from training.experiment import load
+
+    exp, out = tmp_path / "faulty.toml", tmp_path / "run"
+    exp.write_text(FAULTY)
+    real = callbacks.ThroughputCallback._on_step
+
+    def ctrl_c(self):
+        if self.num_timesteps >= 300:
+            raise KeyboardInterrupt
+        return True
+
+    monkeypatch.setattr(callbacks.ThroughputCallback, "_on_step", ctrl_c)
+    code, _, err = run(["train", "--config", exp, "--out", out, "--no-progress"], capsys)
+    assert code == EXIT_INTERRUPTED, err
+    assert len(built_envs) == 2 and all(_has_the_faults(c) for c in built_envs)  # training and validation envs
+    assert _has_the_faults(load(out / "experiment.toml").env)  # the run folder keeps the resolved file
+    started_with = built_envs[0]
+
+    built_envs.clear()
+    monkeypatch.setattr(callbacks.ThroughputCallback, "_on_step", real)
+    code, _, err = run(["train", "--resume", out, "--no-progress"], capsys)
+    assert code == 0, err
+    assert built_envs and all(c == started_with for c in built_envs)  # exactly the env the run started with
+    assert json.loads((out / "train_summary.json").read_text())["timesteps"] == 1024
+
+    played = []
+    real_episodes = rollout.run_episodes
+    monkeypatch.setattr(rollout, "run_episodes", lambda spec, config, seeds: played.append(
+        (spec.name, config)) or real_episodes(spec, config, seeds))
+    code, stdout, err = run(["evaluate", "--config", exp, "--runs", out, "--out", tmp_path / "ev", "--quiet"], capsys)
+    assert code == 0, err
+    assert sorted(name for name, _ in played) == ["learned", "learned", "paper", "paper"]
+    assert all(_has_the_faults(c, 0.3) or _has_the_faults(c, 0.6) for _, c in played)
+    assert sum(_has_the_faults(c, 0.6) for _, c in played) == 2
+    tasks = json.loads((tmp_path / "ev" / "results.json").read_text())["platoon"]
+    assert sorted(tasks) == ["faulty", "lossier"] and sorted(tasks["faulty"]) == ["learned", "paper"]
+
+
+@pytest.mark.parametrize("line, needle", [
+    ("[env.comms]\nloss_probabilty = 0.3", "env.comms: unknown field(s) ['loss_probabilty'] for CommsSpec"),
+    ("[env.comms]\nloss_probability = 3.0", "env.comms.loss_probability must be in [0.0, 1.0], got 3.0"),
+    ("[train]\ntimesteps = \"many\"", "train.timesteps must be an integer"),
+])
+def test_a_bad_experiment_file_is_one_line_and_writes_nothing(tmp_path, capsys, no_envs, line, needle):
+    exp = tmp_path / "bad.toml"
+    exp.write_text(f'[env]\nscenario = "random"\n{line}\n')
+    for argv in (["train", "--config", exp, "--out", tmp_path / "out"],
+                 ["evaluate", "--config", exp, "--out", tmp_path / "out"],
+                 ["benchmark", "--config", exp, "--out", tmp_path / "out"]):
+        code, _, err = run(argv, capsys)
+        assert code == 2, (argv, err)
+        assert_one_line(err, f"{exp}: {needle}")
+        assert not (tmp_path / "out").exists()
+
+
+def test_train_seeds_trains_each_seed_and_draws_the_learning_curves(tmp_path, capsys, built_envs):
+    exp, out = tmp_path / "faulty.toml", tmp_path / "runs"
+    exp.write_text(FAULTY)
+    code, stdout, err = run(["train", "--config", exp, "--seeds", "0-1", "--out", out, "--no-progress",
+                             "--set", "train.timesteps=512", "--set", "train.eval_freq=256"], capsys)
+    assert code == 0, err
+    for seed in (0, 1):
+        assert (out / f"seed_{seed}" / "model.zip").is_file()
+        saved = json.loads((out / f"seed_{seed}" / "config.json").read_text())
+        assert saved["train"]["seed"] == seed
+    import csv
+
+    rows = list(csv.DictReader((out / "curves.csv").read_text().splitlines()))
+    validation = [r for r in rows if r["curve"] == "validation"]
+    assert [int(float(r["timesteps"])) for r in validation] == [256, 512]
+    assert all(int(r["n_seeds"]) == 2 and float(r["low"]) <= float(r["mean"]) <= float(r["high"]) for r in validation)
+    assert (out / "curves.png").stat().st_size > 1000
+    assert "learning curves" in stdout

@@ -300,6 +300,13 @@ def _save(fig, path: Path) -> None:
         fig.savefig(tmp, dpi=110)
 
 
+def _log_scale(ax, values: Sequence[float], axis: str) -> None:
+    """A log ``axis`` when every plotted value is positive (matplotlib refuses one otherwise)."""
+    finite = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if finite.size and np.all(finite > 0):
+        (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+
+
 def plot_profiles(plan, cells, path: Path) -> None:
     """Performance profiles of :data:`PROFILE_METRICS` over every condition (log thresholds)."""
     from training.stats import performance_profile_columns
@@ -324,7 +331,7 @@ def plot_profiles(plan, cells, path: Path) -> None:
                                                n_resamples=PROFILE_RESAMPLES)
             ax.plot(1e3 * taus, prof.fraction, label=p.name)
             ax.fill_between(1e3 * taus, prof.low, prof.high, alpha=0.2)
-        ax.set_xscale("log")
+        _log_scale(ax, 1e3 * taus, "x")
         ax.set_xlabel(f"{metric.label} threshold tau [mm]")
         ax.set_ylabel("fraction of episodes below tau")
         ax.set_title(f"performance profile: {metric.label} (95 % bands)")
@@ -341,6 +348,7 @@ def plot_bars(stats, key: str, path: Path) -> None:
     ax = axes[0][0]
     width = 0.8 / max(len(policies), 1)
     scale = 1e3 if metric.unit == "m" else (100.0 if key == "collision" else 1.0)
+    drawn: list[float] = []
     for j, pol in enumerate(policies):
         xs, ys, lo, hi = [], [], [], []
         for i, cond in enumerate(conditions):
@@ -354,11 +362,12 @@ def plot_bars(stats, key: str, path: Path) -> None:
             lo.append(scale * (st["point"] - low))
             hi.append(scale * (high - st["point"]))
         ax.bar(xs, ys, width=width, yerr=[lo, hi], capsize=2, label=pol)
+        drawn.extend(ys)
     ax.set_xticks(range(len(conditions)), conditions, rotation=60, ha="right", fontsize=7)
     unit = "mm" if metric.unit == "m" else ("%" if key == "collision" else metric.unit)
     ax.set_ylabel(f"{metric.label} [{unit}]")
     if metric.unit == "m":
-        ax.set_yscale("log")
+        _log_scale(ax, drawn, "y")
     ax.set_title(f"{metric.label} per condition ({'mean' if metric.statistic == 'mean' else 'IQM'}, 95 % CI)")
     ax.grid(True, axis="y", which="both", alpha=0.3)
     ax.legend(fontsize=7, ncols=min(len(policies), 4))
@@ -379,6 +388,7 @@ def plot_fault_levels(plan, stats, path: Path) -> bool:
         conds = sorted(conds, key=lambda c: c.level)
         for col, key in enumerate(keys):
             ax = axes[row][col]
+            drawn: list[float] = []
             for pol in stats["policies"]:
                 pts = [(c.level, stats["per_condition"][c.name][pol][key]) for c in conds]
                 pts = [(x, st) for x, st in pts if st is not None]
@@ -390,8 +400,9 @@ def plot_fault_levels(plan, stats, path: Path) -> bool:
                 hi = [1e3 * (p[1]["high"] if p[1]["high"] is not None else p[1]["point"]) for p in pts]
                 ax.plot(x, y, marker="o", label=pol)
                 ax.fill_between(x, lo, hi, alpha=0.2)
+                drawn.extend(y + lo)
             ax.set_xlabel(f"{sweep} level")
-            ax.set_yscale("log")
+            _log_scale(ax, drawn, "y")
             ax.set_ylabel(f"{_BY_KEY[key].label} [mm]")
             ax.set_title(f"{sweep}: {_BY_KEY[key].label} (IQM, 95 % CI)")
             ax.grid(True, alpha=0.3)
