@@ -74,6 +74,7 @@ nav:
   - Concepts: concepts.md
   - Environment: environment.md
   - Faults and safety: faults.md
+  - Benchmark: benchmark.md
   - SLAM on real logs: slam-logs.md
   - CLI reference: cli.md
   - API reference:
