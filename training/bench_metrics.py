@@ -52,7 +52,9 @@ METRICS: tuple[Metric, ...] = (
     _M("gap_max_m", "gap max", "m", False, "iqm", "maximum |true gap error|, whole episode"),
     _M("collision", "collisions", "-", False, "mean", "1 if the follower hit a wall, a robot or a person"),
     _M("min_ttc_s", "min time to collision", "s", True, "iqm",
-       "minimum of forward clearance / own speed over the episode (999 s when never closing in)"),
+       "minimum over the episode of the forward clearance on the follower's own latest scan / its odometry "
+       "speed (999 s when never closing in): what the follower perceives, so laser faults that hide an obstacle "
+       "ahead raise it"),
     _M("string_gain", "string gain", "-", False, "iqm",
        "steady gap RMS of follower k over that of follower k - 1 (<= 1: the error does not grow down the "
        "platoon; follower 1: undefined)"),
