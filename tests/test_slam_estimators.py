@@ -173,6 +173,20 @@ def test_follower_first_update_returns_the_known_poses():
     assert not res.leader_accepted and not res.own_accepted and res.leader_lambda == 0.0
 
 
+def test_a_late_first_leader_message_is_placed_by_the_leaders_odometry():
+    """With the first leader messages lost, the first to arrive was sent after the leader set off:
+    given the leader's odometry at its known start, it starts the map where that odometry says."""
+    f = FollowerSLAM(None, GEOM, rng=_rng())
+    own0, lead0 = np.array([3.0, 3.5, 0.0]), np.array([4.5, 3.5, 0.0])
+    f.reset(own0, lead0, leader_odom0=(10.0, 20.0, math.pi / 2))
+    moved = np.array([5.0, 3.5, 0.0])  # 0.5 m ahead: in the leader's odometry frame, +y
+    res = f.update(_room_scan(moved), (10.0, 20.5, math.pi / 2), _room_scan(own0), (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(res.leader_pose, moved, atol=1e-9)
+    f.reset(own0, lead0)  # without it: the known start, as before
+    res = f.update(_room_scan(moved), (10.0, 20.5, math.pi / 2), _room_scan(own0), (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(res.leader_pose, lead0, atol=1e-9)
+
+
 def test_em_extent_is_in_the_common_frame():
     # the EM grid lines lie at grid_offset_m + j * cell in the common frame
     f = FollowerSLAM(None, GEOM, rng=_rng())

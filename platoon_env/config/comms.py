@@ -30,6 +30,14 @@ class CommsSpec:
     - **relay** (a mesh): follower ``k`` forwards the leader message it received to follower
       ``k + 1`` over a link with the same loss model, so a copy lost on the direct link can still
       arrive through the platoon.
+
+    With ``reliable_start`` the platoon forms before it sets off: the leader's first message
+    (sent at the reset, from its known initial pose) reaches every follower whatever the loss
+    model (acknowledged and sent again until it does; it still arrives after ``latency_scans``).
+    Every follower's map then starts from a leader scan at a known pose; without it, a follower
+    whose first messages are lost starts its map from a later scan placed by the leader's
+    odometry, and the whole map is off by that odometry's error (with SLAM and 90 % loss, a
+    rotation of a few degrees: own-pose errors of a metre across the paper's route).
     """
 
     # [-] each copy is dropped with this probability (good state)
@@ -43,6 +51,7 @@ class CommsSpec:
     outages: tuple[tuple[float, float], ...] = spec_field(
         (), Windows(Real(0.0, MAX_OUTAGE_TIME_S), Real(0.0, MAX_OUTAGE_TIME_S), MAX_OUTAGES))
     relay: bool = spec_field(False, Flag())  # followers forward the leader's messages down the platoon
+    reliable_start: bool = spec_field(True, Flag())  # the leader's first message reaches every follower
 
     def __post_init__(self) -> None:
         v.check_fields(self)

@@ -175,11 +175,13 @@ class EnvConfig:
         """This configuration with everything platoon_v0 (the per-world simulator before the
         batched core) did not have turned off, so its episodes are v0's: no actuation noise in the
         true motion, the v0 observation (no governor inputs, so the paper's controller does not
-        govern its speed), the SLAM without its guard and without seeding the EM from the own first
-        scan. ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
+        govern its speed), the SLAM without its guard, without seeding the EM from the own first
+        scan and without placing a late first leader message by odometry, no reliable start of the
+        broadcast. ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
         fields.setdefault("motion", MotionNoise.off())
+        fields["comms"] = replace(fields.get("comms", CommsSpec()), reliable_start=False)
         slam = fields.get("slam", SlamConfig())
-        fields["slam"] = replace(slam, guard=False, seed_own_scan=False)
+        fields["slam"] = replace(slam, guard=False, seed_own_scan=False, leader_start_by_odometry=False)
         obs = fields.get("observation", ObservationConfig())
         fields["observation"] = replace(obs, safety=False)
         return cls(**fields)

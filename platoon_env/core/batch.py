@@ -44,13 +44,13 @@ from platoon_env.core.state import (
     MotionParams,
     Paths,
     RecordArrays,
-    Scans,
+    Sensing,
     TaskArrays,
     TaskOut,
     Truth,
 )
 from platoon_env.core.truth import prehistory_poses, true_track_seed_points
-from platoon_env.sim.channel import ChannelBatch
+from platoon_env.sim.channel import ChannelBatch, PeerChannel
 from platoon_env.sim.faults import WorldFaults, glass_cells
 from platoon_env.sim.raycast import build_caster
 from platoon_env.sim.scanning import BeamFaults, Casters, Lasers, ScanOut, scan_worlds
@@ -131,6 +131,7 @@ class BatchSim:
         self.scenarios: list[Setup | None] = [None] * e_n
         self.worlds: list[World | None] = [None] * e_n
         self.channel = ChannelBatch(cfg.comms, e_n, f_n, self.laser_specs[0].n_beams)
+        self.peers = PeerChannel(cfg.comms, e_n, f_n)  # the followers' own broadcasts down the platoon
         self.loc = LocalizationBatch(cfg, e_n, f_n, self.laser_specs)
         self.paths = PathBatch(e_n, f_n, cfg.path, cfg.observation)
         self.faults = WorldFaults(cfg, e_n, self.n_robots, self.laser_specs)
@@ -198,19 +199,27 @@ class BatchSim:
             sin_b[r, :las.n_beams] = np.sin(las.beam_angles_rad)
         scans = np.ones(r_n, dtype=bool)
         scans[0] = self.leader_scans
+        half = self.config.safety.forward_half_angle_rad
+        forward = np.zeros((r_n, b_n), dtype=bool)
+        for r, las in enumerate(specs):
+            forward[r, :las.n_beams] = np.abs(las.beam_angles_rad) <= half
 
         def col(name: str) -> np.ndarray:
             return np.array([getattr(las, name) for las in specs], dtype=np.float64)
 
         self.lasers = Lasers(cos_b, sin_b, np.array([las.n_beams for las in specs], dtype=np.int64), col("mount_x_m"),
-                             col("max_range_m"), col("min_range_m"), col("range_noise_std_m"), scans)
+                             col("max_range_m"), col("min_range_m"), col("range_noise_std_m"), scans, forward)
         self._range_noise = bool((self.lasers.noise_std > 0).any())
+        sf = self.config.safety
+        self._governor = np.array([sf.min_forward_valid, sf.max_pose_sigma_m, sf.blind_drift_per_m,
+                                   sf.peer_max_age_s, sf.peer_sigmas, sf.trail_tolerance_m, sf.max_unmatched_m])
         self.scan_ranges = np.zeros((e_n, r_n, b_n))
         self.scan_hits = np.full((e_n, r_n, b_n), -1, dtype=np.int64)
         self.scan_poses = np.zeros((e_n, r_n, 3))
         self.scan_time = np.zeros(e_n)
         self.has_scan = np.zeros(e_n, dtype=bool)
         self.clearance = np.zeros((e_n, r_n))  # [m] forward clearance on each robot's latest scan
+        self.valid = np.ones((e_n, r_n))  # [-] fraction of its forward beams with a valid reading
         self._normals = np.zeros((e_n, r_n, b_n))
         n_sectors = self.config.observation.scan_sectors
         self._sector_edges = np.stack([np.linspace(0, las.n_beams, n_sectors + 1).astype(np.int64) for las in specs])
@@ -271,6 +280,19 @@ class BatchSim:
 
     def _truth(self) -> Truth:
         return Truth(self.tt_x, self.tt_y, self.tt_s, self.tt_n, self.truth_hint, self.leader_truth)
+
+    def _scan_out(self) -> ScanOut:
+        return ScanOut(self.scan_ranges, self.scan_hits, self.scan_poses, self.clearance, self.valid)
+
+    def _broadcast_own(self, worlds: np.ndarray, seqs: np.ndarray) -> None:
+        """Every follower of the scanning ``worlds`` broadcasts its own position estimate and its
+        uncertainty (as the governor has it); each receives its predecessor's (:class:`PeerChannel`)."""
+        loc, rec, pc = self.loc, self.out.record, self.peers
+        blind_sigma = rec[..., INDEX["pose_uncertainty_m"]]
+        for e in worlds:
+            msg = np.column_stack([loc.pose_at_scan[e, :, :2], np.maximum(loc.sigma[e, :, 0], blind_sigma[e])])
+            pc.send(e, int(seqs[e]), np.nan_to_num(msg, nan=0.0), float(self.time_s[e]), self._streams[e][4])
+            pc.receive(e, int(seqs[e]))
 
     def _casters(self) -> Casters:
         return Casters(*self._opaque.args, *self._segments.args, *self._families.args, *self._dist.args,
@@ -430,7 +452,8 @@ class BatchSim:
         # the realism and fault models draw from children of these streams (spawning draws nothing)
         extra = {"motion": rng_motion.spawn(1)[0], "laser": rng_laser.spawn(1)[0], "people": rng_scenario.spawn(1)[0],
                  "comms": rng_comms.spawn(1)[0]}
-        self._streams[e] = (rng_motion, rng_laser, rng_comms, extra["comms"])
+        # the followers' broadcasts draw from a child of their own (nothing else changes with them)
+        self._streams[e] = (rng_motion, rng_laser, rng_comms, extra["comms"], rng_comms.spawn(1)[0])
         if self.static_scenario:
             sc = self._probe
         else:
@@ -480,6 +503,7 @@ class BatchSim:
         self.loc.reset_world(e, poses0[1:], poses0[0], prehistory, rng_slam.spawn(self.n_followers))
         self.faults.reset_world(e, extra, sc.occ_map, np.column_stack([route.x, route.y]), poses0, self.n_robots)
         self.channel.reset_world(e)
+        self.peers.reset_world(e)
         self.paths.reset(e)
         self.truth_hint[e] = 0
         self.prev_action[e] = 0.0
@@ -541,7 +565,7 @@ class BatchSim:
         fl.draw_laser(worlds)
         scan_worlds(par, scanning, self.poses, self.radii, self._casters(), self.lasers, self._normals,
                     BeamFaults(fl.dead, fl.laser_params, fl.beam_u, fl.people),
-                    ScanOut(self.scan_ranges, self.scan_hits, self.scan_poses, self.clearance))
+                    self._scan_out())
         self.has_scan[worlds] = True
         self.scan_time[worlds] = self.time_s[worlds]
         seqs = self.steps // self.sps
@@ -556,9 +580,10 @@ class BatchSim:
             ch.send(e, seq, self.scan_ranges[e, 0, :leader_beams], self.odometry[e, 0], float(self.own_vel[e, 0, 0]),
                     float(self.time_s[e]), self._streams[e][2], self._streams[e][3])
             ch.receive(e, seq)
-        self.loc.on_scan(par, worlds, process, ch.delivered, ch.slot, ch, self.poses, self.odometry, self.scan_ranges,
-                         self.time_s, seqs, self.travelled, self.clearance)
+        self.loc.on_scan(par, worlds, process, ch, self.poses, self.odometry, self._scan_out(), self.time_s, seqs,
+                         self.travelled)
         loc = self.loc
+        self._broadcast_own(worlds, seqs)
         own_positions(process, loc.mode, self.poses, self.odometry, loc.pose_at_scan, loc.odom_at_scan, self._own_xy)
         self.paths.update(par, process, loc.track, loc.track_s_m, loc.track_n, self._own_xy, self.d1)
 
@@ -577,9 +602,11 @@ class BatchSim:
             self._episode(), self._bodies(),
             Estimates(loc.mode, loc.pose_at_scan, loc.odom_at_scan, loc.leader_estimate, loc.leader_speed_mps,
                       loc.track_time_s, loc.track_seq, loc.track_n, loc.sigma, loc.clearance_at_scan,
-                      loc.travelled_at_scan),
+                      loc.travelled_at_scan, loc.odom_at_seen, loc.travelled_at_seen, loc.travelled_at_match, loc.seeing, self.peers.pred, self.peers.pred_stamp),
             Paths(p.target, p.leader, p.n_target, p.n_leader, p.same, p.lookahead_s),
-            self._truth(), Scans(self.scan_ranges, self.scan_hits, self._sector_edges, self.lasers.max_range),
+            self._truth(), Sensing(self.scan_ranges, self.scan_hits, self._sector_edges, self.lasers.max_range,
+                                   self.valid, self._governor, loc.seen_ranges, self.lasers.cos_b, self.lasers.sin_b,
+                                   self.lasers.n_beams, self.lasers.mount_x),
             Actions(actions, self.prev_action), rec)
         task_kernel(par, active, live, with_reward, COLUMNS, rec, self._task_arrays,
                     TaskOut(out.obs, self._builtin_terms, out.reward, out.terminated, out.truncated))

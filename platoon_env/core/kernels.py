@@ -17,10 +17,11 @@ from numba import njit, prange
 from platoon_env.control.leader import leader_command
 from platoon_env.control.navigator import path_errors
 from platoon_env.control.path import project_pose
-from platoon_env.control.safety import governed_speed
+from platoon_env.control.safety import governed_speed, peer_clearance, vouched_clearance
 from platoon_env.core.localization import own_pose_estimate
+from platoon_env.core.state import RecordInputs
 from platoon_env.core.truth import true_track_append, true_track_errors
-from platoon_env.sim.scanning import CLEARANCE_MARGIN_M
+from platoon_env.sim.scanning import CLEARANCE_MARGIN_M, clearance_from
 from platoon_env.sim.world import Encoders, Grid, MotionState, Realism, advance
 from platoon_env.task.formation import setpoints_kernel
 from platoon_env.util.geometry import relative1, wrap
@@ -140,64 +141,132 @@ def _no_scan(e, new_scan):
 
 
 @njit(cache=True)
-def _follower_record(e, f, c, ep, bd, es, pt, tr, sc, ac, with_actions, rec, look):
-    """Row ``rec`` (the record columns ``c``) and lookahead points ``look (P, 2)`` of follower ``f``
-    of world ``e`` (see :mod:`platoon_env.task.record` for the definitions); with ``with_actions``
-    the action columns from this step's actions and the previous ones (updated)."""
+def _estimates(e, f, c, x, rec, look):
+    """The record columns of what follower ``f`` of world ``e`` knows (``x`` the :data:`RecordInputs`):
+    its own speed and pose estimate, the leader's broadcast speed, its errors on its own target path
+    (paper eqs. 8, 9: y_d, theta_d, curvature, l_t - d2) and the lookahead points ``look``."""
+    bd, es, pt, ep = x.bd, x.es, x.pt, x.ep
     r = f + 1
-    tx, ty, tth = bd.poses[e, r, 0], bd.poses[e, r, 1], bd.poses[e, r, 2]
     ox, oy, oth = own_pose_estimate(es.mode, bd.poses[e, r], bd.odom[e, r], es.pose_at_scan[e, f],
                                     es.odom_at_scan[e, f])
     n = es.track_n[e, f]
     age = max(ep.time_s[e] - es.track_time[e, f, n - 1], 0.0)
-    advance = es.leader_speed[e, f] * age
     tp = pt.target[e, f]
     lp = pt.leader[e, f]
     lat, dth, kap, gap, remaining = path_errors(tp[0], tp[1], tp[2], tp[3], tp[4], pt.n_target[e, f], lp[0], lp[1],
                                                 lp[2], lp[3], lp[4], pt.n_leader[e, f], pt.same[e, f], ox, oy, oth,
-                                                advance, pt.lookahead_s, look)
-    clearance = max(es.clearance_at_scan[e, f] - (bd.travelled[e, r] - es.travelled_at_scan[e, f]), 0.0)
-    d1 = ep.d1[e, f]
-    d2 = ep.d2[e, f]
-    lateral, track_err, gap_err, hint = true_track_errors(tr.tt_x[e], tr.tt_y[e], tr.tt_s[e], tr.tt_n[e], tx, ty,
-                                                          tr.hint[e, f], d1, d2)
-    tr.hint[e, f] = hint
-    seq = es.track_seq[e, f, n - 1]
-    visible = False
-    for b in range(sc.hits.shape[2]):
-        if sc.hits[e, r, b] == 0:
-            visible = True
-            break
-    _, _, true_lat, _, _, _ = project_pose(tp[0], tp[1], tp[2], tp[3], tp[4], tx, ty, tth, 0, pt.n_target[e, f] - 1)
-    speed = bd.own_vel[e, r, 0]
+                                                es.leader_speed[e, f] * age, pt.lookahead_s, look)
     rec[c.time_s] = ep.time_s[e]
-    rec[c.d1_m] = d1
-    rec[c.d2_m] = d2
-    rec[c.own_speed_mps] = speed
+    rec[c.d1_m] = ep.d1[e, f]
+    rec[c.d2_m] = ep.d2[e, f]
+    rec[c.own_speed_mps] = bd.own_vel[e, r, 0]
     rec[c.own_yaw_rate_radps] = bd.own_vel[e, r, 1]
     rec[c.leader_speed_mps] = es.leader_speed[e, f]
     rec[c.path_lateral_error_m] = lat
     rec[c.path_heading_error_rad] = dth
     rec[c.path_curvature_per_m] = kap
     rec[c.gap_estimate_m] = gap
-    rec[c.gap_error_estimate_m] = gap - d2
+    rec[c.gap_error_estimate_m] = gap - ep.d2[e, f]
     rec[c.path_remaining_m] = remaining
-    rec[c.forward_clearance_m] = clearance
     rec[c.leader_age_s] = age
-    rec[c.time_to_collision_s] = min(clearance / speed, TTC_CAP_S) if speed > 1e-6 else TTC_CAP_S
     rec[c.est_x_m] = ox
     rec[c.est_y_m] = oy
     rec[c.est_theta_rad] = oth
-    rec[c.pose_uncertainty_m] = es.sigma[e, f, 0]
     rec[c.leader_pose_uncertainty_m] = es.sigma[e, f, 1]
     rec[c.new_scan] = 1.0 if ep.new_scan[e] else 0.0
+
+
+@njit(cache=True)
+def _predecessor(e, f, x):
+    """``(x, y, sigma, age)`` of what follower ``f`` knows of the robot ahead of it: the newest pose on
+    its leader track for the first follower, its predecessor's broadcast for the others."""
+    es = x.es
+    if f == 0:
+        n = es.track_n[e, f]
+        return (es.leader_est[e, f, 0], es.leader_est[e, f, 1], es.sigma[e, f, 1],
+                x.ep.time_s[e] - es.track_time[e, f, n - 1])
+    return es.pred[e, f, 0], es.pred[e, f, 1], es.pred[e, f, 2], x.ep.time_s[e] - es.pred_stamp[e, f]
+
+
+@njit(cache=True)
+def _blind_scan_clearance(e, f, x):
+    """What follower ``f``'s last scan that saw ahead leaves of its clearance, re-read from where
+    its odometry says it is now (:func:`platoon_env.sim.scanning.clearance_from`)."""
+    bd, es, sn = x.bd, x.es, x.sn
+    r = f + 1
+    o = es.odom_at_seen[e, f]
+    dx, dy, dth = relative1(o[0], o[1], o[2], bd.odom[e, r, 0], bd.odom[e, r, 1], bd.odom[e, r, 2])
+    nb = sn.n_beams[r]
+    return clearance_from(sn.seen[e, f, :nb], sn.cos_b[r, :nb], sn.sin_b[r, :nb], sn.mount_x[r], sn.max_range[r],
+                          bd.radii[e, r], dx, dy, dth)
+
+
+@njit(cache=True)
+def _sensing(e, f, c, x, rec):
+    """The governor's view of follower ``f`` (:func:`platoon_env.control.safety.vouched_clearance`):
+    whether its latest scan sees ahead, the clearance its scans leave it (the latest one's less the
+    odometry distance driven since; blind, no more than the last one that saw re-read from here), its own-pose
+    uncertainty (grown while blind), the gap to the robot ahead from that robot's broadcast and
+    the clearance it can vouch for."""
+    bd, es, sn = x.bd, x.es, x.sn
+    r = f + 1
+    g = sn.governor  # see Sensing: min valid, max sigma, drift/m, peer age, peer sigmas, trail tol, unmatched
+    latest = max(es.clearance_at_scan[e, f] - (bd.travelled[e, r] - es.travelled_at_scan[e, f]), 0.0)
+    sees = es.seeing[e, f]
+    if sees:
+        scan_clearance = latest
+        sigma = es.sigma[e, f, 0]
+    else:  # what the latest scan returns is real even when it is blind: never more than that
+        scan_clearance = min(latest, _blind_scan_clearance(e, f, x))
+        sigma = math.hypot(es.sigma[e, f, 0], g[2] * (bd.travelled[e, r] - es.travelled_at_seen[e, f]))
+    lost = es.mode == 2 and (sigma > g[1] or bd.travelled[e, r] - es.travelled_at_match[e, f] > g[6])
+    px, py, p_sigma, p_age = _predecessor(e, f, x)
+    peer = -1.0
+    if p_age <= g[3] and abs(rec[c.path_lateral_error_m]) <= g[5]:
+        reach = bd.radii[e, r] + bd.radii[e, f] + CLEARANCE_MARGIN_M + g[4] * (sigma + p_sigma)
+        peer = peer_clearance(rec[c.est_x_m], rec[c.est_y_m], rec[c.est_theta_rad], px, py, reach)
+        if peer >= 0.0:
+            peer = min(peer, latest)
+    clearance = vouched_clearance(sees, scan_clearance, peer >= 0.0, peer, lost)
+    speed = bd.own_vel[e, r, 0]
+    rec[c.forward_valid] = sn.valid[e, r]
+    rec[c.sees_ahead] = 1.0 if sees else 0.0
+    rec[c.scan_clearance_m] = scan_clearance
+    rec[c.peer_gap_m] = peer if peer >= 0.0 else TTC_CAP_S
+    rec[c.peer_age_s] = min(max(p_age, 0.0), TTC_CAP_S)
+    rec[c.pose_lost] = 1.0 if lost else 0.0
+    rec[c.pose_uncertainty_m] = sigma
+    rec[c.forward_clearance_m] = clearance
+    rec[c.time_to_collision_s] = min(clearance / speed, TTC_CAP_S) if speed > 1e-6 else TTC_CAP_S
+
+
+@njit(cache=True)
+def _truth(e, f, c, x, rec):
+    """The record columns of the truth of follower ``f``: its errors against the leader's true track
+    and its own target path, its estimates' errors, what its laser sees of the leader, its pose."""
+    bd, es, pt, tr = x.bd, x.es, x.pt, x.tr
+    r = f + 1
+    tx, ty, tth = bd.poses[e, r, 0], bd.poses[e, r, 1], bd.poses[e, r, 2]
+    d1 = rec[c.d1_m]
+    d2 = rec[c.d2_m]
+    lateral, track_err, gap_err, hint = true_track_errors(tr.tt_x[e], tr.tt_y[e], tr.tt_s[e], tr.tt_n[e], tx, ty,
+                                                          tr.hint[e, f], d1, d2)
+    tr.hint[e, f] = hint
+    seq = es.track_seq[e, f, es.track_n[e, f] - 1]
+    visible = False
+    for b in range(x.sn.hits.shape[2]):
+        if x.sn.hits[e, r, b] == 0:
+            visible = True
+            break
+    tp = pt.target[e, f]
+    _, _, true_lat, _, _, _ = project_pose(tp[0], tp[1], tp[2], tp[3], tp[4], tx, ty, tth, 0, pt.n_target[e, f] - 1)
     rec[c.tracking_error_m] = track_err
     rec[c.lateral_offset_m] = lateral
     rec[c.gap_error_m] = gap_err
     rec[c.gap_m] = gap_err + d2
     rec[c.path_tracking_error_m] = abs(true_lat)
-    rec[c.pose_error_m] = math.hypot(ox - tx, oy - ty)
-    rec[c.heading_error_rad] = abs(wrap(oth - tth))
+    rec[c.pose_error_m] = math.hypot(rec[c.est_x_m] - tx, rec[c.est_y_m] - ty)
+    rec[c.heading_error_rad] = abs(wrap(rec[c.est_theta_rad] - tth))
     rec[c.leader_pose_error_m] = math.hypot(es.leader_est[e, f, 0] - tr.leader_truth[e, seq, 0],
                                             es.leader_est[e, f, 1] - tr.leader_truth[e, seq, 1])
     rec[c.leader_visible] = 1.0 if visible else 0.0
@@ -207,20 +276,25 @@ def _follower_record(e, f, c, ep, bd, es, pt, tr, sc, ac, with_actions, rec, loo
     rec[c.theta_rad] = tth
     rec[c.speed_mps] = bd.vels[e, r, 0]
     rec[c.yaw_rate_radps] = bd.vels[e, r, 1]
-    if with_actions:
-        a0 = ac.now[e, f, 0]
-        a1 = ac.now[e, f, 1]
-        r0 = a0 - ac.prev[e, f, 0]
-        r1 = a1 - ac.prev[e, f, 1]
-        ac.prev[e, f, 0] = a0
-        ac.prev[e, f, 1] = a1
-        rec[c.action_v] = a0
-        rec[c.action_omega] = a1
-        rec[c.action_change_sq] = r0 * r0 + r1 * r1
-    else:
+
+
+@njit(cache=True)
+def _actions(e, f, c, ac, with_actions, rec):
+    """The action columns: this step's actions (and the previous ones, updated) on a step; 0 at reset."""
+    if not with_actions:
         rec[c.action_v] = 0.0
         rec[c.action_omega] = 0.0
         rec[c.action_change_sq] = 0.0
+        return
+    a0 = ac.now[e, f, 0]
+    a1 = ac.now[e, f, 1]
+    r0 = a0 - ac.prev[e, f, 0]
+    r1 = a1 - ac.prev[e, f, 1]
+    ac.prev[e, f, 0] = a0
+    ac.prev[e, f, 1] = a1
+    rec[c.action_v] = a0
+    rec[c.action_omega] = a1
+    rec[c.action_change_sq] = r0 * r0 + r1 * r1
 
 
 @njit(cache=True)
@@ -234,26 +308,36 @@ def _scan_sectors(ranges, edges, max_range_m, out):
 
 
 @njit(cache=True)
-def _world_record(e, live, with_actions, c, ep, bd, es, pt, tr, sc, ac, out):
-    out.ends[e] = ep.steps[e] >= ep.max_steps[e] or ep.leader_finished[e] or bd.collided[e, 0]
+def _world_record(e, live, with_actions, c, x, out):
+    out.ends[e] = x.ep.steps[e] >= x.ep.max_steps[e] or x.ep.leader_finished[e] or x.bd.collided[e, 0]
     for f in range(live.shape[1]):
-        if live[e, f]:
-            _follower_record(e, f, c, ep, bd, es, pt, tr, sc, ac, with_actions, out.table[e, f], out.lookahead[e, f])
-            if out.sectors.shape[2]:
-                _scan_sectors(sc.ranges[e, f + 1], sc.sector_edges[f + 1], sc.max_range[f + 1], out.sectors[e, f])
+        if not live[e, f]:
+            continue
+        rec = out.table[e, f]
+        _estimates(e, f, c, x, rec, out.lookahead[e, f])
+        _sensing(e, f, c, x, rec)
+        _truth(e, f, c, x, rec)
+        _actions(e, f, c, x.ac, with_actions, rec)
+        if out.sectors.shape[2]:
+            _scan_sectors(x.sn.ranges[e, f + 1], x.sn.sector_edges[f + 1], x.sn.max_range[f + 1], out.sectors[e, f])
+
+
+@njit(cache=True)
+def _world_record_entry(e, live, with_actions, c, ep, bd, es, pt, tr, sn, ac, out):
+    _world_record(e, live, with_actions, c, RecordInputs(ep, bd, es, pt, tr, sn, ac), out)
 
 
 @world_kernel
-def record_kernel(active, live, with_actions, c, ep, bd, es, pt, tr, sc, ac, out):
+def record_kernel(active, live, with_actions, c, ep, bd, es, pt, tr, sn, ac, out):
     """The per-step record of every live follower of the ``active`` worlds, in parallel over worlds:
     ``c`` the record's :data:`~platoon_env.core.state.Columns`, then the bundles of
-    :mod:`platoon_env.core.state` (episode, bodies, estimates, paths, truth, scans, actions); writes
-    ``out`` (:class:`~platoon_env.core.state.RecordArrays`; the scan sectors only when it has room
-    for them). ``with_actions``: a step (the actions are applied ones), not a reset."""
+    :mod:`platoon_env.core.state` (episode, bodies, estimates, paths, truth, sensing, actions);
+    writes ``out`` (:class:`~platoon_env.core.state.RecordArrays`; the scan sectors only when it has
+    room for them). ``with_actions``: a step (the actions are applied ones), not a reset."""
     for i_w in prange(live.shape[0]):
         e = np.int64(i_w)
         if active[e]:
-            _world_record(e, live, with_actions, c, ep, bd, es, pt, tr, sc, ac, out)
+            _world_record_entry(e, live, with_actions, c, ep, bd, es, pt, tr, sn, ac, out)
 
 
 @njit(cache=True)

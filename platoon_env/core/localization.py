@@ -166,12 +166,21 @@ class LocalizationBatch:
         # distance then [m] (the observation subtracts what it drove since)
         self.clearance_at_scan = np.zeros((e, f))
         self.travelled_at_scan = np.zeros((e, f))
+        self.seeing = np.ones((e, f), dtype=bool)  # the latest scan saw ahead
+        # the last scan that saw ahead and the odometry pose it was taken at (the blind governor
+        # re-reads it from where odometry says the follower is now)
         # [m] position uncertainty (1 sigma) of the own-pose and the newest leader-pose estimate
         self.sigma = np.zeros((e, f, 2))
         self.slam: list[list] = [[None] * f for _ in range(e)]
         self.last_result: list[list] = [[None] * f for _ in range(e)]
         # each follower's scan geometry and the leader's (whose broadcast scans it matches)
         lasers = tuple(lasers) if lasers is not None else config.laser_specs(1 + n_followers)
+        # the last scan that saw ahead and the odometry pose it was taken at (the blind governor
+        # re-reads it from where odometry says the follower is now)
+        self.seen_ranges = np.zeros((e, f, max(las.n_beams for las in lasers)))
+        self.odom_at_seen = np.zeros((e, f, 3))
+        self.travelled_at_seen = np.zeros((e, f))
+        self.travelled_at_match = np.zeros((e, f))  # [m] ... at the last scan SLAM matched (accepted)
         self._geometries: list = []
         if self.mode == 2:
             leader = slam_geometry(lasers[0])
@@ -213,6 +222,11 @@ class LocalizationBatch:
             self.sigma[e, f] = 0.0
             self.clearance_at_scan[e, f] = 0.0
             self.travelled_at_scan[e, f] = 0.0
+            self.seeing[e, f] = True
+            self.seen_ranges[e, f] = -1.0  # nothing seen yet: no clearance to vouch for
+            self.odom_at_seen[e, f] = own_poses0[f]
+            self.travelled_at_seen[e, f] = 0.0
+            self.travelled_at_match[e, f] = 0.0
             if self.mode == 2:
                 from platoon_env.slam import FollowerSLAM
 
@@ -220,22 +234,35 @@ class LocalizationBatch:
                 if slam is None:
                     slam = FollowerSLAM(self.config.slam, self._geometries[f][1], rng=slam_rngs[f])
                     self.slam[e][f] = slam
-                slam.reset(np.asarray(own_poses0[f], dtype=float), np.asarray(leader_pose0, dtype=float),
-                           rng=slam_rngs[f])
+                # odometry reads the true poses at the reset: the leader's reading then is its pose
+                lead0 = np.asarray(leader_pose0, dtype=float)
+                slam.reset(np.asarray(own_poses0[f], dtype=float), lead0, rng=slam_rngs[f],
+                           leader_odom0=lead0 if self.config.slam.leader_start_by_odometry else None)
 
-    def on_scan(self, parallel: bool, worlds: np.ndarray, process: np.ndarray, delivered: np.ndarray,
-                slot: np.ndarray, channel, poses: np.ndarray, odom: np.ndarray, own_ranges: np.ndarray,
-                time_s: np.ndarray, scan_seq: np.ndarray, travelled: np.ndarray, clearance: np.ndarray) -> None:
-        """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``own_ranges``
-        ``(E, R, B)`` are the latest scans; the leader message delivered to follower ``(e, f)`` (if
-        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``; ``travelled`` and
-        ``clearance`` ``(E, R)`` are every robot's odometry distance and its scan's forward clearance.
-        ``parallel``: run the dead-reckoning kernel parallel over worlds."""
+    def on_scan(self, parallel: bool, worlds: np.ndarray, process: np.ndarray, channel, poses: np.ndarray,
+                odom: np.ndarray, scans, time_s: np.ndarray, scan_seq: np.ndarray, travelled: np.ndarray) -> None:
+        """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``scans`` holds the
+        latest scans (:data:`platoon_env.sim.scanning.ScanOut`: ``ranges (E, R, B)``, each robot's
+        forward ``clearance`` and the ``valid`` fraction of its forward beams ``(E, R)``); the leader message delivered to follower
+        ``(e, f)`` (if ``channel.delivered[e, f]``) is in ``channel``'s ring buffer at
+        ``channel.slot[e, f]``; ``travelled (E, R)`` is every robot's odometry distance. The last scan
+        that saw ahead (``seeing``) is kept with the odometry pose and distance it was taken at. ``parallel``: run
+        the dead-reckoning kernel parallel over worlds."""
         self.ensure_capacity(int(self.track_n.max()) + 1)
         ch = channel
+        delivered, slot, own_ranges = ch.delivered, ch.slot, scans.ranges
         sel = process[worlds]
-        self.clearance_at_scan[worlds] = np.where(sel, clearance[worlds, 1:], self.clearance_at_scan[worlds])
+        sees = scans.valid[worlds, 1:] >= self.config.safety.min_forward_valid
+        self.seeing[worlds] = np.where(sel, sees, self.seeing[worlds])
+        seen = sel & sees
+        self.clearance_at_scan[worlds] = np.where(sel, scans.clearance[worlds, 1:], self.clearance_at_scan[worlds])
         self.travelled_at_scan[worlds] = np.where(sel, travelled[worlds, 1:], self.travelled_at_scan[worlds])
+        e_i, f_i = np.nonzero(seen)
+        if e_i.size:
+            e_i = worlds[e_i]
+            self.seen_ranges[e_i, f_i] = own_ranges[e_i, f_i + 1, :self.seen_ranges.shape[2]]
+            self.odom_at_seen[e_i, f_i] = odom[e_i, f_i + 1]
+            self.travelled_at_seen[e_i, f_i] = travelled[e_i, f_i + 1]
         if self.mode == 1:  # dead reckoning: a first-order bound from the encoder model
             od = self.config.odometry
             scale = 0.5 * (abs(od.left_scale_error) + abs(od.right_scale_error))
@@ -267,6 +294,9 @@ class LocalizationBatch:
             self.last_result[e][f] = res
             self.sigma[e, f, 0] = getattr(res, "own_uncertainty_m", np.nan)
             self.sigma[e, f, 1] = getattr(res, "leader_uncertainty_m", np.nan)
+            match = getattr(res, "own_match", None)
+            if match is None or match.accepted:
+                self.travelled_at_match[e, f] = travelled[e, r]
             self.pose_at_scan[e, f] = res.own_pose
             self.odom_at_scan[e, f] = odom[e, r]
             if leader is None:

@@ -18,7 +18,8 @@ from collections import namedtuple
 from platoon_env.task.record import INDEX
 
 __all__ = ["Episode", "Bodies", "LeaderState", "Formation", "MotionParams", "Grids", "Disturbances", "Estimates",
-           "Paths", "Truth", "Scans", "Actions", "RecordArrays", "TaskArrays", "TaskOut", "Columns", "COLUMNS"]
+           "Paths", "Truth", "Sensing", "Actions", "RecordInputs", "RecordArrays", "TaskArrays", "TaskOut", "Columns",
+           "COLUMNS"]
 
 #: clock and formation: ``steps, max_steps (E,) int64; time_s (E,); leader_finished, new_scan (E,)
 #: bool; d1, d2 (E, F)`` set-points [m]
@@ -46,19 +47,35 @@ Grids = namedtuple("Grids", ["blocked_d", "blocked_o", "blocked_s", "res", "ox",
 #: substeps, R, 2)`` and the fields of :data:`platoon_env.sim.world.Realism` with a world axis
 Disturbances = namedtuple("Disturbances", ["noise", "act", "gains", "gm", "slip_u", "slip", "slip_par", "people"])
 #: each follower's localisation (:class:`platoon_env.core.localization.LocalizationBatch`)
+#: (``clearance_at_scan`` / ``travelled_at_scan``: the forward clearance and the odometry distance at
+#: the latest scan; ``odom_at_seen`` / ``travelled_at_seen``: the odometry pose and distance at the
+#: last scan that saw ahead; ``travelled_at_match``: the odometry distance at the last scan SLAM
+#: matched; ``seeing``: the latest scan did; ``pred (E, F, 3)`` and
+#: ``pred_stamp (E, F)``: the predecessor's latest broadcast (x, y, sigma) and when it was sent)
 Estimates = namedtuple("Estimates", ["mode", "pose_at_scan", "odom_at_scan", "leader_est", "leader_speed",
                                      "track_time", "track_seq", "track_n", "sigma", "clearance_at_scan",
-                                     "travelled_at_scan"])
+                                     "travelled_at_scan", "odom_at_seen", "travelled_at_seen", "travelled_at_match",
+                                     "seeing", "pred", "pred_stamp"])
 #: each follower's target and leader paths (:class:`platoon_env.control.navigator.PathBatch`)
 Paths = namedtuple("Paths", ["target", "leader", "n_target", "n_leader", "same", "lookahead_s"])
 #: the leader's true track every control step and its true pose at every broadcast, and each
 #: follower's projection hint on it (:mod:`platoon_env.core.truth`)
 Truth = namedtuple("Truth", ["tt_x", "tt_y", "tt_s", "tt_n", "hint", "leader_truth"])
 #: the latest scans ``ranges (E, R, B)``, the robot each beam hit ``hits (E, R, B)``; each robot's
-#: sector edges of the observation's scan reduction ``(R, S + 1)`` and its laser's maximum range ``(R,)``
-Scans = namedtuple("Scans", ["ranges", "hits", "sector_edges", "max_range"])
+#: sector edges of the observation's scan reduction ``(R, S + 1)`` and its laser's maximum range
+#: ``(R,)``; the fraction of each robot's forward beams with a valid reading ``valid (E, R)``; the
+#: governor's blind-safety parameters ``governor`` = (min forward valid, max pose sigma [m], blind
+#: drift per metre, peer max age [s], peer sigmas, trail tolerance [m], max unmatched [m]) of
+#: :class:`platoon_env.config.SafetySpec`; each follower's last scan that saw ahead ``seen (E, F, B)``
+#: and the lasers' beam directions ``cos_b, sin_b (R, B)``, beam counts ``n_beams (R,)`` and mount
+#: offsets ``mount_x (R,)`` [m]
+Sensing = namedtuple("Sensing", ["ranges", "hits", "sector_edges", "max_range", "valid", "governor", "seen", "cos_b",
+                                 "sin_b", "n_beams", "mount_x"])
 #: the normalised actions of this step and of the previous one ``(E, F, 2)``
 Actions = namedtuple("Actions", ["now", "prev"])
+#: the record kernel's inputs together (built inside the kernel: a parallel kernel's arguments
+#: cannot be nested tuples)
+RecordInputs = namedtuple("RecordInputs", ["ep", "bd", "es", "pt", "tr", "sn", "ac"])
 #: the per-step record (:mod:`platoon_env.task.record`): ``table (E, F, K)``, ``lookahead (E, F, P,
 #: 2)``, ``sectors (E, F, S)``; ``ends (E,)`` a world's episode ends at this step
 RecordArrays = namedtuple("RecordArrays", ["table", "lookahead", "sectors", "ends"])

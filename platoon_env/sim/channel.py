@@ -20,7 +20,7 @@ import numpy as np
 
 from platoon_env.config import CommsSpec
 
-__all__ = ["LeaderBroadcast", "BroadcastChannel", "ChannelBatch"]
+__all__ = ["LeaderBroadcast", "BroadcastChannel", "ChannelBatch", "PeerChannel"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,19 @@ def draw_losses(spec: CommsSpec, n_receivers: int, rng: np.random.Generator) -> 
     return rng.random(n_receivers) < p if p > 0 else np.zeros(n_receivers, dtype=bool)
 
 
+def link_losses(spec: CommsSpec, bad: np.ndarray, rng: np.random.Generator,
+                burst_rng: np.random.Generator) -> np.ndarray:
+    """Which copies of one message are lost on links in Gilbert-Elliott states ``bad (n,)``
+    (updated in place) when ``spec`` is bursty (from ``burst_rng``), else independently
+    (:func:`draw_losses`, from ``rng``)."""
+    n = bad.shape[0]
+    if not spec.bursty:
+        return draw_losses(spec, n, rng)
+    u = burst_rng.random((2, n))
+    np.copyto(bad, np.where(bad, u[0] >= spec.p_bad_to_good, u[0] < spec.p_good_to_bad))
+    return u[1] < np.where(bad, spec.burst_loss_probability, spec.loss_probability)
+
+
 class BroadcastChannel:
     """Lossy, delayed one-to-many channel from the leader to ``n_receivers`` followers."""
 
@@ -56,6 +69,8 @@ class BroadcastChannel:
     def send(self, msg: LeaderBroadcast, rng: np.random.Generator) -> None:
         """Queue ``msg`` for every receiver (each copy may be lost)."""
         lost = draw_losses(self.spec, self.n_receivers, rng)
+        if msg.seq == 0 and self.spec.reliable_start:
+            lost[:] = False
         for k, q in enumerate(self._queues):
             q.append(None if lost[k] else msg)
 
@@ -110,19 +125,14 @@ class ChannelBatch:
         self.speed[e, k] = speed_mps
         self.stamp[e, k] = stamp_s
         self.seq[e, k] = seq
-        n = self.lost.shape[2]
-        if spec.bursty:
-            u = rng_faults.random((2, n))
-            bad = self.bad[e]
-            np.copyto(bad, np.where(bad, u[0] >= spec.p_bad_to_good, u[0] < spec.p_good_to_bad))
-            self.lost[e, k] = u[1] < np.where(bad, spec.burst_loss_probability, spec.loss_probability)
-        else:
-            self.lost[e, k] = draw_losses(spec, n, rng)
+        self.lost[e, k] = link_losses(spec, self.bad[e], rng, rng_faults)
         if spec.relay:
-            self.relay_lost[e, k] = rng_faults.random(n) < spec.loss_probability
+            self.relay_lost[e, k] = rng_faults.random(self.lost.shape[2]) < spec.loss_probability
         if spec.outages and spec.in_outage(stamp_s):
             self.lost[e, k] = True
             self.relay_lost[e, k] = True
+        if seq == 0 and spec.reliable_start:  # the platoon's start: the first message is acknowledged
+            self.lost[e, k] = False
 
     def receive(self, e: int, seq: int) -> None:
         """Fill ``delivered[e]`` and ``slot[e]`` for world ``e``'s scan ``seq``."""
@@ -138,3 +148,51 @@ class ChannelBatch:
             for f in range(1, got.shape[0]):
                 if not got[f] and got[f - 1] and not self.relay_lost[e, k, f]:
                     got[f] = True
+
+
+class PeerChannel:
+    """The followers' own broadcasts down the platoon, over the same kind of radio as the leader's.
+
+    Every scan period each follower sends its own position estimate and its 1-sigma uncertainty;
+    follower ``f >= 1`` receives its predecessor ``f - 1``'s over a link with the leader channel's
+    loss model (independent loss, Gilbert-Elliott bursts, outages; :class:`CommsSpec`) and latency.
+    ``pred (E, F, 3)`` holds, per follower, the latest ``(x, y, sigma)`` of its predecessor it
+    received and ``pred_stamp (E, F)`` when that was sent (-inf: nothing yet; follower 0's
+    predecessor is the leader, whose poses it estimates itself). Random draws come from the
+    generator given to :meth:`send` and only when messages can be lost."""
+
+    def __init__(self, spec: CommsSpec, n_worlds: int, n_followers: int) -> None:
+        self.spec = spec
+        self.n_slots = s = spec.latency_scans + 1
+        self.msg = np.zeros((n_worlds, s, n_followers, 3))
+        self.stamp = np.zeros((n_worlds, s))
+        self.lost = np.zeros((n_worlds, s, n_followers), dtype=bool)  # column f: the copy on link f - 1 -> f
+        self.bad = np.zeros((n_worlds, n_followers), dtype=bool)
+        self.pred = np.zeros((n_worlds, n_followers, 3))
+        self.pred_stamp = np.full((n_worlds, n_followers), -np.inf)
+
+    def reset_world(self, e: int) -> None:
+        """A new episode: nothing received yet, every link in the good state."""
+        self.bad[e] = False
+        self.pred_stamp[e] = -np.inf
+
+    def send(self, e: int, seq: int, estimates: np.ndarray, stamp_s: float, rng: np.random.Generator) -> None:
+        """World ``e``'s followers broadcast message ``seq``: ``estimates (F, 3)`` = (x, y, sigma)."""
+        spec = self.spec
+        k = seq % self.n_slots
+        self.msg[e, k] = estimates
+        self.stamp[e, k] = stamp_s
+        self.lost[e, k] = link_losses(spec, self.bad[e], rng, rng)
+        if spec.outages and spec.in_outage(stamp_s):
+            self.lost[e, k] = True
+
+    def receive(self, e: int, seq: int) -> None:
+        """Every follower ``f >= 1`` of world ``e`` takes its predecessor's message due at scan ``seq``
+        unless its copy is lost."""
+        due = seq - self.spec.latency_scans
+        if due < 0:
+            return
+        k = due % self.n_slots
+        got = ~self.lost[e, k, 1:]
+        self.pred[e, 1:][got] = self.msg[e, k, :-1][got]
+        self.pred_stamp[e, 1:][got] = self.stamp[e, k]

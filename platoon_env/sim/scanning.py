@@ -19,7 +19,8 @@ from platoon_env.sim.raycast import cast_scan
 from platoon_env.util.kernels import world_kernel
 from platoon_env.util.packed import view1, view2
 
-__all__ = ["scan_worlds", "forward_clearance", "CLEARANCE_MARGIN_M", "Lasers", "Casters", "BeamFaults", "ScanOut"]
+__all__ = ["scan_worlds", "forward_clearance", "clearance_from", "CLEARANCE_MARGIN_M", "Lasers", "Casters",
+           "BeamFaults", "ScanOut"]
 
 CLEARANCE_MARGIN_M = 0.05  # [m] widening of the swept disc when measuring the forward clearance
 CONSISTENT_RANGE_M = 0.05  # [m] a return counts as an obstacle only if a neighbouring beam reads within
@@ -34,21 +35,37 @@ def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
     when nothing is in the way. No-returns (``>= max_range_m``) are free space, and so is an
     isolated return — one whose neighbouring beams both read more than ``CONSISTENT_RANGE`` away
     from it (a speck of dust, a reflection: a real obstacle spans several beams)."""
+    return clearance_from(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m, 0.0, 0.0, 0.0)
+
+
+@njit(cache=True)
+def clearance_from(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m, dx, dy, dth):
+    """:func:`forward_clearance` of an earlier scan, seen from where the robot is now: ``(dx, dy,
+    dth)`` is its current pose in the frame of the robot when it took the scan (its odometry since).
+    What the scan could not have seen is not free: the clearance is at most the scan's range left
+    from here, and 0 once the robot heads more than 90 degrees away from where it looked (or when
+    ``ranges`` starts with a negative value: no scan yet)."""
+    if abs(dth) > 0.5 * math.pi or ranges.shape[0] == 0 or ranges[0] < 0.0:
+        return 0.0
     r_lat = radius_m + CLEARANCE_MARGIN_M
-    best = max_range_m
+    best = max(max_range_m - math.hypot(dx, dy), 0.0)
+    c = math.cos(dth)
+    s = math.sin(dth)
     n = ranges.shape[0]
     for k in range(n):
         r = ranges[k]
         if r >= max_range_m:
             continue
-        py = r * sin_b[k]
-        if abs(py) >= r_lat:
-            continue
-        px = mount_x_m + r * cos_b[k]
-        if px <= 0.0:
-            continue
         tol = max(CONSISTENT_RANGE_M, CONSISTENT_RANGE_FRACTION * r)
         if not ((k > 0 and abs(ranges[k - 1] - r) <= tol) or (k + 1 < n and abs(ranges[k + 1] - r) <= tol)):
+            continue
+        ox = mount_x_m + r * cos_b[k] - dx
+        oy = r * sin_b[k] - dy
+        py = -s * ox + c * oy
+        if abs(py) >= r_lat:
+            continue
+        px = c * ox + s * oy
+        if px <= 0.0:
             continue
         d = px - math.sqrt(r_lat * r_lat - py * py)
         if d < best:
@@ -58,10 +75,11 @@ def forward_clearance(ranges, cos_b, sin_b, mount_x_m, max_range_m, radius_m):
 
 #: every robot's laser, a row per robot: beam directions ``cos_b, sin_b (R, B)`` in the sensor frame
 #: (``B`` the largest beam count; robot ``r`` uses its first ``n_beams[r]``), the sensor's offset
-#: ahead of the robot centre ``mount_x (R,)`` [m], ``max_range, min_range, noise_std (R,)`` [m], and
-#: whether the robot scans at all ``scans (R,)``
+#: ahead of the robot centre ``mount_x (R,)`` [m], ``max_range, min_range, noise_std (R,)`` [m],
+#: whether the robot scans at all ``scans (R,)`` and the beams of its forward sector ``forward (R,
+#: B)`` (the sensing-health count, :data:`ScanOut` ``valid``)
 Lasers = namedtuple("Lasers", ["cos_b", "sin_b", "n_beams", "mount_x", "max_range", "min_range", "noise_std",
-                               "scans"])
+                               "scans", "forward"])
 #: each world's :class:`~platoon_env.sim.raycast.Caster` fields: ``opaque``, ``segments``,
 #: ``families``, ``dist`` as packed arrays (``_d, _o, _s`` triples of :mod:`platoon_env.util.packed`:
 #: numba's parallel kernels take no tuple nested in a tuple), ``sweep, res, ox, oy (E,)``
@@ -74,9 +92,12 @@ Casters = namedtuple("Casters", ["opaque_d", "opaque_o", "opaque_s", "segments_d
 #: B, 3)`` (no beams: no draws); ``people (E, P, 3)`` discs the beams hit (hit ids ``R + p``)
 BeamFaults = namedtuple("BeamFaults", ["dead", "params", "beam_u", "people"])
 #: what a scan writes: ``ranges (E, R, B)``, the robot each beam hit ``hits (E, R, B)`` (-1: wall,
-#: nothing, a dropped or spurious reading), the true poses at the scan ``poses (E, R, 3)`` and each
-#: robot's forward clearance ``clearance (E, R)`` on its noisy scan
-ScanOut = namedtuple("ScanOut", ["ranges", "hits", "poses", "clearance"])
+#: nothing, a dropped or spurious reading), the true poses at the scan ``poses (E, R, 3)``, each
+#: robot's forward clearance ``clearance (E, R)`` on its noisy scan and the fraction of its
+#: forward-sector beams that gave a valid reading ``valid (E, R)``: a return or a clear no-return,
+#: not a dropped beam or one behind a dead sector of the window (a laser flags those, as ROS's
+#: REP 117 has them NaN; they read ``max_range`` here like a no-return)
+ScanOut = namedtuple("ScanOut", ["ranges", "hits", "poses", "clearance", "valid"])
 
 
 @njit(cache=True)
@@ -97,14 +118,20 @@ def _circles(e, poses, radii, people):
 
 @njit(cache=True)
 def _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits):
-    """Range noise on robot ``r``'s first ``nb`` beams, then the laser faults (see :func:`scan_worlds`)."""
+    """Range noise on robot ``r``'s first ``nb`` beams, then the laser faults (see :func:`scan_worlds`);
+    returns the fraction of its forward beams the faults left valid (1 when it has none)."""
     max_range = las.max_range[r]
     min_range = las.min_range[r]
     std = las.noise_std[r]
     top = np.nextafter(max_range, 0.0)
     per_beam = flt.beam_u.shape[2] > 0
     p = flt.params
+    n_forward = 0
+    n_invalid = 0
     for k in range(nb):
+        forward = las.forward[r, k]
+        if forward:
+            n_forward += 1
         true_r = ranges[k]
         noisy = true_r + (0.0 + std * normals[e, r, k]) if std > 0.0 else true_r
         if true_r >= max_range or noisy < min_range:
@@ -114,11 +141,14 @@ def _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits):
         if flt.dead[r, k] or (per_beam and flt.beam_u[e, r, k, 0] < p[0]):
             ranges[k] = max_range
             hits[k] = -1
+            if forward:
+                n_invalid += 1
         elif per_beam and flt.beam_u[e, r, k, 1] < p[1]:
             spurious = min_range + flt.beam_u[e, r, k, 2] * (p[2] - min_range)
             if spurious < ranges[k]:
                 ranges[k] = spurious
                 hits[k] = -1
+    return 1.0 - n_invalid / n_forward if n_forward > 0 else 1.0
 
 
 @njit(cache=True)
@@ -142,7 +172,7 @@ def _scan_one(e, r, poses, radii, cst, las, normals, flt, out):
     cast_scan(opaque, segments, families, view2(cst.dist_d, cst.dist_o, cst.dist_s, e),
               cst.sweep[e], cst.res[e], cst.ox[e], cst.oy[e], sx, sy, th, cos_b, sin_b, las.max_range[r],
               _circles(e, poses, radii, flt.people), r, ranges[:nb], hits[:nb])
-    _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits)
+    out.valid[e, r] = _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits)
     for k in range(nb, ranges.shape[0]):  # beams robot r's laser does not have
         ranges[k] = las.max_range[r]
         hits[k] = -1

@@ -183,6 +183,9 @@ class SlamConfig:
     guard_recover_after: int = 2  # [-] correlative front end: this many rejected matches in a row: a wide search
     guard_merge_after: int = 10  # [-] rejected matches in a row after which scans are merged at the prediction
     seed_own_scan: bool = True  # a follower's first own scan is merged into its EM at its known initial pose
+    # a first leader message that arrives late (earlier ones lost) starts the map where the leader's
+    # odometry since its known initial pose says it was (False: at that initial pose)
+    leader_start_by_odometry: bool = True
     # --- front end (module docstring "Front ends"): "candidates" = the paper's sampled candidates
     front_end: str = "candidates"  # "candidates" | "correlative" (multi-resolution search, submaps; one robot)
     csm_resolution_m: float = 0.05  # [m] cell of the likelihood field and translation step of the search
@@ -293,6 +296,7 @@ class SlamConfig:
         v.positive_int(o, "em_margin_cells", self.em_margin_cells, minimum=0)
         v.boolean(o, "guard", self.guard)
         v.boolean(o, "seed_own_scan", self.seed_own_scan)
+        v.boolean(o, "leader_start_by_odometry", self.leader_start_by_odometry)
         v.in_range(o, "guard_lambda_ratio", self.guard_lambda_ratio, 0.0, 1.0)
         v.positive_int(o, "guard_recover_after", self.guard_recover_after)
         v.positive_int(o, "guard_merge_after", self.guard_merge_after)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from platoon_env.slam import fused
+from platoon_env.slam._se2 import compose3, relative3
 from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
@@ -420,11 +421,16 @@ class FollowerSLAM:
                                                   self.config.p_hit_max)
         self.reset(np.zeros(3), np.zeros(3))
 
-    def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
+    def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None, *,
+              leader_odom0=None) -> None:
         """Forget the map. ``own_pose0`` and ``leader_pose0`` are the known poses, in the common
-        frame, at the first update (whose leader scan initialises the EM)."""
+        frame, at the first update (whose leader scan initialises the EM). ``leader_odom0``: the
+        leader's odometry reading when it was at ``leader_pose0``; given, the first leader message to
+        arrive is placed where the leader's odometry since says (with the first messages lost, the
+        leader may have set off; :attr:`platoon_env.config.CommsSpec.reliable_start` avoids that)."""
         self._own0 = as_pose(own_pose0, "own_pose0")
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
+        self._leader_odom0 = None if leader_odom0 is None else as_pose(leader_odom0, "leader_odom0")
         if rng is not None:
             self._rng = _check_rng(rng)
             if self._core is not None:
@@ -441,6 +447,12 @@ class FollowerSLAM:
         self._missed = 0  # leader messages lost since the newest
         if self._core is not None:
             self._core.clear(self.grid_frame)
+
+    def _leader_start(self, leader_odom) -> np.ndarray:
+        """The leader's pose when it sent the first message to arrive (odometry ``leader_odom``)."""
+        if self._leader_odom0 is None:
+            return self._leader0
+        return compose3(self._leader0, relative3(self._leader_odom0, _odometry(leader_odom)))
 
     def _pose_of(self, t: int, tracker: PoseTracker | None, pose0: np.ndarray) -> np.ndarray:
         core = self._core
@@ -479,11 +491,12 @@ class FollowerSLAM:
             lead_odom = _odometry(leader_odom_pose)
             if not core.init[0]:
                 leader_first = True
+                start = self._leader_start(lead_odom)
                 if not core.init[1] and self.config.align_grid:  # the very first update
                     hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
-                    self.grid_frame = _initial_frame(self._leader0, hits, self.config)
+                    self.grid_frame = _initial_frame(start, hits, self.config)
                     core.set_frame(self.grid_frame)
-                core.trk[0, :3] = self.grid_frame.to_grid(self._leader0)
+                core.trk[0, :3] = self.grid_frame.to_grid(start)
         else:
             lead_r, lead_odom = own_r, _NO_ODOM
         own_odom = _odometry(own_odom_pose)
@@ -533,9 +546,10 @@ class FollowerSLAM:
         if have_leader:
             lmm_pts = scan_points(leader_ranges, self.leader_geometry, cfg)
             if self._leader is None:
+                start = self._leader_start(leader_odom_pose)
                 if self._own is None:  # the very first update: orient the EM grid
-                    self.grid_frame = _initial_frame(self._leader0, lmm_pts.hits_xy_m, cfg)
-                self._leader = PoseTracker(self.grid_frame.to_grid(self._leader0), leader_odom_pose)
+                    self.grid_frame = _initial_frame(start, lmm_pts.hits_xy_m, cfg)
+                self._leader = PoseTracker(self.grid_frame.to_grid(start), leader_odom_pose)
             else:
                 leader_match = self._leader.step(leader_odom_pose, lmm_pts.hits_xy_m, self.env_map, cfg,
                                                  self._rng)

@@ -63,16 +63,29 @@ RECORD_FIELDS: tuple[Field, ...] = (
     _F("gap_error_estimate_m", "m", "l_t - d2: estimated gap minus the set-point", "estimate"),
     _F("path_remaining_m", "m", "known target path ahead of the projection (to the newest leader pose)",
        "estimate", info=True),
-    _F("forward_clearance_m", "m", "free distance straight ahead on the own latest scan, less the odometry "
-                                   "distance driven since", "estimate", info=True),
+    _F("forward_clearance_m", "m", "the free distance ahead the follower can vouch for: its scan's; blind, the "
+                                   "gap to the robot ahead or its last good scan re-read; 0 when lost (SafetySpec)",
+       "estimate", info=True),
     _F("leader_age_s", "s", "age of the newest leader pose on the track (since its scan was taken)", "estimate",
        info=True),
     _F("time_to_collision_s", "s", "forward clearance / own speed (999 when not closing in)", "estimate", info=True),
+    _F("forward_valid", "-", "fraction of the own latest scan's forward beams with a valid reading (not dropped, "
+                             "not behind a dead sector)", "estimate"),
+    _F("sees_ahead", "-", "the own latest scan sees ahead (forward_valid >= SafetySpec.min_forward_valid)",
+       "estimate", flag=True),
+    _F("scan_clearance_m", "m", "forward clearance on the latest scan less the odometry distance since; blind, "
+                                "the last scan that saw re-read from the odometry pose", "estimate"),
+    _F("peer_gap_m", "m", "distance to the robot ahead from its broadcast, less radii and uncertainties (999: "
+                          "not usable: stale, off the path or not ahead)", "estimate"),
+    _F("peer_age_s", "s", "age of what the follower knows of the robot ahead (999: nothing)", "estimate"),
+    _F("pose_lost", "-", "with SLAM: the own-pose uncertainty exceeds SafetySpec.max_pose_sigma_m or no scan "
+                         "matched over max_unmatched_m (it stops)",
+       "estimate", flag=True),
     _F("est_x_m", "m", "own position estimate, x (map frame)", "estimate"),
     _F("est_y_m", "m", "own position estimate, y (map frame)", "estimate"),
     _F("est_theta_rad", "rad", "own heading estimate (map frame)", "estimate"),
-    _F("pose_uncertainty_m", "m", "1-sigma position uncertainty of the own estimate (0 with ground truth)",
-       "estimate", info=True),
+    _F("pose_uncertainty_m", "m", "1-sigma position uncertainty of the own estimate (0 with ground truth; grows "
+                                  "while blind)", "estimate", info=True),
     _F("leader_pose_uncertainty_m", "m", "1-sigma position uncertainty of the newest leader estimate", "estimate",
        info=True),
     _F("new_scan", "-", "a scan period ended this step (new scans, broadcast, localisation)", "time", flag=True,
