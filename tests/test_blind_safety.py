@@ -10,7 +10,7 @@ import pytest
 
 import platoon_env
 from baselines import PaperController
-from platoon_env.config import CommsSpec, ConfigError, EnvConfig, LaserFaults, SafetySpec
+from platoon_env.config import CommsSpec, ConfigError, EnvConfig, Kidnapping, LaserFaults, SafetySpec
 from platoon_env.control.safety import peer_clearance, vouched_clearance
 from platoon_env.sim.channel import ChannelBatch
 from platoon_env.sim.scanning import CLEARANCE_MARGIN_M, clearance_from, forward_clearance
@@ -127,3 +127,24 @@ def test_reliable_start_delivers_the_first_leader_message_whatever_the_loss():
         got = np.array(got)
         assert got[1].all() == reliable  # message 0, due one scan later
         assert not got[2:].any()  # every later message is lost
+
+
+def test_the_leader_does_not_drive_into_a_follower_standing_on_its_route():
+    """A follower stopped on the route ahead (blind, or round a loop) is a robot in the leader's
+    way: the scripted leader's governor stops it short, as it does for a pedestrian."""
+    probe = platoon_env.parallel_env(scenario="corridor", max_cycles=5)
+    probe.reset(seed=0)
+    lead, f1 = probe.world.poses[0], probe.world.poses[1]
+    ahead = lead[:2] + 2.0 * np.array([math.cos(lead[2]), math.sin(lead[2])])
+    kidnap = Kidnapping(time_s=0.5, robot=1, dx_m=float(ahead[0] - f1[0]), dy_m=float(ahead[1] - f1[1]),
+                        dtheta_rad=float(lead[2] - f1[2]))
+    env = platoon_env.parallel_env(scenario="corridor", kidnappings=(kidnap,), max_cycles=400)
+    env.reset(seed=0)
+    for _ in range(400):
+        if not env.agents:
+            break
+        env.step({a: np.zeros(2, np.float32) for a in env.agents})  # the followers stand still
+        assert not env.world.collided.any()
+    w = env.world
+    gap = math.hypot(*(w.poses[0, :2] - w.poses[1, :2])) - w.radii_m[0] - w.radii_m[1]
+    assert 0.0 < gap < 1.0 and abs(w.velocities[0, 0]) < 0.01  # it drove up and stopped short

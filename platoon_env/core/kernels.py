@@ -34,25 +34,38 @@ TTC_CAP_S = 999.0  # [s] time to collision reported when not closing in on anyth
 
 
 @njit(cache=True)
+def _clearance_to_discs(x, y, theta, radius, xs, ys, rs):
+    """Free distance [m] ahead of a robot at ``(x, y, theta)`` of ``radius`` before it comes within
+    the margin of any disc at ``(xs[p], ys[p])`` of radius ``rs[p]`` in its way (1e9 when none is)."""
+    c = math.cos(theta)
+    sn = math.sin(theta)
+    clear = 1e9
+    for p in range(xs.shape[0]):
+        dx = xs[p] - x
+        dy = ys[p] - y
+        px = c * dx + sn * dy
+        py = -sn * dx + c * dy
+        reach = radius + rs[p] + CLEARANCE_MARGIN_M
+        if px > 0.0 and abs(py) < reach:
+            clear = min(clear, px - math.sqrt(reach * reach - py * py))
+    return clear
+
+
+@njit(cache=True)
 def _leader_command(e, ld, poses, radii, people, safety):
     """The scripted leader's command of world ``e`` (eq. 8 on its route, see
-    :func:`platoon_env.control.leader.leader_command`), slowed for pedestrians in its way by the
-    speed governor (``safety`` = its parameters; the leader is part of the world: truth)."""
+    :func:`platoon_env.control.leader.leader_command`), slowed by the speed governor (``safety`` =
+    its parameters) for pedestrians and robots in its way: a follower standing on the route (one
+    that stopped, blind) is not driven into when the leader comes round a loop. The leader is part
+    of the world: it reads the truth."""
     route = view2(ld.routes_d, ld.routes_o, ld.routes_s, e)
+    x, y, th = poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2]
     v, w, hint, s, fin = leader_command(route[0], route[1], route[2], route[3], route[4], ld.hint[e],
-                                        poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], ld.speed[e], ld.k1, ld.k2)
-    if people.shape[0] and v > 0.0:
-        c = math.cos(poses[e, 0, 2])
-        sn = math.sin(poses[e, 0, 2])
-        clear = 1e9
-        for p in range(people.shape[0]):
-            dx = people[p, 0] - poses[e, 0, 0]
-            dy = people[p, 1] - poses[e, 0, 1]
-            px = c * dx + sn * dy
-            py = -sn * dx + c * dy
-            reach = radii[e, 0] + people[p, 2] + CLEARANCE_MARGIN_M
-            if px > 0.0 and abs(py) < reach:
-                clear = min(clear, px - math.sqrt(reach * reach - py * py))
+                                        x, y, th, ld.speed[e], ld.k1, ld.k2)
+    if v > 0.0:
+        clear = _clearance_to_discs(x, y, th, radii[e, 0], poses[e, 1:, 0], poses[e, 1:, 1], radii[e, 1:])
+        if people.shape[0]:
+            clear = min(clear, _clearance_to_discs(x, y, th, radii[e, 0], people[:, 0], people[:, 1], people[:, 2]))
         allowed = governed_speed(1e9, max(clear, 0.0), safety[0], safety[1], safety[2], safety[3])
         if allowed < v:
             scale = allowed / v
