@@ -131,7 +131,7 @@ def test_bad_arguments():
 
 
 def test_a_rejected_action_changes_no_state():
-    env = gym.make("platoon_env/PlatoonFollower-v1", max_cycles=50).unwrapped
+    env = gym.make("platoon_env/PlatoonFollower-v2", max_cycles=50).unwrapped
     env.reset(seed=0)
     for _ in range(5):
         env.step(np.zeros(2, np.float32))

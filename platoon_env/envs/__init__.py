@@ -23,7 +23,7 @@ from platoon_env.envs.registration import FOLLOWER_ENV_ID, register_envs
 
 __all__ = ["PlatoonParallelEnv", "PlatoonFollowerEnv", "parallel_env", "env", "FOLLOWER_ENV_ID", "register_envs"]
 
-register_envs()  # gymnasium.make("platoon_env/PlatoonFollower-v1") works after `import platoon_env.envs`
+register_envs()  # gymnasium.make("platoon_env/PlatoonFollower-v2") works after `import platoon_env.envs`
 
 _LAZY = {"PlatoonParallelEnv": "parallel", "PlatoonFollowerEnv": "single", "parallel_env": "parallel",
          "env": "parallel"}

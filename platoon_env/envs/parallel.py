@@ -116,6 +116,11 @@ class PlatoonParallelEnv(ParallelEnv):
     **Versions** (``metadata["name"]``; the Gymnasium single-agent view is
     ``platoon_env/PlatoonFollower-v<N>`` with the same number):
 
+    - ``platoon_v2`` (2026-12): the governor plans with the clearance a follower can vouch for
+      (blind, from the robot ahead's broadcast or its last seeing scan; with SLAM it stops when it
+      knows it is lost), followers broadcast their own position estimates; the leader's first
+      message reaches every follower (``CommsSpec.reliable_start``) and a late first message
+      starts the SLAM map where the leader's odometry says.
     - ``platoon_v1`` (2026-12): one batched simulator behind every env (vector envs); actuation
       noise on by default; the governor's inputs in the observation (22 entries by default, was
       19) and the paper's controller governing its speed; faults, pedestrians and kidnapping;
@@ -125,7 +130,7 @@ class PlatoonParallelEnv(ParallelEnv):
       true motion, broadcast loss and latency.
     """
 
-    metadata = {"name": "platoon_v1", "render_modes": ["human", "rgb_array"], "render_fps": 10,
+    metadata = {"name": "platoon_v2", "render_modes": ["human", "rgb_array"], "render_fps": 10,
                 "is_parallelizable": True}
 
     def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **kwargs: Any) -> None:

@@ -4,7 +4,7 @@
 :func:`register_envs` when Gymnasium is already imported (for free). Without any import, Gymnasium's ``module:id``
 form imports the module itself::
 
-    gymnasium.make("platoon_env.envs:platoon_env/PlatoonFollower-v1", scenario="random")
+    gymnasium.make("platoon_env.envs:platoon_env/PlatoonFollower-v2", scenario="random")
 
 The id also has a vector entry point, the batched :class:`~platoon_env.envs.vector.PlatoonFollowerVectorEnv`::
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 __all__ = ["FOLLOWER_ENV_ID", "FOLLOWER_ENTRY_POINT", "FOLLOWER_VECTOR_ENTRY_POINT", "register_envs"]
 
 #: Gymnasium id of :class:`platoon_env.envs.single.PlatoonFollowerEnv`
-FOLLOWER_ENV_ID = "platoon_env/PlatoonFollower-v1"
+FOLLOWER_ENV_ID = "platoon_env/PlatoonFollower-v2"
 FOLLOWER_ENTRY_POINT = "platoon_env.envs.single:PlatoonFollowerEnv"
 FOLLOWER_VECTOR_ENTRY_POINT = "platoon_env.envs.vector:PlatoonFollowerVectorEnv"
 

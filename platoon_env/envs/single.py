@@ -3,9 +3,9 @@
 Made for plain ``gymnasium.make`` users::
 
     import gymnasium as gym
-    import platoon_env.envs  # registers the id (or: gym.make("platoon_env.envs:platoon_env/PlatoonFollower-v1"))
+    import platoon_env.envs  # registers the id (or: gym.make("platoon_env.envs:platoon_env/PlatoonFollower-v2"))
 
-    env = gym.make("platoon_env/PlatoonFollower-v1", scenario="random", agent="follower_1")
+    env = gym.make("platoon_env/PlatoonFollower-v2", scenario="random", agent="follower_1")
     obs, info = env.reset(seed=0)
 """
 

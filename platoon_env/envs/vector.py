@@ -8,7 +8,7 @@ observation and info. Two interfaces use it:
 
 - :class:`PlatoonFollowerVectorEnv` — a Gymnasium ``VectorEnv`` of the single-agent view (one
   learning follower per world, the others scripted):
-  ``gymnasium.make_vec("platoon_env/PlatoonFollower-v1", num_envs=E, vectorization_mode="vector_entry_point")``;
+  ``gymnasium.make_vec("platoon_env/PlatoonFollower-v2", num_envs=E, vectorization_mode="vector_entry_point")``;
 - :class:`platoon_env.envs.sb3.PlatoonVecEnv` — a stable-baselines3 ``VecEnv`` with one entry per
   follower per world (one shared policy): ``platoon_env.vector_env(num_envs=E, ...)``.
 """
