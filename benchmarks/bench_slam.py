@@ -8,9 +8,9 @@ repeats, on one core.
 
 Two implementations are timed in the same run, alternating repeat by repeat: the fused one (one
 compiled, GIL-free call per update, :mod:`platoon_env.slam.fused`, what the estimators use) and the
-Python reference path it replaced (``PoseTracker`` / ``match_scan`` / ``EnvironmentalMap.merge``:
-many small kernel calls; ``sampling="gaussian"`` still runs it). Their outputs are compared bit for
-bit. Then: how an update splits into the GIL-free kernel and the Python around it, the parts of
+test oracle (``tests/_slam_oracle.py``: the same update from many small kernel calls, ``PoseTracker``
+/ ``match_scan`` / ``EnvironmentalMap.merge``). Their outputs are compared bit for bit. Then: how
+an update splits into the GIL-free kernel and the Python around it, the parts of
 both implementations, and ``--threads`` followers updated concurrently from a thread pool against
 the same followers one after the other.
 
@@ -23,22 +23,23 @@ import argparse
 import math
 import os
 import statistics
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
+from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the oracle
 
 import numpy as np  # noqa: E402
+from _slam_oracle import FollowerOracle, candidate_spread, refine_pose, sample_candidates, score_candidates  # noqa: E402
 from numba import njit  # noqa: E402
 
 from platoon_env.slam import estimators, fused  # noqa: E402
 from platoon_env.slam.config import preset  # noqa: E402
 from platoon_env.slam.estimators import FollowerSLAM  # noqa: E402
 from platoon_env.slam.kernels import candidates_region, scan_to_points  # noqa: E402
-from platoon_env.slam.matching import candidate_spread, sample_candidates, score_candidates  # noqa: E402
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add  # noqa: E402
-from platoon_env.slam.refinement import refine_pose  # noqa: E402
 from platoon_env.slam.scan import scan_points  # noqa: E402
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry  # noqa: E402
 
@@ -80,10 +81,8 @@ def _scenario(scans: int):
     return geometry, n, lead, fol, lodo, fodo, lscans, fscans
 
 
-def _follower(cfg, geometry, lead, fol, reference: bool, seed: int = 1) -> FollowerSLAM:
-    f = FollowerSLAM(cfg, geometry, rng=np.random.default_rng(seed))
-    if reference:
-        f._core = None  # the Python reference path
+def _follower(cfg, geometry, lead, fol, oracle: bool, seed: int = 1):
+    f = (FollowerOracle if oracle else FollowerSLAM)(cfg, geometry, rng=np.random.default_rng(seed))
     f.reset(fol[0], lead[0])
     return f
 
@@ -101,8 +100,8 @@ def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
     cfg = preset(preset_name)
     geometry, n, lead, fol, lodo, fodo, lscans, fscans = _scenario(scans)
 
-    def timed_run(reference: bool, check: list | None = None) -> tuple[list[float], FollowerSLAM]:
-        f = _follower(cfg, geometry, lead, fol, reference)
+    def timed_run(oracle: bool, check: list | None = None) -> tuple[list[float], FollowerSLAM]:
+        f = _follower(cfg, geometry, lead, fol, oracle)
         t = []
         for k in range(n):
             t0 = time.perf_counter()
@@ -112,14 +111,14 @@ def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
                 check.append((_outputs(res), f.env_map.row0, f.env_map.col0, f.env_map.logodds.copy()))
         return t[1:], f
 
-    # warm-up (JIT, numba cache) and the bit-for-bit comparison of the two paths (the Python
-    # reference has neither the guard nor the own-scan seeding: compared with both off)
+    # warm-up (JIT, numba cache) and the bit-for-bit comparison of the two (the oracle has neither
+    # the guard nor the own-scan seeding: compared with both off)
     ref_out: list = []
     new_out: list = []
     timed_run(True, ref_out)
     timed_run(False, new_out)
     cfg_timed = cfg
-    cfg = replace(cfg_timed, guard=False, seed_own_scan=False)
+    cfg = cfg_timed.replace(seed_own_scan=False, **{"guard.enabled": False})
     ref_out, new_out = [], []
     timed_run(True, ref_out)
     timed_run(False, new_out)
@@ -151,10 +150,10 @@ def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
     py_us = statistics.median(np.array(upd_t) - np.array(kernel_t[1:])) * 1e6
 
     print(f"preset={preset_name}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
-          f"candidates={cfg.n_candidates}x{cfg.rounds}  EM={f.env_map.shape}")
+          f"candidates={cfg.search.n_candidates}x{cfg.search.rounds}  EM={f.env_map.shape}")
     print(f"FollowerSLAM.update (2 matches + 1 merge), median of {repeats} repeats x {n - 1} updates:")
     print(f"  fused (one nogil kernel call)  {new_us:8.1f} us   ({ref_us / new_us:.2f}x faster)")
-    print(f"  Python reference path          {ref_us:8.1f} us")
+    print(f"  test oracle (many small calls) {ref_us:8.1f} us")
     print(f"  outputs, MatchResults and EM of all {n} updates bit-identical: {'yes' if same else 'NO'}")
     print(f"  fused update = kernel {kern_us:.1f} us (GIL released, {100 * kern_us / (kern_us + py_us):.0f}%) + "
           f"Python {py_us:.1f} us (GIL held)")
@@ -170,32 +169,32 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
     pose_g = f.grid_frame.to_grid(lead[k])
     pts = scan_points(lscans[k], geometry, cfg)
     inc = np.array([0.045, 0.0, 0.001])
-    s_xy, s_th = candidate_spread(inc, cfg)
-    cand = sample_candidates(pose_g, s_xy, s_th, cfg.n_candidates, np.random.default_rng(2), cfg.sampling)
+    s_xy, s_th = candidate_spread(inc, cfg.search)
+    cand = sample_candidates(pose_g, s_xy, s_th, cfg.search.n_candidates, np.random.default_rng(2), "halton")
     p_add = effective_p_add(cfg, geometry)
     mm = build_measurement_map(pts, pose_g, cfg, p_add)
     ref = {
         "scan_points (classify + project)": _median_us(lambda: scan_points(lscans[k], geometry, cfg), repeats, 200),
-        f"score {cfg.n_candidates} candidates (1 round)": _median_us(
+        f"score {cfg.search.n_candidates} candidates (1 round)": _median_us(
             lambda: score_candidates(em, pts.hits_xy_m, cand, cfg), repeats, 200),
         "measurement map (eq. 1, ray tracing)": _median_us(
             lambda: build_measurement_map(pts, pose_g, cfg, p_add), repeats, 200),
         "EM merge (eqs. 6-7)": _median_us(lambda: em.merge(mm), repeats, 200),
     }
-    if cfg.refine_iterations > 0:
-        ref[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
+    if cfg.refine.iterations > 0:
+        ref[f"refine (ICP, <= {cfg.refine.iterations} iterations)"] = _median_us(
             lambda: refine_pose(em, pts.hits_xy_m, pose_g, cfg), repeats, 50)
     # the fused kernel's parts (internal functions, same arguments as inside slam_update)
     fp, ip, g = core.fp, core.ip, f._leader_scan
     nb = geometry.n_beams
     cos, sin = g[fused.G_N:fused.G_N + nb], g[fused.G_N + nb:fused.G_N + 2 * nb]
-    rays, is_hit, frac, n_hits = scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.free_on_no_return,
+    rays, is_hit, frac, n_hits = scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.maps.free_on_no_return,
                                                 fp[fused.F_FREE_MARGIN], fp[fused.F_SURFACE_MARGIN])
     hits = rays[:n_hits]
     istate, addr, out = core.istate.copy(), core.addr.copy(), np.empty(3)
     rng = np.random.default_rng(5)  # kept alive: the kernel draws through its state's address
     addr[fused.A_RNG_FN], addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
-    halton = core.halton[:cfg.n_candidates - 1]
+    halton = core.halton[:cfg.search.n_candidates - 1]
     lo, h_em, w_em = em.logodds, em.shape[0], em.shape[1]
     res, size = cfg.cell_size_m, cfg.window_cells
     region = candidates_region(pose_g.reshape(1, 3), res, size, int(np.ceil(4.0 * s_xy / res)) + 1)
@@ -226,23 +225,23 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
 
     new = {
         "scan classification (scan_to_points)": _median_us(
-            lambda: scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.free_on_no_return,
+            lambda: scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.maps.free_on_no_return,
                                    fp[fused.F_FREE_MARGIN], fp[fused.F_SURFACE_MARGIN]), repeats, 200),
-        f"one match ({cfg.rounds} round(s), sampling + scoring + read-out)": _median_us(
+        f"one match ({cfg.search.rounds} round(s), sampling + scoring + read-out)": _median_us(
             lambda: fused._match(lo, core.bits, em.row0, em.col0, hits, *pose_g, *inc, fp[fused.F_XY_BASE],
-                                 fp[fused.F_TH_BASE], cfg.n_candidates, halton, fp, ip, core.work, istate,
+                                 fp[fused.F_TH_BASE], cfg.search.n_candidates, halton, fp, ip, core.work, istate,
                                  addr[0], addr[1], addr[2], out, np.zeros(fused.N_VAR)), repeats, 100),
-        f"  score {cfg.n_candidates} candidates (1 round)": _median_us(score, repeats, 200),
+        f"  score {cfg.search.n_candidates} candidates (1 round)": _median_us(score, repeats, 200),
         "measurement map + EM merge (eqs. 1, 6-7)": _median_us(merge, repeats, 100),
     }
-    if cfg.refine_iterations > 0:
-        new[f"refine (ICP, <= {cfg.refine_iterations} iterations)"] = _median_us(
-            lambda: fused._icp(lo, core.cent, core.bits, em.row0, em.col0, hits, *pose_g, res, cfg.refine_search_cells,
-                               cfg.refine_max_pair_m, cfg.refine_iterations, cfg.refine_min_pairs), repeats, 20)
+    if cfg.refine.iterations > 0:
+        new[f"refine (ICP, <= {cfg.refine.iterations} iterations)"] = _median_us(
+            lambda: fused._icp(lo, core.cent, core.bits, em.row0, em.col0, hits, *pose_g, res, cfg.refine.search_cells,
+                               cfg.refine.max_pair_m, cfg.refine.iterations, cfg.refine.min_pairs), repeats, 20)
     print("  parts of the fused kernel:")
     for name, us in new.items():
         print(f"    {name:<58s} {us:8.1f} us")
-    print("  parts of the Python reference path:")
+    print("  parts of the test oracle:")
     for name, us in ref.items():
         print(f"    {name:<58s} {us:8.1f} us")
 

@@ -382,7 +382,7 @@ class EnvConfig:
         scan. ``tests/test_golden_v0.py`` replays v0's recorded episodes with it."""
         fields.setdefault("motion", MotionNoise.off())
         slam = fields.get("slam", SlamConfig())
-        fields["slam"] = replace(slam, guard=False, seed_own_scan=False)
+        fields["slam"] = slam.replace(seed_own_scan=False, **{"guard.enabled": False})
         obs = fields.get("observation", ObservationConfig())
         fields["observation"] = replace(obs, safety=False)
         return cls(**fields)

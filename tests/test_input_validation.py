@@ -6,7 +6,6 @@ from __future__ import annotations
 import gzip
 import math
 import warnings
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ from platoon_env.slam.carmen import (
     CarmenLogWarning,
     read_carmen_log,
 )
-from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.config import RecoveryConfig, SearchConfig, SlamConfig
 
 DATA = Path("/work/shared/data")
 LOGS = sorted(DATA.glob("*.log.gz")) if DATA.is_dir() else []
@@ -140,18 +139,18 @@ def test_no_line_of_the_shared_logs_is_skipped(path):
     (lambda: SlamConfig(cell_size_m=50.0), "SlamConfig.cell_size_m", "50.0"),
     (lambda: SlamConfig().with_cell_size(1e-4), "SlamConfig.cell_size_m", "0.0001"),
     (lambda: SlamConfig(window_cells=100_000), "SlamConfig.window_cells", "100000"),
-    (lambda: SlamConfig(n_candidates=10**9), "SlamConfig.n_candidates", "1000000000"),
-    (lambda: SlamConfig(rounds=1000), "SlamConfig.rounds", "1000"),
-    (lambda: SlamConfig(spread_xy_base_m=1e9), "SlamConfig.spread_xy_base_m", "1000000000.0"),
-    (lambda: SlamConfig(spread_xy_per_m=1e9), "SlamConfig.spread_xy_per_m", "1000000000.0"),
-    (lambda: SlamConfig(spread_theta_base_rad=1e9), "SlamConfig.spread_theta_base_rad", "1000000000.0"),
-    (lambda: SlamConfig(recovery_spread_xy_m=1e9), "SlamConfig.recovery_spread_xy_m", "1000000000.0"),
+    (lambda: SearchConfig(n_candidates=10**9), "SlamConfig.search.n_candidates", "1000000000"),
+    (lambda: SearchConfig(rounds=1000), "SlamConfig.search.rounds", "1000"),
+    (lambda: SearchConfig(spread_xy_base_m=1e9), "SlamConfig.search.spread_xy_base_m", "1000000000.0"),
+    (lambda: SearchConfig(spread_xy_per_m=1e9), "SlamConfig.search.spread_xy_per_m", "1000000000.0"),
+    (lambda: SearchConfig(spread_theta_base_rad=1e9), "SlamConfig.search.spread_theta_base_rad", "1000000000.0"),
+    (lambda: RecoveryConfig(spread_xy_m=1e9), "SlamConfig.recovery.spread_xy_m", "1000000000.0"),
     (lambda: SlamConfig(em_margin_cells=10**6), "SlamConfig.em_margin_cells", "1000000"),
-    (lambda: SlamConfig(refine_search_cells=1000), "SlamConfig.refine_search_cells", "1000"),
-    (lambda: SlamConfig(recovery_lambda_ratio=0.5, n_candidates=50_000), "recovery_candidates_factor x n_candidates",
-     "4 x 50000"),
-    (lambda: SlamConfig(recovery_lambda_ratio=0.5, spread_xy_base_m=8.0, recovery_spread_xy_m=5.0),
-     "spread_xy_base_m + recovery_spread_xy_m", "8.0 + 5.0"),
+    (lambda: SlamConfig().replace(**{"refine.search_cells": 1000}), "SlamConfig.refine.search_cells", "1000"),
+    (lambda: SlamConfig().replace(**{"search.n_candidates": 50_000}),
+     "recovery.candidates_factor x search.n_candidates", "4 x 50000"),
+    (lambda: SlamConfig().replace(**{"search.spread_xy_base_m": 8.0, "recovery.spread_xy_m": 5.0}),
+     "search.spread_xy_base_m + recovery.spread_xy_m", "8.0 + 5.0"),
     (lambda: PathConfig(sample_spacing_m=1e-9), "PathConfig.sample_spacing_m", "1e-09"),
     (lambda: PathConfig(knot_spacing_m=1e-6, sample_spacing_m=1e-6), "PathConfig.sample_spacing_m", "1e-06"),
     (lambda: PathConfig(knot_spacing_m=1e4), "PathConfig.knot_spacing_m", "10000.0"),
@@ -178,11 +177,12 @@ def test_the_bounds_leave_the_presets_and_their_recovery_search_alone():
 
     geom = ScanGeometry(np.linspace(-math.pi / 2, math.pi / 2, 181), 30.0, 0.0)
     ranges = np.full(181, 5.0)
-    # (with the guard, on by default, its wide search adds recovery_spread_xy_m to the base spread)
-    wide = 10.0 - SlamConfig().recovery_spread_xy_m
-    for cfg in (replace(SlamConfig(), guard=False, spread_xy_base_m=10.0, spread_xy_per_m=2.0, spread_xy_per_rad=5.0),
-                replace(SlamConfig(), spread_xy_base_m=wide, spread_xy_per_m=2.0, spread_xy_per_rad=5.0),
-                replace(SlamConfig(), window_cells=2000)):
+    # (with the guard, on by default, its wide search adds recovery.spread_xy_m to the base spread)
+    wide = 10.0 - SlamConfig().recovery.spread_xy_m
+    largest = {"spread_xy_per_m": 2.0, "spread_xy_per_rad": 5.0}
+    for cfg in (SlamConfig().replace(search={"spread_xy_base_m": 10.0, **largest}, **{"guard.enabled": False}),
+                SlamConfig().replace(search={"spread_xy_base_m": wide, **largest}),
+                SlamConfig().replace(window_cells=2000)):
         slam = ScanMatcherSLAM(cfg, geom, rng=np.random.default_rng(0))
         slam.reset(np.zeros(3))
         slam.update(ranges, np.zeros(3))

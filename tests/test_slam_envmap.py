@@ -33,7 +33,7 @@ def test_bayes_update_by_hand():
     p = em.window_probability(10, 20, 4)
     assert p[1, 2] == pytest.approx(_bayes(0.55, 0.5), rel=1e-6)
     assert p[2, 2] == pytest.approx(0.65, rel=1e-6)
-    assert p[0, 0] == pytest.approx(1.0 / (1.0 + np.exp(-CFG.logodds_min)), rel=1e-5)  # clamped
+    assert p[0, 0] == pytest.approx(1.0 / (1.0 + np.exp(-CFG.maps.logodds_min)), rel=1e-5)  # clamped
     assert p[3, 3] == 0.5  # p_M = 0.5 leaves the cell alone
     em.merge(mm)
     p = em.window_probability(10, 20, 4)
@@ -42,7 +42,7 @@ def test_bayes_update_by_hand():
 
 
 def test_free_evidence_against_an_occupied_cell():
-    cfg = SlamConfig(cell_size_m=1.0, window_cells=4, p_min=0.3, em_margin_cells=0)
+    cfg = SlamConfig(cell_size_m=1.0, window_cells=4, em_margin_cells=0).replace(**{"maps.p_min": 0.3})
     em = EnvironmentalMap(cfg)
     hits = np.zeros((4, 4), dtype=int)
     hits[0, 0] = 4  # p_M = 0.7
@@ -60,7 +60,7 @@ def test_repeated_hits_saturate_at_the_clamp():
         em.merge(_mm(0, 0, hits, np.zeros((4, 4))))
     lo = em.logodds
     assert lo.dtype == np.float32
-    assert np.isclose(lo.max(), np.float32(CFG.logodds_max))
+    assert np.isclose(lo.max(), np.float32(CFG.maps.logodds_max))
     assert em.binary().sum() == 16
     # one strong free pass brings a saturated cell back below the b_E threshold
     free = np.zeros((4, 4), dtype=bool)
@@ -75,7 +75,7 @@ def test_hits_are_capped_below_one():
     hits[0, 0] = 1000
     em.merge(_mm(0, 0, hits, np.zeros((4, 4))))
     assert np.isfinite(em.logodds).all()
-    assert em.logodds[em.logodds != 0].max() <= CFG.logodds_max
+    assert em.logodds[em.logodds != 0].max() <= CFG.maps.logodds_max
 
 
 def test_em_grows_and_keeps_cell_alignment():

@@ -1,22 +1,22 @@
-"""The fused one-call-per-update kernel (platoon_env.slam.fused): its exact scalar helpers, bit-for-bit
-parity with the Python reference path over many configurations, scratch-counter wrap-around, EM
-changes made from Python, and concurrent updates of two followers in two threads."""
+"""The one-call-per-update kernel (platoon_env.slam.fused): its exact scalar helpers, bit-for-bit
+parity with the test oracle (tests/_slam_oracle.py) over many configurations, scratch-counter
+wrap-around, EM changes made from Python, and concurrent updates of two followers in two threads."""
 
 from __future__ import annotations
 
 import math
 import threading
-from dataclasses import replace
 
 import numpy as np
 import pytest
+from _slam_oracle import FollowerOracle, ScanMatcherOracle, top_k_centroid
 from numba import njit
 from scipy.special import ndtri
 
 from platoon_env.slam import fused
 from platoon_env.slam._se2 import wrap
 from platoon_env.slam.config import SlamConfig, preset
-from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM, fused_supported
+from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
 from platoon_env.slam.measurement import build_measurement_map
 from platoon_env.slam.scan import scan_points
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry
@@ -89,7 +89,7 @@ def test_bit_generator_draws_are_generator_random(bitgen):
     assert np.array_equal(a.random(7), b.random(7))  # and the generator continues in step
 
 
-# ---------------------------------------------------------------- parity with the Python path
+# ---------------------------------------------------------------- parity with the oracle
 def _scenario(n, seed=0, off=0.0):
     world = corridor_loop_world() + off
     rng = np.random.default_rng(seed)
@@ -112,11 +112,9 @@ def _outputs(res):
     return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in out])
 
 
-def _run_follower(cfg, scen, seed, reference, lost=()):
+def _run_follower(cfg, scen, seed, oracle, lost=()):
     lead, fol, lodo, fodo, ls, fs = scen
-    f = FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(seed))
-    if reference:
-        f._core = None  # the Python reference path
+    f = (FollowerOracle if oracle else FollowerSLAM)(cfg, GEOM, rng=np.random.default_rng(seed))
     f.reset(fol[0], lead[0])
     rows = []
     for k in range(len(ls)):
@@ -136,33 +134,32 @@ def _assert_same_runs(a, b):
             f"update {k}: hit sums differ"
 
 
-#: the Python reference path has neither the guard nor the own-scan seeding: compared with them off
-_OFF = dict(guard=False, seed_own_scan=False)
-_BASE = SlamConfig(**_OFF)
+#: the oracle has neither the guard nor the own-scan seeding: compared with them off
+_OFF = {"guard.enabled": False, "seed_own_scan": False}
+_BASE = SlamConfig().replace(**_OFF)
 CONFIGS = {
     "paper": _BASE,
-    "improved": replace(SlamConfig.improved(), **_OFF),
-    "recovery_often": replace(_BASE, recovery_lambda_ratio=0.97, recovery_min_history=2,
-                              recovery_history=3, recovery_candidates_factor=2),
-    "refine_paper_cells": replace(_BASE, refine_iterations=6, refine_search_cells=1, refine_min_pairs=5),
-    "argmax_3_rounds": replace(_BASE, readout="argmax", rounds=3, n_candidates=20),
-    "readout_k2_small_window": replace(_BASE, readout_k=2, window_cells=37, em_margin_cells=3),
-    "range_and_known": replace(_BASE, match_range_m=6.0, match_known_only=True, min_valid_points=30),
-    "aligned_no_free": replace(_BASE, align_grid=True, free_on_no_return=False, free_margin_m=0.1,
-                               free_surface_cells=0.0),
-    "one_candidate": replace(_BASE, n_candidates=1),
-    "coarse_cells": replace(_BASE, cell_size_m=0.3, window_cells=65, grid_offset_m=0.0, p_add=0.2),
+    "improved": SlamConfig.improved().replace(**_OFF),
+    "recovery_often": _BASE.replace(recovery={"lambda_ratio": 0.97, "min_history": 2, "history": 3,
+                                              "candidates_factor": 2}),
+    "refine_paper_cells": _BASE.replace(refine={"iterations": 6, "search_cells": 1, "min_pairs": 5}),
+    "argmax_3_rounds": _BASE.replace(search={"readout": "argmax", "rounds": 3, "n_candidates": 20}),
+    "readout_k2_small_window": _BASE.replace(window_cells=37, em_margin_cells=3, search={"readout_k": 2}),
+    "range_and_known": _BASE.replace(search={"match_range_m": 6.0, "match_known_only": True, "min_valid_points": 30}),
+    "aligned_no_free": _BASE.replace(align_grid=True, maps={"free_on_no_return": False, "free_margin_m": 0.1,
+                                                            "free_surface_cells": 0.0}),
+    "one_candidate": _BASE.replace(**{"search.n_candidates": 1}),
+    "coarse_cells": _BASE.replace(cell_size_m=0.3, window_cells=65, grid_offset_m=0.0, **{"maps.p_add": 0.2}),
 }
 
 
 @pytest.mark.parametrize("name", list(CONFIGS))
-def test_fused_follower_equals_the_python_path(name):
+def test_fused_follower_equals_the_oracle(name):
     cfg = CONFIGS[name]
-    assert fused_supported(cfg)
     scen = _scenario(70, seed=3, off=cfg.grid_offset_m)
     lost = {5, 17, 18, 40}
-    a, fa = _run_follower(cfg, scen, 11, reference=True, lost=lost)
-    b, fb = _run_follower(cfg, scen, 11, reference=False, lost=lost)
+    a, fa = _run_follower(cfg, scen, 11, oracle=True, lost=lost)
+    b, fb = _run_follower(cfg, scen, 11, oracle=False, lost=lost)
     _assert_same_runs(a, b)
     assert np.array_equal(fa.leader_track, fb.leader_track)
     # the same draws from the generator: its state afterwards is the same
@@ -170,14 +167,12 @@ def test_fused_follower_equals_the_python_path(name):
 
 
 @pytest.mark.parametrize("name", ["paper", "improved", "aligned_no_free"])
-def test_fused_scan_matcher_equals_the_python_path(name):
+def test_fused_scan_matcher_equals_the_oracle(name):
     cfg = CONFIGS[name]
     lead, _, lodo, _, ls, _ = _scenario(60, seed=4, off=cfg.grid_offset_m)
     runs = []
-    for reference in (True, False):
-        s = ScanMatcherSLAM(cfg, GEOM, rng=np.random.default_rng(2))
-        if reference:
-            s._core = None
+    for oracle in (True, False):
+        s = (ScanMatcherOracle if oracle else ScanMatcherSLAM)(cfg, GEOM, rng=np.random.default_rng(2))
         s.reset(lead[0])
         rows = []
         for r, o in zip(ls, lodo):
@@ -191,16 +186,10 @@ def test_fused_scan_matcher_equals_the_python_path(name):
     assert np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
 
 
-def test_gaussian_sampling_stays_on_the_python_path():
-    cfg = replace(SlamConfig(), sampling="gaussian")
-    assert not fused_supported(cfg)
-    assert FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(0))._core is None
-
-
 def test_scratch_counters_wrapping_around_change_nothing():
-    cfg = replace(SlamConfig.improved(), **_OFF)
+    cfg = SlamConfig.improved().replace(**_OFF)
     scen = _scenario(30, seed=5, off=cfg.grid_offset_m)
-    a, _ = _run_follower(cfg, scen, 1, reference=False)
+    a, _ = _run_follower(cfg, scen, 1, oracle=False)
     lead, fol, lodo, fodo, ls, fs = scen
     f = FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(1))
     f.reset(fol[0], lead[0])
@@ -218,14 +207,12 @@ def test_scratch_counters_wrapping_around_change_nothing():
 
 def test_em_changed_from_python_is_seen_by_the_kernel():
     # merging a scan by hand between updates (EnvironmentalMap.merge) must reach the bitmap of
-    # occupied cells the kernel keeps: same results as the Python path doing the same
+    # occupied cells the kernel keeps: same results as the oracle doing the same
     cfg = _BASE
     lead, fol, lodo, fodo, ls, fs = _scenario(20, seed=6, off=cfg.grid_offset_m)
     runs = []
-    for reference in (True, False):
-        f = FollowerSLAM(cfg, GEOM, rng=np.random.default_rng(3))
-        if reference:
-            f._core = None
+    for oracle in (True, False):
+        f = (FollowerOracle if oracle else FollowerSLAM)(cfg, GEOM, rng=np.random.default_rng(3))
         f.reset(fol[0], lead[0])
         outs = []
         for k in range(len(ls)):
@@ -248,7 +235,7 @@ def test_the_kernel_releases_the_gil():
 def test_two_followers_in_two_threads_equal_sequential_runs(preset_name):
     cfg = preset(preset_name)
     scens = [_scenario(50, seed=s, off=cfg.grid_offset_m) for s in (7, 8)]
-    sequential = [_run_follower(cfg, sc, 20 + i, reference=False)[0] for i, sc in enumerate(scens)]
+    sequential = [_run_follower(cfg, sc, 20 + i, oracle=False)[0] for i, sc in enumerate(scens)]
     results: list = [None, None]
     errors: list = []
     barrier = threading.Barrier(2)
@@ -256,7 +243,7 @@ def test_two_followers_in_two_threads_equal_sequential_runs(preset_name):
     def work(i):
         try:
             barrier.wait()
-            results[i] = _run_follower(cfg, scens[i], 20 + i, reference=False)[0]
+            results[i] = _run_follower(cfg, scens[i], 20 + i, oracle=False)[0]
         except Exception as exc:  # pragma: no cover - reported below
             errors.append(exc)
 
@@ -270,9 +257,7 @@ def test_two_followers_in_two_threads_equal_sequential_runs(preset_name):
         _assert_same_runs(sequential[i], results[i])
 
 
-def test_top_k_centroid_equals_the_reference_kernel():
-    from platoon_env.slam.kernels import top_k_centroid
-
+def test_top_k_centroid_equals_the_oracles():
     rng = np.random.default_rng(9)
     for case in range(3000):
         n = int(rng.integers(1, 60))

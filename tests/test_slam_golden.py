@@ -6,8 +6,9 @@ mid-run ``reset`` included) and for :class:`ScanMatcherSLAM` over the first 150 
 CARMEN logs, every pose estimate, every :class:`MatchResult` field and a hash of the EM log-odds
 (and of the hit sums) after every update, for the ``paper`` and ``improved`` presets and two
 configurations that exercise the remaining options (argmax read-out, 2 rounds, range and
-known-cell point selection, grid alignment, Gaussian candidates). The test asserts exact equality
-(``array_equal``), not closeness.
+known-cell point selection, grid alignment, and i.i.d. Gaussian candidates, which only the test
+oracle draws: ``tests/_slam_oracle.py``). The test asserts exact equality (``array_equal``), not
+closeness.
 
 The EM hash is taken over the bounding box of its non-zero cells together with that box's global
 cell index, so it does not depend on how far the stored array extends (cells outside it are 0).
@@ -21,11 +22,12 @@ from __future__ import annotations
 
 import hashlib
 import sys
-from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _slam_oracle import FollowerOracle, ScanMatcherOracle
 
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
@@ -37,7 +39,7 @@ LOG_SCANS = 150
 
 
 #: the estimator as the traces were recorded: without the guard and the own-scan seeding
-BEFORE_GUARD = SlamConfig(guard=False, seed_own_scan=False)
+BEFORE_GUARD = SlamConfig().replace(seed_own_scan=False, **{"guard.enabled": False})
 
 
 def config_named(name: str) -> SlamConfig:
@@ -46,15 +48,25 @@ def config_named(name: str) -> SlamConfig:
     if name == "paper":
         return BEFORE_GUARD
     if name == "improved":
-        return replace(BEFORE_GUARD, rounds=3, window_cells=200, p_add=0.1, p_min=0.3, recovery_lambda_ratio=0.5,
-                       refine_iterations=10).with_cell_size(0.1)
+        return BEFORE_GUARD.replace(window_cells=200, search={"rounds": 3}, maps={"p_add": 0.1, "p_min": 0.3},
+                                    recovery={"lambda_ratio": 0.5}, refine={"iterations": 10}).with_cell_size(0.1)
     if name == "options":
-        return replace(BEFORE_GUARD, align_grid=True, rounds=2, readout="argmax", match_range_m=12.0,
-                       match_known_only=True, free_on_no_return=False, free_margin_m=0.05)
-    if name == "gaussian":
-        return replace(BEFORE_GUARD, sampling="gaussian", readout_k=5, recovery_lambda_ratio=0.6,
-                       refine_iterations=4)
+        return BEFORE_GUARD.replace(align_grid=True, maps={"free_on_no_return": False, "free_margin_m": 0.05},
+                                    search={"rounds": 2, "readout": "argmax", "match_range_m": 12.0,
+                                            "match_known_only": True})
+    if name == "gaussian":  # drawn by the oracle (the package draws Halton candidates)
+        return BEFORE_GUARD.replace(search={"readout_k": 5}, recovery={"lambda_ratio": 0.6},
+                                    refine={"iterations": 4})
     raise KeyError(name)
+
+
+def follower_maker(name: str):
+    """The estimator class a follower trace is recorded with."""
+    return partial(FollowerOracle, sampling="gaussian") if name == "gaussian" else FollowerSLAM
+
+
+def matcher_maker(name: str):
+    return partial(ScanMatcherOracle, sampling="gaussian") if name == "gaussian" else ScanMatcherSLAM
 
 
 FOLLOWER_RUNS = {"paper": 300, "improved": 240, "options": 120, "gaussian": 120}
@@ -121,11 +133,11 @@ def _leader_lost(k: int) -> bool:
     return k % 23 == 7 or 100 <= k < 104
 
 
-def follower_trace(name: str, n: int, make=FollowerSLAM) -> dict[str, np.ndarray]:
+def follower_trace(name: str, n: int) -> dict[str, np.ndarray]:
     """Every output of ``n`` updates of one follower; lost leader messages at :func:`_leader_lost`,
     every other one through ``update_own``; a ``reset`` (with a new generator) half-way."""
     geometry, lead, fol, lodo, fodo, lscans, fscans = synthetic_run(n)
-    f = make(config_named(name), geometry, rng=np.random.default_rng(1))
+    f = follower_maker(name)(config_named(name), geometry, rng=np.random.default_rng(1))
     f.reset(fol[0], lead[0])
     rec = _Recorder()
     for k in range(n):
@@ -151,12 +163,13 @@ def follower_trace(name: str, n: int, make=FollowerSLAM) -> dict[str, np.ndarray
     return out
 
 
-def matcher_trace(log: str, name: str, make=ScanMatcherSLAM) -> dict[str, np.ndarray]:
+def matcher_trace(log: str, name: str) -> dict[str, np.ndarray]:
     """Every output of :class:`ScanMatcherSLAM` over the first :data:`LOG_SCANS` scans of a log."""
     from platoon_env.slam.carmen import read_carmen_log
 
     data = read_carmen_log(DATA / f"{log}.log.gz")
-    slam = make(config_named(name), data.scan_geometry(max_range_m=50.0), rng=np.random.default_rng(3))  # as recorded
+    geometry = data.scan_geometry(max_range_m=50.0)  # as recorded
+    slam = matcher_maker(name)(config_named(name), geometry, rng=np.random.default_rng(3))
     slam.reset(data.odom_poses[0])
     rec = _Recorder()
     for k in range(min(LOG_SCANS, data.n_scans)):

@@ -4,7 +4,6 @@ odometry prediction scored in the same landscape; and the pose graph's robust lo
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -80,7 +79,7 @@ def test_a_featureless_room_keeps_the_prediction_and_grows_the_uncertainty(name)
 
 def test_the_guard_is_harmless_on_a_well_matched_run():
     """Along the corridor loop with noisy odometry, the guard rejects nothing and changes no pose
-    by more than a few centimetres compared with guard=False."""
+    by more than a few centimetres compared with guard.enabled=False."""
     world = corridor_loop_world()
     poses = loop_trajectory(0.25)[:120]
     rng = np.random.default_rng(5)
@@ -92,7 +91,7 @@ def test_the_guard_is_harmless_on_a_well_matched_run():
         odom.append(compose(odom[-1], d))
     cfg = preset("improved")
     _, on = _drive(cfg, world, poses, odom)
-    _, off = _drive(replace(cfg, guard=False), world, poses, odom)
+    _, off = _drive(cfg.replace(**{"guard.enabled": False}), world, poses, odom)
     assert sum(s.match.rejected for s in on[1:]) == 0
     e_on = [math.hypot(*(s.pose[:2] - p[:2])) for s, p in zip(on, poses)]
     e_off = [math.hypot(*(s.pose[:2] - p[:2])) for s, p in zip(off, poses)]

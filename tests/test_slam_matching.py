@@ -1,4 +1,5 @@
-"""Eqs. (2)-(5): λ by hand, the fast sums against the dense formula, candidates, matching."""
+"""Eqs. (2)-(5): λ by hand, the oracle's fast sums against the dense formula, candidates, matching
+(the oracle's match, which the compiled update equals bit for bit: tests/test_slam_fused.py)."""
 
 from __future__ import annotations
 
@@ -6,19 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from _slam_oracle import candidate_spread, match_scan, sample_candidates, score_candidates, top_k_centroid
 
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.kernels import measurement_window, top_k_centroid
-from platoon_env.slam.matching import (
-    candidate_spread,
-    correlation,
-    correlation_from_sums,
-    halton_points,
-    match_scan,
-    sample_candidates,
-    score_candidates,
-)
+from platoon_env.slam.kernels import measurement_window
+from platoon_env.slam.matching import correlation, correlation_from_sums, halton_points
 from platoon_env.slam.measurement import build_measurement_map
 from platoon_env.slam.scan import ScanGeometry, scan_points
 from platoon_env.slam.synthetic import box_world, cast_scan, sim_geometry
@@ -76,7 +70,7 @@ def test_fast_lambda_equals_dense_formula_on_random_grids():
             r0, c0, hits, _ = measurement_window(x, y, th, pts, np.ones(n_pts, dtype=np.bool_),
                                                  np.zeros(n_pts), 0.0, 0.0, cfg.cell_size_m, cfg.window_cells)
             b_m = hits > 0
-            b_e = em.window_probability(r0, c0, cfg.window_cells) > cfg.occupied_threshold
+            b_e = em.window_probability(r0, c0, cfg.window_cells) > cfg.maps.occupied_threshold
             assert fast.s_m[k] == b_m.sum() and fast.s_e[k] == b_e.sum() and fast.s_me[k] == (b_m & b_e).sum()
             assert fast.lam[k] == pytest.approx(correlation(b_m, b_e), abs=1e-12), (case, k)
 
@@ -102,10 +96,10 @@ def test_candidates_include_the_prediction_and_use_the_given_generator():
 
 def test_spread_grows_with_the_odometry_increment():
     cfg = SlamConfig()
-    s0 = candidate_spread((0.0, 0.0, 0.0), cfg)
-    s1 = candidate_spread((1.0, 0.0, 0.0), cfg)
-    s2 = candidate_spread((0.0, 0.0, 0.5), cfg)
-    assert s0 == (cfg.spread_xy_base_m, cfg.spread_theta_base_rad)
+    s0 = candidate_spread((0.0, 0.0, 0.0), cfg.search)
+    s1 = candidate_spread((1.0, 0.0, 0.0), cfg.search)
+    s2 = candidate_spread((0.0, 0.0, 0.5), cfg.search)
+    assert s0 == (cfg.search.spread_xy_base_m, cfg.search.spread_theta_base_rad)
     assert s1[0] > s0[0] and s1[1] > s0[1] and s2[1] > s0[1]
 
 
@@ -122,7 +116,7 @@ def _room_em(cfg, pose):
 
 
 def test_match_recovers_a_perturbed_pose():
-    cfg = SlamConfig(rounds=3, n_candidates=60)
+    cfg = SlamConfig().replace(search={"rounds": 3, "n_candidates": 60})
     truth = np.array([3.1, 2.7, 0.3])
     em = _room_em(cfg, truth)
     hits = scan_points(cast_scan(ROOM, truth, GEOM), GEOM, cfg).hits_xy_m
@@ -143,7 +137,7 @@ def test_match_keeps_the_prediction_when_uninformative():
     assert not res.accepted and np.array_equal(res.pose, pred)
     # too few returns
     em = _room_em(cfg, np.array([3.0, 3.0, 0.0]))
-    res = match_scan(em, np.ones((cfg.min_valid_points - 1, 2)), pred, np.zeros(3), cfg, rng)
+    res = match_scan(em, np.ones((cfg.search.min_valid_points - 1, 2)), pred, np.zeros(3), cfg, rng)
     assert not res.accepted and np.array_equal(res.pose, pred)
     # returns far from anything occupied: every λ equal -> no strict winner, prediction kept
     far = np.full((40, 2), 9.0)
@@ -195,14 +189,14 @@ def test_top_k_centroid_by_hand():
 
 
 def test_argmax_readout_returns_a_candidate():
-    cfg = SlamConfig(readout="argmax", rounds=1)
+    cfg = SlamConfig().replace(search={"readout": "argmax", "rounds": 1})
     truth = np.array([3.1, 2.7, 0.3])
     em = _room_em(cfg, truth)
     hits = scan_points(cast_scan(ROOM, truth, GEOM), GEOM, cfg).hits_xy_m
     pred = truth + np.array([0.03, -0.02, 0.01])
     res = match_scan(em, hits, pred, np.array([0.05, 0.0, 0.0]), cfg, np.random.default_rng(3))
-    cand = sample_candidates(pred, *candidate_spread(np.array([0.05, 0.0, 0.0]), cfg), cfg.n_candidates,
-                             np.random.default_rng(3), cfg.sampling)
+    cand = sample_candidates(pred, *candidate_spread(np.array([0.05, 0.0, 0.0]), cfg.search),
+                             cfg.search.n_candidates, np.random.default_rng(3), "halton")
     assert np.min(np.linalg.norm(cand - res.pose, axis=1)) < 1e-12
     lam = score_candidates(em, hits, cand, cfg).lam
     assert res.lam == pytest.approx(lam.max())

@@ -12,8 +12,8 @@ from platoon_env.slam.measurement import build_measurement_map, effective_p_add
 from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
 
 # 1 m cells, 10 x 10 window, p_add used as is, free space exactly up to the return
-CFG = SlamConfig(cell_size_m=1.0, window_cells=10, p_add_beam_spacing_rad=0.0, p_add_cell_size_m=0.0,
-                 free_surface_cells=0.0)
+CFG = SlamConfig(cell_size_m=1.0, window_cells=10).replace(
+    maps={"p_add_beam_spacing_rad": 0.0, "p_add_cell_size_m": 0.0, "free_surface_cells": 0.0})
 POSE = (5.5, 5.5, 0.0)  # centre of global cell (5, 5): window rows/cols 0..9
 
 
@@ -46,7 +46,7 @@ def test_counts_add_up_and_are_capped():
     # 15 returns in one cell: 0.5 + 0.75 capped at p_hit_max
     mm = _mm(np.linspace(-0.01, 0.01, 15), np.full(15, 3.0))
     assert mm.hits[5, 8] == 15
-    assert mm.probability[5, 8] == pytest.approx(CFG.p_hit_max)
+    assert mm.probability[5, 8] == pytest.approx(CFG.maps.p_hit_max)
     assert mm.binary[5, 8] and mm.binary.sum() == 1  # eq. (3): only the hit cell
 
 
@@ -77,7 +77,8 @@ def test_no_return_marks_free_space_only_with_the_flag(no_return):
     mm = _mm([0.0], [no_return])
     assert mm.hits.sum() == 0
     assert mm.free[5, 5:].all()  # free up to max range, cut at the window edge
-    off = _mm([0.0], [no_return], cfg=SlamConfig(cell_size_m=1.0, window_cells=10, free_on_no_return=False))
+    no_free = SlamConfig(cell_size_m=1.0, window_cells=10).replace(**{"maps.free_on_no_return": False})
+    off = _mm([0.0], [no_return], cfg=no_free)
     assert off.free.sum() == 0 and off.hits.sum() == 0
 
 
@@ -106,8 +107,8 @@ def test_grazing_returns_do_not_clear_their_own_surface():
     # cell/sin(alpha) metres of each ray stay unmarked, so the wall row is not cleared
     angles = np.radians(np.linspace(5.0, 20.0, 200))
     ranges = (6.9 - 5.5) / np.sin(angles)
-    graze = SlamConfig(cell_size_m=0.2, window_cells=100, free_surface_cells=1.0)
-    exact = SlamConfig(cell_size_m=0.2, window_cells=100, free_surface_cells=0.0)
+    graze = SlamConfig(cell_size_m=0.2, window_cells=100).replace(**{"maps.free_surface_cells": 1.0})
+    exact = SlamConfig(cell_size_m=0.2, window_cells=100).replace(**{"maps.free_surface_cells": 0.0})
     g = ScanGeometry(angles, 30.0, 0.0)
     wall_row = int(math.floor(6.9 / 0.2))
     mm_g = build_measurement_map(scan_points(ranges, g, graze), POSE, graze)

@@ -1,22 +1,20 @@
 """Beyond the paper, improved preset only: sub-cell ICP refinement against the EM's hit centroids,
-and the wider recovery search after a poor match."""
+and the wider recovery search after a poor match (run by the test oracle, tests/_slam_oracle.py,
+which the compiled update equals bit for bit: tests/test_slam_fused.py)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
+from _slam_oracle import PoseTracker, accumulate_hit_sums, add_hits, match_scan, refine_pose
 
-from platoon_env.slam.config import SlamConfig
+from platoon_env.slam.config import SearchConfig, SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.matching import match_scan
 from platoon_env.slam.measurement import build_measurement_map
-from platoon_env.slam.refinement import accumulate_hit_sums, refine_pose
 from platoon_env.slam.scan import ScanGeometry, scan_points
 from platoon_env.slam.synthetic import box_world, cast_scan
-from platoon_env.slam.tracker import PoseTracker
 
 GEOM = ScanGeometry.uniform(541, math.radians(270.0), 30.0, mount_xy_m=(0.12, 0.0))
 WORLD = np.vstack([box_world(8.0, 6.0) + np.array([0.37, 0.23, 0.37, 0.23]),  # walls off the cell lines
@@ -29,7 +27,7 @@ def _em(cfg: SlamConfig, poses) -> EnvironmentalMap:
     for pose in poses:
         pts = scan_points(cast_scan(WORLD, pose, GEOM), GEOM, cfg)
         em.merge(build_measurement_map(pts, pose, cfg))
-        em.add_hits(pts.hits_xy_m, pose)
+        add_hits(em, pts.hits_xy_m, pose)
     return em
 
 
@@ -66,7 +64,7 @@ def test_hit_sums_are_kept_only_with_refinement_and_grow_with_the_map():
     assert np.all(np.floor(cx / cfg.cell_size_m) == em.col0 + j)
     assert np.all(np.floor(cy / cfg.cell_size_m) == em.row0 + i)
     before = (em.row0, em.col0, sums[..., 2].sum())
-    em.add_hits(np.array([[0.0, 0.0]]), np.array([-60.0, -70.0, 0.0]))  # far outside: the map grows
+    add_hits(em, np.array([[0.0, 0.0]]), np.array([-60.0, -70.0, 0.0]))  # far outside: the map grows
     assert em.row0 < before[0] and em.col0 < before[1] and em.hit_sums.shape == em.logodds.shape + (3,)
     assert em.hit_sums[..., 2].sum() == before[2] + 1
 
@@ -107,7 +105,7 @@ def test_refinement_keeps_the_pose_when_it_cannot_help():
     em = _em(cfg, [TRUTH])
     start = TRUTH + np.array([0.05, 0.0, 0.0])
     # off in the configuration
-    pose, refined = refine_pose(em, _hits(TRUTH), start, replace(cfg, refine_iterations=0))
+    pose, refined = refine_pose(em, _hits(TRUTH), start, cfg.replace(**{"refine.iterations": 0}))
     assert not refined and np.array_equal(pose, start)
     # returns far from any occupied cell: no pairs
     pose, refined = refine_pose(em, np.full((50, 2), 40.0), start, cfg)
@@ -116,7 +114,7 @@ def test_refinement_keeps_the_pose_when_it_cannot_help():
     pose, refined = refine_pose(em, _hits(TRUTH)[:5], start, cfg)
     assert not refined and np.array_equal(pose, start)
     # the refined pose would move more than allowed
-    pose, refined = refine_pose(em, _hits(TRUTH), start, replace(cfg, refine_max_shift_cells=0.1))
+    pose, refined = refine_pose(em, _hits(TRUTH), start, cfg.replace(**{"refine.max_shift_cells": 0.1}))
     assert not refined and np.array_equal(pose, start)
     # an empty map
     pose, refined = refine_pose(EnvironmentalMap(cfg), _hits(TRUTH), start, cfg)
@@ -133,7 +131,7 @@ def _track(cfg: SlamConfig, slip_rad: float) -> tuple[np.ndarray, object]:
     for pose in poses[1:-1]:
         res = tracker.step(pose, _hits(pose), em, cfg, rng)
         em.merge(build_measurement_map(scan_points(cast_scan(WORLD, pose, GEOM), GEOM, cfg), tracker.pose, cfg))
-        em.add_hits(_hits(pose), tracker.pose)
+        add_hits(em, _hits(pose), tracker.pose)
         assert res.accepted and not res.recovered
     odom = poses[-1] + [0.0, 0.0, slip_rad]
     res = tracker.step(odom, _hits(poses[-1]), em, cfg, rng)
@@ -146,17 +144,17 @@ def test_recovery_search_finds_a_wheel_slip_far_outside_the_spread():
     err, res = _track(cfg, slip)
     assert res.recovered and res.accepted
     assert abs(err[2]) < math.radians(1.0) and np.hypot(*err[:2]) < 0.05
-    err_off, res_off = _track(replace(cfg, recovery_lambda_ratio=0.0), slip)
+    err_off, res_off = _track(cfg.replace(**{"recovery.lambda_ratio": 0.0}), slip)
     assert not res_off.recovered and abs(err_off[2]) > math.radians(5.0)
 
 
 def test_recovery_search_configuration():
     cfg = SlamConfig.improved()
     wide = cfg.recovery_search
-    assert wide.recovery_lambda_ratio == 0.0
-    assert wide.n_candidates == cfg.n_candidates * cfg.recovery_candidates_factor
-    assert wide.spread_theta_base_rad == pytest.approx(cfg.spread_theta_base_rad + cfg.recovery_spread_theta_rad)
-    assert wide.spread_xy_base_m == pytest.approx(cfg.spread_xy_base_m + cfg.recovery_spread_xy_m)
+    assert isinstance(wide, SearchConfig)
+    assert wide.n_candidates == cfg.search.n_candidates * cfg.recovery.candidates_factor
+    assert wide.spread_theta_base_rad == pytest.approx(cfg.search.spread_theta_base_rad + cfg.recovery.spread_theta_rad)
+    assert wide.spread_xy_base_m == pytest.approx(cfg.search.spread_xy_base_m + cfg.recovery.spread_xy_m)
     assert cfg.recovery_search is wide  # cached
     paper = SlamConfig()
-    assert paper.recovery_lambda_ratio == 0.0 and paper.refine_iterations == 0  # the paper's method
+    assert not paper.recovery.enabled and paper.refine.iterations == 0  # the paper's method

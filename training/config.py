@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from platoon_env.config import LOCALIZATION_MODES, EnvConfig, MotionNoise, RewardConfig
+from platoon_env.slam.config import nest_flat_fields
 
 __all__ = ["TrainConfig", "ALGOS", "TRAIN_REWARD_OVERRIDES", "DEFAULT_RESIDUAL_SCALE", "default_hparams",
            "env_config_to_dict", "env_config_from_dict", "save_json", "load_run_config", "CONFIG_FILE",
@@ -272,6 +273,8 @@ def env_config_from_dict(data: dict[str, Any], where: str = "env_config", strict
     observation (:meth:`EnvConfig.v0`) — otherwise today's defaults. ``strict=False`` drops, with
     a warning, fields the current version no longer has (a model saved by an older version still
     loads)."""
+    if isinstance(data.get("slam"), dict):
+        data = {**data, "slam": nest_flat_fields(data["slam"])}
     config = _from_dict(EnvConfig, data, where, strict)
     if "motion" not in data:
         observation = data.get("observation", {})

@@ -7,7 +7,6 @@ import numpy as np
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.kernels import merge_window
 from platoon_env.slam.measurement import MeasurementMap
-from platoon_env.slam.refinement import accumulate_hit_sums
 
 __all__ = ["EnvironmentalMap"]
 
@@ -25,16 +24,17 @@ class EnvironmentalMap:
     so that these are in the map frame. Cell indices, windows and poses given to the kernels are in
     the grid frame.
 
-    With ``config.refine_iterations > 0`` it also keeps, per cell, the sum of the coordinates of
-    the returns merged into it and their count (:attr:`hit_sums`, :meth:`add_hits`): where inside
-    an occupied cell its surface lies, for :mod:`platoon_env.slam.refinement`.
+    With ``config.refine.iterations > 0`` it also keeps, per cell, the sum of the coordinates of
+    the returns merged into it and their count (:attr:`hit_sums`, filled by the compiled update,
+    :mod:`platoon_env.slam.fused`): where inside an occupied cell its surface lies, for the ICP
+    refinement (:mod:`platoon_env.slam.fused.refine`).
     """
 
     def __init__(self, config: SlamConfig, offset_m: float = 0.0) -> None:
         self.config = config
         self.offset_m = float(offset_m)
         self._logodds = np.zeros((0, 0), dtype=np.float32)
-        self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if config.refine_iterations > 0 else None
+        self._sums: np.ndarray | None = np.zeros((0, 0, 3)) if config.refine.iterations > 0 else None
         self._origin = np.zeros(2, dtype=np.int64)  # global (row, col) of array cell (0, 0)
         self._version = 0  # bumped by every change made from Python (the fused kernel tracks its own)
 
@@ -50,8 +50,8 @@ class EnvironmentalMap:
 
     @property
     def hit_sums(self) -> np.ndarray | None:
-        """``(H, W, 3)`` float64 per-cell ``(Σx, Σy, n)`` of the returns added by :meth:`add_hits`
-        (grid frame [m]), aligned with :attr:`logodds`; None unless ``config.refine_iterations > 0``.
+        """``(H, W, 3)`` float64 per-cell ``(Σx, Σy, n)`` of the returns merged into each cell (grid
+        frame [m]), aligned with :attr:`logodds`; None unless ``config.refine.iterations > 0``.
         A live view: do not modify."""
         return self._sums
 
@@ -88,7 +88,7 @@ class EnvironmentalMap:
 
     def binary(self) -> np.ndarray:
         """Eq. (4): ``b_E = [p_E > occupied_threshold]`` over the stored array."""
-        return self._logodds > np.float32(self.config.logodds_occupied)
+        return self._logodds > np.float32(self.config.maps.logodds_occupied)
 
     def window_probability(self, row0: int, col0: int, size: int) -> np.ndarray:
         """p_E on the ``size x size`` global cells from ``(row0, col0)`` (0.5 outside the array)."""
@@ -145,25 +145,5 @@ class EnvironmentalMap:
         cfg = self.config
         self._version += 1
         merge_window(self._logodds, self.row0, self.col0, mm.row0, mm.col0, mm.hits, mm.free,
-                     mm.p_add, cfg.p_hit_max, cfg.p_min, np.float32(cfg.logodds_min),
-                     np.float32(cfg.logodds_max))
-
-    def add_hits(self, hits_xy_m: np.ndarray, pose) -> None:
-        """Add the returns ``hits_xy_m`` (robot frame, ``(n, 2)`` [m]) seen from ``pose`` (grid frame)
-        to the per-cell hit sums, growing the map to cover them. No-op unless the map keeps hit sums
-        (``config.refine_iterations > 0``) or when there are no returns."""
-        if self._sums is None:
-            return
-        pts = np.ascontiguousarray(hits_xy_m, dtype=np.float64).reshape(-1, 2)
-        if pts.shape[0] == 0:
-            return
-        x, y, th = (float(v) for v in pose)
-        c, s = np.cos(th), np.sin(th)
-        wx = x + c * pts[:, 0] - s * pts[:, 1]
-        wy = y + s * pts[:, 0] + c * pts[:, 1]
-        res = self.config.cell_size_m
-        c0, c1 = int(np.floor(wx.min() / res)), int(np.floor(wx.max() / res))
-        r0, r1 = int(np.floor(wy.min() / res)), int(np.floor(wy.max() / res))
-        self.ensure(r0, c0, r1 - r0 + 1, c1 - c0 + 1)
-        self._version += 1
-        accumulate_hit_sums(self._sums, self.row0, self.col0, pts, x, y, th, res)
+                     mm.p_add, cfg.maps.p_hit_max, cfg.maps.p_min, np.float32(cfg.maps.logodds_min),
+                     np.float32(cfg.maps.logodds_max))

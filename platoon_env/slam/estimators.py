@@ -4,16 +4,15 @@ Neither knows about the simulator: they take range arrays and cumulative dead-re
 
 An update runs as one compiled call with the GIL released (:mod:`platoon_env.slam.fused`), so the
 updates of different estimators can run in threads (each with its own generator; an estimator's
-generator is locked during its update). With ``SlamConfig.sampling == "gaussian"`` the update runs
-on the Python reference path (:class:`PoseTracker`, :func:`match_scan`, :class:`EnvironmentalMap`)
-that the compiled call reproduces bit for bit.
+generator is locked during its update). ``ScanMatcherSLAM`` with ``SlamConfig.front_end ==
+"correlative"`` runs the correlative front end (:class:`~platoon_env.slam.submaps.SubmapSLAM`).
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,9 +21,8 @@ from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
 from platoon_env.slam.matching import MatchResult, halton_points
-from platoon_env.slam.measurement import build_measurement_map, effective_p_add
-from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
-from platoon_env.slam.tracker import PoseTracker, as_pose
+from platoon_env.slam.measurement import effective_p_add
+from platoon_env.slam.scan import ScanGeometry, scan_points
 
 __all__ = ["ScanMatcherSLAM", "SlamStep", "FollowerSLAM", "FollowerUpdate"]
 
@@ -35,10 +33,13 @@ def _initial_frame(pose_world: np.ndarray, hits_xy_m: np.ndarray, config: SlamCo
     return GridFrame.from_scan(pose_world, hits_xy_m, 1.5 * config.cell_size_m, config.grid_offset_m)
 
 
-def _to_world(match: MatchResult | None, frame: GridFrame) -> MatchResult | None:
-    if match is None or (frame.yaw_rad == 0.0 and frame.offset_m == 0.0):
-        return match
-    return replace(match, pose=frame.to_world(match.pose), prediction=frame.to_world(match.prediction))
+def as_pose(value, what: str) -> np.ndarray:
+    """``value`` as a finite float64 ``(3,)`` pose (a copy); raises ValueError naming ``what``
+    otherwise."""
+    p = np.array(value, dtype=np.float64)
+    if p.shape != (3,) or not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+        raise ValueError(f"{what} must be a finite (x, y, theta) pose, got {value!r}")
+    return p
 
 
 def _check_rng(rng) -> np.random.Generator:
@@ -91,17 +92,15 @@ def _match_result(v: list, guard: bool) -> MatchResult:
 class _FusedCore:
     """What :func:`fused.slam_update` needs besides the scans, preallocated per estimator: packed
     parameters, Halton points, the two trackers' state and output rows, scratch, the generator's C
-    interface (and its lock, held during the call). See :mod:`platoon_env.slam.fused`.
-
-    Used when :func:`fused_supported` (Halton candidates, the default)."""
+    interface (and its lock, held during the call). See :mod:`platoon_env.slam.fused`."""
 
     def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
         self.fp, self.ip = fused.pack_params(config)
-        halton = [halton_points(config.n_candidates - 1)]
-        if config.recovery_lambda_ratio > 0.0 or config.guard:
+        halton = [halton_points(config.search.n_candidates - 1)]
+        if config.recovery.lambda_ratio > 0.0 or config.guard.enabled:
             halton.append(halton_points(config.recovery_search.n_candidates - 1))
         self.halton = np.ascontiguousarray(np.concatenate(halton))
-        self.tstate = np.zeros((2, fused.T_REC + config.recovery_history))
+        self.tstate = np.zeros((2, fused.T_REC + config.recovery.history))
         self.trk = self.tstate[:, :fused.T_OUT]  # views
         self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
         self.istate = np.zeros(fused.N_ISTATE, dtype=np.int64)
@@ -173,13 +172,6 @@ class _FusedCore:
         return self.out.tolist()
 
 
-def fused_supported(config: SlamConfig) -> bool:
-    """Whether the estimators run an update as one compiled call (:mod:`platoon_env.slam.fused`):
-    every configuration with Halton candidates; ``sampling="gaussian"`` (numpy's ziggurat normals)
-    stays on the Python reference path."""
-    return config.sampling == "halton" or config.n_candidates == 1
-
-
 _NO_ODOM = np.zeros(3)
 
 
@@ -224,10 +216,9 @@ class ScanMatcherSLAM:
             from platoon_env.slam.submaps import SubmapSLAM
 
             self.submap_slam = SubmapSLAM(self.config, self.geometry)
-        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) \
-            and self.submap_slam is None else None
+        self._core = _FusedCore(self.config, self._rng) if self.submap_slam is None else None
         if self._core is not None:
-            self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.p_hit_max)
+            self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.maps.p_hit_max)
         self._initial = np.zeros(3)
         self.reset(np.zeros(3))
 
@@ -240,7 +231,6 @@ class ScanMatcherSLAM:
                 self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
-        self._tracker: PoseTracker | None = None
         if self._core is not None:
             self._core.clear(self.grid_frame)
         if self.submap_slam is not None:
@@ -264,17 +254,13 @@ class ScanMatcherSLAM:
         if self.submap_slam is not None:
             return self.submap_slam.pose
         core = self._core
-        if core is not None:
-            return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
-        return self._initial.copy() if self._tracker is None else self.grid_frame.to_world(self._tracker.pose)
+        return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
 
     def update(self, ranges_m, odom_pose) -> SlamStep:
         """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
         if self.submap_slam is not None:
             return self._update_submaps(ranges_m, odom_pose)
         core = self._core
-        if core is None:
-            return self._update_reference(ranges_m, odom_pose)
         r = _ranges(self.geometry, ranges_m)
         odom = _odometry(odom_pose)
         first = not core.init[0]
@@ -285,7 +271,7 @@ class ScanMatcherSLAM:
                 core.set_frame(self.grid_frame)
             core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
         row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
-        guard = self.config.guard
+        guard = self.config.guard.enabled
         sigma = (0.0 if first else row[fused.O_SIGMA]) if guard else math.nan
         return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row, guard),
                         sigma)
@@ -300,19 +286,6 @@ class ScanMatcherSLAM:
         m = MatchResult._of(st.pose.copy(), st.prediction, st.quality, math.nan, st.accepted, 0, 0, st.recovered,
                             False, st.uncertainty_m, st.quality, st.rejected)
         return SlamStep(st.pose, m, st.uncertainty_m)
-
-    def _update_reference(self, ranges_m, odom_pose) -> SlamStep:
-        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
-        pts = scan_points(ranges_m, self.geometry, self.config)
-        match = None
-        if self._tracker is None:
-            self.grid_frame = _initial_frame(self._initial, pts.hits_xy_m, self.config)
-            self._tracker = PoseTracker(self.grid_frame.to_grid(self._initial), odom_pose)
-        else:
-            match = self._tracker.step(odom_pose, pts.hits_xy_m, self.env_map, self.config, self._rng)
-        self.env_map.merge(build_measurement_map(pts, self._tracker.pose, self.config, self._p_add))
-        self.env_map.add_hits(pts.hits_xy_m, self._tracker.pose)
-        return SlamStep(self.pose, _to_world(match, self.grid_frame))
 
 
 @dataclass(frozen=True, eq=False)
@@ -388,12 +361,11 @@ class FollowerSLAM:
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
         self._leader_p_add = effective_p_add(self.config, self.leader_geometry)
-        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
-        if self._core is not None:
-            self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.p_hit_max)
-            # the own scan's p_add matters only for seed_own_scan (matching uses its returns alone)
-            self._own_scan = fused.scanner_params(self.own_geometry, effective_p_add(self.config, self.own_geometry),
-                                                  self.config.p_hit_max)
+        self._core = _FusedCore(self.config, self._rng)
+        self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.maps.p_hit_max)
+        # the own scan's p_add matters only for seed_own_scan (matching uses its returns alone)
+        self._own_scan = fused.scanner_params(self.own_geometry, effective_p_add(self.config, self.own_geometry),
+                                              self.config.maps.p_hit_max)
         self.reset(np.zeros(3), np.zeros(3))
 
     def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
@@ -403,36 +375,30 @@ class FollowerSLAM:
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
         if rng is not None:
             self._rng = _check_rng(rng)
-            if self._core is not None:
-                self._core.set_rng(self._rng)
+            self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
-        self._leader: PoseTracker | None = None
-        self._own: PoseTracker | None = None
         self._track: list[np.ndarray] = []
         self.last_update: FollowerUpdate | None = None
         self._leader_sigma = 0.0  # [m] of the newest leader estimate, when it was made
         self._leader_step_m = 0.0  # [m] the leader's odometry increment of its newest message
         self._leader_odom: np.ndarray | None = None
         self._missed = 0  # leader messages lost since the newest
-        if self._core is not None:
-            self._core.clear(self.grid_frame)
+        self._core.clear(self.grid_frame)
 
-    def _pose_of(self, t: int, tracker: PoseTracker | None, pose0: np.ndarray) -> np.ndarray:
+    def _pose_of(self, t: int, pose0: np.ndarray) -> np.ndarray:
         core = self._core
-        if core is not None:
-            return self.grid_frame.to_world(core.trk[t, :3]) if core.init[t] else pose0.copy()
-        return pose0.copy() if tracker is None else self.grid_frame.to_world(tracker.pose)
+        return self.grid_frame.to_world(core.trk[t, :3]) if core.init[t] else pose0.copy()
 
     @property
     def leader_pose(self) -> np.ndarray:
         """Leader pose estimate in the common frame."""
-        return self._pose_of(0, self._leader, self._leader0)
+        return self._pose_of(0, self._leader0)
 
     @property
     def own_pose(self) -> np.ndarray:
         """Own pose estimate in the common frame."""
-        return self._pose_of(1, self._own, self._own0)
+        return self._pose_of(1, self._own0)
 
     @property
     def leader_track(self) -> np.ndarray:
@@ -446,8 +412,6 @@ class FollowerSLAM:
         if have_leader != (leader_odom_pose is not None):
             raise ValueError("leader_ranges and leader_odom_pose must be given together (or both None)")
         core = self._core
-        if core is None:
-            return self._update_reference(leader_ranges, leader_odom_pose, own_ranges, own_odom_pose)
         own_r = _ranges(self.own_geometry, own_ranges)
         leader_first = own_first = False
         if have_leader:
@@ -472,7 +436,7 @@ class FollowerSLAM:
         if have_leader:
             self._track.append(np.array(lead[t0:t1]))
         leader_pose = np.array(lead[t0:t1]) if core.init[0] else self._leader0.copy()
-        guard = self.config.guard
+        guard = self.config.guard.enabled
         own_sigma = lead_sigma = math.nan
         if guard:
             own_sigma = 0.0 if own_first else own[fused.O_SIGMA]
@@ -499,33 +463,6 @@ class FollowerSLAM:
             return 0.0
         self._missed += 1
         return math.hypot(self._leader_sigma, self._missed * self._leader_step_m)
-
-    def _update_reference(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
-        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
-        cfg = self.config
-        have_leader = leader_ranges is not None
-        leader_match = own_match = None
-        own_hits = scan_hits(own_ranges, self.own_geometry)  # FMM returns (b_M of eq. 3 only)
-        if have_leader:
-            lmm_pts = scan_points(leader_ranges, self.leader_geometry, cfg)
-            if self._leader is None:
-                if self._own is None:  # the very first update: orient the EM grid
-                    self.grid_frame = _initial_frame(self._leader0, lmm_pts.hits_xy_m, cfg)
-                self._leader = PoseTracker(self.grid_frame.to_grid(self._leader0), leader_odom_pose)
-            else:
-                leader_match = self._leader.step(leader_odom_pose, lmm_pts.hits_xy_m, self.env_map, cfg,
-                                                 self._rng)
-            self.env_map.merge(build_measurement_map(lmm_pts, self._leader.pose, cfg, self._leader_p_add))
-            self.env_map.add_hits(lmm_pts.hits_xy_m, self._leader.pose)
-            self._track.append(self.leader_pose)
-        if self._own is None:
-            self._own = PoseTracker(self.grid_frame.to_grid(self._own0), own_odom_pose)
-        else:
-            own_match = self._own.step(own_odom_pose, own_hits, self.env_map, cfg, self._rng)
-        self.last_update = FollowerUpdate(self.leader_pose, self.own_pose,
-                                          _to_world(leader_match, self.grid_frame),
-                                          _to_world(own_match, self.grid_frame))
-        return self.last_update
 
     def update_own(self, own_ranges, own_odom_pose) -> np.ndarray:
         """Step 5 only, for a scan period whose leader message was lost: returns the own pose

@@ -264,53 +264,54 @@ def pack_params(cfg: SlamConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(fp, ip)``: the configuration as the float64 / int64 arrays :func:`slam_update` reads, with
     every derived value computed here exactly as the Python path computes it. The grid-frame slots
     (``F_FRAME_*``) are filled by the caller."""
-    rec = cfg.recovery_search if cfg.recovery_lambda_ratio > 0.0 or cfg.guard else cfg  # (unused without either)
+    # the recovery search's (unused without it and the guard)
+    rec = cfg.recovery_search if cfg.recovery.lambda_ratio > 0.0 or cfg.guard.enabled else cfg.search
     fp = np.zeros(N_FP)
     fp[F_RES] = cfg.cell_size_m
-    fp[F_P_HIT_MAX] = cfg.p_hit_max
-    fp[F_P_MIN] = cfg.p_min
-    fp[F_LO_MIN] = float(np.float32(cfg.logodds_min))
-    fp[F_LO_MAX] = float(np.float32(cfg.logodds_max))
-    fp[F_L_OCC] = float(np.float32(cfg.logodds_occupied))
-    fp[F_FREE_MARGIN] = float(cfg.free_margin_m)
-    fp[F_SURFACE_MARGIN] = float(cfg.free_surface_cells * cfg.cell_size_m)
-    fp[F_XY_BASE] = cfg.spread_xy_base_m
-    fp[F_XY_PER_M] = cfg.spread_xy_per_m
-    fp[F_XY_PER_RAD] = cfg.spread_xy_per_rad
-    fp[F_TH_BASE] = cfg.spread_theta_base_rad
-    fp[F_TH_PER_RAD] = cfg.spread_theta_per_rad
-    fp[F_TH_PER_M] = cfg.spread_theta_per_m
-    fp[F_ROUND_SHRINK] = cfg.round_shrink
+    fp[F_P_HIT_MAX] = cfg.maps.p_hit_max
+    fp[F_P_MIN] = cfg.maps.p_min
+    fp[F_LO_MIN] = float(np.float32(cfg.maps.logodds_min))
+    fp[F_LO_MAX] = float(np.float32(cfg.maps.logodds_max))
+    fp[F_L_OCC] = float(np.float32(cfg.maps.logodds_occupied))
+    fp[F_FREE_MARGIN] = float(cfg.maps.free_margin_m)
+    fp[F_SURFACE_MARGIN] = float(cfg.maps.free_surface_cells * cfg.cell_size_m)
+    fp[F_XY_BASE] = cfg.search.spread_xy_base_m
+    fp[F_XY_PER_M] = cfg.search.spread_xy_per_m
+    fp[F_XY_PER_RAD] = cfg.search.spread_xy_per_rad
+    fp[F_TH_BASE] = cfg.search.spread_theta_base_rad
+    fp[F_TH_PER_RAD] = cfg.search.spread_theta_per_rad
+    fp[F_TH_PER_M] = cfg.search.spread_theta_per_m
+    fp[F_ROUND_SHRINK] = cfg.search.round_shrink
     fp[F_REC_XY_BASE] = rec.spread_xy_base_m
     fp[F_REC_TH_BASE] = rec.spread_theta_base_rad
-    fp[F_REC_RATIO] = cfg.recovery_lambda_ratio
-    fp[F_REF_MAX_PAIR] = cfg.refine_max_pair_m
-    fp[F_REF_MAX_SHIFT] = cfg.refine_max_shift_cells * cfg.cell_size_m
-    fp[F_REF_MAX_ROT] = cfg.refine_max_rotation_rad
-    fp[F_MATCH_RANGE] = cfg.match_range_m
-    fp[F_KNOWN_FREE] = float(np.float32(-cfg.known_free_logodds))
+    fp[F_REC_RATIO] = cfg.recovery.lambda_ratio
+    fp[F_REF_MAX_PAIR] = cfg.refine.max_pair_m
+    fp[F_REF_MAX_SHIFT] = cfg.refine.max_shift_cells * cfg.cell_size_m
+    fp[F_REF_MAX_ROT] = cfg.refine.max_rotation_rad
+    fp[F_MATCH_RANGE] = cfg.search.match_range_m
+    fp[F_KNOWN_FREE] = float(np.float32(-cfg.search.known_free_logodds))
     ip = np.zeros(N_IP, dtype=np.int64)
     ip[I_SIZE] = cfg.window_cells
-    ip[I_NCAND] = cfg.n_candidates
-    ip[I_ROUNDS] = cfg.rounds
-    ip[I_READOUT_K] = cfg.readout_k
-    ip[I_TOP_MEAN] = cfg.readout == "top_mean" and cfg.readout_k > 1
-    ip[I_REC_ON] = cfg.recovery_lambda_ratio > 0.0
-    ip[I_REC_HISTORY] = cfg.recovery_history
-    ip[I_REC_MIN_HISTORY] = cfg.recovery_min_history
+    ip[I_NCAND] = cfg.search.n_candidates
+    ip[I_ROUNDS] = cfg.search.rounds
+    ip[I_READOUT_K] = cfg.search.readout_k
+    ip[I_TOP_MEAN] = cfg.search.readout == "top_mean" and cfg.search.readout_k > 1
+    ip[I_REC_ON] = cfg.recovery.lambda_ratio > 0.0
+    ip[I_REC_HISTORY] = cfg.recovery.history
+    ip[I_REC_MIN_HISTORY] = cfg.recovery.min_history
     ip[I_REC_NCAND] = rec.n_candidates
-    ip[I_REF_ITERS] = cfg.refine_iterations
-    ip[I_REF_SEARCH] = cfg.refine_search_cells
-    ip[I_REF_MIN_PAIRS] = cfg.refine_min_pairs
-    ip[I_MIN_VALID] = max(1, cfg.min_valid_points)
-    ip[I_KNOWN_ONLY] = cfg.match_known_only
-    ip[I_FREE_NO_RETURN] = cfg.free_on_no_return
+    ip[I_REF_ITERS] = cfg.refine.iterations
+    ip[I_REF_SEARCH] = cfg.refine.search_cells
+    ip[I_REF_MIN_PAIRS] = cfg.refine.min_pairs
+    ip[I_MIN_VALID] = max(1, cfg.search.min_valid_points)
+    ip[I_KNOWN_ONLY] = cfg.search.match_known_only
+    ip[I_FREE_NO_RETURN] = cfg.maps.free_on_no_return
     ip[I_EM_MARGIN] = cfg.em_margin_cells
-    ip[I_HAS_SUMS] = cfg.refine_iterations > 0
-    ip[I_GUARD] = cfg.guard
-    ip[I_GUARD_MERGE_AFTER] = cfg.guard_merge_after
+    ip[I_HAS_SUMS] = cfg.refine.iterations > 0
+    ip[I_GUARD] = cfg.guard.enabled
+    ip[I_GUARD_MERGE_AFTER] = cfg.guard.merge_after
     ip[I_SEED_OWN] = cfg.seed_own_scan
-    ip[I_REC_HALTON] = cfg.recovery_lambda_ratio > 0.0 or cfg.guard  # the wide search's points are packed
+    ip[I_REC_HALTON] = cfg.recovery.lambda_ratio > 0.0 or cfg.guard.enabled  # the wide search's points are packed
     return fp, ip
 
 

@@ -5,8 +5,8 @@ anchored at the world origin; the *global* cell of a point ``(x, y)`` is
 ``(row, col) = (floor(y / res), floor(x / res))``. Maps store a rectangle of global cells by the
 global index of their cell ``(0, 0)`` (``row0``, ``col0``), so the EM and every measurement map are
 aligned cell for cell. Points are scaled to cell units *before* rotation, with the same arithmetic
-in every kernel, so a point falls in the same cell whichever kernel maps it (the fast λ of
-:func:`score_candidates_kernel` and the measurement map of :func:`measurement_window` agree).
+in every kernel, so a point falls in the same cell whichever kernel maps it (the λ of the compiled
+update, :mod:`platoon_env.slam.fused`, and the measurement map of :func:`measurement_window` agree).
 """
 
 from __future__ import annotations
@@ -22,12 +22,8 @@ __all__ = [
     "measurement_window",
     "merge_window",
     "lambda_from_sums",
-    "occupied_region",
-    "score_in_region",
     "candidates_region",
-    "score_candidates_kernel",
     "known_points_mask",
-    "top_k_centroid",
     "scan_hits",
 ]
 
@@ -272,114 +268,6 @@ def lambda_from_sums(s_m, s_e, s_me, n):
 
 
 @njit(cache=True)
-def occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr):
-    """b_E (eq. 4: ``logodds > l_occ``; 0 outside the EM) over the global cells
-    ``[rmin, rmin + hr) x [cmin, cmin + wr)`` and its ``(hr + 1, wr + 1)`` summed-area table, in one
-    pass.
-
-    Returns ``(cells, sat)``: ``cells`` is flattened int32 with b_E in bit 0; the other bits are the
-    scratch "last seen" tags :func:`score_in_region` uses to count distinct cells (0 here)."""
-    h_em, w_em = logodds.shape
-    cells = np.zeros(hr * wr, dtype=np.int32)
-    sat = np.zeros((hr + 1, wr + 1), dtype=np.int32)
-    i_lo = max(0, em_row0 - rmin)
-    i_hi = min(hr, em_row0 + h_em - rmin)
-    j_lo = max(0, em_col0 - cmin)
-    j_hi = min(wr, em_col0 + w_em - cmin)
-    ej = cmin - em_col0
-    for i in range(hr):
-        acc = 0
-        if i_lo <= i < i_hi:
-            ei = rmin + i - em_row0
-            row = i * wr
-            for j in range(j_lo, j_hi):
-                if logodds[ei, ej + j] > l_occ:
-                    cells[row + j] = 1
-                    acc += 1
-                sat[i + 1, j + 1] = sat[i, j + 1] + acc
-            for j in range(j_hi, wr):
-                sat[i + 1, j + 1] = sat[i, j + 1] + acc
-        else:
-            for j in range(wr):
-                sat[i + 1, j + 1] = sat[i, j + 1]
-    return cells, sat
-
-
-@njit(cache=True)
-def score_in_region(cells, sat, rmin, cmin, hr, wr, points, candidates, res, size, tag0=0):
-    """λ of eq. (2) for every candidate whose ``size x size`` window lies inside the region of
-    :func:`occupied_region`; the others get ``-inf`` (and sums -1).
-
-    For candidate k the measurement map is the window centred on its cell; b_M is 1 on the
-    distinct window cells holding a transformed return (eq. 3). ``S_E`` comes from the summed-area
-    table, ``S_M`` and ``S_ME`` from the distinct hit cells, and λ from :func:`lambda_from_sums`.
-    Duplicates are removed by tagging each visited cell of ``cells`` (bits 1.. of the int32) with
-    ``tag0 + k + 1``; pass a ``tag0`` above every tag used before on the same ``cells`` (e.g. the
-    number of candidates scored so far). Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
-    """
-    n_cand = candidates.shape[0]
-    half = size // 2
-    lam = np.full(n_cand, -np.inf, dtype=np.float64)
-    s_m_out = np.full(n_cand, -1, dtype=np.int64)
-    s_e_out = np.full(n_cand, -1, dtype=np.int64)
-    s_me_out = np.full(n_cand, -1, dtype=np.int64)
-    # points in cell units; a point farther than the window's half-diagonal (+1 cell) from the
-    # robot can never fall inside any candidate's window
-    r_max = (half + 1.0) * 1.4142135623730951
-    n_in = points.shape[0]
-    px = np.empty(n_in, dtype=np.float64)
-    py = np.empty(n_in, dtype=np.float64)
-    n_pts = 0
-    for p in range(n_in):
-        ux = points[p, 0] / res
-        uy = points[p, 1] / res
-        if ux * ux + uy * uy <= r_max * r_max:
-            px[n_pts] = ux
-            py[n_pts] = uy
-            n_pts += 1
-    n_cells = size * size
-    qbuf = np.empty(n_pts, dtype=np.int64)
-    fsize = float(size)
-    for k in range(n_cand):
-        wr0, wc0 = window_origin(candidates[k, 0], candidates[k, 1], res, half)
-        oi = wr0 - rmin
-        oj = wc0 - cmin
-        if oi < 0 or oj < 0 or oi + size > hr or oj + size > wr:
-            continue
-        c = math.cos(candidates[k, 2])
-        s = math.sin(candidates[k, 2])
-        # window-local continuous coordinates of the pose (same arithmetic as measurement_window)
-        xs = candidates[k, 0] / res - wc0
-        ys = candidates[k, 1] / res - wr0
-        base = oi * wr + oj
-        # pass 1 (branch-free, vectorisable): region index of each point, -1 outside the window
-        for p in range(n_pts):
-            u = math.floor(xs + c * px[p] - s * py[p])
-            v = math.floor(ys + s * px[p] + c * py[p])
-            inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
-            qbuf[p] = base + int(v) * wr + int(u) if inside else -1
-        # pass 2: distinct cells (tag in bits 1..) and overlap with b_E (bit 0)
-        tag = (tag0 + k + 1) << 1
-        s_m = 0
-        s_me = 0
-        for p in range(n_pts):
-            q = qbuf[p]
-            if q >= 0:
-                cq = cells[q]
-                if (cq & -2) != tag:
-                    b = cq & 1
-                    cells[q] = tag | b
-                    s_m += 1
-                    s_me += b
-        s_e = sat[oi + size, oj + size] - sat[oi, oj + size] - sat[oi + size, oj] + sat[oi, oj]
-        s_m_out[k] = s_m
-        s_e_out[k] = s_e
-        s_me_out[k] = s_me
-        lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
-    return lam, s_m_out, s_e_out, s_me_out
-
-
-@njit(cache=True)
 def candidates_region(candidates, res, size, margin):
     """``(rmin, cmin, hr, wr)``: bounding box of the candidates' windows grown by ``margin`` cells."""
     half = size // 2
@@ -394,19 +282,6 @@ def candidates_region(candidates, res, size, margin):
         rmax = max(rmax, r0)
         cmax = max(cmax, c0)
     return rmin - margin, cmin - margin, rmax - rmin + size + 2 * margin, cmax - cmin + size + 2 * margin
-
-
-@njit(cache=True)
-def score_candidates_kernel(logodds, em_row0, em_col0, l_occ, points, candidates, res, size):
-    """λ of eq. (2) for every candidate pose, the fast way: b_E and its summed-area table over the
-    bounding box of all candidate windows (:func:`occupied_region`), then :func:`score_in_region`.
-
-    ``points`` are the scan's returns ``(n, 2)`` in the robot frame [m]; ``candidates`` is ``(K, 3)``.
-    Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
-    """
-    rmin, cmin, hr, wr = candidates_region(candidates, res, size, 0)
-    cells, sat = occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr)
-    return score_in_region(cells, sat, rmin, cmin, hr, wr, points, candidates, res, size, 0)
 
 
 @njit(cache=True)
@@ -428,54 +303,6 @@ def known_points_mask(logodds, em_row0, em_col0, points, x, y, theta, res, l_fre
         if 0 <= i < h and 0 <= j < w and (logodds[i, j] > l_occ or logodds[i, j] < l_free):
             out[p] = True
     return out
-
-
-@njit(cache=True)
-def top_k_centroid(candidates, lam, k):
-    """λ-weighted mean pose of the ``k`` best candidates (``(K, 3)``, scores ``(K,)``, ``-inf`` =
-    not scored), weights ``λ_i - λ_(k+1)`` where ``λ_(k+1)`` is the best score left out (the lowest
-    finite one if fewer than ``k + 1`` were scored). Offsets are taken from the best candidate (the
-    first maximum), headings wrapped. Returns ``(pose, ok)``; ``ok`` is False (pose = the best
-    candidate) when all weights are zero, i.e. the ``k + 1`` best scores are equal: a flat top
-    carries no information about where its centre is, so the caller keeps the best candidate (the
-    prediction when it ties)."""
-    n = lam.shape[0]
-    order = np.argsort(-lam, kind="mergesort")  # stable: the first maximum comes first
-    best = order[0]
-    out = candidates[best].copy()
-    if not np.isfinite(lam[best]):
-        return out, False
-    m = 0
-    for i in range(n):
-        if np.isfinite(lam[i]):
-            m += 1
-    kk = min(k, m)
-    if kk < 2:
-        return out, False
-    floor = lam[order[kk]] if kk < m else lam[order[m - 1]]
-    sw = 0.0
-    sx = 0.0
-    sy = 0.0
-    st = 0.0
-    bth = candidates[best, 2]
-    for i in range(kk):
-        j = order[i]
-        w = lam[j] - floor
-        if w <= 0.0:
-            break  # sorted: the rest are at the floor too
-        sw += w
-        sx += w * (candidates[j, 0] - out[0])
-        sy += w * (candidates[j, 1] - out[1])
-        dth = candidates[j, 2] - bth
-        dth -= 2.0 * math.pi * math.floor((dth + math.pi) / (2.0 * math.pi))
-        st += w * dth
-    if not sw > 0.0:
-        return out, False
-    out[0] += sx / sw
-    out[1] += sy / sw
-    out[2] = bth + st / sw
-    return out, True
-
 
 
 @njit(cache=True)

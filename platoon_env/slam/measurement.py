@@ -42,15 +42,15 @@ class MeasurementMap:
         passed (n = 0 inside the sensed area), 0.5 elsewhere. ``(W, W)`` float64."""
         cfg = self.config
         p = np.full(self.hits.shape, 0.5)
-        p[self.free] = cfg.p_min
+        p[self.free] = cfg.maps.p_min
         hit = self.hits > 0
-        p[hit] = np.minimum(0.5 + self.p_add * self.hits[hit], cfg.p_hit_max)
+        p[hit] = np.minimum(0.5 + self.p_add * self.hits[hit], cfg.maps.p_hit_max)
         return p
 
     @property
     def binary(self) -> np.ndarray:
         """Eq. (3): ``b_M = [p_M > measurement_threshold]`` (the hit cells for the paper's 0.5)."""
-        return self.probability > self.config.measurement_threshold
+        return self.probability > self.config.maps.measurement_threshold
 
     @property
     def extent_m(self) -> tuple[float, float, float, float]:
@@ -67,11 +67,11 @@ def effective_p_add(config: SlamConfig, geometry: ScanGeometry | None) -> float:
 
     Each factor is left out when its reference is 0 (or no geometry is given).
     """
-    p = config.p_add
-    if geometry is not None and config.p_add_beam_spacing_rad > 0.0 and geometry.beam_spacing_rad > 0.0:
-        p *= geometry.beam_spacing_rad / config.p_add_beam_spacing_rad
-    if config.p_add_cell_size_m > 0.0:
-        p *= config.p_add_cell_size_m / config.cell_size_m
+    p = config.maps.p_add
+    if geometry is not None and config.maps.p_add_beam_spacing_rad > 0.0 and geometry.beam_spacing_rad > 0.0:
+        p *= geometry.beam_spacing_rad / config.maps.p_add_beam_spacing_rad
+    if config.maps.p_add_cell_size_m > 0.0:
+        p *= config.maps.p_add_cell_size_m / config.cell_size_m
     return min(0.5, p)
 
 
@@ -81,7 +81,7 @@ def build_measurement_map(points: ScanPoints, pose, config: SlamConfig,
 
     The window is centred on the cell of ``pose``; hit cells come from the continuous transformed
     end points, free cells from compiled ray traversal (see :func:`kernels.measurement_window`).
-    ``p_add`` overrides ``config.p_add`` (the estimators pass :func:`effective_p_add`).
+    ``p_add`` overrides ``config.maps.p_add`` (the estimators pass :func:`effective_p_add`).
     """
     x, y, th = (float(v) for v in pose)
     row0, col0, hits, free = measurement_window(x, y, th, points.ray_end_xy_m, points.ray_is_hit,
@@ -89,4 +89,4 @@ def build_measurement_map(points: ScanPoints, pose, config: SlamConfig,
                                                 float(points.sensor_xy_m[1]), config.cell_size_m,
                                                 config.window_cells)
     return MeasurementMap(int(row0), int(col0), hits, free, config,
-                          float(config.p_add if p_add is None else p_add))
+                          float(config.maps.p_add if p_add is None else p_add))

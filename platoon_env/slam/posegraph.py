@@ -6,7 +6,7 @@ for loop closures against older submaps; loop closures carry a robust noise mode
 closure that contradicts the rest of the graph is down-weighted to almost nothing instead of bending
 the trajectory (``tests/test_slam_guard.py``). A prior fixes the first pose.
 
-The kernel (``SlamConfig.loop_robust_kernel``): ``"geman_mcclure"`` (default) is redescending —
+The kernel (``SlamConfig.loop.robust_kernel``): ``"geman_mcclure"`` (default) is redescending —
 the pull of a residual far beyond the scale falls as ``1/r³`` — so a closure many scales off pulls
 with almost nothing. ``"cauchy"`` is not: its pull falls only as ``1/r``, and on a long, compliant
 chain of odometry factors a closure 5 m off (scale 0.3 m) still bent the trajectory by 2.9 m in
@@ -27,7 +27,7 @@ def require_gtsam():
     try:
         import gtsam
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("SlamConfig.loop_closure needs the gtsam package: pip install 'platoon_env[slam]' "
+        raise ImportError("SlamConfig.loop.enabled needs the gtsam package: pip install 'platoon_env[slam]' "
                           "(or pip install gtsam)") from exc
     return gtsam
 

@@ -4,11 +4,11 @@ A reading ``r`` of beam ``k`` is
 
 * a **return** (a hit of eq. 1) if ``min_range_m < r < max_range_m``;
 * a **no-return** if ``r >= max_range_m`` (``+inf`` included): the beam saw nothing, so the cells
-  along it up to ``max_range_m`` may be marked free (``SlamConfig.free_on_no_return``);
+  along it up to ``max_range_m`` may be marked free (``SlamConfig.maps.free_on_no_return``);
 * **invalid** otherwise (NaN, negative, ``<= min_range_m``): ignored entirely.
 
 The free part of each return's ray may be shortened near grazing incidence
-(``SlamConfig.free_surface_cells``, see :func:`platoon_env.slam.kernels.scan_to_points`).
+(``SlamConfig.maps.free_surface_cells``, see :func:`platoon_env.slam.kernels.scan_to_points`).
 """
 
 from __future__ import annotations
@@ -163,9 +163,9 @@ def scan_points(ranges_m, geometry: ScanGeometry, config: SlamConfig | None = No
     if config is None:
         free_on_no_return, free_margin_m, surface_margin_m = True, 0.0, 0.0
     else:
-        free_on_no_return = config.free_on_no_return
-        free_margin_m = config.free_margin_m
-        surface_margin_m = config.free_surface_cells * config.cell_size_m
+        free_on_no_return = config.maps.free_on_no_return
+        free_margin_m = config.maps.free_margin_m
+        surface_margin_m = config.maps.free_surface_cells * config.cell_size_m
     rays, is_hit, frac, n_hits = scan_to_points(r, geometry.beam_cos, geometry.beam_sin, geometry.mount_x_m,
                                                 geometry.mount_y_m, geometry.min_range_m,
                                                 geometry.max_range_m, free_on_no_return,

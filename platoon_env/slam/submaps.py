@@ -3,34 +3,34 @@
 Per scan (:meth:`SubmapSLAM.update`):
 
 1. **Predict** ``pose ⊕ odometry increment`` and the odometry model's standard deviations
-   (``SlamConfig.odom_*``: they grow with the distance rolled and the angle turned).
+   (``SlamConfig.odometry``: they grow with the distance rolled and the angle turned).
 2. **Match** the scan against the map of every scan so far (a likelihood field and its bound grids,
    :mod:`platoon_env.slam.correlative`) with the exact multi-resolution search over
-   ``±csm_window_sigmas`` odometry standard deviations, the prediction as Gaussian prior; the
+   ``±csm.window_sigmas`` odometry standard deviations, the prediction as Gaussian prior; the
    estimate is the posterior mean of the landscape around the best pose, its covariance the
    match's uncertainty. Matching against the whole map rather than the newest submap keeps the
    estimate from drifting while the robot moves in places it has seen (a hall seen from everywhere;
    measured on edmonton: max error 2.2 m against the newest submap, see ``SlamConfig.full``).
 3. **Guard.** The match is taken only if its quality (mean likelihood-field value at the returns,
-   0..1) is at least ``csm_min_quality`` and at least ``guard_lambda_ratio`` of the median quality of
+   0..1) is at least ``csm.min_quality`` and at least ``guard.lambda_ratio`` of the median quality of
    the recent taken matches. Otherwise the pose stays the prediction and the scan is not inserted;
-   after ``guard_recover_after`` rejections in a row (a divergence, or a wheel slip beyond the
-   window) the search is repeated ``±csm_recover_xy_m`` / ``±csm_recover_theta_rad`` wide and taken
-   at ``csm_recover_min_ratio`` of the median quality; after ``guard_merge_after`` rejections in a
+   after ``guard.recover_after`` rejections in a row (a divergence, or a wheel slip beyond the
+   window) the search is repeated ``±csm.recover_xy_m`` / ``±csm.recover_theta_rad`` wide and taken
+   at ``csm.recover_min_ratio`` of the median quality; after ``guard.merge_after`` rejections in a
    row scans are inserted at the prediction again (a place no earlier scan saw must still be mapped).
-4. **Insert** the returns into the map. Scans are grouped into submaps of ``submap_travel_m`` of
-   travel (or ``submap_max_scans`` scans), the units of the loop-closure search.
-5. **Loop closure** (``loop_closure``): every ``loop_every_scans`` scans the scan is searched,
-   without the odometry prior, ``±loop_search_xy_m`` / ``±loop_search_theta_rad`` around its
-   predicted pose in the nearest ``loop_max_candidates`` submaps that were left at least
-   ``loop_min_separation_m`` back along the path and whose centre lies within
-   ``loop_max_distance_m``. A match of quality ``>= loop_min_quality`` becomes a constraint of the
+4. **Insert** the returns into the map. Scans are grouped into submaps of ``csm.submap_travel_m``
+   of travel (or ``csm.submap_max_scans`` scans), the units of the loop-closure search.
+5. **Loop closure** (``loop.enabled``): every ``loop.every_m`` of travel the scan is searched,
+   without the odometry prior, ``±loop.search_xy_m`` / ``±loop.search_theta_rad`` around its
+   predicted pose in the nearest ``loop.max_candidates`` submaps that were left at least
+   ``loop.min_separation_m`` back along the path and whose centre lies within
+   ``loop.max_distance_m``. A match of quality ``>= loop.min_quality`` becomes a constraint of the
    pose graph (:mod:`platoon_env.slam.posegraph`, GTSAM iSAM2; besides it the graph holds the
    odometry and every taken match as between-factors of consecutive scans) with a Cauchy kernel
    whose scale is the drift the path between the two scans may have built up
-   (``loop_drift_base_m + loop_drift_per_m x path``): a true closure after a long loop pulls, a
+   (``loop.drift_base_m + loop.drift_per_m x path``): a true closure after a long loop pulls, a
    false one far beyond that drift is down-weighted to nothing. When the optimised poses move by
-   more than ``loop_rerender_m``, the map is re-rendered from every scan at its optimised pose.
+   more than ``loop.rerender_m``, the map is re-rendered from every scan at its optimised pose.
 
 All poses in and out are in the common frame of :meth:`SubmapSLAM.reset`.
 """
@@ -56,8 +56,8 @@ def odometry_sigmas(cfg: SlamConfig, inc) -> tuple[float, float]:
     """``(σ_xy [m], σ_θ [rad])`` of an odometry increment ``(dx, dy, dθ)`` under the odometry model."""
     d = math.hypot(inc[0], inc[1])
     a = abs(inc[2])
-    return (cfg.odom_xy_base_m + cfg.odom_xy_per_m * d + cfg.odom_xy_per_rad * a,
-            cfg.odom_theta_base_rad + cfg.odom_theta_per_rad * a + cfg.odom_theta_per_m * d)
+    return (cfg.odometry.xy_base_m + cfg.odometry.xy_per_m * d + cfg.odometry.xy_per_rad * a,
+            cfg.odometry.theta_base_rad + cfg.odometry.theta_per_rad * a + cfg.odometry.theta_per_m * d)
 
 
 def _rotate_cov(cov: np.ndarray, angle: float) -> np.ndarray:
@@ -148,9 +148,9 @@ class SubmapSLAM:
     def __init__(self, config: SlamConfig, geometry: ScanGeometry) -> None:
         self.config = config
         self.geometry = geometry
-        self.res = config.csm_resolution_m
-        self._kernels, self._r = csm.make_kernels(self.res, config.csm_sigma_m)
-        self._lut = csm.log_table(config.csm_outlier_probability)
+        self.res = config.csm.resolution_m
+        self._kernels, self._r = csm.make_kernels(self.res, config.csm.sigma_m)
+        self._lut = csm.log_table(config.csm.outlier_probability)
         self._cache: OrderedDict[int, tuple[np.ndarray, float, float]] = OrderedDict()
         self.reset(np.zeros(3))
 
@@ -175,10 +175,10 @@ class SubmapSLAM:
         self.n_rerenders = 0
         self.loop_constraints: list[tuple[int, int]] = []  # (submap anchor, scan)
         self.graph = None
-        if self.config.loop_closure:
+        if self.config.loop.enabled:
             from platoon_env.slam.posegraph import PoseGraph
 
-            self.graph = PoseGraph(self.config.loop_robust_scale, self.config.loop_robust_kernel)
+            self.graph = PoseGraph(self.config.loop.robust_scale, self.config.loop.robust_kernel)
         self._loop_at_m = 0.0  # path length at the last loop-closure search
         self._last_taken = 0
 
@@ -197,16 +197,16 @@ class SubmapSLAM:
     def _points(self, ranges) -> tuple[np.ndarray, np.ndarray]:
         g = self.geometry
         r = np.asarray(ranges, dtype=np.float64)
-        ok = np.isfinite(r) & (r > g.min_range_m) & (r < g.max_range_m) & (r <= self.config.csm_max_range_m)
+        ok = np.isfinite(r) & (r > g.min_range_m) & (r < g.max_range_m) & (r <= self.config.csm.max_range_m)
         rr = r[ok]
         pts = np.stack([g.mount_xy_m[0] + rr * g.beam_cos[ok], g.mount_xy_m[1] + rr * g.beam_sin[ok]], axis=1)
-        step = max(1, int(math.ceil(pts.shape[0] / self.config.csm_max_points)))
+        step = max(1, int(math.ceil(pts.shape[0] / self.config.csm.max_points)))
         return np.ascontiguousarray(pts[::step]), rr
 
     def _insert(self, k: int) -> None:
         pose = self.poses[k]
         xs, ys = csm.transform_points(self._pts[k], pose[0], pose[1], pose[2])
-        reach = self.config.csm_max_range_m + 4.0 * self.config.csm_sigma_m + 1.0
+        reach = self.config.csm.max_range_m + 4.0 * self.config.csm.sigma_m + 1.0
         self.grid.ensure(pose[0] - reach, pose[1] - reach, pose[0] + reach, pose[1] + reach, 20.0)
         self.grid.insert(xs, ys, self._kernels, self._r)
 
@@ -216,7 +216,7 @@ class SubmapSLAM:
         g.levels[:] = 0
         for k, pose in enumerate(self.poses):
             if self.inserted[k]:
-                reach = self.config.csm_max_range_m + 4.0 * self.config.csm_sigma_m + 1.0
+                reach = self.config.csm.max_range_m + 4.0 * self.config.csm.sigma_m + 1.0
                 g.ensure(pose[0] - reach, pose[1] - reach, pose[0] + reach, pose[1] + reach, 20.0)
         for k, pose in enumerate(self.poses):
             if self.inserted[k]:
@@ -231,13 +231,13 @@ class SubmapSLAM:
                unique_margin: float = -1.0, min_dth: float = 0.0):
         """``(found, x, y, th, cov, quality)`` of the best pose within the window (the landscape's
         posterior mean and covariance). With ``unique_margin >= 0`` the match is found only if no
-        pose farther than ``3 csm_sigma_m`` / 3° from it scores within that margin of it."""
+        pose farther than ``3 csm.sigma_m`` / 3° from it scores within that margin of it."""
         res = self.res
-        dth = max(csm.angular_step(ranges, res, lo_rad=self.config.csm_min_angle_step_rad), min_dth)
+        dth = max(csm.angular_step(ranges, res, lo_rad=self.config.csm.min_angle_step_rad), min_dth)
         self._last_dth = dth
         win_cells = max(1, int(math.ceil(win_xy / res)))
         n_half = max(1, int(math.ceil(win_th / dth)))
-        w = self.config.csm_effective_points / max(1, pts.shape[0])
+        w = self.config.csm.effective_points / max(1, pts.shape[0])
         inv_xy = 1.0 / (sig_xy * sig_xy) if use_prior else 0.0
         inv_th = 1.0 / (sig_th * sig_th) if use_prior else 0.0
         px = np.ascontiguousarray(pts[:, 0])
@@ -249,7 +249,7 @@ class SubmapSLAM:
             return False, pred[0], pred[1], pred[2], None, 0.0
         self.last_margin = math.inf
         if unique_margin >= 0.0:
-            ex_cells = int(math.ceil(3.0 * self.config.csm_sigma_m / res))
+            ex_cells = int(math.ceil(3.0 * self.config.csm.sigma_m / res))
             ex_steps = int(math.ceil(math.radians(3.0) / dth))
             other, second = csm.search(levels, x0, y0, res, px, py, pred[0], pred[1], pred[2], win_cells, n_half, dth,
                                        self._lut, w, inv_xy, inv_th, use_prior, best - unique_margin, bk, bi, bj,
@@ -268,7 +268,8 @@ class SubmapSLAM:
                       bth, half, 1, dth, self._lut, w, pred[0], pred[1], pred[2], inv_xy, inv_th, use_prior, wide, 2)
         evals, evecs = np.linalg.eigh(wide[:2, :2])
         self.last_spread_m = float(math.sqrt(max(evals[1], 0.0)))
-        if use_prior and self.config.guard and math.sqrt(max(evals[1], 0.0)) > self.config.csm_degenerate_sigma_m:
+        if use_prior and self.config.guard.enabled \
+                and math.sqrt(max(evals[1], 0.0)) > self.config.csm.degenerate_sigma_m:
             # degenerate (a corridor): correct only across the flat direction, keep the prediction along it
             v = evecs[:, 0]
             d = v[0] * (x - pred[0]) + v[1] * (y - pred[1])
@@ -280,21 +281,21 @@ class SubmapSLAM:
         """Factors on the odometry model's ``(σ_xy, σ_θ)`` that fit this robot: from the taken
         matches' corrections of the prediction, in units of the model's sigma, their 75th
         percentile over that of a Gaussian (``|z|``: 1.15 for θ, Rayleigh 1.67 for xy), clamped to
-        ``[odom_adapt_min, odom_adapt_max]`` (1 until ``odom_adapt_min_samples`` exist)."""
+        ``[odometry.adapt_min, odometry.adapt_max]`` (1 until ``odometry.adapt_min_samples`` exist)."""
         cfg = self.config
-        if not cfg.odom_adapt or len(self._odo_res) < cfg.odom_adapt_min_samples:
+        if not cfg.odometry.adapt or len(self._odo_res) < cfg.odometry.adapt_min_samples:
             return 1.0, 1.0
         r = np.asarray(self._odo_res)
-        lo, hi = cfg.odom_adapt_min, cfg.odom_adapt_max
+        lo, hi = cfg.odometry.adapt_min, cfg.odometry.adapt_max
         return (float(np.clip(np.percentile(r[:, 0], 75.0) / 1.67, lo, hi)),
                 float(np.clip(np.percentile(r[:, 1], 75.0) / 1.15, lo, hi)))
 
     def _good(self, quality: float, ratio: float | None = None) -> bool:
         cfg = self.config
-        if quality < cfg.csm_min_quality:
+        if quality < cfg.csm.min_quality:
             return False
-        if len(self._recent) >= cfg.recovery_min_history:
-            r = cfg.guard_lambda_ratio if ratio is None else ratio
+        if len(self._recent) >= cfg.recovery.min_history:
+            r = cfg.guard.lambda_ratio if ratio is None else ratio
             return quality >= r * float(np.median(self._recent))
         return True
 
@@ -330,32 +331,32 @@ class SubmapSLAM:
         cov = None
         est = pred
         g = self.grid
-        if pts.shape[0] >= max(1, cfg.min_valid_points):
-            win_xy = max(cfg.csm_window_sigmas * sig_xy, 2.0 * self.res)
-            win_th = cfg.csm_window_sigmas * sig_th
+        if pts.shape[0] >= max(1, cfg.search.min_valid_points):
+            win_xy = max(cfg.csm.window_sigmas * sig_xy, 2.0 * self.res)
+            win_th = cfg.csm.window_sigmas * sig_th
             found, x, y, th, cov, quality = self._match(g.levels, g.x0, g.y0, pts, rr, pred, win_xy, win_th, sig_xy,
                                                         sig_th, True)
             # a best pose on the window's border is no peak: the true one may lie outside (or the
             # map holds an alias there); the guard does not take it
             on_border = abs(wrap(th - pred[2])) > win_th - self._last_dth \
                 or max(abs(x - pred[0]), abs(y - pred[1])) > win_xy - 2.0 * self.res
-            accepted = found and ((self._good(quality) and not on_border) or not cfg.guard)
+            accepted = found and ((self._good(quality) and not on_border) or not cfg.guard.enabled)
             if accepted:
                 est = np.array([x, y, th])
-            elif cfg.guard and self._rejects + 1 >= cfg.guard_recover_after:
-                wx, wth = cfg.csm_recover_xy_m, cfg.csm_recover_theta_rad
+            elif cfg.guard.enabled and self._rejects + 1 >= cfg.guard.recover_after:
+                wx, wth = cfg.csm.recover_xy_m, cfg.csm.recover_theta_rad
                 found, x, y, th, c2, q2 = self._match(g.levels, g.x0, g.y0, pts, rr, pred, wx, wth, wx, wth, True)
-                if found and self._good(q2, cfg.csm_recover_min_ratio):
+                if found and self._good(q2, cfg.csm.recover_min_ratio):
                     est, cov, quality, accepted, recovered = np.array([x, y, th]), c2, q2, True, True
         if accepted:
             self._rejects = 0
             if not recovered:  # the odometry's error on this step, in units of the model's sigma
                 self._odo_res.append((math.hypot(est[0] - pred[0], est[1] - pred[1]) / model_xy,
                                       abs(wrap(est[2] - pred[2])) / model_th))
-                if len(self._odo_res) > cfg.odom_adapt_history:
+                if len(self._odo_res) > cfg.odometry.adapt_history:
                     del self._odo_res[0]
             self._recent.append(quality)
-            if len(self._recent) > cfg.recovery_history:
+            if len(self._recent) > cfg.recovery.history:
                 del self._recent[0]
             self._var_xy = float(np.linalg.eigvalsh(cov[:2, :2])[-1])
         else:
@@ -363,7 +364,7 @@ class SubmapSLAM:
             self._var_xy += sig_xy * sig_xy
         self.poses.append(est)
         self._path_m.append(self._path_m[-1] + math.hypot(est[0] - prev[0], est[1] - prev[1]))
-        insert = accepted or self._rejects >= cfg.guard_merge_after
+        insert = accepted or self._rejects >= cfg.guard.merge_after
         self.inserted.append(insert)
         if insert:
             self._insert(k)
@@ -382,7 +383,7 @@ class SubmapSLAM:
         last = self.poses[sm.nodes[-1]]
         sm.travel_m += math.hypot(self.poses[k][0] - last[0], self.poses[k][1] - last[1])
         sm.nodes.append(k)
-        if sm.travel_m >= cfg.submap_travel_m or len(sm.nodes) >= cfg.submap_max_scans:
+        if sm.travel_m >= cfg.csm.submap_travel_m or len(sm.nodes) >= cfg.csm.submap_max_scans:
             sm.finished = True
             self.submaps.append(_Submap(len(self.submaps), k))
 
@@ -390,14 +391,14 @@ class SubmapSLAM:
     def _graph_step(self, k, inc, sig_xy, sig_th, est, prev, cov, pts, rr) -> int:
         cfg = self.config
         g = self.graph
-        fxy, fth = cfg.loop_min_sigma_xy_m, cfg.loop_min_sigma_theta_rad
+        fxy, fth = cfg.loop.min_sigma_xy_m, cfg.loop.min_sigma_theta_rad
         g.add_node(k, est)
         # odometry: robust (a wheel slip is an outlier of the odometry model, not a 30-sigma truth).
         # Also beside a taken match, which already holds the odometry as its prior: leaving it out
         # there (no double count) was tried and made the long corridor worse (infinite-corridor max
         # 20.1 m vs 8.7 m): along a corridor the match's covariance does not carry what odometry knows
         g.add_between(k - 1, k, inc, np.array([sig_xy, sig_xy, sig_th]), robust=True,
-                      scale=cfg.odom_robust_sigmas)
+                      scale=cfg.odometry.robust_sigmas)
         if cov is not None:
             # the match, as the motion from the newest scan whose match was taken (a rejected scan's
             # pose is only its prediction); its covariance twice (both ends)
@@ -409,16 +410,17 @@ class SubmapSLAM:
             g.add_between(j, k, relative3(self.poses[j], est), c)
         g.update()
         n_loops = 0
-        if self._path_m[k] - self._loop_at_m >= cfg.loop_every_m and pts.shape[0] >= max(1, cfg.min_valid_points):
+        if self._path_m[k] - self._loop_at_m >= cfg.loop.every_m \
+                and pts.shape[0] >= max(1, cfg.search.min_valid_points):
             self._loop_at_m = self._path_m[k]
             n_loops = self._search_loops(k, pts, rr)
             if n_loops:
-                g.update(extra_iterations=cfg.loop_extra_iterations)
+                g.update(extra_iterations=cfg.loop.extra_iterations)
                 opt = g.poses()
                 cur = np.array(self.poses)
                 moved = np.hypot(opt[:, 0] - cur[:, 0], opt[:, 1] - cur[:, 1]).max()
                 turned = np.abs((opt[:, 2] - cur[:, 2] + math.pi) % (2 * math.pi) - math.pi).max()
-                if moved > cfg.loop_rerender_m or turned * cfg.csm_max_range_m > cfg.loop_rerender_m:
+                if moved > cfg.loop.rerender_m or turned * cfg.csm.max_range_m > cfg.loop.rerender_m:
                     self.poses = [p.copy() for p in opt]
                     self._rerender()
                 else:
@@ -444,13 +446,13 @@ class SubmapSLAM:
         if clouds:
             allx = np.concatenate([c[0] for c in clouds])
             ally = np.concatenate([c[1] for c in clouds])
-            grid.ensure(allx.min(), ally.min(), allx.max(), ally.max(), 4.0 * self.config.csm_sigma_m + 0.5)
+            grid.ensure(allx.min(), ally.min(), allx.max(), ally.max(), 4.0 * self.config.csm.sigma_m + 0.5)
             for xs, ys in clouds:
                 csm.stamp_points(grid.levels[0], xs, ys, grid.x0, grid.y0, self.res, self._kernels[0], self._r, 1)
             grid.rebuild_bounds()
         out = (grid.levels, grid.x0, grid.y0)
         self._cache[sm.index] = out
-        while len(self._cache) > self.config.loop_cache_submaps:
+        while len(self._cache) > self.config.loop.cache_submaps:
             self._cache.popitem(last=False)
         return out
 
@@ -460,50 +462,50 @@ class SubmapSLAM:
         here = self.poses[k]
         cands = []
         for sm in self.submaps:
-            if not sm.finished or self._path_m[k] - self._path_m[sm.nodes[-1]] < cfg.loop_min_separation_m:
+            if not sm.finished or self._path_m[k] - self._path_m[sm.nodes[-1]] < cfg.loop.min_separation_m:
                 continue  # a submap just left: the front end's own matches hold it
             xy = np.array([self.poses[j][:2] for j in sm.nodes]).mean(axis=0)
             d = math.hypot(xy[0] - here[0], xy[1] - here[1])
-            if d <= cfg.loop_max_distance_m:
+            if d <= cfg.loop.max_distance_m:
                 cands.append((d, sm))
         cands.sort(key=lambda c: c[0])
         n = 0
-        for _, sm in cands[:cfg.loop_max_candidates]:
+        for _, sm in cands[:cfg.loop.max_candidates]:
             levels, x0, y0 = self._levels_of(sm)
             if levels.shape[1] == 0:
                 continue
             anchor = self.poses[sm.anchor]
             pred = relative3(anchor, here)  # the scan's pose in the anchor's frame
-            found, x, y, th, cov, q = self._match(levels, x0, y0, pts, rr, pred, cfg.loop_search_xy_m,
-                                                  cfg.loop_search_theta_rad, 1.0, 1.0, False,
-                                                  cfg.loop_unique_margin, cfg.loop_angle_step_rad)
+            found, x, y, th, cov, q = self._match(levels, x0, y0, pts, rr, pred, cfg.loop.search_xy_m,
+                                                  cfg.loop.search_theta_rad, 1.0, 1.0, False,
+                                                  cfg.loop.unique_margin, cfg.loop.angle_step_rad)
             self.last_loop_quality = q
             self.last_loop_quality = q
-            if not found or q < cfg.loop_min_quality or self.last_spread_m > cfg.loop_max_spread_m:
+            if not found or q < cfg.loop.min_quality or self.last_spread_m > cfg.loop.max_spread_m:
                 continue  # poor, or ambiguous (a corridor, a repeated structure)
             # a best pose on the window's border is no peak: the true one may lie outside
-            edge = cfg.loop_search_xy_m - 3.0 * cfg.csm_sigma_m
+            edge = cfg.loop.search_xy_m - 3.0 * cfg.csm.sigma_m
             if abs(x - pred[0]) > edge or abs(y - pred[1]) > edge \
-                    or abs(wrap(th - pred[2])) > cfg.loop_search_theta_rad - math.radians(3.0):
+                    or abs(wrap(th - pred[2])) > cfg.loop.search_theta_rad - math.radians(3.0):
                 continue
             c = cov.copy()
-            c[0, 0] += cfg.loop_min_sigma_xy_m ** 2
-            c[1, 1] += cfg.loop_min_sigma_xy_m ** 2
-            c[2, 2] += cfg.loop_min_sigma_theta_rad ** 2
+            c[0, 0] += cfg.loop.min_sigma_xy_m ** 2
+            c[1, 1] += cfg.loop.min_sigma_xy_m ** 2
+            c[2, 2] += cfg.loop.min_sigma_theta_rad ** 2
             # innovation gate: the closure must agree with the graph's current estimate of the two
-            # poses within loop_gate_sigmas of their marginal position uncertainties plus its own
+            # poses within loop.gate_sigmas of their marginal position uncertainties plus its own
             # (after a first closure the graph knows where the robot is; an aliased second one many
             # sigmas off is not added at all, which no kernel scaled by the path's drift can ensure)
             rel_now = relative3(g.pose(sm.anchor), g.pose(k))
             innov = math.hypot(x - rel_now[0], y - rel_now[1])
             gate_var = g.position_variance(sm.anchor) + g.position_variance(k) + max(c[0, 0], c[1, 1])
-            if innov > cfg.loop_gate_sigmas * math.sqrt(gate_var):
+            if innov > cfg.loop.gate_sigmas * math.sqrt(gate_var):
                 self.n_gated_closures += 1
                 continue
             # the Cauchy kernel's scale: the drift the path between the two scans may have built up
             # (whitened by the closure's own position std), so that a true closure after a long
             # loop is not taken for an outlier, while one far beyond that drift is
-            drift = cfg.loop_drift_base_m + cfg.loop_drift_per_m * (self._path_m[k] - self._path_m[sm.anchor])
+            drift = cfg.loop.drift_base_m + cfg.loop.drift_per_m * (self._path_m[k] - self._path_m[sm.anchor])
             g.add_between(sm.anchor, k, np.array([x, y, th]), c, robust=True,
                           scale=drift / math.sqrt(max(c[0, 0], c[1, 1])))
             self.loop_constraints.append((sm.anchor, k))
