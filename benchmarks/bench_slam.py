@@ -35,10 +35,18 @@ import numpy as np  # noqa: E402
 from _slam_oracle import FollowerOracle, candidate_spread, refine_pose, sample_candidates, score_candidates  # noqa: E402
 from numba import njit  # noqa: E402
 
-from platoon_env.slam import estimators, fused  # noqa: E402
+from platoon_env.slam import fused  # noqa: E402
 from platoon_env.slam.config import preset  # noqa: E402
 from platoon_env.slam.estimators import FollowerSLAM  # noqa: E402
-from platoon_env.slam.kernels import candidates_region, scan_to_points  # noqa: E402
+from platoon_env.slam.fused import core as fused_core  # noqa: E402
+from platoon_env.slam.fused import emstore  # noqa: E402
+from platoon_env.slam.fused import merge as fmerge  # noqa: E402
+from platoon_env.slam.fused import refine as frefine  # noqa: E402
+from platoon_env.slam.fused import score as fscore  # noqa: E402
+from platoon_env.slam.fused import search as fsearch  # noqa: E402
+from platoon_env.slam.fused import state as fstate  # noqa: E402
+from platoon_env.slam.fused.state import em_arrays  # noqa: E402
+from platoon_env.slam.kernels import scan_to_points  # noqa: E402
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add  # noqa: E402
 from platoon_env.slam.scan import scan_points  # noqa: E402
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry  # noqa: E402
@@ -96,44 +104,38 @@ def _outputs(res) -> np.ndarray:
     return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in out])
 
 
-def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
-    cfg = preset(preset_name)
-    geometry, n, lead, fol, lodo, fodo, lscans, fscans = _scenario(scans)
+def _timed_run(cfg, scen, oracle: bool, check: list | None = None) -> tuple[list[float], FollowerSLAM]:
+    """Per-update times [s] of one run (the first update left out), with the outputs in ``check``."""
+    geometry, n, lead, fol, lodo, fodo, lscans, fscans = scen
+    f = _follower(cfg, geometry, lead, fol, oracle)
+    t = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        res = f.update(lscans[k], lodo[k], fscans[k], fodo[k])
+        t.append(time.perf_counter() - t0)
+        if check is not None:
+            check.append((_outputs(res), f.env_map.row0, f.env_map.col0, f.env_map.logodds.copy()))
+    return t[1:], f
 
-    def timed_run(oracle: bool, check: list | None = None) -> tuple[list[float], FollowerSLAM]:
-        f = _follower(cfg, geometry, lead, fol, oracle)
-        t = []
-        for k in range(n):
-            t0 = time.perf_counter()
-            res = f.update(lscans[k], lodo[k], fscans[k], fodo[k])
-            t.append(time.perf_counter() - t0)
-            if check is not None:
-                check.append((_outputs(res), f.env_map.row0, f.env_map.col0, f.env_map.logodds.copy()))
-        return t[1:], f
 
-    # warm-up (JIT, numba cache) and the bit-for-bit comparison of the two (the oracle has neither
-    # the guard nor the own-scan seeding: compared with both off)
+def _bit_identical(cfg, scen) -> bool:
+    """Warm-up (JIT, numba cache), then whether the kernel and the oracle give the same outputs and EM
+    after every update (the oracle has neither the guard nor the own-scan seeding: both off)."""
+    _timed_run(cfg, scen, True)
+    _timed_run(cfg, scen, False)
+    off = cfg.replace(seed_own_scan=False, **{"guard.enabled": False})
     ref_out: list = []
     new_out: list = []
-    timed_run(True, ref_out)
-    timed_run(False, new_out)
-    cfg_timed = cfg
-    cfg = cfg_timed.replace(seed_own_scan=False, **{"guard.enabled": False})
-    ref_out, new_out = [], []
-    timed_run(True, ref_out)
-    timed_run(False, new_out)
-    cfg = cfg_timed
-    same = all(np.array_equal(a[0], b[0]) and a[1:3] == b[1:3] and np.array_equal(a[3], b[3])
+    _timed_run(off, scen, True, ref_out)
+    _timed_run(off, scen, False, new_out)
+    return all(np.array_equal(a[0], b[0]) and a[1:3] == b[1:3] and np.array_equal(a[3], b[3])
                for a, b in zip(ref_out, new_out))
-    t_ref, t_new = [], []
-    for _ in range(repeats):
-        t_ref.append(statistics.median(timed_run(True)[0]))
-        t_new.append(statistics.median(timed_run(False)[0]))
-    ref_us, new_us = statistics.median(t_ref) * 1e6, statistics.median(t_new) * 1e6
 
-    # the fused update: GIL-free kernel vs the Python around it
+
+def _kernel_split(cfg, scen) -> tuple[float, float, FollowerSLAM]:
+    """``(kernel, Python, follower)``: medians [us] of the kernel call and of the rest of an update."""
     kernel_t: list[float] = []
-    orig = fused.slam_update
+    orig = fused_core.slam_update
 
     def kernel_timed(*a):
         t0 = time.perf_counter()
@@ -141,14 +143,26 @@ def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
         kernel_t.append(time.perf_counter() - t0)
         return r
 
-    estimators.fused.slam_update = kernel_timed
+    fused_core.slam_update = kernel_timed
     try:
-        upd_t, f = timed_run(False)
+        upd_t, f = _timed_run(cfg, scen, False)
     finally:
-        estimators.fused.slam_update = orig
-    kern_us = statistics.median(kernel_t[1:]) * 1e6
-    py_us = statistics.median(np.array(upd_t) - np.array(kernel_t[1:])) * 1e6
+        fused_core.slam_update = orig
+    return (statistics.median(kernel_t[1:]) * 1e6, statistics.median(np.array(upd_t) - np.array(kernel_t[1:])) * 1e6,
+            f)
 
+
+def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
+    cfg = preset(preset_name)
+    scen = _scenario(scans)
+    geometry, n = scen[0], scen[1]
+    same = _bit_identical(cfg, scen)
+    t_ref, t_new = [], []
+    for _ in range(repeats):
+        t_ref.append(statistics.median(_timed_run(cfg, scen, True)[0]))
+        t_new.append(statistics.median(_timed_run(cfg, scen, False)[0]))
+    ref_us, new_us = statistics.median(t_ref) * 1e6, statistics.median(t_new) * 1e6
+    kern_us, py_us, f = _kernel_split(cfg, scen)
     print(f"preset={preset_name}  scans={n}  beams={geometry.n_beams}  window={cfg.window_cells}^2  "
           f"candidates={cfg.search.n_candidates}x{cfg.search.rounds}  EM={f.env_map.shape}")
     print(f"FollowerSLAM.update (2 matches + 1 merge), median of {repeats} repeats x {n - 1} updates:")
@@ -157,24 +171,20 @@ def bench(preset_name: str, scans: int, repeats: int, threads: int) -> None:
     print(f"  outputs, MatchResults and EM of all {n} updates bit-identical: {'yes' if same else 'NO'}")
     print(f"  fused update = kernel {kern_us:.1f} us (GIL released, {100 * kern_us / (kern_us + py_us):.0f}%) + "
           f"Python {py_us:.1f} us (GIL held)")
-    _parts(cfg, geometry, f, lead, lscans, repeats)
+    _parts(cfg, geometry, f, scen[2][-1], scen[6][-1], repeats)
     if threads > 0:
-        _threads(cfg, geometry, n, lead, fol, lodo, fodo, lscans, fscans, threads)
+        _threads(cfg, scen, threads)
 
 
-def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
-    """The parts of both implementations, on the map built by a full run."""
-    em, core = f.env_map, f._core
-    k = lscans.shape[0] - 1
-    pose_g = f.grid_frame.to_grid(lead[k])
-    pts = scan_points(lscans[k], geometry, cfg)
-    inc = np.array([0.045, 0.0, 0.001])
-    s_xy, s_th = candidate_spread(inc, cfg.search)
+def _oracle_parts(cfg, geometry, em, scan, pose_g, repeats: int) -> dict[str, float]:
+    """The oracle's parts [us] on the map built by a full run."""
+    pts = scan_points(scan, geometry, cfg)
+    s_xy, s_th = candidate_spread(np.array([0.045, 0.0, 0.001]), cfg.search)
     cand = sample_candidates(pose_g, s_xy, s_th, cfg.search.n_candidates, np.random.default_rng(2), "halton")
     p_add = effective_p_add(cfg, geometry)
     mm = build_measurement_map(pts, pose_g, cfg, p_add)
-    ref = {
-        "scan_points (classify + project)": _median_us(lambda: scan_points(lscans[k], geometry, cfg), repeats, 200),
+    out = {
+        "scan_points (classify + project)": _median_us(lambda: scan_points(scan, geometry, cfg), repeats, 200),
         f"score {cfg.search.n_candidates} candidates (1 round)": _median_us(
             lambda: score_candidates(em, pts.hits_xy_m, cand, cfg), repeats, 200),
         "measurement map (eq. 1, ray tracing)": _median_us(
@@ -182,72 +192,100 @@ def _parts(cfg, geometry, f: FollowerSLAM, lead, lscans, repeats: int) -> None:
         "EM merge (eqs. 6-7)": _median_us(lambda: em.merge(mm), repeats, 200),
     }
     if cfg.refine.iterations > 0:
-        ref[f"refine (ICP, <= {cfg.refine.iterations} iterations)"] = _median_us(
+        out[f"refine (ICP, <= {cfg.refine.iterations} iterations)"] = _median_us(
             lambda: refine_pose(em, pts.hits_xy_m, pose_g, cfg), repeats, 50)
-    # the fused kernel's parts (internal functions, same arguments as inside slam_update)
-    fp, ip, g = core.fp, core.ip, f._leader_scan
-    nb = geometry.n_beams
-    cos, sin = g[fused.G_N:fused.G_N + nb], g[fused.G_N + nb:fused.G_N + 2 * nb]
-    rays, is_hit, frac, n_hits = scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.maps.free_on_no_return,
-                                                fp[fused.F_FREE_MARGIN], fp[fused.F_SURFACE_MARGIN])
-    hits = rays[:n_hits]
-    istate, addr, out = core.istate.copy(), core.addr.copy(), np.empty(3)
+    return out
+
+
+@njit(cache=True)
+def _loop_match(n, em, hits, motion, search, grid, scratch, counters, draws, guard):
+    s = 0.0
+    for _ in range(n):
+        s += fsearch.match(em, hits, motion, search, grid, scratch, counters, draws, guard).lam
+    return s
+
+
+@njit(cache=True)
+def _loop_score(n, em, pts, cand, grid, scratch, counters, motion):
+    region, col = fsearch._region(motion, 0.02, grid)
+    out = fscore.Scores(np.empty(cand.shape[0]), np.empty(cand.shape[0]), np.empty(cand.shape[0]))
+    for _ in range(n):
+        fscore.score(em, region, pts, cand, grid, scratch.tags, fscore.next_tags(scratch.tags, counters, grid.size,
+                                                                                  cand.shape[0]), col, out)
+    return out.lam[0]
+
+
+@njit(cache=True)
+def _loop_merge(n, em, rays, scanner, pose, grid, scratch, counters):
+    for _ in range(n):
+        em, _ = fmerge.merge_scan(em, rays, scanner, pose, grid, scratch, counters)
+    return em
+
+
+@njit(cache=True)
+def _loop_icp(n, em, hits, pose, res, refine):
+    s = 0.0
+    for _ in range(n):
+        s += frefine.icp(em, hits, pose[0], pose[1], pose[2], res, refine)[0]
+    return s
+
+
+def _fused_parts(f: FollowerSLAM, scan, pose_g, repeats: int) -> dict[str, float]:
+    """The kernel's parts [us] on the map built by a full run, each timed in a compiled loop (a call
+    from Python would add the typing of its named bundles to every call)."""
+    core, p = f._core, f._core.params
+    logodds, sums = em_arrays(core.state)
+    em = fstate.EMArrays(logodds.copy(), sums.copy(), emstore.rebuild_bits(logodds, np.float32(p.grid.l_occ)),
+                         emstore.rebuild_centroids(sums) if p.grid.has_sums else np.zeros((0, 0, 2)),
+                         f.env_map._origin.copy())
+    ld = core.leader
+    ends, is_hit, frac, n_hits = scan_to_points(scan, ld.cos, ld.sin, ld.mount_x, ld.mount_y, ld.min_range,
+                                                ld.max_range, p.grid.free_no_return, p.grid.free_margin,
+                                                p.grid.surface_margin)
+    hits = ends[:n_hits]
+    motion = fsearch.Motion(pose_g[0], pose_g[1], pose_g[2], 0.045, 0.0, 0.001)
     rng = np.random.default_rng(5)  # kept alive: the kernel draws through its state's address
-    addr[fused.A_RNG_FN], addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
-    halton = core.halton[:cfg.search.n_candidates - 1]
-    lo, h_em, w_em = em.logodds, em.shape[0], em.shape[1]
-    res, size = cfg.cell_size_m, cfg.window_cells
-    region = candidates_region(pose_g.reshape(1, 3), res, size, int(np.ceil(4.0 * s_xy / res)) + 1)
-    px, py = hits[:, 0] / res, hits[:, 1] / res
-    qbuf, lam = np.empty(px.size, np.int32), np.empty(cand.shape[0])
-    _, tag_shift, tag_rows = fused._tag_layout(size)
-    tags = np.zeros(tag_rows << tag_shift, np.int16)
-    fused._reset_tags(tags, size)
-    tag = [0]
-
-    cnt = np.empty(cand.shape[0])
-    exc = np.empty(cand.shape[0])
-
-    def score():
-        s_e_pre = np.empty((region[3] - size + 1, region[2] + 1), dtype=np.int64)
-        s_e_ok = np.zeros(region[3] - size + 1, dtype=np.bool_)
-        tag[0] += cand.shape[0]
-        fused._score(core.bits, h_em, w_em, em.row0, em.col0, *region, px, py, qbuf, cand, res, size, tags, tag[0],
-                     s_e_pre, s_e_ok, lam, cnt, exc)
-
-    em_copy = [lo.copy(), (em.hit_sums if em.hit_sums is not None else core.no_sums).copy(), core.bits.copy(),
-               core.cent.copy(), em._origin.copy(), core.work.copy()]
-
-    def merge():  # on a copy of the map, keeping the arrays it returns (grown once at most)
-        em_copy[0], em_copy[1], em_copy[2], em_copy[3], _ = fused._merge_scan(
-            rays, is_hit, frac, n_hits, g, g[fused.G_N + 2 * nb:], pose_g, em_copy[0], em_copy[1], em_copy[2],
-            em_copy[3], em_copy[4], em_copy[5], istate, fp, ip)
-
-    new = {
-        "scan classification (scan_to_points)": _median_us(
-            lambda: scan_to_points(lscans[k], cos, sin, g[0], g[1], g[2], g[3], cfg.maps.free_on_no_return,
-                                   fp[fused.F_FREE_MARGIN], fp[fused.F_SURFACE_MARGIN]), repeats, 200),
-        f"one match ({cfg.search.rounds} round(s), sampling + scoring + read-out)": _median_us(
-            lambda: fused._match(lo, core.bits, em.row0, em.col0, hits, *pose_g, *inc, fp[fused.F_XY_BASE],
-                                 fp[fused.F_TH_BASE], cfg.search.n_candidates, halton, fp, ip, core.work, istate,
-                                 addr[0], addr[1], addr[2], out, np.zeros(fused.N_VAR)), repeats, 100),
-        f"  score {cfg.search.n_candidates} candidates (1 round)": _median_us(score, repeats, 200),
-        "measurement map + EM merge (eqs. 1, 6-7)": _median_us(merge, repeats, 100),
+    draws = fsearch.Draws(*fused.rng_addresses(rng), fused.NDTRI_ADDRESS)
+    counters = core.counters.copy()
+    pts = fsearch._cell_points(hits, np.ones(n_hits, dtype=np.bool_), p.grid.res, p.grid.size)
+    s_xy, s_th = candidate_spread(np.array([0.045, 0.0, 0.001]), f.config.search)
+    cand = sample_candidates(pose_g, s_xy, s_th, p.search.n_candidates, np.random.default_rng(2), "halton")
+    em_merged = fstate.EMArrays(*(a.copy() for a in em))  # the merges change their map
+    args = {
+        f"one match ({p.search.rounds} round(s), sampling + scoring + read-out)": (
+            _loop_match, (em, hits, motion, p.search, p.grid, core.scratch, counters, draws, p.guard.enabled)),
+        f"  score {p.search.n_candidates} candidates (1 round)": (
+            _loop_score, (em, pts, cand, p.grid, core.scratch, counters, motion)),
+        "measurement map + EM merge (eqs. 1, 6-7)": (
+            _loop_merge, (em_merged, fmerge.Rays(ends, is_hit, frac, n_hits), ld, pose_g, p.grid, core.scratch,
+                          counters)),
     }
-    if cfg.refine.iterations > 0:
-        new[f"refine (ICP, <= {cfg.refine.iterations} iterations)"] = _median_us(
-            lambda: fused._icp(lo, core.cent, core.bits, em.row0, em.col0, hits, *pose_g, res, cfg.refine.search_cells,
-                               cfg.refine.max_pair_m, cfg.refine.iterations, cfg.refine.min_pairs), repeats, 20)
+    if p.refine.iterations > 0:
+        args[f"refine (ICP, <= {p.refine.iterations} iterations)"] = (
+            _loop_icp, (em, hits, pose_g, p.grid.res, p.refine))
+    out = {"scan classification (scan_to_points)": _median_us(
+        lambda: scan_to_points(scan, ld.cos, ld.sin, ld.mount_x, ld.mount_y, ld.min_range, ld.max_range,
+                               p.grid.free_no_return, p.grid.free_margin, p.grid.surface_margin), repeats, 200)}
+    for name, (loop, a) in args.items():
+        loop(1, *a)  # compiles
+        out[name] = _median_us(lambda: loop(50, *a), repeats, 1) / 50  # noqa: B023 (timed at once)
+    return out
+
+
+def _parts(cfg, geometry, f: FollowerSLAM, lead_pose, scan, repeats: int) -> None:
+    """The parts of both implementations, on the map built by a full run."""
+    pose_g = f.grid_frame.to_grid(lead_pose)
     print("  parts of the fused kernel:")
-    for name, us in new.items():
+    for name, us in _fused_parts(f, scan, pose_g, repeats).items():
         print(f"    {name:<58s} {us:8.1f} us")
     print("  parts of the test oracle:")
-    for name, us in ref.items():
+    for name, us in _oracle_parts(cfg, geometry, f.env_map, scan, pose_g, repeats).items():
         print(f"    {name:<58s} {us:8.1f} us")
 
 
-def _threads(cfg, geometry, n, lead, fol, lodo, fodo, lscans, fscans, threads: int) -> None:
+def _threads(cfg, scen, threads: int) -> None:
     """``threads`` followers (own generators, same scans), one after the other vs one thread each."""
+    geometry, n, lead, fol, lodo, fodo, lscans, fscans = scen
     def run(f):
         for k in range(n):
             f.update(lscans[k], lodo[k], fscans[k], fodo[k])

@@ -198,7 +198,8 @@ class LocalizationBatch:
 
                 slam = self.slam[e][f]
                 if slam is None:
-                    slam = FollowerSLAM(self.config.slam, self._geometry, rng=slam_rngs[f])
+                    # (every robot carries the same laser: the leader's broadcast scans and the own ones)
+                    slam = FollowerSLAM(self.config.slam, self._geometry, rng=slam_rngs[f], own_geometry=self._geometry)
                     self.slam[e][f] = slam
                 slam.reset(np.asarray(own_poses0[f], dtype=float), np.asarray(leader_pose0, dtype=float),
                            rng=slam_rngs[f])

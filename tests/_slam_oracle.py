@@ -32,6 +32,8 @@ from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SearchConfig, SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
 from platoon_env.slam.estimators import FollowerUpdate, SlamStep
+from platoon_env.slam.fused.refine import rigid_step
+from platoon_env.slam.fused.search import _cell_points as cell_points
 from platoon_env.slam.kernels import candidates_region, known_points_mask, lambda_from_sums, window_origin
 from platoon_env.slam.matching import MatchResult, halton_points
 from platoon_env.slam.measurement import build_measurement_map, effective_p_add
@@ -73,24 +75,6 @@ def occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr):
 
 
 @njit(cache=True)
-def _points_in_reach(points, res, size):
-    """The points in cell units that can fall in some window: within its half-diagonal + 1 cell."""
-    r_max = ((size // 2) + 1.0) * 1.4142135623730951
-    n_in = points.shape[0]
-    px = np.empty(n_in, dtype=np.float64)
-    py = np.empty(n_in, dtype=np.float64)
-    n_pts = 0
-    for p in range(n_in):
-        ux = points[p, 0] / res
-        uy = points[p, 1] / res
-        if ux * ux + uy * uy <= r_max * r_max:
-            px[n_pts] = ux
-            py[n_pts] = uy
-            n_pts += 1
-    return px[:n_pts], py[:n_pts]
-
-
-@njit(cache=True)
 def _distinct_cells(cells, qbuf, tag):
     """``(S_M, S_ME)``: distinct region cells among ``qbuf`` (-1: outside the window), tagged with
     ``tag`` in bits 1.., and how many of them are occupied (bit 0)."""
@@ -118,7 +102,8 @@ def score_in_region(cells, sat, region, points, candidates, res, size, tag0):
     half = size // 2
     lam = np.full(n_cand, -np.inf, dtype=np.float64)
     sums = np.full((3, n_cand), -1, dtype=np.int64)
-    px, py = _points_in_reach(points, res, size)
+    pts = cell_points(points, np.ones(points.shape[0], dtype=np.bool_), res, size)  # those that can fall in a window
+    px, py = pts.px, pts.py
     qbuf = np.empty(px.shape[0], dtype=np.int64)
     fsize = float(size)
     for k in range(n_cand):
@@ -400,17 +385,7 @@ def icp_to_centroids(logodds, sums, origin, l_occ, points, start, res, settings)
         n_pairs = n
         if n < min_pairs or n == 0:
             return x0, y0, th0, False, n
-        mpx, mpy, mqx, mqy = acc[0] / n, acc[1] / n, acc[2] / n, acc[3] / n
-        ang = math.atan2((acc[5] - n * mpx * mqy) - (acc[6] - n * mpy * mqx),
-                         (acc[4] - n * mpx * mqx) + (acc[7] - n * mpy * mqy))
-        ca = math.cos(ang)
-        sa = math.sin(ang)
-        tx = mqx - (ca * mpx - sa * mpy)
-        ty = mqy - (sa * mpx + ca * mpy)
-        nx = ca * x - sa * y + tx
-        ny = sa * x + ca * y + ty
-        step = math.hypot(nx - x, ny - y)
-        x, y, th = nx, ny, th + ang
+        x, y, th, ang, step = rigid_step(n, acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], x, y, th)
         if abs(ang) < 1e-6 and step < 1e-5:
             break
     return x, y, th, True, n_pairs

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from _slam_oracle import FollowerOracle
 
 from platoon_env.geometry import compose, relative
 from platoon_env.slam.config import SlamConfig, preset
@@ -143,12 +144,15 @@ def test_first_scan_initialises_the_em_at_the_initial_pose():
 
 
 # ---------------------------------------------------------------- follower
-def _follower_run(n=120, cfg=None, seed=0):
-    # The corridor world's walls lie on whole metres. Shift world and path with the EM grid
-    # (SlamConfig.grid_offset_m) so the walls keep their place relative to the cells whatever the
-    # offset: a world whose walls all share one sub-cell phase leaves λ flat over up to a cell and
-    # the result then depends on that phase (see the grid-offset test in test_slam_matching.py).
-    off = (cfg or SlamConfig()).grid_offset_m
+def _corridor(cfg, n, seed):
+    """``(world, lead, fol, lodo, fodo, rng)``: the corridor loop, the leader's and the follower's
+    path (the leader 1.5 m ahead, 4.5 cm per scan) and odometry, and the generator for the scans.
+
+    The corridor world's walls lie on whole metres. World and path are shifted with the EM grid
+    (SlamConfig.grid_offset_m) so the walls keep their place relative to the cells whatever the
+    offset: a world whose walls all share one sub-cell phase leaves λ flat over up to a cell and
+    the result then depends on that phase (see the grid-offset test in test_slam_matching.py)."""
+    off = cfg.grid_offset_m
     world = corridor_loop_world() + off
     rng = _rng(seed)
     path = loop_trajectory(0.045, 0.15) + np.array([off, off, 0.0])
@@ -156,6 +160,11 @@ def _follower_run(n=120, cfg=None, seed=0):
     lead, fol = path[gap:gap + n], path[:n]
     lodo = noisy_odometry(lead, rng, 0.01, 0.02, 0.005, 0.001, -0.015)
     fodo = noisy_odometry(fol, rng, 0.01, 0.02, 0.005, -0.001, 0.01)
+    return world, lead, fol, lodo, fodo, rng
+
+
+def _follower_run(n=120, cfg=None, seed=0):
+    world, lead, fol, lodo, fodo, rng = _corridor(cfg or SlamConfig(), n, seed)
     f = FollowerSLAM(cfg, GEOM, rng=_rng(seed + 1))
     f.reset(fol[0], lead[0])
     out = [f.update(cast_scan(world, a, GEOM, rng, 0.01), b, cast_scan(world, c, GEOM, rng, 0.01), d)
@@ -230,6 +239,53 @@ def test_follower_survives_a_lost_leader_message():
     assert f.leader_track.shape == (1, 3)
     with pytest.raises(ValueError, match="together"):
         f.update(_room_scan(lead0), None, _room_scan(own0), (0, 0, 0))
+
+
+#: a follower with another laser than its leader's: 180° / 361 beams, 20 m, mounted 5 cm ahead and
+#: 2 cm to the left, turned by 2° (the leader's: sim_geometry(), 270° / 1081 beams, 30 m)
+OWN_LASER = ScanGeometry.uniform(361, math.radians(180.0), 20.0, min_range_m=0.05, mount_xy_m=(0.05, 0.02),
+                                 mount_yaw_rad=math.radians(2.0))
+
+
+def _two_laser_run(cfg, n=150, seed=0):
+    world, lead, fol, lodo, fodo, rng = _corridor(cfg, n, seed)
+    scans = [(cast_scan(world, a, GEOM, rng, 0.01), cast_scan(world, c, OWN_LASER, rng, 0.01))
+             for a, c in zip(lead, fol)]
+    return lead, fol, lodo, fodo, scans
+
+
+@pytest.mark.parametrize("preset_name", ["paper", "improved"])
+def test_a_follower_with_another_laser_localises_itself_and_the_leader(preset_name):
+    cfg = preset(preset_name)
+    lead, fol, lodo, fodo, scans = _two_laser_run(cfg)
+    f = FollowerSLAM(cfg, GEOM, rng=_rng(1), own_geometry=OWN_LASER)
+    assert f.own_geometry is OWN_LASER and f.leader_geometry is GEOM
+    f.reset(fol[0], lead[0])
+    out = [f.update(ls, lo, fs, fo) for (ls, fs), lo, fo in zip(scans, lodo, fodo)]
+    el = np.hypot(*(np.array([r.leader_pose for r in out])[:, :2] - lead[:, :2]).T)
+    ef = np.hypot(*(np.array([r.own_pose for r in out])[:, :2] - fol[:, :2]).T)
+    dr = np.hypot(*(compose(fol[0], relative(fodo[0], fodo))[:, :2] - fol[:, :2]).T)
+    assert el.max() < 0.15 and ef.max() < 0.15 and ef.max() < 0.5 * dr.max(), (el.max(), ef.max(), dr.max())
+    assert sum(r.own_accepted for r in out[1:]) >= 0.95 * (len(out) - 1)
+    assert all(r.own_match.n_points <= OWN_LASER.n_beams for r in out[1:])
+
+
+def test_a_follower_with_another_laser_equals_the_oracle():
+    # the kernel reads each scan with its own laser (beams, range limits, mount, p_add of eq. 1)
+    cfg = SlamConfig().replace(seed_own_scan=False, **{"guard.enabled": False})
+    lead, fol, lodo, fodo, scans = _two_laser_run(cfg, n=40, seed=2)
+    runs = []
+    for make in (FollowerSLAM, FollowerOracle):
+        f = make(cfg, GEOM, rng=_rng(3), own_geometry=OWN_LASER)
+        f.reset(fol[0], lead[0])
+        rows = []
+        for k, ((ls, fs), lo, fo) in enumerate(zip(scans, lodo, fodo)):
+            r = f.update(None, None, fs, fo) if k % 9 == 4 else f.update(ls, lo, fs, fo)
+            rows.append(np.concatenate([r.leader_pose, r.own_pose] + [
+                [m.lam, m.accepted, m.n_points, *m.pose] for m in (r.leader_match, r.own_match) if m is not None]))
+        runs.append((rows, f.env_map.logodds.copy()))
+    assert all(np.array_equal(a, b) for a, b in zip(runs[0][0], runs[1][0]))
+    assert np.array_equal(runs[0][1], runs[1][1])
 
 
 def test_separate_follower_geometry():

@@ -17,6 +17,7 @@ from platoon_env.slam import fused
 from platoon_env.slam._se2 import wrap
 from platoon_env.slam.config import SlamConfig, preset
 from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
+from platoon_env.slam.fused import exact, search
 from platoon_env.slam.measurement import build_measurement_map
 from platoon_env.slam.scan import scan_points
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry
@@ -29,7 +30,7 @@ GEOM = sim_geometry()
 def _wrap_all(a):
     out = np.empty_like(a)
     for i in range(a.shape[0]):
-        out[i] = fused._wrap(a[i])
+        out[i] = exact.wrap(a[i])
     return out
 
 
@@ -37,7 +38,7 @@ def _wrap_all(a):
 def _hypot_all(a, b):
     out = np.empty_like(a)
     for i in range(a.shape[0]):
-        out[i] = fused._py_hypot(a[i], b[i])
+        out[i] = exact.py_hypot(a[i], b[i])
     return out
 
 
@@ -45,7 +46,7 @@ def _hypot_all(a, b):
 def _ndtri_all(fn, u):
     out = np.empty_like(u)
     for i in range(u.shape[0]):
-        out[i] = fused._call_double_of_double(fn, u[i])
+        out[i] = exact.call_double_of_double(fn, u[i])
     return out
 
 
@@ -53,7 +54,7 @@ def _ndtri_all(fn, u):
 def _draws(fn, state, n):
     out = np.empty(n)
     for i in range(n):
-        out[i] = fused._call_double_of_ptr(fn, state)
+        out[i] = exact.call_double_of_ptr(fn, state)
     return out
 
 
@@ -196,12 +197,12 @@ def test_scratch_counters_wrapping_around_change_nothing():
     b = []
     for k in range(len(ls)):
         if k == 5:
-            f._core.istate[fused.K_TAG] = fused.TAG_BORDER - 400  # the tags wrap within a few rounds ...
-            f._core.istate[fused.K_STAMP] = 2**31 - 5  # ... the free-cell stamps within a few merges
+            f._core.counters["tag"] = fused.TAG_BORDER - 400  # the tags wrap within a few rounds ...
+            f._core.counters["stamp"] = 2**31 - 5  # ... the free-cell stamps within a few merges
         res = f.update(ls[k], lodo[k], fs[k], fodo[k])
         em = f.env_map
         b.append((_outputs(res), em.row0, em.col0, em.logodds.copy(), em.hit_sums.copy()))
-    assert f._core.istate[fused.K_TAG] < fused.TAG_BORDER - 400 and f._core.istate[fused.K_STAMP] < 100
+    assert f._core.counters["tag"][0] < fused.TAG_BORDER - 400 and f._core.counters["stamp"][0] < 100
     _assert_same_runs(a, b)
 
 
@@ -266,7 +267,7 @@ def test_top_k_centroid_equals_the_oracles():
         lam[rng.random(n) < 0.2] = -np.inf
         k = int(rng.integers(1, 15))
         pose, ok = top_k_centroid(cand, lam, k)
-        ok2, x, y, th = fused._top_k_centroid(cand, lam, k, np.empty(n, dtype=np.int64))
+        ok2, x, y, th = search.top_k_centroid(cand, lam, k, np.empty(n, dtype=np.int64))
         assert ok == ok2 and np.array_equal(pose, [x, y, th]), case
 
 

@@ -31,12 +31,13 @@ Everything here is a small numba kernel; :mod:`platoon_env.slam.submaps` holds t
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
-__all__ = ["LEVEL_WIDTHS", "make_kernels", "log_table", "stamp_points", "search", "landscape", "score_pose",
-           "angular_step"]
+__all__ = ["LEVEL_WIDTHS", "Field", "Model", "Window", "Exclusion", "Lattice", "make_kernels", "log_table",
+           "stamp_points", "search", "landscape", "score_pose", "angular_step"]
 
 #: translation widths [cells] of the bound grids, finest first (level 0 is the likelihood field)
 LEVEL_WIDTHS = (1, 4, 16, 64)
@@ -168,173 +169,201 @@ def score_pose(grid, px, py, x, y, th, x0, y0, res, lut, weight):
     return weight * _sum(grid, ci, cj, 0, 0, lut), _quality(grid, ci, cj, 0, 0)
 
 
-@njit(cache=True)
-def search(levels, x0, y0, res, px, py, pred_x, pred_y, pred_th, win_cells, n_half_ang, dth, lut, weight,
-           inv_var_xy, inv_var_th, use_prior, min_score, ex_k, ex_i, ex_j, ex_cells, ex_steps):
-    """Exact branch-and-bound search of the best pose (module docstring).
+#: a stack of likelihood-field levels (``(L, H, W)`` uint8: level 0 the field, level ``l`` the bound
+#: grid of width ``4**l``) whose cell ``(i, j)`` starts at ``(x0 + j·res, y0 + i·res)``
+Field = namedtuple("Field", ["levels", "x0", "y0", "res"])
+#: a scan's score: ``weight · Σ lut[q]`` plus, with ``use_prior``, the Gaussian prior
+#: ``-½ (|t|² inv_var_xy + Δθ² inv_var_th)`` about the prediction
+Model = namedtuple("Model", ["lut", "weight", "inv_var_xy", "inv_var_th", "use_prior"])
+#: a search window: translations ``-cells .. cells`` cells in x and y, angles ``k·dth``, ``|k| <= n_half``
+Window = namedtuple("Window", ["cells", "n_half", "dth"])
+#: what a search leaves out: poses scoring at most ``min_score`` and, with ``cells >= 0``, those within
+#: ``cells`` cells and ``steps`` angle steps of lattice pose ``(k, i, j)`` (is the best one unique?)
+Exclusion = namedtuple("Exclusion", ["min_score", "k", "i", "j", "cells", "steps"])
+#: the depth-first stack of the branch and bound: score bound, level, angle, translations
+_Stack = namedtuple("_Stack", ["s", "l", "k", "i", "j"])
 
-    ``levels`` ``(L, H, W)`` uint8: level 0 the likelihood field, level ``l`` the bound grid of width
-    ``4**l``. Translations ``-win_cells .. win_cells`` cells in x and y around ``(pred_x, pred_y)``,
-    angles ``pred_th + k·dth`` for ``|k| <= n_half_ang``. Score: ``weight · Σ log_table`` plus, with
-    ``use_prior``, the Gaussian prior ``-½ (|t|² inv_var_xy + Δθ² inv_var_th)``. With ``ex_cells >= 0``
-    the poses within ``ex_cells`` cells and ``ex_steps`` angle steps of lattice pose ``(ex_k, ex_i,
-    ex_j)`` are left out (the second-best peak: is the best one unique?). Returns ``(found,
-    best_score, x, y, th, k, i, j)`` (found: some pose scored above ``min_score``; ``k, i, j`` its
-    lattice indices)."""
-    n_lv = levels.shape[0]
-    n = px.shape[0]
-    n_ang = 2 * n_half_ang + 1
-    ci = np.empty((n_ang, n), dtype=np.int64)
-    cj = np.empty((n_ang, n), dtype=np.int64)
+
+@njit(cache=True)
+def _angle_cells(field, px, py, pred, window, model):
+    """The points' cells at every angle of the window (translation 0) and the angles' prior terms."""
+    n_ang = 2 * window.n_half + 1
+    ci = np.empty((n_ang, px.shape[0]), dtype=np.int64)
+    cj = np.empty((n_ang, px.shape[0]), dtype=np.int64)
     ang_prior = np.zeros(n_ang)
     for k in range(n_ang):
-        da = (k - n_half_ang) * dth
-        _cells(px, py, pred_x, pred_y, pred_th + da, x0, y0, res, ci[k], cj[k])
-        if use_prior:
-            ang_prior[k] = -0.5 * da * da * inv_var_th
+        da = (k - window.n_half) * window.dth
+        _cells(px, py, pred[0], pred[1], pred[2] + da, field.x0, field.y0, field.res, ci[k], cj[k])
+        if model.use_prior:
+            ang_prior[k] = -0.5 * da * da * model.inv_var_th
+    return ci, cj, ang_prior
+
+
+@njit(cache=True)
+def _node_score(grid, ci, cj, ti, tj, width, window, model, res, ang_prior):
+    """The bound of the node of translations ``[ti, ti + width) x [tj, tj + width)`` (clipped to the
+    window) at one angle, from the bound grid of that width."""
+    sc = model.weight * _sum(grid, ci, cj, ti, tj, model.lut)
+    if model.use_prior:
+        sc += ang_prior + _prior_bound(ti, min(ti + width - 1, window.cells), res, model.inv_var_xy) \
+            + _prior_bound(tj, min(tj + width - 1, window.cells), res, model.inv_var_xy)
+    return sc
+
+
+@njit(cache=True)
+def _top_nodes(field, ci, cj, ang_prior, window, model):
+    """The stack, its top-level nodes scored and in ascending order (the best popped first), and
+    their number."""
+    n_lv = field.levels.shape[0]
     top = n_lv - 1
     w_top = 1 << (2 * top)
-    lo = -win_cells
-    n_t = (2 * win_cells) // w_top + 1
-    # DFS stack of (score bound, level, angle, ti, tj)
+    n_ang = ci.shape[0]
+    n_t = (2 * window.cells) // w_top + 1
     cap = n_ang * n_t * n_t + 64 * n_lv * 16
-    st_s = np.empty(cap)
-    st_l = np.empty(cap, dtype=np.int64)
-    st_k = np.empty(cap, dtype=np.int64)
-    st_i = np.empty(cap, dtype=np.int64)
-    st_j = np.empty(cap, dtype=np.int64)
-    # top-level nodes, scored, pushed in ascending order (best popped first)
+    st = _Stack(np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
     m = 0
     for k in range(n_ang):
         for a in range(n_t):
-            ti = lo + a * w_top
+            ti = -window.cells + a * w_top
             for b in range(n_t):
-                tj = lo + b * w_top
-                sc = weight * _sum(levels[top], ci[k], cj[k], ti, tj, lut)
-                if use_prior:
-                    t_hi_i = min(ti + w_top - 1, win_cells)
-                    t_hi_j = min(tj + w_top - 1, win_cells)
-                    sc += ang_prior[k] + _prior_bound(ti, t_hi_i, res, inv_var_xy) \
-                        + _prior_bound(tj, t_hi_j, res, inv_var_xy)
-                st_s[m] = sc
-                st_l[m] = top
-                st_k[m] = k
-                st_i[m] = ti
-                st_j[m] = tj
+                tj = -window.cells + b * w_top
+                st.s[m] = _node_score(field.levels[top], ci[k], cj[k], ti, tj, w_top, window, model, field.res,
+                                      ang_prior[k])
+                st.l[m] = top
+                st.k[m] = k
+                st.i[m] = ti
+                st.j[m] = tj
                 m += 1
-    order = np.argsort(st_s[:m])
-    st_s[:m] = st_s[:m][order]
-    st_l[:m] = st_l[:m][order]
-    st_k[:m] = st_k[:m][order]
-    st_i[:m] = st_i[:m][order]
-    st_j[:m] = st_j[:m][order]
-    best = min_score
-    found = False
-    bk = n_half_ang
-    bi = 0
-    bj = 0
-    ch_s = np.empty(16)
-    ch_i = np.empty(16, dtype=np.int64)
-    ch_j = np.empty(16, dtype=np.int64)
-    while m > 0:
-        m -= 1
-        sc = st_s[m]
-        if sc <= best:
-            continue
-        lv = st_l[m]
-        k = st_k[m]
-        ti = st_i[m]
-        tj = st_j[m]
-        if lv == 0:
-            if ex_cells >= 0 and abs(k - ex_k) <= ex_steps and abs(ti - ex_i) <= ex_cells \
-                    and abs(tj - ex_j) <= ex_cells:
-                continue
-            best = sc
-            found = True
-            bk = k
-            bi = ti
-            bj = tj
-            continue
-        cw = 1 << (2 * (lv - 1))
-        nc = 0
-        for a in range(4):
-            ci0 = ti + a * cw
-            if ci0 > win_cells:
-                break
-            for b in range(4):
-                cj0 = tj + b * cw
-                if cj0 > win_cells:
-                    break
-                s2 = weight * _sum(levels[lv - 1], ci[k], cj[k], ci0, cj0, lut)
-                if use_prior:
-                    s2 += ang_prior[k] + _prior_bound(ci0, min(ci0 + cw - 1, win_cells), res, inv_var_xy) \
-                        + _prior_bound(cj0, min(cj0 + cw - 1, win_cells), res, inv_var_xy)
-                if s2 > best:
-                    ch_s[nc] = s2
-                    ch_i[nc] = ci0
-                    ch_j[nc] = cj0
-                    nc += 1
-        # push children in ascending score order so that the best is popped first
-        for r in range(nc):
-            q = r
-            for u in range(r + 1, nc):
-                if ch_s[u] < ch_s[q]:
-                    q = u
-            ts = ch_s[r]
-            ch_s[r] = ch_s[q]
-            ch_s[q] = ts
-            t1 = ch_i[r]
-            ch_i[r] = ch_i[q]
-            ch_i[q] = t1
-            t2 = ch_j[r]
-            ch_j[r] = ch_j[q]
-            ch_j[q] = t2
-            if m >= cap:
-                break
-            st_s[m] = ch_s[r]
-            st_l[m] = lv - 1
-            st_k[m] = k
-            st_i[m] = ch_i[r]
-            st_j[m] = ch_j[r]
-            m += 1
-    return found, best, pred_x + bj * res, pred_y + bi * res, pred_th + (bk - n_half_ang) * dth, bk, bi, bj
+    order = np.argsort(st.s[:m])
+    st.s[:m] = st.s[:m][order]
+    st.l[:m] = st.l[:m][order]
+    st.k[:m] = st.k[:m][order]
+    st.i[:m] = st.i[:m][order]
+    st.j[:m] = st.j[:m][order]
+    return st, m
 
 
 @njit(cache=True)
-def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut, weight, pred_x, pred_y, pred_th,
-              inv_var_xy, inv_var_th, use_prior, out_cov, step=1):
-    """Posterior over the grid ``(bx, by, bth) + (i·step·res, j·step·res, k·dth)``, ``|i|, |j| <=
-    half_xy``, ``|k| <= half_th``: its weighted mean (returned as ``(x, y, th, quality at the
-    mean)``) and covariance (to ``out_cov`` ``(3, 3)``: x, y [m], θ [rad]), weights ``exp(score -
-    max)``. ``step > 1``: a coarse lattice over a wide window, to see how far the landscape is flat
-    (a corridor) or has other peaks (aliasing)."""
+def _push_children(field, ci, cj, ang_prior, window, model, st, m, node, best):
+    """Push the children of ``node = (level, k, ti, tj)`` that may beat ``best``, in ascending score
+    order so that the best is popped first; returns the stack's new size."""
+    lv, k, ti, tj = node
+    cw = 1 << (2 * (lv - 1))
+    ch_s = np.empty(16)
+    ch_i = np.empty(16, dtype=np.int64)
+    ch_j = np.empty(16, dtype=np.int64)
+    nc = 0
+    for a in range(4):
+        ci0 = ti + a * cw
+        if ci0 > window.cells:
+            break
+        for b in range(4):
+            cj0 = tj + b * cw
+            if cj0 > window.cells:
+                break
+            s2 = _node_score(field.levels[lv - 1], ci[k], cj[k], ci0, cj0, cw, window, model, field.res, ang_prior[k])
+            if s2 > best:
+                ch_s[nc] = s2
+                ch_i[nc] = ci0
+                ch_j[nc] = cj0
+                nc += 1
+    cap = st.s.shape[0]
+    for r in range(nc):  # selection sort of the children, ascending
+        q = r
+        for u in range(r + 1, nc):
+            if ch_s[u] < ch_s[q]:
+                q = u
+        ch_s[r], ch_s[q] = ch_s[q], ch_s[r]
+        ch_i[r], ch_i[q] = ch_i[q], ch_i[r]
+        ch_j[r], ch_j[q] = ch_j[q], ch_j[r]
+        if m >= cap:
+            break
+        st.s[m] = ch_s[r]
+        st.l[m] = lv - 1
+        st.k[m] = k
+        st.i[m] = ch_i[r]
+        st.j[m] = ch_j[r]
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def search(field, px, py, pred, window, model, excl):
+    """Exact branch-and-bound search of the best pose (module docstring) of the points ``(px, py)``
+    (robot frame) in ``window`` (:class:`Window`) around the prediction ``pred = (x, y, th)``,
+    scored by ``model`` (:class:`Model`), leaving out what ``excl`` says (:class:`Exclusion`).
+    Returns ``(found, best_score, x, y, th, k, i, j)`` (found: some pose scored above
+    ``excl.min_score``; ``k, i, j`` its lattice indices)."""
+    ci, cj, ang_prior = _angle_cells(field, px, py, pred, window, model)
+    st, m = _top_nodes(field, ci, cj, ang_prior, window, model)
+    best = excl.min_score
+    found = False
+    bk = window.n_half
+    bi = 0
+    bj = 0
+    while m > 0:
+        m -= 1
+        if st.s[m] <= best:
+            continue
+        lv, k, ti, tj = st.l[m], st.k[m], st.i[m], st.j[m]
+        if lv > 0:
+            m = _push_children(field, ci, cj, ang_prior, window, model, st, m, (lv, k, ti, tj), best)
+            continue
+        if excl.cells >= 0 and abs(k - excl.k) <= excl.steps and abs(ti - excl.i) <= excl.cells \
+                and abs(tj - excl.j) <= excl.cells:
+            continue
+        best = st.s[m]
+        found = True
+        bk, bi, bj = k, ti, tj
+    res = field.res
+    return found, best, pred[0] + bj * res, pred[1] + bi * res, pred[2] + (bk - window.n_half) * window.dth, bk, bi, bj
+
+
+#: the lattice of a landscape: ``(i·step·res, j·step·res, k·dth)`` about its centre, ``|i|, |j| <=
+#: half_xy``, ``|k| <= half_th``
+Lattice = namedtuple("Lattice", ["half_xy", "half_th", "dth", "step"])
+
+
+@njit(cache=True)
+def _landscape_scores(field, px, py, centre, lattice, model, pred):
+    """The posterior's log of every lattice pose about ``centre`` and its maximum."""
+    grid, res = field.levels[0], field.res
+    bx, by, bth = centre
+    half_xy, half_th, dth, step = lattice
     n = px.shape[0]
     ci = np.empty(n, dtype=np.int64)
     cj = np.empty(n, dtype=np.int64)
     nxy = 2 * half_xy + 1
-    nth = 2 * half_th + 1
-    sc = np.empty((nth, nxy, nxy))
+    sc = np.empty((2 * half_th + 1, nxy, nxy))
     mx = -np.inf
-    for k in range(nth):
+    for k in range(2 * half_th + 1):
         th = bth + (k - half_th) * dth
-        _cells(px, py, bx, by, th, x0, y0, res, ci, cj)
+        _cells(px, py, bx, by, th, field.x0, field.y0, res, ci, cj)
         for a in range(nxy):
             for b in range(nxy):
-                v = weight * _sum(grid, ci, cj, (a - half_xy) * step, (b - half_xy) * step, lut)
-                if use_prior:
-                    dx = bx + (b - half_xy) * step * res - pred_x
-                    dy = by + (a - half_xy) * step * res - pred_y
-                    da = th - pred_th
-                    v += -0.5 * ((dx * dx + dy * dy) * inv_var_xy + da * da * inv_var_th)
+                v = model.weight * _sum(grid, ci, cj, (a - half_xy) * step, (b - half_xy) * step, model.lut)
+                if model.use_prior:
+                    dx = bx + (b - half_xy) * step * res - pred[0]
+                    dy = by + (a - half_xy) * step * res - pred[1]
+                    da = th - pred[2]
+                    v += -0.5 * ((dx * dx + dy * dy) * model.inv_var_xy + da * da * model.inv_var_th)
                 sc[k, a, b] = v
                 if v > mx:
                     mx = v
+    return sc, mx
+
+
+@njit(cache=True)
+def _weighted_moments(sc, mx, lattice, res):
+    """``(Σw, Σw d, Σw d dᵀ)`` of the lattice offsets ``d``, weights ``exp(score - max)``."""
+    half_xy, half_th, dth, step = lattice
     sw = 0.0
     m = np.zeros(3)
     s2 = np.zeros((3, 3))
-    for k in range(nth):
-        for a in range(nxy):
-            for b in range(nxy):
+    for k in range(sc.shape[0]):
+        for a in range(sc.shape[1]):
+            for b in range(sc.shape[2]):
                 wgt = math.exp(sc[k, a, b] - mx)
                 d0 = (b - half_xy) * step * res
                 d1 = (a - half_xy) * step * res
@@ -349,6 +378,19 @@ def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut
                 s2[1, 1] += wgt * d1 * d1
                 s2[1, 2] += wgt * d1 * d2
                 s2[2, 2] += wgt * d2 * d2
+    return sw, m, s2
+
+
+@njit(cache=True)
+def landscape(field, px, py, centre, lattice, model, pred, out_cov):
+    """Posterior over the :class:`Lattice` about ``centre = (bx, by, bth)`` (level 0 of ``field``):
+    its weighted mean (returned as ``(x, y, th, quality at the mean)``) and covariance (to ``out_cov``
+    ``(3, 3)``: x, y [m], θ [rad]), weights ``exp(score - max)``. ``lattice.step > 1``: a coarse
+    lattice over a wide window, to see how far the landscape is flat (a corridor) or has other peaks
+    (aliasing)."""
+    res = field.res
+    sc, mx = _landscape_scores(field, px, py, centre, lattice, model, pred)
+    sw, m, s2 = _weighted_moments(sc, mx, lattice, res)
     for u in range(3):
         m[u] /= sw
     for u in range(3):
@@ -357,14 +399,18 @@ def landscape(grid, x0, y0, res, px, py, bx, by, bth, half_xy, half_th, dth, lut
             out_cov[u, v] = c
             out_cov[v, u] = c
     # a lattice pose stands for a cell: add the variance of a uniform error over one step
+    step, dth = lattice.step, lattice.dth
     out_cov[0, 0] += (step * res) ** 2 / 12.0
     out_cov[1, 1] += (step * res) ** 2 / 12.0
     out_cov[2, 2] += dth * dth / 12.0
-    x = bx + m[0]
-    y = by + m[1]
-    th = bth + m[2]
-    _cells(px, py, x, y, th, x0, y0, res, ci, cj)
-    return x, y, th, _quality(grid, ci, cj, 0, 0)
+    x = centre[0] + m[0]
+    y = centre[1] + m[1]
+    th = centre[2] + m[2]
+    n = px.shape[0]
+    ci = np.empty(n, dtype=np.int64)
+    cj = np.empty(n, dtype=np.int64)
+    _cells(px, py, x, y, th, field.x0, field.y0, res, ci, cj)
+    return x, y, th, _quality(field.levels[0], ci, cj, 0, 0)
 
 
 @njit(cache=True)

@@ -11,7 +11,6 @@ generator is locked during its update). ``ScanMatcherSLAM`` with ``SlamConfig.fr
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +19,7 @@ from platoon_env.slam import fused
 from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.matching import MatchResult, halton_points
+from platoon_env.slam.matching import MatchResult
 from platoon_env.slam.measurement import effective_p_add
 from platoon_env.slam.scan import ScanGeometry, scan_points
 
@@ -78,98 +77,23 @@ def _ranges(geometry: ScanGeometry, ranges_m) -> np.ndarray:
     return r if r.flags.writeable else r.copy()
 
 
-def _match_result(v: list, guard: bool) -> MatchResult:
-    """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (as a list; world
-    frame)."""
+def _match_result(row, guard: bool) -> MatchResult:
+    """The :class:`MatchResult` of one tracker's output (:class:`~platoon_env.slam.fused.OutRow`,
+    world frame)."""
     nan = math.nan
-    return MatchResult._of(np.array(v[fused.O_POSE:fused.O_POSE + 3]), np.array(v[fused.O_PRED:fused.O_PRED + 3]),
-                           v[fused.O_LAM], v[fused.O_LAM_PRED], v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]),
-                           int(v[fused.O_N_SCORED]), v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0,
-                           v[fused.O_SIGMA] if guard else nan, v[fused.O_QUALITY] if guard else nan,
-                           v[fused.O_REJECTED] != 0.0)
+    return MatchResult._of(np.array((row.x, row.y, row.th)), np.array((row.pred_x, row.pred_y, row.pred_th)), row.lam,
+                           row.lam_prediction, row.accepted != 0.0, int(row.n_points), int(row.n_scored),
+                           row.recovered != 0.0, row.refined != 0.0, row.sigma if guard else nan,
+                           row.quality if guard else nan, row.rejected != 0.0)
 
 
-class _FusedCore:
-    """What :func:`fused.slam_update` needs besides the scans, preallocated per estimator: packed
-    parameters, Halton points, the two trackers' state and output rows, scratch, the generator's C
-    interface (and its lock, held during the call). See :mod:`platoon_env.slam.fused`."""
+def _tracked_pose(row) -> np.ndarray:
+    """The tracked pose (world frame) of one tracker's output."""
+    return np.array((row.track_x, row.track_y, row.track_th))
 
-    def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
-        self.fp, self.ip = fused.pack_params(config)
-        halton = [halton_points(config.search.n_candidates - 1)]
-        if config.recovery.lambda_ratio > 0.0 or config.guard.enabled:
-            halton.append(halton_points(config.recovery_search.n_candidates - 1))
-        self.halton = np.ascontiguousarray(np.concatenate(halton))
-        self.tstate = np.zeros((2, fused.T_REC + config.recovery.history))
-        self.trk = self.tstate[:, :fused.T_OUT]  # views
-        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
-        self.istate = np.zeros(fused.N_ISTATE, dtype=np.int64)
-        self.addr = np.zeros(3, dtype=np.int64)
-        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
-        self.no_sums = np.zeros((0, 0, 3))
-        self.work = np.zeros(fused.work_size(config.window_cells), dtype=np.int32)
-        self.bits = np.zeros((0, 0), dtype=np.uint64)
-        self.cent = np.zeros((0, 0, 2))
-        self.em: EnvironmentalMap | None = None
-        self.init = [False, False]  # trackers initialised (mirrors tstate[:, 6])
-        self.set_rng(rng)
 
-    def set_rng(self, rng: np.random.Generator) -> None:
-        self.rng = rng  # keeps the bit generator (whose state the addresses point into) alive
-        self.addr[fused.A_RNG_FN], self.addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
-        lock = getattr(rng.bit_generator, "lock", None)
-        self.lock = lock if lock is not None else threading.Lock()
-
-    def __getstate__(self) -> dict:
-        # a copy (deepcopy, pickle) must draw from its own generator: the C addresses are
-        # re-taken from the copied generator, never copied
-        # (and the views into tstate are made anew)
-        state = self.__dict__.copy()
-        for key in ("lock", "trk", "out"):
-            del state[key]
-        state["addr"] = np.zeros_like(self.addr)
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.trk = self.tstate[:, :fused.T_OUT]
-        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
-        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
-        self.set_rng(self.rng)
-
-    def set_frame(self, frame: GridFrame) -> None:
-        self.fp[fused.F_FRAME_OFFSET] = frame.offset_m
-        self.fp[fused.F_FRAME_YAW] = frame.yaw_rad
-        self.fp[fused.F_FRAME_COS] = frame._c
-        self.fp[fused.F_FRAME_SIN] = frame._s
-
-    def clear(self, frame: GridFrame) -> None:
-        self.tstate[:] = 0.0
-        self.istate[fused.R_COUNT:] = 0  # the scratch tags and stamps keep counting up (never reused)
-        self.istate[fused.K_VERSION] = -1  # a new EM: the bitmap is rebuilt
-        self.init = [False, False]
-        self.set_frame(frame)
-
-    def run(self, em: EnvironmentalMap, merge_scan: bool, m_scan, m_ranges, m_odom, match_only: bool, o_scan,
-            o_ranges, o_odom) -> list:
-        """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM; returns the
-        two output rows as lists."""
-        sums = em._sums if em._sums is not None else self.no_sums
-        if em is not self.em:  # not the map the bitmap was built for
-            self.em = em
-            self.istate[fused.K_VERSION] = -1
-        with self.lock:
-            lo, sums, self.bits, self.cent, grew = fused.slam_update(
-                em._logodds, sums, self.bits, self.cent, em._origin, em._version, self.tstate, self.istate,
-                self.fp, self.ip, self.halton, self.work, self.addr, merge_scan, m_scan, m_ranges, m_odom,
-                match_only, o_scan, o_ranges, o_odom)
-        if grew:
-            em._adopt(lo, sums)
-        if merge_scan:
-            self.init[0] = True
-        if match_only:
-            self.init[1] = True
-        return self.out.tolist()
+def _scanner(config: SlamConfig, geometry: ScanGeometry):
+    return fused.scanner_of(geometry, effective_p_add(config, geometry), config.maps.p_hit_max)
 
 
 _NO_ODOM = np.zeros(3)
@@ -216,9 +140,10 @@ class ScanMatcherSLAM:
             from platoon_env.slam.submaps import SubmapSLAM
 
             self.submap_slam = SubmapSLAM(self.config, self.geometry)
-        self._core = _FusedCore(self.config, self._rng) if self.submap_slam is None else None
-        if self._core is not None:
-            self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.maps.p_hit_max)
+        self._core = None
+        if self.submap_slam is None:
+            scanner = _scanner(self.config, self.geometry)
+            self._core = fused.FusedCore(self.config, scanner, scanner, self._rng)
         self._initial = np.zeros(3)
         self.reset(np.zeros(3))
 
@@ -254,7 +179,7 @@ class ScanMatcherSLAM:
         if self.submap_slam is not None:
             return self.submap_slam.pose
         core = self._core
-        return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
+        return self.grid_frame.to_world(core.pose(0)) if core.init[0] else self._initial.copy()
 
     def update(self, ranges_m, odom_pose) -> SlamStep:
         """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
@@ -269,12 +194,11 @@ class ScanMatcherSLAM:
                 self.grid_frame = _initial_frame(self._initial, scan_points(r, self.geometry, self.config).hits_xy_m,
                                                  self.config)
                 core.set_frame(self.grid_frame)
-            core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
-        row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+            core.pose(0)[:] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
+        row = core.run(self.env_map, True, r, odom, False, r, _NO_ODOM)[0]
         guard = self.config.guard.enabled
-        sigma = (0.0 if first else row[fused.O_SIGMA]) if guard else math.nan
-        return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row, guard),
-                        sigma)
+        sigma = (0.0 if first else row.sigma) if guard else math.nan
+        return SlamStep(_tracked_pose(row), None if first else _match_result(row, guard), sigma)
 
     def _update_submaps(self, ranges_m, odom_pose) -> SlamStep:
         """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
@@ -347,10 +271,12 @@ class FollowerSLAM:
 
     Args:
         config: SLAM parameters (None: the paper's, ``SlamConfig()``).
-        leader_geometry: the leader's scanner.
+        leader_geometry: the scanner of the scans the leader broadcasts.
         rng: the generator candidate poses are drawn from (the update draws from its bit
             generator directly, exactly what ``rng.random()`` would return).
-        own_geometry: the follower's scanner (default: same as the leader's).
+        own_geometry: the follower's own scanner (default: the leader's). The two may differ in
+            everything (beam count, field of view, range limits, mount): each scan is read with its
+            own laser, and the p_add of eq. (1) follows each laser's beam spacing.
     """
 
     def __init__(self, config: SlamConfig | None, leader_geometry: ScanGeometry, *, rng: np.random.Generator,
@@ -360,12 +286,9 @@ class FollowerSLAM:
             else _check_geometry(own_geometry, "own_geometry")
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
-        self._leader_p_add = effective_p_add(self.config, self.leader_geometry)
-        self._core = _FusedCore(self.config, self._rng)
-        self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.maps.p_hit_max)
         # the own scan's p_add matters only for seed_own_scan (matching uses its returns alone)
-        self._own_scan = fused.scanner_params(self.own_geometry, effective_p_add(self.config, self.own_geometry),
-                                              self.config.maps.p_hit_max)
+        self._core = fused.FusedCore(self.config, _scanner(self.config, self.leader_geometry),
+                                     _scanner(self.config, self.own_geometry), self._rng)
         self.reset(np.zeros(3), np.zeros(3))
 
     def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
@@ -388,7 +311,7 @@ class FollowerSLAM:
 
     def _pose_of(self, t: int, pose0: np.ndarray) -> np.ndarray:
         core = self._core
-        return self.grid_frame.to_world(core.trk[t, :3]) if core.init[t] else pose0.copy()
+        return self.grid_frame.to_world(core.pose(t)) if core.init[t] else pose0.copy()
 
     @property
     def leader_pose(self) -> np.ndarray:
@@ -423,31 +346,29 @@ class FollowerSLAM:
                     hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
                     self.grid_frame = _initial_frame(self._leader0, hits, self.config)
                     core.set_frame(self.grid_frame)
-                core.trk[0, :3] = self.grid_frame.to_grid(self._leader0)
+                core.pose(0)[:] = self.grid_frame.to_grid(self._leader0)
         else:
             lead_r, lead_odom = own_r, _NO_ODOM
         own_odom = _odometry(own_odom_pose)
         if not core.init[1]:
             own_first = True
-            core.trk[1, :3] = self.grid_frame.to_grid(self._own0)
-        lead, own = core.run(self.env_map, have_leader, self._leader_scan, lead_r, lead_odom, True, self._own_scan,
-                             own_r, own_odom)
-        t0, t1 = fused.O_TRACK, fused.O_TRACK + 3
+            core.pose(1)[:] = self.grid_frame.to_grid(self._own0)
+        lead, own = core.run(self.env_map, have_leader, lead_r, lead_odom, True, own_r, own_odom)
         if have_leader:
-            self._track.append(np.array(lead[t0:t1]))
-        leader_pose = np.array(lead[t0:t1]) if core.init[0] else self._leader0.copy()
+            self._track.append(_tracked_pose(lead))
+        leader_pose = _tracked_pose(lead) if core.init[0] else self._leader0.copy()
         guard = self.config.guard.enabled
         own_sigma = lead_sigma = math.nan
         if guard:
-            own_sigma = 0.0 if own_first else own[fused.O_SIGMA]
+            own_sigma = 0.0 if own_first else own.sigma
             lead_sigma = self._leader_uncertainty(have_leader, leader_first, lead, lead_odom)
         self.last_update = FollowerUpdate(
-            leader_pose, np.array(own[t0:t1]),
+            leader_pose, _tracked_pose(own),
             None if not have_leader or leader_first else _match_result(lead, guard),
             None if own_first else _match_result(own, guard), own_sigma, lead_sigma)
         return self.last_update
 
-    def _leader_uncertainty(self, have_leader: bool, leader_first: bool, lead: list, lead_odom) -> float:
+    def _leader_uncertainty(self, have_leader: bool, leader_first: bool, lead, lead_odom) -> float:
         """1-sigma [m] of the newest leader estimate: the match's; with messages lost, grown by the
         distance the leader drove per scan in its last message, once per lost message."""
         if have_leader:
@@ -455,7 +376,7 @@ class FollowerSLAM:
                 self._leader_step_m = math.hypot(lead_odom[0] - self._leader_odom[0],
                                                  lead_odom[1] - self._leader_odom[1])
             self._leader_odom = np.array(lead_odom, dtype=np.float64)
-            self._leader_sigma = 0.0 if leader_first else lead[fused.O_SIGMA]
+            self._leader_sigma = 0.0 if leader_first else lead.sigma
             self._missed = 0
             return self._leader_sigma
         if self._leader_odom is None:  # no message yet: the known initial pose, and the leader may move

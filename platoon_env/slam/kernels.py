@@ -12,6 +12,7 @@ update, :mod:`platoon_env.slam.fused`, and the measurement map of :func:`measure
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -19,6 +20,12 @@ from numba import njit
 __all__ = [
     "scan_to_points",
     "window_origin",
+    "WindowPose",
+    "window_pose",
+    "cell_units",
+    "free_cells",
+    "hit_cells",
+    "stride_shift",
     "measurement_window",
     "merge_window",
     "lambda_from_sums",
@@ -129,89 +136,150 @@ def _clip_segment(u0, v0, u1, v1, size):
     return True, t0, t1
 
 
-@njit(cache=True)
-def measurement_window(x, y, theta, rays, is_hit, free_frac, sensor_x, sensor_y, res, size):
-    """Eq. (1) counts of one scan at pose ``(x, y, theta)`` on a ``size x size`` window.
+#: a pose in a window's continuous cell coordinates: cos and sin of its heading, its position and
+#: its sensor's (the window's cell (0, 0) spans [0, 1)²)
+WindowPose = namedtuple("WindowPose", ["c", "s", "xs", "ys", "su", "sv"])
 
-    The window is centred on the pose's cell (global origin from :func:`window_origin` with
-    ``half = size // 2``). Returns ``(row0, col0, hits, free)``: ``hits[i, j]`` = number n of returns
-    in the cell, ``free[i, j]`` = some beam passed through the cell (Amanatides-Woo traversal of
-    the continuous segment sensor → end point, clipped to the window; a return's own cell is not
-    marked). Only the first ``free_frac[k]`` of each segment is traversed (see
-    :func:`scan_to_points`). Eq. (1) then reads p = 0.5 + p_add·n where n > 0, p_min where free, 0.5 elsewhere.
-    """
-    half = size // 2
-    row0, col0 = window_origin(x, y, res, half)
-    hits = np.zeros((size, size), dtype=np.int32)
-    free = np.zeros((size, size), dtype=np.bool_)
+
+@njit(cache=True)
+def window_pose(x, y, theta, sensor_x, sensor_y, res, row0, col0):
+    """The pose ``(x, y, theta)`` [m] with its sensor at ``(sensor_x, sensor_y)`` (robot frame) in the
+    cell coordinates of the window whose cell (0, 0) is global cell ``(row0, col0)``."""
     c = math.cos(theta)
     s = math.sin(theta)
     xs = x / res - col0
     ys = y / res - row0
-    su = xs + (c * sensor_x - s * sensor_y) / res
-    sv = ys + (s * sensor_x + c * sensor_y) / res
-    for k in range(rays.shape[0]):
-        px = rays[k, 0] / res
-        py = rays[k, 1] / res
-        eu = xs + c * px - s * py
-        ev = ys + s * px + c * py
+    return WindowPose(c, s, xs, ys, xs + (c * sensor_x - s * sensor_y) / res, ys + (s * sensor_x + c * sensor_y) / res)
+
+
+@njit(cache=True)
+def cell_units(points, res):
+    """``(xs, ys)``: the points ``(n, 2)`` [m] in cell units, scaled before any rotation."""
+    n = points.shape[0]
+    px = np.empty(n)
+    py = np.empty(n)
+    for k in range(n):
+        px[k] = points[k, 0] / res
+        py[k] = points[k, 1] / res
+    return px, py
+
+
+@njit(cache=True)
+def _mark(stamps, free_list, n_free, idx, stamp):
+    if stamps[idx] != stamp:
+        stamps[idx] = stamp
+        free_list[n_free] = idx
+        return n_free + 1
+    return n_free
+
+
+@njit(cache=True)
+def free_cells(wp, pxs, pys, is_hit, free_frac, size, shift, stamps, stamp, free_list):
+    """The window cells (index ``(i << shift) | j``) a beam passed through, each listed once in
+    ``free_list`` (``stamps[idx] == stamp`` marks a listed cell); returns their number. The ray of
+    return k runs from the sensor to its end point ``(pxs[k], pys[k])`` (robot frame, cell units),
+    of which only the first ``free_frac[k]`` is traversed (see :func:`scan_to_points`), clipped to the
+    window (Amanatides-Woo traversal); a return's own cell is not free."""
+    hi_edge = size - 1e-9  # _clip_segment's window edge
+    c, s, xs, ys, su, sv = wp
+    n_free = 0
+    for k in range(pxs.shape[0]):
+        eu = xs + c * pxs[k] - s * pys[k]
+        ev = ys + s * pxs[k] + c * pys[k]
         f = free_frac[k]
         if f <= 0.0:
             continue
         if f < 1.0:
             eu = su + f * (eu - su)
             ev = sv + f * (ev - sv)
-        ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
-        if not ok:
-            continue
+        if 0.0 <= su <= hi_edge and 0.0 <= eu <= hi_edge and 0.0 <= sv <= hi_edge and 0.0 <= ev <= hi_edge:
+            t0 = 0.0  # the segment lies inside the window: what _clip_segment returns, without its divisions
+            t1 = 1.0
+        else:
+            ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
+            if not ok:
+                continue
         du = eu - su
         dv = ev - sv
-        au = su + t0 * du
-        av = sv + t0 * dv
-        bu = su + t1 * du
-        bv = sv + t1 * dv
-        end_inside = t1 >= 1.0
-        ends_in_return = is_hit[k] and f >= 1.0
-        j = _floor_int(au)
-        i = _floor_int(av)
-        je = _floor_int(bu)
-        ie = _floor_int(bv)
-        n_steps = abs(je - j) + abs(ie - i)
+        j = _floor_int(su + t0 * du)
+        i = _floor_int(sv + t0 * dv)
+        n_steps = abs(_floor_int(su + t1 * du) - j) + abs(_floor_int(sv + t1 * dv) - i)
         step_j = 1 if du > 0.0 else -1
         step_i = 1 if dv > 0.0 else -1
-        if du != 0.0:
-            t_delta_u = abs(1.0 / du)
-            t_max_u = ((j + 1 - su) / du) if du > 0.0 else ((j - su) / du)
-        else:
-            t_delta_u = np.inf
-            t_max_u = np.inf
-        if dv != 0.0:
-            t_delta_v = abs(1.0 / dv)
-            t_max_v = ((i + 1 - sv) / dv) if dv > 0.0 else ((i - sv) / dv)
-        else:
-            t_delta_v = np.inf
-            t_max_v = np.inf
+        t_delta_u = abs(1.0 / du) if du != 0.0 else np.inf
+        t_max_u = (((j + 1 - su) / du) if du > 0.0 else ((j - su) / du)) if du != 0.0 else np.inf
+        t_delta_v = abs(1.0 / dv) if dv != 0.0 else np.inf
+        t_max_v = (((i + 1 - sv) / dv) if dv > 0.0 else ((i - sv) / dv)) if dv != 0.0 else np.inf
         for _ in range(n_steps):
             if 0 <= i < size and 0 <= j < size:
-                free[i, j] = True
+                n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
             if t_max_u < t_max_v:
                 j += step_j
                 t_max_u += t_delta_u
             else:
                 i += step_i
                 t_max_v += t_delta_v
-        # last cell: free unless the ray ends there in a return
-        if not (end_inside and ends_in_return) and 0 <= i < size and 0 <= j < size:
-            free[i, j] = True
-    for k in range(rays.shape[0]):
+        # the last cell: free unless the ray ends there in a return
+        if not (t1 >= 1.0 and is_hit[k] and f >= 1.0) and 0 <= i < size and 0 <= j < size:
+            n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
+    return n_free
+
+
+@njit(cache=True)
+def hit_cells(wp, pxs, pys, is_hit, size, shift, counts, hit_list):
+    """The window cells (index ``(i << shift) | j``) holding returns: their counts added to
+    ``counts`` (all 0 on entry), each listed once in ``hit_list``; returns their number."""
+    n_hit = 0
+    for k in range(pxs.shape[0]):
         if not is_hit[k]:
             continue
-        px = rays[k, 0] / res
-        py = rays[k, 1] / res
-        j = _floor_int(xs + c * px - s * py)
-        i = _floor_int(ys + s * px + c * py)
+        j = _floor_int(wp.xs + wp.c * pxs[k] - wp.s * pys[k])
+        i = _floor_int(wp.ys + wp.s * pxs[k] + wp.c * pys[k])
         if 0 <= i < size and 0 <= j < size:
-            hits[i, j] += 1
+            idx = (i << shift) | j
+            if counts[idx] == 0:
+                hit_list[n_hit] = idx
+                n_hit += 1
+            counts[idx] += 1
+    return n_hit
+
+
+@njit(cache=True)
+def stride_shift(size):
+    """Smallest ``s`` with ``2**s >= size``: the row stride of window cell indices."""
+    s = 0
+    while (1 << s) < size:
+        s += 1
+    return s
+
+
+@njit(cache=True)
+def measurement_window(x, y, theta, rays, is_hit, free_frac, sensor_x, sensor_y, res, size):
+    """Eq. (1) counts of one scan at pose ``(x, y, theta)`` on a ``size x size`` window.
+
+    The window is centred on the pose's cell (global origin from :func:`window_origin` with
+    ``half = size // 2``). Returns ``(row0, col0, hits, free)``: ``hits[i, j]`` = number n of returns
+    in the cell, ``free[i, j]`` = some beam passed through the cell (:func:`free_cells`: the
+    Amanatides-Woo traversal of the continuous segment sensor → end point, clipped to the window; a
+    return's own cell is not marked). Eq. (1) then reads p = 0.5 + p_add·n where n > 0, p_min where
+    free, 0.5 elsewhere.
+    """
+    row0, col0 = window_origin(x, y, res, size // 2)
+    wp = window_pose(x, y, theta, sensor_x, sensor_y, res, row0, col0)
+    pxs, pys = cell_units(rays, res)
+    shift = stride_shift(size)
+    mask = (1 << shift) - 1
+    cells = np.empty(size * size, dtype=np.int32)
+    n_free = free_cells(wp, pxs, pys, is_hit, free_frac, size, shift, np.zeros(size << shift, dtype=np.int32), 1,
+                        cells)
+    free = np.zeros((size, size), dtype=np.bool_)
+    for t in range(n_free):
+        free[cells[t] >> shift, cells[t] & mask] = True
+    counts = np.zeros(size << shift, dtype=np.int32)
+    n_hit = hit_cells(wp, pxs, pys, is_hit, size, shift, counts, cells)
+    hits = np.zeros((size, size), dtype=np.int32)
+    for t in range(n_hit):
+        hits[cells[t] >> shift, cells[t] & mask] = counts[cells[t]]
     return row0, col0, hits, free
 
 

@@ -227,55 +227,61 @@ class SubmapSLAM:
         self.n_rerenders += 1
 
     # ------------------------------------------------------------------ search
-    def _match(self, levels, x0, y0, pts, ranges, pred, win_xy, win_th, sig_xy, sig_th, use_prior,
+    def _match(self, field: csm.Field, pts, ranges, pred, half_widths, sigmas, use_prior: bool,
                unique_margin: float = -1.0, min_dth: float = 0.0):
-        """``(found, x, y, th, cov, quality)`` of the best pose within the window (the landscape's
-        posterior mean and covariance). With ``unique_margin >= 0`` the match is found only if no
-        pose farther than ``3 csm.sigma_m`` / 3° from it scores within that margin of it."""
+        """``(found, x, y, th, cov, quality)`` of the best pose within ``half_widths = (xy [m], θ
+        [rad])`` of ``pred`` (the landscape's posterior mean and covariance), with the prior of
+        ``sigmas = (σ_xy, σ_θ)`` if ``use_prior``. With ``unique_margin >= 0`` the match is found only
+        if no pose farther than ``3 csm.sigma_m`` / 3° from it scores within that margin of it."""
         res = self.res
         dth = max(csm.angular_step(ranges, res, lo_rad=self.config.csm.min_angle_step_rad), min_dth)
         self._last_dth = dth
-        win_cells = max(1, int(math.ceil(win_xy / res)))
-        n_half = max(1, int(math.ceil(win_th / dth)))
-        w = self.config.csm.effective_points / max(1, pts.shape[0])
-        inv_xy = 1.0 / (sig_xy * sig_xy) if use_prior else 0.0
-        inv_th = 1.0 / (sig_th * sig_th) if use_prior else 0.0
+        window = csm.Window(max(1, int(math.ceil(half_widths[0] / res))), max(1, int(math.ceil(half_widths[1] / dth))),
+                            dth)
+        model = csm.Model(self._lut, self.config.csm.effective_points / max(1, pts.shape[0]),
+                          1.0 / (sigmas[0] * sigmas[0]) if use_prior else 0.0,
+                          1.0 / (sigmas[1] * sigmas[1]) if use_prior else 0.0, bool(use_prior))
         px = np.ascontiguousarray(pts[:, 0])
         py = np.ascontiguousarray(pts[:, 1])
-        found, best, bx, by, bth, bk, bi, bj = csm.search(
-            levels, x0, y0, res, px, py, pred[0], pred[1], pred[2], win_cells, n_half, dth, self._lut, w, inv_xy,
-            inv_th, use_prior, -np.inf, 0, 0, 0, -1, 0)
+        p3 = (float(pred[0]), float(pred[1]), float(pred[2]))
+        found, best, bx, by, bth, bk, bi, bj = csm.search(field, px, py, p3, window, model,
+                                                          csm.Exclusion(-np.inf, 0, 0, 0, -1, 0))
         if not found:
             return False, pred[0], pred[1], pred[2], None, 0.0
         self.last_margin = math.inf
         if unique_margin >= 0.0:
-            ex_cells = int(math.ceil(3.0 * self.config.csm.sigma_m / res))
-            ex_steps = int(math.ceil(math.radians(3.0) / dth))
-            other, second = csm.search(levels, x0, y0, res, px, py, pred[0], pred[1], pred[2], win_cells, n_half, dth,
-                                       self._lut, w, inv_xy, inv_th, use_prior, best - unique_margin, bk, bi, bj,
-                                       ex_cells, ex_steps)[:2]
+            excl = csm.Exclusion(best - unique_margin, bk, bi, bj, int(math.ceil(3.0 * self.config.csm.sigma_m / res)),
+                                 int(math.ceil(math.radians(3.0) / dth)))
+            other, second = csm.search(field, px, py, p3, window, model, excl)[:2]
             if other:
                 self.last_margin = best - second
                 return False, pred[0], pred[1], pred[2], None, 0.0
         cov = np.zeros((3, 3))
-        x, y, th, q = csm.landscape(levels[0], x0, y0, res, px, py, bx, by, bth, 3, 3, dth, self._lut, w, pred[0],
-                                    pred[1], pred[2], inv_xy, inv_th, use_prior, cov)
-        # the landscape over the whole window, on a 2-cell lattice: a flat direction (a corridor) or
-        # a second peak (aliasing) shows as a large position spread
-        wide = np.zeros((3, 3))
-        half = max(1, win_cells // 2)
-        csm.landscape(levels[0], x0, y0, res, px, py, pred[0] if use_prior else bx, pred[1] if use_prior else by,
-                      bth, half, 1, dth, self._lut, w, pred[0], pred[1], pred[2], inv_xy, inv_th, use_prior, wide, 2)
-        evals, evecs = np.linalg.eigh(wide[:2, :2])
-        self.last_spread_m = float(math.sqrt(max(evals[1], 0.0)))
-        if use_prior and self.config.guard.enabled \
-                and math.sqrt(max(evals[1], 0.0)) > self.config.csm.degenerate_sigma_m:
-            # degenerate (a corridor): correct only across the flat direction, keep the prediction along it
-            v = evecs[:, 0]
+        x, y, th, q = csm.landscape(field, px, py, (bx, by, bth), csm.Lattice(3, 3, dth, 1), model, p3, cov)
+        if self._degenerate(field, px, py, p3, (bx, by, bth), window, model, cov):
+            # a corridor: correct only across the flat direction, keep the prediction along it
+            v = self._flat_direction
             d = v[0] * (x - pred[0]) + v[1] * (y - pred[1])
             x, y = pred[0] + d * v[0], pred[1] + d * v[1]
-            cov[:2, :2] = wide[:2, :2]
         return True, x, y, wrap(th), cov, q
+
+    def _degenerate(self, field, px, py, pred, best, window, model, cov) -> bool:
+        """Whether the landscape over the whole window, on a 2-cell lattice (about the prediction
+        with the prior, else about the best pose), spreads farther than ``csm.degenerate_sigma_m``: a
+        flat direction (a corridor) or a second peak (aliasing). Only with the guard and the prior;
+        then ``cov`` takes that position spread and ``_flat_direction`` is set."""
+        wide = np.zeros((3, 3))
+        centre = (pred[0], pred[1], best[2]) if model.use_prior else best
+        csm.landscape(field, px, py, centre, csm.Lattice(max(1, window.cells // 2), 1, window.dth, 2), model, pred,
+                      wide)
+        evals, evecs = np.linalg.eigh(wide[:2, :2])
+        self.last_spread_m = float(math.sqrt(max(evals[1], 0.0)))
+        if model.use_prior and self.config.guard.enabled \
+                and math.sqrt(max(evals[1], 0.0)) > self.config.csm.degenerate_sigma_m:
+            self._flat_direction = evecs[:, 0]
+            cov[:2, :2] = wide[:2, :2]
+            return True
+        return False
 
     def _odometry_scale(self) -> tuple[float, float]:
         """Factors on the odometry model's ``(σ_xy, σ_θ)`` that fit this robot: from the taken
@@ -308,17 +314,7 @@ class SubmapSLAM:
         self._pts.append(pts)
         k = len(self.poses)
         if k == 0:
-            self._prev_odom = odom.copy()
-            pose = self._initial.copy()
-            self.poses.append(pose)
-            self._path_m.append(0.0)
-            self.inserted.append(True)
-            self._insert(0)
-            self.submaps.append(_Submap(0, 0))
-            if self.graph is not None:
-                self.graph.add_node(0, pose, prior_sigmas=(1e-3, 1e-3, 1e-4))
-                self.graph.update()
-            return SubmapStep(pose.copy(), 0.0, math.nan, False, False, False, 0, pose.copy())
+            return self._first_scan(odom)
         inc = relative3(self._prev_odom, odom)
         self._prev_odom = odom.copy()
         prev = self.poses[-1]
@@ -330,35 +326,10 @@ class SubmapSLAM:
         quality = 0.0
         cov = None
         est = pred
-        g = self.grid
         if pts.shape[0] >= max(1, cfg.search.min_valid_points):
-            win_xy = max(cfg.csm.window_sigmas * sig_xy, 2.0 * self.res)
-            win_th = cfg.csm.window_sigmas * sig_th
-            found, x, y, th, cov, quality = self._match(g.levels, g.x0, g.y0, pts, rr, pred, win_xy, win_th, sig_xy,
-                                                        sig_th, True)
-            # a best pose on the window's border is no peak: the true one may lie outside (or the
-            # map holds an alias there); the guard does not take it
-            on_border = abs(wrap(th - pred[2])) > win_th - self._last_dth \
-                or max(abs(x - pred[0]), abs(y - pred[1])) > win_xy - 2.0 * self.res
-            accepted = found and ((self._good(quality) and not on_border) or not cfg.guard.enabled)
-            if accepted:
-                est = np.array([x, y, th])
-            elif cfg.guard.enabled and self._rejects + 1 >= cfg.guard.recover_after:
-                wx, wth = cfg.csm.recover_xy_m, cfg.csm.recover_theta_rad
-                found, x, y, th, c2, q2 = self._match(g.levels, g.x0, g.y0, pts, rr, pred, wx, wth, wx, wth, True)
-                if found and self._good(q2, cfg.csm.recover_min_ratio):
-                    est, cov, quality, accepted, recovered = np.array([x, y, th]), c2, q2, True, True
+            est, cov, quality, accepted, recovered = self._front_end(pts, rr, pred, sig_xy, sig_th)
         if accepted:
-            self._rejects = 0
-            if not recovered:  # the odometry's error on this step, in units of the model's sigma
-                self._odo_res.append((math.hypot(est[0] - pred[0], est[1] - pred[1]) / model_xy,
-                                      abs(wrap(est[2] - pred[2])) / model_th))
-                if len(self._odo_res) > cfg.odometry.adapt_history:
-                    del self._odo_res[0]
-            self._recent.append(quality)
-            if len(self._recent) > cfg.recovery.history:
-                del self._recent[0]
-            self._var_xy = float(np.linalg.eigvalsh(cov[:2, :2])[-1])
+            self._taken(est, pred, cov, quality, (model_xy, model_th) if not recovered else None)
         else:
             self._rejects += 1
             self._var_xy += sig_xy * sig_xy
@@ -376,6 +347,58 @@ class SubmapSLAM:
             self._last_taken = k
         return SubmapStep(self.poses[-1].copy(), math.sqrt(self._var_xy), quality, accepted, not accepted, recovered,
                           n_loops, pred)
+
+    def _first_scan(self, odom: np.ndarray) -> SubmapStep:
+        """The first scan: taken at the initial pose, inserted, the first submap and graph node."""
+        self._prev_odom = odom.copy()
+        pose = self._initial.copy()
+        self.poses.append(pose)
+        self._path_m.append(0.0)
+        self.inserted.append(True)
+        self._insert(0)
+        self.submaps.append(_Submap(0, 0))
+        if self.graph is not None:
+            self.graph.add_node(0, pose, prior_sigmas=(1e-3, 1e-3, 1e-4))
+            self.graph.update()
+        return SubmapStep(pose.copy(), 0.0, math.nan, False, False, False, 0, pose.copy())
+
+    def _front_end(self, pts, rr, pred, sig_xy: float, sig_th: float):
+        """``(estimate, cov, quality, accepted, recovered)`` of the front end's match of a scan
+        (steps 2-3 of the module docstring), the prediction when not accepted."""
+        cfg = self.config
+        g = self.grid
+        field = csm.Field(g.levels, g.x0, g.y0, self.res)
+        win_xy = max(cfg.csm.window_sigmas * sig_xy, 2.0 * self.res)
+        win_th = cfg.csm.window_sigmas * sig_th
+        found, x, y, th, cov, quality = self._match(field, pts, rr, pred, (win_xy, win_th), (sig_xy, sig_th), True)
+        # a best pose on the window's border is no peak: the true one may lie outside (or the
+        # map holds an alias there); the guard does not take it
+        on_border = abs(wrap(th - pred[2])) > win_th - self._last_dth \
+            or max(abs(x - pred[0]), abs(y - pred[1])) > win_xy - 2.0 * self.res
+        if found and ((self._good(quality) and not on_border) or not cfg.guard.enabled):
+            return np.array([x, y, th]), cov, quality, True, False
+        if cfg.guard.enabled and self._rejects + 1 >= cfg.guard.recover_after:
+            wide = (cfg.csm.recover_xy_m, cfg.csm.recover_theta_rad)
+            found, x, y, th, c2, q2 = self._match(field, pts, rr, pred, wide, wide, True)
+            if found and self._good(q2, cfg.csm.recover_min_ratio):
+                return np.array([x, y, th]), c2, q2, True, True
+        return pred, cov, quality, False, False
+
+    def _taken(self, est, pred, cov, quality: float, model_sigmas) -> None:
+        """Bookkeeping of a taken match: the rejections in a row reset, the odometry's error on this
+        step in units of the model's sigmas (``model_sigmas``; None for a recovered match), the recent
+        qualities, the position variance."""
+        cfg = self.config
+        self._rejects = 0
+        if model_sigmas is not None:
+            self._odo_res.append((math.hypot(est[0] - pred[0], est[1] - pred[1]) / model_sigmas[0],
+                                  abs(wrap(est[2] - pred[2])) / model_sigmas[1]))
+            if len(self._odo_res) > cfg.odometry.adapt_history:
+                del self._odo_res[0]
+        self._recent.append(quality)
+        if len(self._recent) > cfg.recovery.history:
+            del self._recent[0]
+        self._var_xy = float(np.linalg.eigvalsh(cov[:2, :2])[-1])
 
     def _group(self, k: int) -> None:
         cfg = self.config
@@ -476,10 +499,9 @@ class SubmapSLAM:
                 continue
             anchor = self.poses[sm.anchor]
             pred = relative3(anchor, here)  # the scan's pose in the anchor's frame
-            found, x, y, th, cov, q = self._match(levels, x0, y0, pts, rr, pred, cfg.loop.search_xy_m,
-                                                  cfg.loop.search_theta_rad, 1.0, 1.0, False,
-                                                  cfg.loop.unique_margin, cfg.loop.angle_step_rad)
-            self.last_loop_quality = q
+            found, x, y, th, cov, q = self._match(csm.Field(levels, x0, y0, self.res), pts, rr, pred,
+                                                  (cfg.loop.search_xy_m, cfg.loop.search_theta_rad), (1.0, 1.0),
+                                                  False, cfg.loop.unique_margin, cfg.loop.angle_step_rad)
             self.last_loop_quality = q
             if not found or q < cfg.loop.min_quality or self.last_spread_m > cfg.loop.max_spread_m:
                 continue  # poor, or ambiguous (a corridor, a repeated structure)
