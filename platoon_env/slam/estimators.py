@@ -77,19 +77,14 @@ def _ranges(geometry: ScanGeometry, ranges_m) -> np.ndarray:
     return r if r.flags.writeable else r.copy()
 
 
-def _match_result(row, guard: bool) -> MatchResult:
-    """The :class:`MatchResult` of one tracker's output (:class:`~platoon_env.slam.fused.OutRow`,
+def _match_result(core, t: int, row, guard: bool) -> MatchResult:
+    """The :class:`MatchResult` of tracker ``t``'s output ``row`` (:class:`~platoon_env.slam.fused.OutRow`,
     world frame)."""
     nan = math.nan
-    return MatchResult._of(np.array((row.x, row.y, row.th)), np.array((row.pred_x, row.pred_y, row.pred_th)), row.lam,
+    return MatchResult._of(core.pose_of(t, fused.POSE), core.pose_of(t, fused.PREDICTION), row.lam,
                            row.lam_prediction, row.accepted != 0.0, int(row.n_points), int(row.n_scored),
                            row.recovered != 0.0, row.refined != 0.0, row.sigma if guard else nan,
                            row.quality if guard else nan, row.rejected != 0.0)
-
-
-def _tracked_pose(row) -> np.ndarray:
-    """The tracked pose (world frame) of one tracker's output."""
-    return np.array((row.track_x, row.track_y, row.track_th))
 
 
 def _scanner(config: SlamConfig, geometry: ScanGeometry):
@@ -198,7 +193,7 @@ class ScanMatcherSLAM:
         row = core.run(self.env_map, True, r, odom, False, r, _NO_ODOM)[0]
         guard = self.config.guard.enabled
         sigma = (0.0 if first else row.sigma) if guard else math.nan
-        return SlamStep(_tracked_pose(row), None if first else _match_result(row, guard), sigma)
+        return SlamStep(core.pose_of(0, fused.TRACK), None if first else _match_result(core, 0, row, guard), sigma)
 
     def _update_submaps(self, ranges_m, odom_pose) -> SlamStep:
         """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
@@ -355,17 +350,17 @@ class FollowerSLAM:
             core.pose(1)[:] = self.grid_frame.to_grid(self._own0)
         lead, own = core.run(self.env_map, have_leader, lead_r, lead_odom, True, own_r, own_odom)
         if have_leader:
-            self._track.append(_tracked_pose(lead))
-        leader_pose = _tracked_pose(lead) if core.init[0] else self._leader0.copy()
+            self._track.append(core.pose_of(0, fused.TRACK))
+        leader_pose = core.pose_of(0, fused.TRACK) if core.init[0] else self._leader0.copy()
         guard = self.config.guard.enabled
         own_sigma = lead_sigma = math.nan
         if guard:
             own_sigma = 0.0 if own_first else own.sigma
             lead_sigma = self._leader_uncertainty(have_leader, leader_first, lead, lead_odom)
         self.last_update = FollowerUpdate(
-            leader_pose, _tracked_pose(own),
-            None if not have_leader or leader_first else _match_result(lead, guard),
-            None if own_first else _match_result(own, guard), own_sigma, lead_sigma)
+            leader_pose, core.pose_of(1, fused.TRACK),
+            None if not have_leader or leader_first else _match_result(core, 0, lead, guard),
+            None if own_first else _match_result(core, 1, own, guard), own_sigma, lead_sigma)
         return self.last_update
 
     def _leader_uncertainty(self, have_leader: bool, leader_first: bool, lead, lead_odom) -> float:

@@ -76,7 +76,7 @@ class MatchResult:
             ``SlamConfig.guard``; NaN without it).
         quality: the guard's quality of the match (NaN without the guard): with the candidates
             front end, the z-score of the scan's support by the map at the match over the z-score the
-            best of that many candidates reaches by chance (>= 1: taken; ``fused._guard_test``); with
+            best of that many candidates reaches by chance (>= 1: taken; :mod:`platoon_env.slam.fused.guard`); with
             the correlative one, the mean likelihood-field value at the returns (0..1).
         rejected: the guard did not take the match (the pose is the prediction).
     """

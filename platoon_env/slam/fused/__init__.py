@@ -38,11 +38,11 @@ computation, besides the Python between them:
 
 from __future__ import annotations
 
-from platoon_env.slam.fused.core import FusedCore, OutRow
+from platoon_env.slam.fused.core import POSE, PREDICTION, TRACK, FusedCore, OutRow
 from platoon_env.slam.fused.exact import NDTRI_ADDRESS, rng_addresses
 from platoon_env.slam.fused.score import TAG_BORDER
 from platoon_env.slam.fused.state import KernelState, scanner_of
 from platoon_env.slam.fused.update import slam_update
 
-__all__ = ["FusedCore", "OutRow", "KernelState", "scanner_of", "slam_update", "NDTRI_ADDRESS", "rng_addresses",
-           "TAG_BORDER"]
+__all__ = ["FusedCore", "OutRow", "POSE", "PREDICTION", "TRACK", "KernelState", "scanner_of", "slam_update",
+           "NDTRI_ADDRESS", "rng_addresses", "TAG_BORDER"]

@@ -34,10 +34,12 @@ from platoon_env.slam.fused.state import (
 )
 from platoon_env.slam.fused.update import slam_update
 
-__all__ = ["FusedCore", "OutRow"]
+__all__ = ["FusedCore", "OutRow", "POSE", "PREDICTION", "TRACK"]
 
 #: one record of :data:`~.state.OUTPUT` as Python floats, by name (the fields are all float64)
 OutRow = namedtuple("OutRow", OUTPUT.names)
+#: the columns of the output poses, each the first of three consecutive fields (x, y, θ)
+POSE, PREDICTION, TRACK = (OUTPUT.names.index(name) for name in ("x", "pred_x", "track_x"))
 
 
 class FusedCore:
@@ -111,7 +113,7 @@ class FusedCore:
 
     def run(self, em, leader: bool, leader_ranges, leader_odom, own: bool, own_ranges, own_odom) -> list:
         """One :func:`~.update.slam_update` (GIL released inside), adopting a grown EM; returns the
-        two trackers' :class:`OutRow`."""
+        two trackers' :class:`OutRow` (their poses: :meth:`pose_of`)."""
         if em is not self.em or em._version != self._em_version:  # a new map, or arrays changed from Python
             if em is not self.em:
                 self.counters["em_version"] = -1
@@ -126,5 +128,11 @@ class FusedCore:
             self.init[0] = True
         if own:
             self.init[1] = True
-        return [OutRow._make(row) for row in self._out_rows.tolist()]
+        rows = self._out_rows.tolist()
+        return OutRow._make(rows[0]), OutRow._make(rows[1])
+
+    def pose_of(self, t: int, column: int) -> np.ndarray:
+        """A new ``(3,)`` array of the pose of tracker ``t``'s output at ``column`` (:data:`POSE`,
+        :data:`PREDICTION` or :data:`TRACK`; world frame), as the last update left it."""
+        return self._out_rows[t, column:column + 3].copy()
 
