@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from platoon_env._validate import ConfigError
 from platoon_env.config import EnvConfig
+from platoon_env.config._validate import ConfigError
 from platoon_env.slam._fields import domain_of
 from platoon_env.slam.config import (
     PRESETS,
@@ -224,10 +224,10 @@ def test_frozen_and_hashable():
     assert hash(c) == hash(SlamConfig()) and c.recovery_search is SlamConfig().recovery_search
 
 
-def test_the_v0_environment_turns_the_guard_and_the_seeding_off():
+def test_the_v0_environment_turns_the_guard_the_seeding_and_the_late_leader_start_off():
     slam = EnvConfig.v0().slam
-    assert not slam.guard.enabled and not slam.seed_own_scan
-    assert slam.replace(seed_own_scan=True, **{"guard.enabled": True}) == SlamConfig()
+    assert not slam.guard.enabled and not slam.seed_own_scan and not slam.leader_start_by_odometry
+    assert slam.replace(seed_own_scan=True, leader_start_by_odometry=True, **{"guard.enabled": True}) == SlamConfig()
 
 
 def test_logit():
@@ -241,7 +241,7 @@ def test_a_configuration_saved_with_single_level_names_is_sorted_into_the_stages
 
     from platoon_env.slam.config import nest_flat_fields
 
-    saved = Path(__file__).resolve().parents[1] / "policies" / "ppo_residual" / "config.json"
+    saved = Path(__file__).resolve().parents[1] / "training" / "policies" / "ppo_residual" / "config.json"
     flat = json.loads(saved.read_text())["env_config"]["slam"]
     assert "refine_iterations" in flat and flat["guard"] is True  # the single-level names
     nested = nest_flat_fields(flat)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import SHARED_DATA
 from _slam_oracle import FollowerOracle, ScanMatcherOracle
 
 from platoon_env.slam.config import SlamConfig
@@ -34,7 +35,7 @@ from platoon_env.slam.estimators import FollowerSLAM, ScanMatcherSLAM
 from platoon_env.slam.synthetic import cast_scan, corridor_loop_world, loop_trajectory, noisy_odometry, sim_geometry
 
 GOLDEN = Path(__file__).parent / "data" / "slam_golden.npz"
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = SHARED_DATA
 LOG_SCANS = 150
 
 

@@ -29,23 +29,11 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from platoon_env.config import EnvConfig
-from platoon_env.core import BOOL_INFO_FIELDS, INFO_FIELDS
+from platoon_env.core import make_generator
+from platoon_env.envs.spaces import action_space, observation_space
 from platoon_env.envs.vector import EpisodeSeeds, FollowerBatch
 
 __all__ = ["PlatoonVecEnv"]
-
-_BOOL = tuple(INFO_FIELDS.index(k) for k in BOOL_INFO_FIELDS)
-
-
-def _info_dicts(rows: np.ndarray) -> list[dict[str, Any]]:
-    out = []
-    for row in rows.tolist():
-        d = dict(zip(INFO_FIELDS, row))
-        for i in _BOOL:
-            d[INFO_FIELDS[i]] = bool(row[i])
-        out.append(d)
-    return out
-
 
 class PlatoonVecEnv(VecEnv):
     """``num_envs`` worlds x their followers as one SB3 ``VecEnv`` (see the module docstring).
@@ -55,7 +43,7 @@ class PlatoonVecEnv(VecEnv):
         config: an :class:`~platoon_env.config.EnvConfig`, or its fields as keywords.
         residual_scale: None (direct control) or the residual scale.
         episode_seeds: per-world episode seeds.
-        safety_shield: cap every entry's speed by the governor (:mod:`platoon_env.wrappers`).
+        safety_shield: cap every entry's speed by the governor (:mod:`platoon_env.envs.wrappers`).
 
     ``slots[j] = (world, agent name)`` says which follower entry ``j`` is; ``batch`` is the
     underlying :class:`~platoon_env.envs.vector.FollowerBatch` (``batch.core`` the simulator).
@@ -78,13 +66,16 @@ class PlatoonVecEnv(VecEnv):
         self.residual_scale = b.residual_scale
         self._actions: np.ndarray | None = None
         self._world_seeds: list[int | None] = [None] * self.n_worlds
-        super().__init__(self.n_worlds * self.n_followers, b.core.layout.space(), b.core.scaler.space())
+        super().__init__(self.n_worlds * self.n_followers, observation_space(b.core.layout), action_space())
 
     # ------------------------------------------------------------------ VecEnv API
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """World ``e`` is reset with ``seed + e`` at the next :meth:`reset` (returned per entry)."""
+        """World ``e`` is reset with ``seed + e`` at the next :meth:`reset` (returned per entry).
+        ``seed``: None (fresh entropy) or an integer >= 0, as for ``reset(seed=...)``; anything else
+        raises ``ValueError`` naming it, here rather than at the next reset."""
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
+        make_generator(seed)  # the check reset(seed=...) makes: ValueError unless an integer >= 0
         self._world_seeds = [int(seed) + e for e in range(self.n_worlds)]
         return [self._world_seeds[e] for e, _ in self.slots]
 
@@ -99,8 +90,10 @@ class PlatoonVecEnv(VecEnv):
     def _reset_infos(self, worlds: np.ndarray) -> list[dict[str, Any]]:
         """Info of every entry of ``worlds`` right after their reset, with ``episode_seed``."""
         f_n = self.n_followers
-        rows = self.batch.core.out.info[worlds].reshape(-1, len(INFO_FIELDS))
-        infos = _info_dicts(rows)
+        out = self.batch.core.out
+        n = worlds.size * f_n
+        infos = self.batch.info.dicts(out.record[worlds].reshape(n, -1), out.terms[worlds].reshape(n, -1),
+                                      out.ended_by[worlds].reshape(n))
         for i, info in enumerate(infos):
             info["episode_seed"] = self.batch.episode_seed[int(worlds[i // f_n])]
         return infos
@@ -122,7 +115,8 @@ class PlatoonVecEnv(VecEnv):
         term, stepped = out.terminated.copy(), out.stepped.copy()  # the auto-reset below overwrites them
         ended = term.any(axis=1) | ~b.core.live.any(axis=1)
         rewards = out.reward.reshape(-1).astype(np.float32)
-        infos = _info_dicts(out.info.reshape(-1, len(INFO_FIELDS)))
+        infos = b.info.dicts(out.record.reshape(self.num_envs, -1), out.terms.reshape(self.num_envs, -1),
+                             out.ended_by.reshape(self.num_envs))
         dones = np.repeat(ended, self.n_followers)
         final_obs = b.obs.copy()
         b.ended_worlds(ended)

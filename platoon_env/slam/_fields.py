@@ -3,7 +3,7 @@
 A field is declared with :func:`real`, :func:`interval`, :func:`count`, :func:`flag` or
 :func:`choice`, which keep its :class:`Domain` in the field's metadata; :func:`check_fields`
 validates every field of an instance against its domain and raises
-:class:`~platoon_env._validate.ConfigError` naming the field's full path and the value, e.g.
+:class:`~platoon_env.config._validate.ConfigError` naming the field's full path and the value, e.g.
 ``SlamConfig.search.spread_xy_base_m must be > 0, got 0.0``. A real number is always finite (no
 NaN, no infinity) and never a bool; an integer is a Python ``int`` (not a bool, not a float).
 """
@@ -14,7 +14,7 @@ import math
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-from platoon_env._validate import ConfigError
+from platoon_env.config._validate import ConfigError
 
 __all__ = ["Domain", "real", "interval", "count", "flag", "choice", "domain_of", "check_fields"]
 
@@ -69,8 +69,13 @@ class Domain:
         raise ConfigError(f"{path} must be {'<' if self.hi_open else '<='} {self.hi:g}{unit}, got {value!r}")
 
 
+#: key of a field's :class:`Domain` in its metadata; not the key of the specs' own domains
+#: (:func:`platoon_env.config._validate.domains`), whose tools expect their domain classes
+DOMAIN_KEY = "slam_domain"
+
+
 def _field(default: Any, domain: Domain) -> Any:
-    return field(default=default, metadata={"domain": domain})
+    return field(default=default, metadata={DOMAIN_KEY: domain})
 
 
 def real(default: float, *, gt: float | None = None, ge: float | None = None, lt: float | None = None,
@@ -103,7 +108,7 @@ def choice(default: str, choices: tuple[str, ...]) -> Any:
 
 def domain_of(f) -> Domain | None:
     """The :class:`Domain` of a dataclass field (None for a field declared otherwise)."""
-    return f.metadata.get("domain")
+    return f.metadata.get(DOMAIN_KEY)
 
 
 def check_fields(obj: Any, path: str) -> None:

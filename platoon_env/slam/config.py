@@ -125,8 +125,8 @@ from dataclasses import dataclass, field, fields, replace
 from functools import lru_cache
 from typing import Any, ClassVar
 
-from platoon_env import _validate as v
-from platoon_env._validate import ConfigError
+from platoon_env.config import _validate as v
+from platoon_env.config._validate import ConfigError
 from platoon_env.slam._fields import check_fields, choice, count, flag, interval, real
 
 __all__ = ["SlamConfig", "MapsConfig", "SearchConfig", "RecoveryConfig", "RefineConfig", "GuardConfig",
@@ -375,6 +375,9 @@ class SlamConfig(_Stage):
     em_margin_cells: int = count(100, ge=0, le=2000)  # [cells] extra room added on a side when the EM grows
     # --- the estimators
     seed_own_scan: bool = flag(True)  # a follower's first own scan is merged into its EM at its known pose
+    # a first leader message that arrives late (earlier ones lost) starts the map where the leader's
+    # odometry since its known initial pose says it was (False: at that initial pose)
+    leader_start_by_odometry: bool = flag(True)
     front_end: str = choice("candidates", FRONT_ENDS)  # the paper's sampled candidates | correlative (one robot)
     # --- the stages
     maps: MapsConfig = field(default_factory=MapsConfig)

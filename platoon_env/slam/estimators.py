@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from platoon_env.slam import fused
+from platoon_env.slam._se2 import compose3, relative3
 from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
@@ -176,10 +177,15 @@ class ScanMatcherSLAM:
         core = self._core
         return self.grid_frame.to_world(core.pose(0)) if core.init[0] else self._initial.copy()
 
-    def update(self, ranges_m, odom_pose) -> SlamStep:
-        """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan."""
+    def update(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
+        """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan.
+
+        ``odometry_known=False``: the odometry step since the previous scan is unknown (an
+        implausible jump of a logged odometry): the prediction is the previous pose, searched with
+        the recovery search's spread (``SlamConfig.recovery_search``; the correlative front end:
+        its ``csm.recover_*`` window), the uncertainty grown by that spread."""
         if self.submap_slam is not None:
-            return self._update_submaps(ranges_m, odom_pose)
+            return self._update_submaps(ranges_m, odom_pose, odometry_known)
         core = self._core
         r = _ranges(self.geometry, ranges_m)
         odom = _odometry(odom_pose)
@@ -190,16 +196,19 @@ class ScanMatcherSLAM:
                                                  self.config)
                 core.set_frame(self.grid_frame)
             core.pose(0)[:] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
-        row = core.run(self.env_map, True, r, odom, False, r, _NO_ODOM)[0]
+        if odometry_known or first:
+            row = core.run(self.env_map, True, r, odom, False, r, _NO_ODOM)[0]
+        else:
+            row = core.run_without_odometry(self.env_map, r, odom)
         guard = self.config.guard.enabled
         sigma = (0.0 if first else row.sigma) if guard else math.nan
         return SlamStep(core.pose_of(0, fused.TRACK), None if first else _match_result(core, 0, row, guard), sigma)
 
-    def _update_submaps(self, ranges_m, odom_pose) -> SlamStep:
+    def _update_submaps(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
         """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
         its quality (mean likelihood-field value at the returns, 0..1)."""
         first = not self.submap_slam.poses
-        st = self.submap_slam.update(_ranges(self.geometry, ranges_m), _odometry(odom_pose))
+        st = self.submap_slam.update(_ranges(self.geometry, ranges_m), _odometry(odom_pose), odometry_known)
         if first:
             return SlamStep(st.pose, None, 0.0)
         m = MatchResult._of(st.pose.copy(), st.prediction, st.quality, math.nan, st.accepted, 0, 0, st.recovered,
@@ -286,11 +295,16 @@ class FollowerSLAM:
                                      _scanner(self.config, self.own_geometry), self._rng)
         self.reset(np.zeros(3), np.zeros(3))
 
-    def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
+    def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None, *,
+              leader_odom0=None) -> None:
         """Forget the map. ``own_pose0`` and ``leader_pose0`` are the known poses, in the common
-        frame, at the first update (whose leader scan initialises the EM)."""
+        frame, at the first update (whose leader scan initialises the EM). ``leader_odom0``: the
+        leader's odometry reading when it was at ``leader_pose0``; given, the first leader message to
+        arrive is placed where the leader's odometry since says (with the first messages lost, the
+        leader may have set off; :attr:`platoon_env.config.CommsSpec.reliable_start` avoids that)."""
         self._own0 = as_pose(own_pose0, "own_pose0")
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
+        self._leader_odom0 = None if leader_odom0 is None else as_pose(leader_odom0, "leader_odom0")
         if rng is not None:
             self._rng = _check_rng(rng)
             self._core.set_rng(self._rng)
@@ -303,6 +317,12 @@ class FollowerSLAM:
         self._leader_odom: np.ndarray | None = None
         self._missed = 0  # leader messages lost since the newest
         self._core.clear(self.grid_frame)
+
+    def _leader_start(self, leader_odom) -> np.ndarray:
+        """The leader's pose when it sent the first message to arrive (odometry ``leader_odom``)."""
+        if self._leader_odom0 is None:
+            return self._leader0
+        return compose3(self._leader0, relative3(self._leader_odom0, _odometry(leader_odom)))
 
     def _pose_of(self, t: int, pose0: np.ndarray) -> np.ndarray:
         core = self._core
@@ -337,11 +357,12 @@ class FollowerSLAM:
             lead_odom = _odometry(leader_odom_pose)
             if not core.init[0]:
                 leader_first = True
+                start = self._leader_start(lead_odom)
                 if not core.init[1] and self.config.align_grid:  # the very first update
                     hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
-                    self.grid_frame = _initial_frame(self._leader0, hits, self.config)
+                    self.grid_frame = _initial_frame(start, hits, self.config)
                     core.set_frame(self.grid_frame)
-                core.pose(0)[:] = self.grid_frame.to_grid(self._leader0)
+                core.pose(0)[:] = self.grid_frame.to_grid(start)
         else:
             lead_r, lead_odom = own_r, _NO_ODOM
         own_odom = _odometry(own_odom_pose)

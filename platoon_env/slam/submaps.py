@@ -306,7 +306,10 @@ class SubmapSLAM:
         return True
 
     # ------------------------------------------------------------------ update
-    def update(self, ranges_m, odom_pose) -> SubmapStep:
+    def update(self, ranges_m, odom_pose, odometry_known: bool = True) -> SubmapStep:
+        """One scan (module docstring). ``odometry_known=False``: the odometry step since the previous
+        scan is unknown: the prediction is the previous pose and the search spans the recovery
+        window (``csm.recover_xy_m``, ``csm.recover_theta_rad``), a third of it the prior's sigma."""
         cfg = self.config
         odom = np.asarray(odom_pose, dtype=np.float64)
         self._ranges_log.append(np.array(ranges_m, dtype=np.float64))
@@ -315,13 +318,16 @@ class SubmapSLAM:
         k = len(self.poses)
         if k == 0:
             return self._first_scan(odom)
-        inc = relative3(self._prev_odom, odom)
+        inc = relative3(self._prev_odom, odom) if odometry_known else np.zeros(3)
         self._prev_odom = odom.copy()
         prev = self.poses[-1]
         pred = compose3(prev, inc)
         model_xy, model_th = odometry_sigmas(cfg, inc)
         sxy, sth = self._odometry_scale()
         sig_xy, sig_th = model_xy * sxy, model_th * sth
+        if not odometry_known:
+            sig_xy = cfg.csm.recover_xy_m / cfg.csm.window_sigmas
+            sig_th = cfg.csm.recover_theta_rad / cfg.csm.window_sigmas
         accepted = recovered = False
         quality = 0.0
         cov = None
@@ -329,7 +335,8 @@ class SubmapSLAM:
         if pts.shape[0] >= max(1, cfg.search.min_valid_points):
             est, cov, quality, accepted, recovered = self._front_end(pts, rr, pred, sig_xy, sig_th)
         if accepted:
-            self._taken(est, pred, cov, quality, (model_xy, model_th) if not recovered else None)
+            # the odometry's error on this step, in units of the model's sigmas (none without a step)
+            self._taken(est, pred, cov, quality, (model_xy, model_th) if not recovered and odometry_known else None)
         else:
             self._rejects += 1
             self._var_xy += sig_xy * sig_xy

@@ -31,6 +31,7 @@ from platoon_env.slam.fused.state import (
     params_of,
     scratch_of,
     set_frame,
+    set_params,
 )
 from platoon_env.slam.fused.update import slam_update
 
@@ -40,6 +41,7 @@ __all__ = ["FusedCore", "OutRow", "POSE", "PREDICTION", "TRACK"]
 OutRow = namedtuple("OutRow", OUTPUT.names)
 #: the columns of the output poses, each the first of three consecutive fields (x, y, θ)
 POSE, PREDICTION, TRACK = (OUTPUT.names.index(name) for name in ("x", "pred_x", "track_x"))
+_NO_ODOM = np.zeros(3)  # the odometry of a tracker that does not run
 
 
 class FusedCore:
@@ -130,6 +132,18 @@ class FusedCore:
             self.init[1] = True
         rows = self._out_rows.tolist()
         return OutRow._make(rows[0]), OutRow._make(rows[1])
+
+    def run_without_odometry(self, em, ranges, odom) -> OutRow:
+        """:meth:`run` of tracker 0 alone for a scan whose odometry step is unknown: a zero increment
+        (its stored odometry set to ``odom``), searched with the recovery search's base spreads in
+        place of the search's (which also grow the guard's variance); returns tracker 0's row."""
+        self.trackers["odom"][0] = odom
+        p = self.params
+        set_params(self.state, p._replace(search=p.search._replace(xy_base=p.wide.xy_base, th_base=p.wide.th_base)))
+        try:
+            return self.run(em, True, ranges, odom, False, ranges, _NO_ODOM)[0]
+        finally:
+            set_params(self.state, p)
 
     def pose_of(self, t: int, column: int) -> np.ndarray:
         """A new ``(3,)`` array of the pose of tracker ``t``'s output at ``column`` (:data:`POSE`,

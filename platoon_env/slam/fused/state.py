@@ -39,7 +39,8 @@ from platoon_env.slam.matching import halton_points
 
 __all__ = ["Grid", "Search", "Recovery", "Guard", "Refine", "Params", "Frame", "Scanner", "EMArrays", "Scratch",
            "TRACKER", "OUTPUT", "COUNTERS", "RNG", "KernelState", "params_of", "frame_of", "scanner_of",
-           "scratch_of", "hit_logit_table", "new_state", "set_frame", "attach_em", "em_arrays", "tag_layout"]
+           "scratch_of", "hit_logit_table", "new_state", "set_frame", "set_params", "attach_em", "em_arrays",
+           "tag_layout"]
 
 # ---------------------------------------------------------------------------- parameters
 #: the grid and the EM: cell size [m], window cells, b_E threshold (a float32 value), clamps and
@@ -206,6 +207,11 @@ def new_state(params, frame, leader, own, em, trackers, recent, out, scratch, co
 @njit(cache=True)
 def set_frame(state, frame):
     state.frame = frame
+
+
+@njit(cache=True)
+def set_params(state, params):
+    state.params = params
 
 
 @njit(cache=True)
