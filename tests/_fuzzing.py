@@ -3,7 +3,7 @@
 Each draw samples an :class:`EnvConfig`: every field of every nested spec is, with probability
 ``P_CHANGE``, drawn from the domain the spec declares (:func:`platoon_env.config._validate.domains`:
 its ends, a uniform and a log-uniform draw, the default); fields without a declared domain (the
-SLAM configuration's) are perturbed around their default; string choices are read from the
+SLAM configuration's, its stages' included) are perturbed around their default; string choices are read from the
 validator's own error message. The top-level fields (scenario, localisation, followers, periods)
 are drawn from the modes and ranges of :class:`EnvConfig`. A draw that a check refuses must be
 refused with a :class:`ConfigError` when the configuration or the env is built, and is counted;
@@ -166,17 +166,25 @@ class Draw:
 
 
 @functools.cache
-def _fields(cls: type) -> tuple[tuple[dataclasses.Field, ...], dict[str, Any], float]:
-    """The fields of ``cls`` with a default, their domains and the chance to draw each: ``P_CHANGE``
-    for declared domains, about ``UNDECLARED_DRAWN`` fields per draw for the others."""
+def _fields(cls: type) -> tuple[tuple[dataclasses.Field, ...], dict[str, Any], float, dict[str, type]]:
+    """The fields of ``cls`` with a default, their domains, the chance to draw each and, for a spec
+    that declares no domains, its nested dataclasses (SlamConfig's stages). The chance is
+    ``P_CHANGE`` for declared domains, else about ``UNDECLARED_DRAWN`` fields per draw of the spec
+    and its stages together."""
     dom = domains(cls)
     own = tuple(f for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING)
-    p = P_CHANGE if dom else min(P_CHANGE, UNDECLARED_DRAWN / max(len(own), 1))
-    return own, dom, p
+    stages = {} if dom else {f.name: f.default_factory for f in dataclasses.fields(cls)
+                             if dataclasses.is_dataclass(f.default_factory)}
+    n = len(own) + sum(len(_fields(stage)[0]) for stage in stages.values())
+    p = P_CHANGE if dom else min(P_CHANGE, UNDECLARED_DRAWN / max(n, 1))
+    return own, dom, p, stages
 
 
-def draw_spec_fields(cls: type, rng: np.random.Generator, drawn: dict[str, str]) -> dict[str, Any]:
-    own, dom, p = _fields(cls)
+def draw_spec_fields(cls: type, rng: np.random.Generator, drawn: dict[str, str],
+                     p_stage: float | None = None) -> dict[str, Any]:
+    """Fields of ``cls`` drawn (a stage of an undeclared spec: each with its spec's chance ``p_stage``)."""
+    own, dom, p, stages = _fields(cls)
+    p = p if p_stage is None else p_stage
     out: dict[str, Any] = {}
     for f, u in zip(own, rng.random(len(own))):
         if u >= p:
@@ -187,6 +195,10 @@ def draw_spec_fields(cls: type, rng: np.random.Generator, drawn: dict[str, str])
             value, part = perturb(f.default, rng, string_choices(cls, f.name) if isinstance(f.default, str) else ())
         out[f.name] = value
         drawn[f"{cls.__name__}.{f.name}"] = part
+    for name, stage in stages.items():
+        sub = draw_spec_fields(stage, rng, drawn, p)
+        if sub:
+            out[name] = stage(**sub)  # a ConfigError here is a refused draw of the spec (draw_spec)
     return out
 
 
@@ -195,8 +207,8 @@ def draw_spec(cls: type, rng: np.random.Generator, drawn: dict[str, str], reject
     own fields) is counted in ``rejected`` and drawn again (at most ``SPEC_ATTEMPTS`` times)."""
     for _ in range(SPEC_ATTEMPTS):
         part: dict[str, str] = {}
-        kw = draw_spec_fields(cls, rng, part)
         try:
+            kw = draw_spec_fields(cls, rng, part)
             cls(**kw)
         except ConfigError as exc:
             rejected[_field_of(str(exc))] += 1

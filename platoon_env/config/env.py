@@ -181,7 +181,7 @@ class EnvConfig:
         fields.setdefault("motion", MotionNoise.off())
         fields["comms"] = replace(fields.get("comms", CommsSpec()), reliable_start=False)
         slam = fields.get("slam", SlamConfig())
-        fields["slam"] = replace(slam, guard=False, seed_own_scan=False, leader_start_by_odometry=False)
+        fields["slam"] = slam.replace(seed_own_scan=False, leader_start_by_odometry=False, **{"guard.enabled": False})
         obs = fields.get("observation", ObservationConfig())
         fields["observation"] = replace(obs, safety=False)
         return cls(**fields)

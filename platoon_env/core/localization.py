@@ -232,7 +232,8 @@ class LocalizationBatch:
 
                 slam = self.slam[e][f]
                 if slam is None:
-                    slam = FollowerSLAM(self.config.slam, self._geometries[f][1], rng=slam_rngs[f])
+                    lead_geometry, own_geometry = self._geometries[f]
+                    slam = FollowerSLAM(self.config.slam, lead_geometry, rng=slam_rngs[f], own_geometry=own_geometry)
                     self.slam[e][f] = slam
                 # odometry reads the true poses at the reset: the leader's reading then is its pose
                 lead0 = np.asarray(leader_pose0, dtype=float)
