@@ -32,17 +32,15 @@ TARGET_RAYS_PER_S = 15e6
 
 
 @njit(cache=True)
-def _old_kernel_only(dist, res, ox, oy, sensors, cos_b, sin_b, max_range_m, circles, out_r, out_h):
+def _old_kernel_only(caster, sensors, cos_b, sin_b, max_range_m, circles, out_r, out_h):
     for i in range(sensors.shape[0]):
-        cast_scans(dist, res, ox, oy, sensors[i], cos_b, sin_b, max_range_m, circles[i], out_r, out_h)
+        cast_scans(caster, sensors[i], cos_b, sin_b, max_range_m, circles[i], out_r, out_h)
 
 
 @njit(cache=True)
-def _new_kernel_only(opaque, segments, family_start, dist, sweep_limit, res, ox, oy, sensors, cos_b, sin_b,
-                     max_range_m, circles, out_r, out_h):
+def _new_kernel_only(caster, sensors, cos_b, sin_b, max_range_m, circles, out_r, out_h):
     for i in range(sensors.shape[0]):
-        cast_scans_fast(opaque, segments, family_start, dist, sweep_limit, res, ox, oy, sensors[i], cos_b, sin_b,
-                        max_range_m, circles[i], out_r, out_h)
+        cast_scans_fast(caster, sensors[i], cos_b, sin_b, max_range_m, circles[i], out_r, out_h)
 
 
 def main() -> int:
@@ -60,8 +58,7 @@ def main() -> int:
         caster = build_caster(m.blocked, m.resolution_m, m.origin_xy_m)
         build_times.append(time.perf_counter() - t0)
     build_s = statistics.median(build_times)
-    dist = distance_field(m)
-    ox, oy = m.origin_xy_m
+    marcher = caster._replace(dist=distance_field(m))  # the reference marcher on the map's distance field
     radii = np.full(3, 0.25)
     sets = []
     for si in np.linspace(4.0, route.length_m - 1.0, args.poses):
@@ -75,8 +72,8 @@ def main() -> int:
         circles = np.column_stack([poses[:, 0], poses[:, 1], np.broadcast_to(radii, (n,))])
         ranges = np.empty((n, spec.n_beams))
         hits = np.empty((n, spec.n_beams), dtype=np.int64)
-        cast_scans(dist, m.resolution_m, ox, oy, lidar.sensor_poses(poses), lidar._cos_b, lidar._sin_b,
-                   spec.max_range_m, np.ascontiguousarray(circles), ranges, hits)
+        cast_scans(marcher, lidar.sensor_poses(poses), lidar._cos_b, lidar._sin_b, spec.max_range_m,
+                   np.ascontiguousarray(circles), ranges, hits)
         return ranges, hits
 
     def new_scan_true(poses):
@@ -97,10 +94,10 @@ def main() -> int:
     cos_b, sin_b = lidar._cos_b, lidar._sin_b
 
     def old_kernel():
-        _old_kernel_only(dist, m.resolution_m, ox, oy, sensors, cos_b, sin_b, spec.max_range_m, circles, out_r, out_h)
+        _old_kernel_only(marcher, sensors, cos_b, sin_b, spec.max_range_m, circles, out_r, out_h)
 
     def new_kernel():
-        _new_kernel_only(*caster, sensors, cos_b, sin_b, spec.max_range_m, circles, out_r, out_h)
+        _new_kernel_only(caster, sensors, cos_b, sin_b, spec.max_range_m, circles, out_r, out_h)
 
     old_kernel()
     new_kernel()

@@ -36,9 +36,9 @@ blocked = np.ascontiguousarray(occ.blocked, dtype=np.uint8)
 ox, oy = occ.origin_xy_m
 for x in (2.0 ** 62, -2.0 ** 62, 1e300, -1e300, math.nan, math.inf, -math.inf, 9.2e18 * occ.resolution_m):
     for sx, sy in ((x, 5.0), (5.0, x), (x, x)):
-        cast_scan(*caster, sx, sy, 0.3, cos_b, sin_b, 30.0, circles, -1, ranges, hits)
+        cast_scan(caster, sx, sy, 0.3, cos_b, sin_b, 30.0, circles, -1, ranges, hits)
         assert np.all(ranges <= 30.0) or np.isnan(x), (sx, sy)
-        cast_rays_reference(dist, occ.resolution_m, ox, oy, sx, sy, cos_b, sin_b, 30.0, circles, -1, ranges, hits)
+        cast_rays_reference(caster._replace(dist=dist), sx, sy, cos_b, sin_b, 30.0, circles, -1, ranges, hits)
         assert disc_hits_grid(blocked, occ.resolution_m, ox, oy, sx, sy, 0.25), (sx, sy)
 print("OK")
 """

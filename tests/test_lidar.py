@@ -138,21 +138,19 @@ def test_golden_scan_on_the_lab_floor():
 # same hit ids, on real maps (fast path: uniform beam fan) and for any beam set (general path).
 
 @njit(cache=True)
-def _reference_scan(dist, res, ox, oy, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, out_r, out_h):
+def _reference_scan(caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, out_r, out_h):
     """The reference caster, rotating the beams exactly as cast_scans does, with any skip_circle."""
     ct = math.cos(theta)
     st = math.sin(theta)
     cos_a = ct * cos_b - st * sin_b
     sin_a = st * cos_b + ct * sin_b
-    cast_rays_reference(dist, res, ox, oy, sx, sy, cos_a, sin_a, max_range_m, circles, skip, out_r, out_h)
+    cast_rays_reference(caster, sx, sy, cos_a, sin_a, max_range_m, circles, skip, out_r, out_h)
 
 
 @njit(parallel=True)
 def _scans_in_prange(caster, poses, cos_b, sin_b, circles, out_r, out_h):
     for i in prange(poses.shape[0]):
-        cast_scan(caster.opaque, caster.segments, caster.family_start, caster.dist, caster.sweep_limit,
-                  caster.resolution_m, caster.origin_x_m, caster.origin_y_m, poses[i, 0], poses[i, 1], poses[i, 2],
-                  cos_b, sin_b, 30.0, circles, -1, out_r[i], out_h[i])
+        cast_scan(caster, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1, out_r[i], out_h[i])
 
 
 class _Pair:
@@ -172,10 +170,9 @@ class _Pair:
         nb = cos_b.shape[0]
         r_new, h_new = np.empty(nb), np.empty(nb, dtype=np.int64)
         r_ref, h_ref = np.empty(nb), np.empty(nb, dtype=np.int64)
-        cast_scan(*self.caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, r_new, h_new)
-        ox, oy = self.map.origin_xy_m
-        _reference_scan(self.dist_walk if walk else self.dist, self.map.resolution_m, ox, oy, sx, sy, theta, cos_b,
-                        sin_b, max_range_m, circles, skip, r_ref, h_ref)
+        cast_scan(self.caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip, r_new, h_new)
+        _reference_scan(self.caster._replace(dist=self.dist_walk if walk else self.dist), sx, sy, theta, cos_b, sin_b,
+                        max_range_m, circles, skip, r_ref, h_ref)
         return r_new, h_new, r_ref, h_ref
 
     def compare(self, sx, sy, theta, cos_b, sin_b, circles, skip, max_range_m=30.0, walk=False):
@@ -336,7 +333,7 @@ def _one_beam(occ, sx, sy, c, s, circles=None, max_range_m=30.0):
     circles = np.zeros((0, 3)) if circles is None else np.asarray(circles, dtype=float)
     pair.compare(sx, sy, 0.0, np.array([c]), np.array([s]), circles, -1, max_range_m, walk=True)
     r, h = np.empty(1), np.empty(1, dtype=np.int64)
-    cast_scan(*pair.caster, sx, sy, 0.0, np.array([c]), np.array([s]), max_range_m, circles, -1, r, h)
+    cast_scan(pair.caster, sx, sy, 0.0, np.array([c]), np.array([s]), max_range_m, circles, -1, r, h)
     return r[0], h[0]
 
 
@@ -446,7 +443,7 @@ def test_cast_scan_runs_in_prange_loops():
     _scans_in_prange(caster, poses, cos_b, sin_b, circles, out_r, out_h)
     for i in range(64):
         r, h = np.empty(a.size), np.empty(a.size, dtype=np.int64)
-        cast_scan(*caster, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1, r, h)
+        cast_scan(caster, poses[i, 0], poses[i, 1], poses[i, 2], cos_b, sin_b, 30.0, circles, -1, r, h)
         np.testing.assert_array_equal(out_r[i], r)
         np.testing.assert_array_equal(out_h[i], h)
 
@@ -474,10 +471,10 @@ def test_ragged_maps_are_marched_and_match_the_reference():
         n_cand = _front_slices(default.segments, default.family_start, gx, gy, 600.0, slices)
         marched += n_cand > default.sweep_limit * cos_b.size
         r, h = np.empty(cos_b.size), np.empty(cos_b.size, dtype=np.int64)
-        cast_scan(*default, sx, sy, theta, cos_b, sin_b, 30.0, circles, skip, r, h)
+        cast_scan(default, sx, sy, theta, cos_b, sin_b, 30.0, circles, skip, r, h)
         r_ref, h_ref = np.empty(cos_b.size), np.empty(cos_b.size, dtype=np.int64)
-        _reference_scan(pair.dist, ragged.resolution_m, *ragged.origin_xy_m, sx, sy, theta, cos_b, sin_b, 30.0,
-                        circles, skip, r_ref, h_ref)
+        _reference_scan(pair.caster._replace(dist=pair.dist), sx, sy, theta, cos_b, sin_b, 30.0, circles, skip, r_ref,
+                        h_ref)
         if n_cand > default.sweep_limit * cos_b.size:
             np.testing.assert_array_equal(r, r_ref)
         else:

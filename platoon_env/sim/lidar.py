@@ -32,10 +32,11 @@ NO_ROBOT = -1  # hit id of a beam that hit a wall or nothing
 
 
 @njit(cache=True)
-def cast_scans(dist, resolution_m, origin_x_m, origin_y_m, sensors, cos_b, sin_b, max_range_m, circles,
-               out_ranges, out_hit_ids):
+def cast_scans(caster, sensors, cos_b, sin_b, max_range_m, circles, out_ranges, out_hit_ids):
     """One scan per sensor pose ``sensors[n] = (x, y, theta)`` with beam directions given by
-    ``cos_b, sin_b`` in the sensor frame; sensor ``n`` ignores circle ``n`` (its own body)."""
+    ``cos_b, sin_b`` in the sensor frame, by the reference marcher on the grid and distance field
+    of ``caster`` (a :class:`~platoon_env.sim.raycast.Caster`); sensor ``n`` ignores circle ``n``
+    (its own body)."""
     nb = cos_b.shape[0]
     cos_a = np.empty(nb)
     sin_a = np.empty(nb)
@@ -45,8 +46,8 @@ def cast_scans(dist, resolution_m, origin_x_m, origin_y_m, sensors, cos_b, sin_b
         for k in range(nb):
             cos_a[k] = ct * cos_b[k] - st * sin_b[k]
             sin_a[k] = st * cos_b[k] + ct * sin_b[k]
-        cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sensors[n, 0], sensors[n, 1], cos_a, sin_a,
-                            max_range_m, circles, n, out_ranges[n], out_hit_ids[n])
+        cast_rays_reference(caster, sensors[n, 0], sensors[n, 1], cos_a, sin_a, max_range_m, circles, n, out_ranges[n],
+                            out_hit_ids[n])
 
 
 cast_rays = cast_rays_reference  # the name this kernel had before the angular-sweep caster
@@ -97,7 +98,7 @@ class Lidar:
         circles[:, 2] = radii_m
         ranges = np.empty((n, self.spec.n_beams))
         hits = np.empty((n, self.spec.n_beams), dtype=np.int64)
-        cast_scans_fast(*self._caster, self.sensor_poses(poses), self._cos_b, self._sin_b, self.spec.max_range_m,
+        cast_scans_fast(self._caster, self.sensor_poses(poses), self._cos_b, self._sin_b, self.spec.max_range_m,
                         circles, ranges, hits)
         return ranges, hits
 

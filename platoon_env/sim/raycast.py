@@ -98,17 +98,15 @@ and float scalars::
     origin_x_m    float            map-frame corner of cell (0, 0) [m]
     origin_y_m    float
 
-and the kernel takes these eight fields first, in this order::
+and the kernels take it as their first argument::
 
     @njit(cache=True, nogil=True)
-    cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
-              sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_circle, out_ranges, out_hit_ids)
+    cast_scan(caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_circle, out_ranges, out_hit_ids)
 
-From Python: ``cast_scan(*caster, sx, ...)``; from ``@njit`` code pass the fields (numba cannot
-star-unpack a named tuple followed by more arguments) or hand the tuple to an ``@njit`` function
-and pass ``caster.opaque, caster.segments, ...``. ``cast_scan`` allocates its scratch internally,
-touches no global state and is safe in ``prange`` loops. :func:`cast_scans_fast` does one scan per
-sensor pose. Build: ~25 ms for 540 x 680 cells (mostly the distance transform).
+(numba types a :class:`Caster` as a flat named tuple of arrays and numbers, so ``prange`` kernels
+can take one as an argument). ``cast_scan`` allocates its scratch internally, touches no global
+state and is safe in ``prange`` loops. :func:`cast_scans_fast` does one scan per sensor pose.
+Build: ~25 ms for 540 x 680 cells (mostly the distance transform).
 """
 
 from __future__ import annotations
@@ -139,7 +137,8 @@ SWEEP_LIMIT = 6.0  # default Caster.sweep_limit: above ~7 candidate segments per
 
 
 class Caster(NamedTuple):
-    """Everything :func:`cast_scan` needs for one map (its first eight positional arguments, in order).
+    """Everything :func:`cast_scan` needs for one map (its first argument; :func:`cast_rays_reference`
+    reads ``dist``, ``resolution_m``, ``origin_x_m`` and ``origin_y_m`` only).
 
     Attributes:
         opaque: ``(H, W)`` uint8, C-contiguous, 1 where beams stop (row 0 = smallest y).
@@ -168,6 +167,19 @@ class Caster(NamedTuple):
     resolution_m: float
     origin_x_m: float
     origin_y_m: float
+
+
+class _Fan(NamedTuple):
+    """The beam fan as the window pass sees it: beam 0's world direction ``(c0, s0)``, the inverse
+    fan step ``inv_step`` [1/rad] (0 for a beam set that is no uniform fan), the window margin
+    ``eps_rad`` [rad], ``all_beams`` (every segment gets every beam) and the beam count ``nb``."""
+
+    c0: float
+    s0: float
+    inv_step: float
+    eps_rad: float
+    all_beams: bool
+    nb: int
 
 
 def distance_field_of(opaque: np.ndarray) -> np.ndarray:
@@ -257,12 +269,12 @@ def fan_angle_error_rad(px, py, c0, s0):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _windows(segments, n0, n1, g_perp, g_par, horizontal, sigma, c0, s0, inv_step, eps_rad, all_beams, nb,
-             max_t2, win):
+def _windows(segments, n0, n1, g_perp, g_par, horizontal, sigma, fan, max_t2, win):
     """Beam-index windows ``win[0:2, n]`` (and a wrapped second window ``win[2:4, n]``, beams one
     turn further round) of the segments ``n0 <= n < n1`` of one family, ``[k0, k1)``; empty windows
-    for back faces and segments out of range. ``inv_step`` is 1 / (fan step [rad]); angles are
-    measured from beam 0 (``(c0, s0)``)."""
+    for back faces and segments out of range. Angles are measured from beam 0 of the :class:`_Fan`
+    ``fan``."""
+    c0, s0, inv_step, eps_rad, all_beams, nb = fan
     start_hi = horizontal == (sigma > 0.0)  # which end point is met first counter-clockwise
     n_turn = TWO_PI * inv_step
     for n in range(np.uint64(n0), np.uint64(n1)):
@@ -388,8 +400,7 @@ def _walls(opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad):
     n_seg = segments.shape[1]
     win = np.empty((4, n_seg), dtype=np.int64)
     live = np.empty(n_seg, dtype=np.int64)
-    c0 = beams[0, 0]
-    s0 = beams[1, 0]
+    fan = _Fan(beams[0, 0], beams[1, 0], inv_step, eps_rad, step == 0.0, nb)
     for q in range(4):
         horizontal = q < 2
         sigma = 1.0 if q == 0 or q == 2 else -1.0
@@ -399,8 +410,7 @@ def _walls(opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad):
             g_perp, g_par, across, along, inv_across, lam = gx, gy, beams[0], beams[1], beams[2], 1.0
         n0 = slices[q, 0]
         n1 = slices[q, 1]
-        _windows(segments, n0, n1, g_perp, g_par, horizontal, sigma, c0, s0, inv_step, eps_rad, step == 0.0, nb,
-                 max_t * max_t, win)
+        _windows(segments, n0, n1, g_perp, g_par, horizontal, sigma, fan, max_t * max_t, win)
         n_live = 0
         for n in range(n0, n1):  # compact the non-empty windows (branch-free)
             live[n_live] = n
@@ -457,14 +467,11 @@ def _discs(sx, sy, beams, step, eps_rad, circles, skip_circle, ranges, hit_ids):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
-              sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_circle, out_ranges, out_hit_ids):
+def cast_scan(caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_circle, out_ranges, out_hit_ids):
     """One exact laser scan.
 
     Args:
-        opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m: the
-            fields of the map's :class:`Caster`, in that order (``cast_scan(*caster, sx, ...)`` from
-            Python).
+        caster: the map's :class:`Caster`.
         sx, sy: sensor position [m] in the map frame.
         theta: sensor heading [rad].
         cos_b, sin_b: ``(B,)`` float64 beam directions in the sensor frame (unit vectors). A uniform
@@ -475,12 +482,14 @@ def cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, o
         out_ranges: ``(B,)`` float64, written: range [m], ``max_range_m`` for no return.
         out_hit_ids: ``(B,)`` int64, written: index of the circle hit, -1 for a wall or nothing.
 
-    A scan with more than ``sweep_limit`` candidate segments per beam (a ragged map) is cast by
+    A scan with more than ``caster.sweep_limit`` candidate segments per beam (a ragged map) is cast by
     :func:`cast_rays_reference` instead, which is then cheaper; the answers are the same.
     """
     nb = cos_b.shape[0]
     if nb == 0:
         return
+    resolution_m = caster.resolution_m
+    segments = caster.segments
     ct = math.cos(theta)
     st = math.sin(theta)
     max_t = max_range_m / resolution_m
@@ -494,16 +503,16 @@ def cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, o
         beams[3, k] = 1.0 / sk
         beams[4, k] = max_t
     step = _fan_step(cos_b, sin_b)
-    gx = (sx - origin_x_m) / resolution_m
-    gy = (sy - origin_y_m) / resolution_m
+    gx = (sx - caster.origin_x_m) / resolution_m
+    gy = (sy - caster.origin_y_m) / resolution_m
     slices = np.empty((4, 2), dtype=np.int64)
-    n_cand = _front_slices(segments, family_start, gx, gy, max_t, slices)
-    if n_cand > sweep_limit * (nb if step > 0.0 else 16.0):  # ragged map: marching is cheaper
-        cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, beams[0], beams[1], max_range_m,
-                            circles, skip_circle, out_ranges, out_hit_ids)
+    n_cand = _front_slices(segments, caster.family_start, gx, gy, max_t, slices)
+    if n_cand > caster.sweep_limit * (nb if step > 0.0 else 16.0):  # ragged map: marching is cheaper
+        cast_rays_reference(caster, sx, sy, beams[0], beams[1], max_range_m, circles, skip_circle, out_ranges,
+                            out_hit_ids)
         return
     eps_rad = _ATAN_ERR_RAD + 2.0 * _FAN_STEP_TOL * nb  # arctangent error + fan non-uniformity
-    _walls(opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad)
+    _walls(caster.opaque, segments, slices, gx, gy, max_t, beams, step, eps_rad)
     for k in range(nb):
         out_ranges[k] = min(beams[4, k], max_t) * resolution_m
         out_hit_ids[k] = -1
@@ -513,14 +522,12 @@ def cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, o
 
 
 @njit(cache=True, nogil=True)
-def cast_scans_fast(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
-                    sensors, cos_b, sin_b, max_range_m, circles, out_ranges, out_hit_ids):
+def cast_scans_fast(caster, sensors, cos_b, sin_b, max_range_m, circles, out_ranges, out_hit_ids):
     """One scan per sensor pose ``sensors[n] = (x, y, theta)`` into ``out_ranges[n]``,
     ``out_hit_ids[n]`` (``(N, B)``); sensor ``n`` ignores circle ``n`` (its own body), as
     :func:`platoon_env.sim.lidar.cast_scans` does."""
     for n in range(sensors.shape[0]):
-        cast_scan(opaque, segments, family_start, dist, sweep_limit, resolution_m, origin_x_m, origin_y_m,
-                  sensors[n, 0], sensors[n, 1], sensors[n, 2], cos_b, sin_b, max_range_m, circles, n,
+        cast_scan(caster, sensors[n, 0], sensors[n, 1], sensors[n, 2], cos_b, sin_b, max_range_m, circles, n,
                   out_ranges[n], out_hit_ids[n])
 
 
@@ -534,20 +541,23 @@ _DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
 
 
 @njit(cache=True, nogil=True)
-def cast_rays_reference(dist, resolution_m, origin_x_m, origin_y_m, sx, sy, cos_a, sin_a, max_range_m, circles,
-                        skip_circle, out_ranges, out_hit_ids):
+def cast_rays_reference(caster, sx, sy, cos_a, sin_a, max_range_m, circles, skip_circle, out_ranges, out_hit_ids):
     """The reference caster: rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
 
-    ``dist`` is the grid's distance field in whole cells (uint8, 0 on blocked cells, see
-    :func:`distance_field_of` and :func:`platoon_env.sim.lidar.distance_field`). ``circles`` is
+    Of the map's :class:`Caster` it reads the grid (``resolution_m``, ``origin_x_m``,
+    ``origin_y_m``) and ``dist``, the grid's distance field in whole cells (uint8, 0 on blocked
+    cells, see :func:`distance_field_of` and :func:`platoon_env.sim.lidar.distance_field`; another
+    field of the same shape and type can be put in with ``caster._replace(dist=...)``). ``circles`` is
     ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle ``skip_circle`` (the sensor's own body, or -1) is
     ignored. Writes the range [m] (``max_range_m`` for no return) and the index of the circle hit
     (or -1) per ray. Marches each beam with long, provably safe jumps through free space and, near
     obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo).
     """
+    dist = caster.dist
+    resolution_m = caster.resolution_m
     h, w = dist.shape
-    gx = (sx - origin_x_m) / resolution_m
-    gy = (sy - origin_y_m) / resolution_m
+    gx = (sx - caster.origin_x_m) / resolution_m
+    gy = (sy - caster.origin_y_m) / resolution_m
     max_t = max_range_m / resolution_m
     n_circles = circles.shape[0]
     for k in range(cos_a.shape[0]):

@@ -15,7 +15,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from platoon_env.sim.raycast import cast_scan
+from platoon_env.sim.raycast import Caster, cast_scan
 from platoon_env.util.kernels import world_kernel
 from platoon_env.util.packed import view1, view2
 
@@ -166,12 +166,12 @@ def _scan_one(e, r, poses, radii, cst, las, normals, flt, out):
     sy = poses[e, r, 1] + las.mount_x[r] * math.sin(th)
     cos_b = las.cos_b[r, :nb]
     sin_b = las.sin_b[r, :nb]
-    opaque = view2(cst.opaque_d, cst.opaque_o, cst.opaque_s, e)
-    segments = view2(cst.segments_d, cst.segments_o, cst.segments_s, e)
-    families = view1(cst.families_d, cst.families_o, cst.families_s, e)
-    cast_scan(opaque, segments, families, view2(cst.dist_d, cst.dist_o, cst.dist_s, e),
-              cst.sweep[e], cst.res[e], cst.ox[e], cst.oy[e], sx, sy, th, cos_b, sin_b, las.max_range[r],
-              _circles(e, poses, radii, flt.people), r, ranges[:nb], hits[:nb])
+    caster = Caster(view2(cst.opaque_d, cst.opaque_o, cst.opaque_s, e),
+                    view2(cst.segments_d, cst.segments_o, cst.segments_s, e),
+                    view1(cst.families_d, cst.families_o, cst.families_s, e),
+                    view2(cst.dist_d, cst.dist_o, cst.dist_s, e), cst.sweep[e], cst.res[e], cst.ox[e], cst.oy[e])
+    cast_scan(caster, sx, sy, th, cos_b, sin_b, las.max_range[r], _circles(e, poses, radii, flt.people), r,
+              ranges[:nb], hits[:nb])
     out.valid[e, r] = _noise_and_faults(e, r, nb, las, normals, flt, ranges, hits)
     for k in range(nb, ranges.shape[0]):  # beams robot r's laser does not have
         ranges[k] = las.max_range[r]
