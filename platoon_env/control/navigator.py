@@ -127,20 +127,24 @@ def _straight(kx0, ky0, kx1, ky1, n_samples, out_x, out_y, out_h, out_k):
 
 
 @njit(cache=True)
-def path_errors(tx, ty, ts, th, tk, tn, lx, ly, ls, lh, lk, ln, same, px, py, ptheta, advance_m, lookahead_s,
-                out_lookahead):
-    """Errors of the pose ``(px, py, ptheta)`` on the target path ``t*`` (``tn`` samples) and the
-    leader path ``l*`` (``ln`` samples; the target path itself when ``same``): returns ``(lateral,
-    heading error, curvature, gap, remaining)`` and writes the lookahead points ``(K, 2)`` in the
-    pose's frame. The gap is the leader path's length minus the arc length of the projection, plus
-    ``advance_m`` (how far the leader went since its last track pose); ``remaining`` is the target
-    path ahead of the projection (to the newest leader pose, offset)."""
-    _, s_t, lateral, dth, kappa, _ = project_pose(tx, ty, ts, th, tk, px, py, ptheta, 0, tn - 1)
+def path_errors(target, tn, leader, ln, same, px, py, ptheta, advance_m, lookahead_s, out_lookahead):
+    """Errors of the pose ``(px, py, ptheta)`` on the target path ``target`` (``tn`` samples) and
+    the leader path ``leader`` (``ln`` samples; the target path itself when ``same``), each a ``(5,
+    capacity)`` array of rows x, y, s, heading, curvature as :class:`PathBatch` holds them: returns
+    ``(lateral, heading error, curvature, gap, remaining)`` and writes the lookahead points ``(K,
+    2)`` in the pose's frame. The gap is the leader path's length minus the arc length of the
+    projection, plus ``advance_m`` (how far the leader went since its last track pose);
+    ``remaining`` is the target path ahead of the projection (to the newest leader pose, offset)."""
+    tx = target[0]
+    ty = target[1]
+    ts = target[2]
+    _, s_t, lateral, dth, kappa, _ = project_pose(tx, ty, ts, target[3], target[4], px, py, ptheta, 0, tn - 1)
     if same:
         s_l = s_t
         length = ts[tn - 1]
     else:
-        _, s_l, _, _, _, _ = project_pose(lx, ly, ls, lh, lk, px, py, ptheta, 0, ln - 1)
+        ls = leader[2]
+        _, s_l, _, _, _, _ = project_pose(leader[0], leader[1], ls, leader[3], leader[4], px, py, ptheta, 0, ln - 1)
         length = ls[ln - 1]
     gap = length - s_l + advance_m
     c = math.cos(ptheta)
@@ -402,9 +406,8 @@ class PathBatch:
         t, lp = self.target[e, f], self.leader[e, f]
         look = np.empty((self.lookahead_s.shape[0], 2))
         lat, dth, kappa, gap, _ = path_errors(
-            t[0], t[1], t[2], t[3], t[4], int(self.n_target[e, f]), lp[0], lp[1], lp[2], lp[3], lp[4],
-            int(self.n_leader[e, f]), bool(self.same[e, f]), float(own_pose[0]), float(own_pose[1]),
-            float(own_pose[2]), float(leader_advance_m), self.lookahead_s, look)
+            t, int(self.n_target[e, f]), lp, int(self.n_leader[e, f]), bool(self.same[e, f]), float(own_pose[0]),
+            float(own_pose[1]), float(own_pose[2]), float(leader_advance_m), self.lookahead_s, look)
         return PathErrors(float(lat), float(dth), float(kappa), float(gap), look)
 
     def path_samples(self, e: int, f: int, which: str = "target") -> PathSamples | None:

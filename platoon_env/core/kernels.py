@@ -151,11 +151,9 @@ def _estimates(e, f, c, x, rec, look):
                                     es.odom_at_scan[e, f])
     n = es.track_n[e, f]
     age = max(ep.time_s[e] - es.track_time[e, f, n - 1], 0.0)
-    tp = pt.target[e, f]
-    lp = pt.leader[e, f]
-    lat, dth, kap, gap, remaining = path_errors(tp[0], tp[1], tp[2], tp[3], tp[4], pt.n_target[e, f], lp[0], lp[1],
-                                                lp[2], lp[3], lp[4], pt.n_leader[e, f], pt.same[e, f], ox, oy, oth,
-                                                es.leader_speed[e, f] * age, pt.lookahead_s, look)
+    lat, dth, kap, gap, remaining = path_errors(pt.target[e, f], pt.n_target[e, f], pt.leader[e, f], pt.n_leader[e, f],
+                                                pt.same[e, f], ox, oy, oth, es.leader_speed[e, f] * age,
+                                                pt.lookahead_s, look)
     rec[c.time_s] = ep.time_s[e]
     rec[c.d1_m] = ep.d1[e, f]
     rec[c.d2_m] = ep.d2[e, f]
