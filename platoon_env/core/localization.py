@@ -24,6 +24,7 @@ about PettingZoo.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -34,8 +35,8 @@ from platoon_env.util.kernels import world_kernel
 from platoon_env.util.threads import run_chunked
 
 __all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_M", "MODES", "own_pose_estimate",
-           "own_positions",
-           "leader_track_append", "leader_track_seed", "leader_track_seed_points"]
+           "own_positions", "leader_track_append", "leader_track_seed", "leader_track_seed_points", "Received",
+           "ScanEstimates", "LeaderTracks"]
 
 PREHISTORY_SPACING_M = 0.05  # [m] spacing of the assumed track behind the leader's start pose
 MODES = {"ground_truth": 0, "odometry": 1, "slam": 2}
@@ -105,36 +106,53 @@ def own_positions(process, mode, poses, odom, pose_at_scan, odom_at_scan, out_xy
                 out_xy[e, f, 1] = y
 
 
+#: the leader messages of one scan period: ``delivered (E, F)`` whether follower ``f`` got one,
+#: ``slot (E, F)`` where it is in the channel's ring buffer of broadcasts ``odom (E, S, 3)``,
+#: ``speed``, ``stamp`` [s], ``seq (E, S)`` (:class:`platoon_env.sim.channel.ChannelBatch`)
+Received = namedtuple("Received", ["delivered", "slot", "odom", "speed", "stamp", "seq"])
+#: what a scan updates of each follower's estimates: ``pose_at_scan``, ``odom_at_scan``,
+#: ``leader_est (E, F, 3)``, ``leader_speed (E, F)`` [m/s]
+ScanEstimates = namedtuple("ScanEstimates", ["pose_at_scan", "odom_at_scan", "leader_est", "leader_speed"])
+#: the followers' leader tracks: ``track (E, F, 3, cap)`` rows x, y, heading; ``time_s``, arc length
+#: ``s_m`` and broadcast number ``seq (E, F, cap)``; pose count ``n (E, F)``
+LeaderTracks = namedtuple("LeaderTracks", ["track", "time_s", "s_m", "seq", "n"])
+
+
+@njit(cache=True)
+def _dead_reckoning_world(e, process, mode, poses, odom, time_s, scan_seq, rx, est, tracks):
+    """:func:`_dead_reckoning_scan` of world ``e``."""
+    for f in range(process.shape[1]):
+        if not process[e, f]:
+            continue
+        r = f + 1
+        for q in range(3):
+            est.pose_at_scan[e, f, q] = poses[e, r, q] if mode == 0 else odom[e, r, q]
+            est.odom_at_scan[e, f, q] = odom[e, r, q]
+        if not rx.delivered[e, f]:
+            continue
+        k = rx.slot[e, f]
+        if mode == 0:  # the true leader now (the message only brings the speed)
+            lx, ly, lth, stamp, seq = poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], time_s[e], scan_seq[e]
+        else:
+            lx, ly, lth = rx.odom[e, k, 0], rx.odom[e, k, 1], rx.odom[e, k, 2]
+            stamp, seq = rx.stamp[e, k], rx.seq[e, k]
+        est.leader_est[e, f, 0] = lx
+        est.leader_est[e, f, 1] = ly
+        est.leader_est[e, f, 2] = lth
+        tracks.n[e, f] = leader_track_append(tracks.track[e, f], tracks.time_s[e, f], tracks.s_m[e, f],
+                                             tracks.seq[e, f], tracks.n[e, f], lx, ly, lth, stamp, seq)
+        est.leader_speed[e, f] = rx.speed[e, k]
+
+
 @world_kernel
-def _dead_reckoning_scan(worlds, process, delivered, slot, mode, poses, odom, ring_odom, ring_speed, ring_stamp,
-                         ring_seq, time_s, scan_seq, pose_at_scan, odom_at_scan, leader_est, leader_speed, track, times,
-                         ss, seqs, counts):
-    """Scan update of the ground-truth and odometry modes for followers ``process[e, f]`` of the
-    worlds ``worlds``; ``delivered[e, f]`` says whether a leader message arrived, ``slot[e, f]``
-    where it is in the channel's ring buffer ``ring_*[e]``."""
+def _dead_reckoning_scan(worlds, process, mode, poses, odom, time_s, scan_seq, rx, est, tracks):
+    """Scan update of the ground-truth (``mode`` 0) and odometry modes for followers ``process[e,
+    f]`` of the worlds ``worlds``, from the true ``poses`` and the ``odom`` readings ``(E, R, 3)``,
+    the worlds' clocks ``time_s`` and scan numbers ``scan_seq (E,)`` and the leader messages ``rx``
+    (:data:`Received`); writes ``est`` (:data:`ScanEstimates`) and appends to ``tracks``
+    (:data:`LeaderTracks`)."""
     for w in prange(worlds.shape[0]):
-        e = worlds[w]
-        for f in range(process.shape[1]):
-            if not process[e, f]:
-                continue
-            r = f + 1
-            for q in range(3):
-                pose_at_scan[e, f, q] = poses[e, r, q] if mode == 0 else odom[e, r, q]
-                odom_at_scan[e, f, q] = odom[e, r, q]
-            if not delivered[e, f]:
-                continue
-            k = slot[e, f]
-            if mode == 0:  # the true leader now (the message only brings the speed)
-                lx, ly, lth, stamp, seq = poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], time_s[e], scan_seq[e]
-            else:
-                lx, ly, lth = ring_odom[e, k, 0], ring_odom[e, k, 1], ring_odom[e, k, 2]
-                stamp, seq = ring_stamp[e, k], ring_seq[e, k]
-            leader_est[e, f, 0] = lx
-            leader_est[e, f, 1] = ly
-            leader_est[e, f, 2] = lth
-            counts[e, f] = leader_track_append(track[e, f], times[e, f], ss[e, f], seqs[e, f], counts[e, f], lx, ly,
-                                               lth, stamp, seq)
-            leader_speed[e, f] = ring_speed[e, k]
+        _dead_reckoning_world(worlds[w], process, mode, poses, odom, time_s, scan_seq, rx, est, tracks)
 
 
 class LocalizationBatch:
@@ -272,9 +290,10 @@ class LocalizationBatch:
             self.sigma[worlds, :, 1] = np.sqrt(od.wheel_noise_var_per_m * s_lead) + scale * s_lead
         if self.mode != 2:
             _dead_reckoning_scan(
-                parallel, worlds, process, delivered, slot, self.mode, poses, odom, ch.odom, ch.speed, ch.stamp, ch.seq,
-                time_s, scan_seq, self.pose_at_scan, self.odom_at_scan, self.leader_estimate, self.leader_speed_mps,
-                self.track, self.track_time_s, self.track_s_m, self.track_seq, self.track_n)
+                parallel, worlds, process, self.mode, poses, odom, time_s, scan_seq,
+                Received(delivered, slot, ch.odom, ch.speed, ch.stamp, ch.seq),
+                ScanEstimates(self.pose_at_scan, self.odom_at_scan, self.leader_estimate, self.leader_speed_mps),
+                LeaderTracks(self.track, self.track_time_s, self.track_s_m, self.track_seq, self.track_n))
             return
         jobs = [(int(e), f) for e in worlds for f in range(self.n_followers) if process[e, f]]
 
