@@ -16,6 +16,7 @@ from hypothesis.extra import numpy as hnp
 from platoon_env.config._validate import ConfigError
 from platoon_env.maps import (
     BUILTIN_MAPS,
+    FloorPlan,
     MapBuilder,
     MapFormatError,
     OccupancyMap,
@@ -534,16 +535,22 @@ def test_procedural_route_clearance(seed):
 
 
 def test_procedural_parameters():
-    m, pts, _ = generate_map(np.random.default_rng(1), size_m=(40.0, 30.0), corridor_width_m=(4.0, 4.0),
-                             resolution_m=0.1, name="big")
+    m, pts, _ = generate_map(np.random.default_rng(1), FloorPlan(size_m=(40.0, 30.0), corridor_width_m=(4.0, 4.0),
+                                                             resolution_m=0.1), name="big")
     assert m.name == "big" and m.extent_m == (0.0, 40.0, 0.0, 30.0) and m.resolution_m == 0.1
     assert route_clearance_m(m, pts, True, fillet_radius_m=FILLET_M) >= CLEARANCE_M
-    with pytest.raises(ConfigError, match="corridor_width_m"):
-        generate_map(np.random.default_rng(0), corridor_width_m=(2.5, 3.0))
-    with pytest.raises(ConfigError, match="corridor_width_m"):
-        generate_map(np.random.default_rng(0), corridor_width_m=(4.5, 3.5))
+    with pytest.raises(ConfigError, match="FloorPlan.corridor_width_m"):
+        FloorPlan(corridor_width_m=(2.5, 3.0))
+    with pytest.raises(ConfigError, match="FloorPlan.corridor_width_m"):
+        FloorPlan(corridor_width_m=(4.5, 3.5))
+    with pytest.raises(ConfigError, match="FloorPlan.size_m must be a \\(width, height\\) pair, got 30.0"):
+        FloorPlan(size_m=30.0)
+    with pytest.raises(ConfigError, match="FloorPlan.furniture_per_100m2 must be >= 0, got -1"):
+        FloorPlan(furniture_per_100m2=-1)
+    with pytest.raises(ConfigError, match="generate_map.plan must be a FloorPlan"):
+        generate_map(np.random.default_rng(0), {"size_m": (40.0, 30.0)})  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="max_attempts"):
-        generate_map(np.random.default_rng(0), size_m=(8.0, 8.0), max_attempts=5)
+        generate_map(np.random.default_rng(0), FloorPlan(size_m=(8.0, 8.0), max_attempts=5))
 
 
 def test_distance_transform_is_scipys_bit_for_bit():

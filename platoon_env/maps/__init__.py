@@ -10,7 +10,7 @@ from platoon_env.maps.draw import (
     sample_route,
 )
 from platoon_env.maps.grid import OccupancyMap
-from platoon_env.maps.procedural import generate_map
+from platoon_env.maps.procedural import FloorPlan, generate_map
 from platoon_env.maps.ros import (
     MapFormatError,
     load_ros_map,
@@ -21,6 +21,7 @@ from platoon_env.maps.ros import (
 
 __all__ = [
     "BUILTIN_MAPS",
+    "FloorPlan",
     "MapBuilder",
     "MapFormatError",
     "OccupancyMap",

@@ -7,7 +7,8 @@ walls with cabinets, pillars, boxes, alcoves and doors at irregular 2–4 m spac
 matching along a corridor stays well constrained. The loop is the leader route. The clearance of the
 route (every cell centre within ``clearance_m`` of the route, also with corners filleted at
 ``fillet_radius_m``, is free) is verified; a failing draw is retried with the same generator, so
-the result depends only on the generator state: same seed, identical map and route.
+the result depends only on the generator state: same seed, identical map and route. The floor's
+shape parameters (size, resolution, corridor width, clearance, ...) are a :class:`FloorPlan`.
 
 :func:`random_wall_features` is the wall dresser shared with the built-in maps.
 """
@@ -16,11 +17,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
-from platoon_env.config._validate import ConfigError, positive, positive_int
+from platoon_env.config._validate import ConfigError, finite, non_negative, positive, positive_int
 from platoon_env.maps.draw import (
     MapBuilder,
     WallFeature,
@@ -32,7 +34,7 @@ from platoon_env.maps.draw import (
 )
 from platoon_env.maps.grid import OccupancyMap
 
-__all__ = ["generate_map", "random_wall_features", "loop_polygon"]
+__all__ = ["FloorPlan", "generate_map", "random_wall_features", "loop_polygon"]
 
 Uniform = Callable[[float, float], float]  # uniform(lo, hi) -> a draw in [lo, hi)
 
@@ -181,17 +183,11 @@ def _check_range(owner: str, name: str, value, lo_min: float) -> tuple[float, fl
     return lo, hi
 
 
-def generate_map(rng: np.random.Generator, *, size_m: tuple[float, float] = (30.0, 22.0),
-                 resolution_m: float = 0.05, corridor_width_m: tuple[float, float] = (3.5, 4.5),
-                 wall_thickness_m: float = 0.2, outer_room_depth_m: tuple[float, float] = (0.0, 3.5),
-                 feature_spacing_m: tuple[float, float] = (2.0, 4.0), furniture_per_100m2: float = 2.5,
-                 min_loop_length_m: float = 40.0, min_first_straight_m: float = 10.0,
-                 clearance_m: float = 1.5, fillet_radius_m: float = 2.0, max_attempts: int = 50,
-                 name: str = "procedural") -> tuple[OccupancyMap, np.ndarray, bool]:
-    """A random corridor-loop floor and its centreline route.
+@dataclass(frozen=True)
+class FloorPlan:
+    """The shape parameters of :func:`generate_map`'s random floors (validated at construction).
 
-    Args:
-        rng: the only source of randomness (global ``np.random`` is never used).
+    Attributes:
         size_m: map extent ``(width, height)`` [m]; the origin is ``(0, 0)``.
         resolution_m: cell edge [m].
         corridor_width_m: range of the (per-map) corridor width [m]; the minimum must exceed
@@ -208,6 +204,53 @@ def generate_map(rng: np.random.Generator, *, size_m: tuple[float, float] = (30.
         clearance_m: required free radius [m] around the route, plain and filleted.
         fillet_radius_m: corner radius [m] of the filleted route that must keep ``clearance_m``.
         max_attempts: draws before giving up.
+    """
+
+    size_m: tuple[float, float] = (30.0, 22.0)
+    resolution_m: float = 0.05
+    corridor_width_m: tuple[float, float] = (3.5, 4.5)
+    wall_thickness_m: float = 0.2
+    outer_room_depth_m: tuple[float, float] = (0.0, 3.5)
+    feature_spacing_m: tuple[float, float] = (2.0, 4.0)
+    furniture_per_100m2: float = 2.5
+    min_loop_length_m: float = 40.0
+    min_first_straight_m: float = 10.0
+    clearance_m: float = 1.5
+    fillet_radius_m: float = 2.0
+    max_attempts: int = 50
+
+    def __post_init__(self) -> None:
+        owner = "FloorPlan"
+        try:
+            width, height = (float(v) for v in self.size_m)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{owner}.size_m must be a (width, height) pair, got {self.size_m!r}") from None
+        size = (positive(owner, "size_m", width), positive(owner, "size_m", height))
+        res = positive(owner, "resolution_m", self.resolution_m)
+        clear = positive(owner, "clearance_m", self.clearance_m)
+        checked = dict(
+            size_m=size, resolution_m=res, clearance_m=clear,
+            wall_thickness_m=positive(owner, "wall_thickness_m", self.wall_thickness_m),
+            fillet_radius_m=positive(owner, "fillet_radius_m", self.fillet_radius_m),
+            corridor_width_m=_check_range(owner, "corridor_width_m", self.corridor_width_m,
+                                          2.0 * (clear + res) + 1e-9),
+            outer_room_depth_m=_check_range(owner, "outer_room_depth_m", self.outer_room_depth_m, 0.0),
+            feature_spacing_m=_check_range(owner, "feature_spacing_m", self.feature_spacing_m, 0.3),
+            furniture_per_100m2=non_negative(owner, "furniture_per_100m2", self.furniture_per_100m2),
+            min_loop_length_m=finite(owner, "min_loop_length_m", self.min_loop_length_m),
+            min_first_straight_m=finite(owner, "min_first_straight_m", self.min_first_straight_m),
+            max_attempts=positive_int(owner, "max_attempts", self.max_attempts))
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)
+
+
+def generate_map(rng: np.random.Generator, plan: FloorPlan = FloorPlan(),
+                 name: str = "procedural") -> tuple[OccupancyMap, np.ndarray, bool]:
+    """A random corridor-loop floor of the shape ``plan`` and its centreline route.
+
+    Args:
+        rng: the only source of randomness (global ``np.random`` is never used).
+        plan: the floor's shape parameters (:class:`FloorPlan`).
         name: the map's name.
 
     Returns:
@@ -216,20 +259,14 @@ def generate_map(rng: np.random.Generator, *, size_m: tuple[float, float] = (30.
     """
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"generate_map.rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    sx, sy = (positive("generate_map", "size_m", float(v)) for v in size_m)
-    res = positive("generate_map", "resolution_m", resolution_m)
-    t = positive("generate_map", "wall_thickness_m", wall_thickness_m)
-    clear_m = positive("generate_map", "clearance_m", clearance_m)
-    r_fillet = positive("generate_map", "fillet_radius_m", fillet_radius_m)
-    w_lo, w_hi = _check_range("generate_map", "corridor_width_m", corridor_width_m,
-                              2.0 * (clear_m + res) + 1e-9)
-    d_lo, d_hi = _check_range("generate_map", "outer_room_depth_m", outer_room_depth_m, 0.0)
-    sp = _check_range("generate_map", "feature_spacing_m", feature_spacing_m, 0.3)
-    positive_int("generate_map", "max_attempts", max_attempts)
-    if furniture_per_100m2 < 0:
-        raise ConfigError(f"generate_map.furniture_per_100m2 must be >= 0, got {furniture_per_100m2!r}")
-
-    for _ in range(max_attempts):
+    if not isinstance(plan, FloorPlan):
+        raise ConfigError(f"generate_map.plan must be a FloorPlan, got {type(plan).__name__}")
+    sx, sy = plan.size_m
+    t = plan.wall_thickness_m
+    r_fillet = plan.fillet_radius_m
+    w_lo, w_hi = plan.corridor_width_m
+    d_lo, d_hi = plan.outer_room_depth_m
+    for _ in range(plan.max_attempts):
         w = float(rng.uniform(w_lo, w_hi))
         h = w / 2.0
         min_cell = max(w + 2.0 * t + 1.5, 2.0 * r_fillet + 1.0)
@@ -244,22 +281,24 @@ def generate_map(rng: np.random.Generator, *, size_m: tuple[float, float] = (30.
         region = _random_region(rng, (len(ys) - 1, len(xs) - 1))
         route = _rotate_to_longest(loop_polygon(region, xs, ys))
         first = float(np.hypot(*(route[1] - route[0])))
-        if polyline_length(route, True) < min_loop_length_m or first < min_first_straight_m:
+        if polyline_length(route, True) < plan.min_loop_length_m or first < plan.min_first_straight_m:
             continue
-        occ = _draw(rng, (sx, sy), res, route, region, xs, ys, h, t, sp, furniture_per_100m2, clear_m, name)
+        occ = _draw(rng, plan, route, region, xs, ys, h, name)
+        clear_m = plan.clearance_m
         ok = (route_clearance_m(occ, route, True) >= clear_m
               and route_clearance_m(occ, route, True, fillet_radius_m=r_fillet) >= clear_m)
         if ok:
             return occ, route, True
-    raise ConfigError(f"generate_map could not draw a valid map in max_attempts={max_attempts} attempts "
-                      f"for size_m={size_m!r}, corridor_width_m={corridor_width_m!r}")
+    raise ConfigError(f"generate_map could not draw a valid map in max_attempts={plan.max_attempts} attempts "
+                      f"for size_m={plan.size_m!r}, corridor_width_m={plan.corridor_width_m!r}")
 
 
-def _draw(rng: np.random.Generator, size_m: tuple[float, float], res: float, route: np.ndarray,
-          region: np.ndarray, xs: np.ndarray, ys: np.ndarray, h: float, t: float,
-          spacing_m: tuple[float, float], furniture_per_100m2: float, clearance_m: float,
-          name: str) -> OccupancyMap:
-    sx, sy = size_m
+def _draw(rng: np.random.Generator, plan: FloorPlan, route: np.ndarray, region: np.ndarray, xs: np.ndarray,
+          ys: np.ndarray, h: float, name: str) -> OccupancyMap:
+    """The floor of one draw: the loop ``route`` of the coarse cells ``region`` (grid lines ``xs``,
+    ``ys`` [m]), a corridor of half-width ``h`` [m] on it, rooms, furniture and wall features."""
+    sx, sy = plan.size_m
+    res, t = plan.resolution_m, plan.wall_thickness_m
     b = MapBuilder(sx, sy, res)
     a_pts, b_pts = route_edges(route, True)
 
@@ -289,7 +328,7 @@ def _draw(rng: np.random.Generator, size_m: tuple[float, float], res: float, rou
                 s += uniform(2.5, 6.5)
     b.apply_mask(corridor, clear=True)
     # Furniture, kept 0.8 m off the corridor walls.
-    n_items = int(rng.poisson(furniture_per_100m2 * sx * sy / 100.0))
+    n_items = int(rng.poisson(plan.furniture_per_100m2 * sx * sy / 100.0))
     centres = rng.uniform((0.0, 0.0), (sx, sy), size=(n_items, 2))
     sizes = rng.uniform((0.4, 0.4), (1.6, 1.0), size=(n_items, 2))
     turn = rng.random(n_items) < 0.5
@@ -300,7 +339,7 @@ def _draw(rng: np.random.Generator, size_m: tuple[float, float], res: float, rou
     for c, wh in zip(centres[keep], sizes[keep], strict=True):
         b.fill_rect(c[0] - wh[0] / 2, c[1] - wh[1] / 2, c[0] + wh[0] / 2, c[1] + wh[1] / 2)
     # Wall features (doors, alcoves, cabinets, pillars, boxes).
-    features = loop_wall_features(route, True, h, uniform, wall_thickness_m=t, spacing_m=spacing_m,
-                                  max_protrusion_m=max_protrusion_m(h, clearance_m, res))
+    features = loop_wall_features(route, True, h, uniform, wall_thickness_m=t, spacing_m=plan.feature_spacing_m,
+                                  max_protrusion_m=max_protrusion_m(h, plan.clearance_m, res))
     dress_walls(b, route, True, h, features)
     return b.build(name)
