@@ -22,7 +22,8 @@ import numpy as np
 from platoon_env.maps.builtin import builtin_map
 from platoon_env.sim.collision import disc_hits_grid
 from platoon_env.sim.lidar import distance_field
-from platoon_env.sim.raycast import build_caster, cast_rays_reference, cast_scan
+from platoon_env.sim.marcher import cast_rays_reference
+from platoon_env.sim.raycast import build_caster, cast_scan
 
 occ = builtin_map("lab")
 caster = build_caster(occ.blocked, occ.resolution_m, occ.origin_xy_m)

@@ -7,7 +7,7 @@ enters and intersects the robots' discs (the same footprint the collision check 
 form.
 
 The original per-beam marcher, :func:`cast_rays_reference` (alias :func:`cast_rays`, defined in
-:mod:`~platoon_env.sim.raycast`, where it also casts the scans of ragged maps), is kept behind
+:mod:`~platoon_env.sim.marcher`; it also casts the scans of ragged maps), is kept behind
 :func:`cast_scans` and :func:`distance_field`, unchanged: it is the reference the sweep is tested
 against. It marches each beam with long, provably safe jumps through free space (the Euclidean
 distance transform tells how far the nearest obstacle cell can be) and, near obstacles, steps
@@ -24,7 +24,8 @@ from numba import njit
 
 from platoon_env.config import LaserSpec
 from platoon_env.maps.grid import OccupancyMap
-from platoon_env.sim.raycast import build_caster, cast_rays_reference, cast_scans_fast
+from platoon_env.sim.marcher import cast_rays_reference
+from platoon_env.sim.raycast import build_caster, cast_scans_fast
 
 __all__ = ["Lidar", "cast_rays", "cast_rays_reference", "cast_scans", "distance_field", "NO_ROBOT"]
 

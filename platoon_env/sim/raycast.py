@@ -6,8 +6,8 @@ What it computes
 ----------------
 For each beam of one scan: the exact distance from the sensor to the first opaque cell *edge* the
 beam enters (the answer of the cell-by-cell Amanatides-Woo traversal of
-:func:`cast_rays_reference`, to rounding), then the nearest disc (robot body, pedestrian) in front
-of that wall, in closed form. Beams that leave the grid or reach the maximum range read
+:func:`~platoon_env.sim.marcher.cast_rays_reference`, to rounding), then the nearest disc (robot
+body, pedestrian) in front of that wall, in closed form. Beams that leave the grid or reach the maximum range read
 ``max_range_m`` with hit id -1.
 
 Method
@@ -37,11 +37,11 @@ beam-segment tests (~15 us) where marching walks ~100-600 cells per beam (~110 u
 The sweep costs ~15 ns per candidate segment, marching ~105 ns per beam. On a ragged map (an
 occupancy grid from SLAM with noisy wall boundaries: thousands of one-cell segments) the sweep would
 be the slower one, so a scan with more than ``sweep_limit`` (default 6) candidates per beam is
-marched instead, by :func:`cast_rays_reference` itself (same answers, bit for bit). Spatial buckets
-visited near to far with per-beam-block occlusion culling were tried and dropped: visiting a bucket
-(its window, an occlusion test) costs ~100 ns, more than the vectorised window pass over all
-segments on the built-in maps (~4x slower there), and on ragged maps it only drew level with
-marching.
+marched instead, by :func:`~platoon_env.sim.marcher.cast_rays_reference` itself (same answers, bit
+for bit). Spatial buckets visited near to far with per-beam-block occlusion culling were tried and
+dropped: visiting a bucket (its window, an occlusion test) costs ~100 ns, more than the vectorised
+window pass over all segments on the built-in maps (~4x slower there), and on ragged maps it only
+drew level with marching.
 
 Exactness
 ---------
@@ -118,8 +118,9 @@ import numpy as np
 from numba import njit
 
 from platoon_env.maps.distance import distance_to_blocked_cells
+from platoon_env.sim.marcher import cast_rays_reference
 
-__all__ = ["Caster", "build_caster", "cast_scan", "cast_scans_fast", "cast_rays_reference", "distance_field_of",
+__all__ = ["Caster", "build_caster", "cast_scan", "cast_scans_fast", "distance_field_of",
            "fan_angle_error_rad", "SWEEP_LIMIT"]
 
 TWO_PI = 2.0 * math.pi
@@ -137,8 +138,9 @@ SWEEP_LIMIT = 6.0  # default Caster.sweep_limit: above ~7 candidate segments per
 
 
 class Caster(NamedTuple):
-    """Everything :func:`cast_scan` needs for one map (its first argument; :func:`cast_rays_reference`
-    reads ``dist``, ``resolution_m``, ``origin_x_m`` and ``origin_y_m`` only).
+    """Everything :func:`cast_scan` needs for one map (its first argument;
+    :func:`~platoon_env.sim.marcher.cast_rays_reference` reads ``dist``, ``resolution_m``,
+    ``origin_x_m`` and ``origin_y_m`` only).
 
     Attributes:
         opaque: ``(H, W)`` uint8, C-contiguous, 1 where beams stop (row 0 = smallest y).
@@ -483,7 +485,8 @@ def cast_scan(caster, sx, sy, theta, cos_b, sin_b, max_range_m, circles, skip_ci
         out_hit_ids: ``(B,)`` int64, written: index of the circle hit, -1 for a wall or nothing.
 
     A scan with more than ``caster.sweep_limit`` candidate segments per beam (a ragged map) is cast by
-    :func:`cast_rays_reference` instead, which is then cheaper; the answers are the same.
+    :func:`~platoon_env.sim.marcher.cast_rays_reference` instead, which is then cheaper; the answers
+    are the same.
     """
     nb = cos_b.shape[0]
     if nb == 0:
@@ -529,116 +532,3 @@ def cast_scans_fast(caster, sensors, cos_b, sin_b, max_range_m, circles, out_ran
     for n in range(sensors.shape[0]):
         cast_scan(caster, sensors[n, 0], sensors[n, 1], sensors[n, 2], cos_b, sin_b, max_range_m, circles, n,
                   out_ranges[n], out_hit_ids[n])
-
-
-# ---------------------------------------------------------------- the reference marcher
-# The caster Lidar used before the sweep, unchanged: the reference the sweep is tested against, and
-# the caster of scans on ragged maps (cast_scan falls back to it).
-
-_SAFE_MARGIN_CELLS = 1.5  # > sqrt(2): a jump of (edt - margin) never enters a blocked cell
-_JUMP_MIN_EDT_CELLS = 2.5  # below this distance transform value, walk cell by cell
-_DDA_EXIT_EDT_CELLS = 4.0  # ... until the distance transform is back above this
-
-
-@njit(cache=True, nogil=True)
-def cast_rays_reference(caster, sx, sy, cos_a, sin_a, max_range_m, circles, skip_circle, out_ranges, out_hit_ids):
-    """The reference caster: rays from ``(sx, sy)`` [m] along the unit directions ``(cos_a[k], sin_a[k])``.
-
-    Of the map's :class:`Caster` it reads the grid (``resolution_m``, ``origin_x_m``,
-    ``origin_y_m``) and ``dist``, the grid's distance field in whole cells (uint8, 0 on blocked
-    cells, see :func:`distance_field_of` and :func:`platoon_env.sim.lidar.distance_field`; another
-    field of the same shape and type can be put in with ``caster._replace(dist=...)``). ``circles`` is
-    ``(m, 3)`` of ``(cx, cy, radius)`` [m]; circle ``skip_circle`` (the sensor's own body, or -1) is
-    ignored. Writes the range [m] (``max_range_m`` for no return) and the index of the circle hit
-    (or -1) per ray. Marches each beam with long, provably safe jumps through free space and, near
-    obstacles, steps exactly from cell boundary to cell boundary (Amanatides-Woo).
-    """
-    dist = caster.dist
-    resolution_m = caster.resolution_m
-    h, w = dist.shape
-    gx = (sx - caster.origin_x_m) / resolution_m
-    gy = (sy - caster.origin_y_m) / resolution_m
-    max_t = max_range_m / resolution_m
-    n_circles = circles.shape[0]
-    for k in range(cos_a.shape[0]):
-        c = cos_a[k]
-        s = sin_a[k]
-        # ---- grid: sphere tracing far from walls, exact incremental DDA near them
-        inv_c = 1.0 / c if c != 0.0 else 1e30
-        inv_s = 1.0 / s if s != 0.0 else 1e30
-        step_j = 1 if c > 0.0 else -1
-        step_i = 1 if s > 0.0 else -1
-        t_dx = abs(inv_c)
-        t_dy = abs(inv_s)
-        t = 0.0
-        t_hit = max_t
-        done = False
-        while not done and t < max_t:
-            px = gx + t * c
-            py = gy + t * s
-            if not (0.0 <= px < w and 0.0 <= py < h):
-                break  # left the map (or not a number): no return; compared as floats before int()
-            j = int(px)
-            i = int(py)
-            d = dist[i, j]
-            if d == 0:
-                t_hit = t
-                break
-            if d > _JUMP_MIN_EDT_CELLS:
-                t += d - _SAFE_MARGIN_CELLS
-                continue
-            # Amanatides-Woo traversal from the current point, cell boundary to cell boundary
-            if c > 0.0:
-                t_mx = t + (j + 1.0 - px) * inv_c
-            elif c < 0.0:
-                t_mx = t + (j - px) * inv_c
-            else:
-                t_mx = 1e30
-            if s > 0.0:
-                t_my = t + (i + 1.0 - py) * inv_s
-            elif s < 0.0:
-                t_my = t + (i - py) * inv_s
-            else:
-                t_my = 1e30
-            while True:
-                if t_mx < t_my:
-                    t = t_mx
-                    t_mx += t_dx
-                    j += step_j
-                else:
-                    t = t_my
-                    t_my += t_dy
-                    i += step_i
-                if t >= max_t or i < 0 or i >= h or j < 0 or j >= w:
-                    done = True
-                    break
-                d = dist[i, j]
-                if d == 0:
-                    t_hit = t
-                    done = True
-                    break
-                if d > _DDA_EXIT_EDT_CELLS:
-                    t += 1e-9  # strictly inside the new cell; resume long jumps
-                    break
-        r = min(t_hit, max_t) * resolution_m
-        hit_id = -1
-        # ---- robot bodies: closed-form ray/disc intersection
-        for m in range(n_circles):
-            if m == skip_circle:
-                continue
-            dx = circles[m, 0] - sx
-            dy = circles[m, 1] - sy
-            rad = circles[m, 2]
-            b = dx * c + dy * s
-            cc = dx * dx + dy * dy - rad * rad
-            if cc <= 0.0:
-                continue  # sensor inside that disc: cannot see it
-            disc = b * b - cc
-            if disc < 0.0 or b <= 0.0:
-                continue
-            tc = b - math.sqrt(disc)
-            if tc < r:
-                r = tc
-                hit_id = m
-        out_ranges[k] = min(r, max_range_m)
-        out_hit_ids[k] = hit_id
