@@ -7,7 +7,8 @@
 layer). The library never parses a command line (no ``argparse`` under ``platoon_env``), and the
 physics, SLAM, control, task and core layers import no Gymnasium, PettingZoo or RL library.
 Checked on the import statements of every module (AST), so an upward import anywhere — also inside
-a function — fails here.
+a function — fails here. On the same syntax trees: no function of the library takes more than
+:data:`MAX_PARAMETERS` parameters (kernels take named bundles of arrays instead).
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ ALLOWED = {
 API_FREE = ("platoon_env/sim", "platoon_env/slam", "platoon_env/maps", "platoon_env/core", "platoon_env/control",
             "platoon_env/task", "platoon_env/config", "platoon_env/util")
 API_LIBRARIES = {"gymnasium", "pettingzoo", "stable_baselines3", "ray", "torch"}
+#: the most parameters a function under platoon_env may take (positional, keyword-only, ``*args``
+#: and ``**kwargs`` each count; a method's ``self`` / ``cls`` does not)
+MAX_PARAMETERS = 12
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -123,3 +127,31 @@ def test_the_check_sees_an_upward_import(tmp_path):
     mod = tmp_path / "m.py"
     mod.write_text("def f():\n    from training.train import train\n    import baselines.simple\n")
     assert [name for _, name in _imports(mod)] == ["training.train", "baselines.simple"]
+
+
+def _parameter_counts(path: Path) -> list[tuple[int, str, int]]:
+    """``(line, name, parameters)`` of every function and method defined in ``path`` (nested ones too)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            a = node.args
+            positional = [arg.arg for arg in a.posonlyargs + a.args]
+            n = len(positional) + len(a.kwonlyargs) + (a.vararg is not None) + (a.kwarg is not None)
+            n -= bool(positional) and positional[0] in ("self", "cls")
+            found.append((node.lineno, node.name, n))
+    return found
+
+
+def test_no_function_of_the_library_takes_more_than_twelve_parameters():
+    bad = [f"{path.relative_to(ROOT)}:{line} {name} takes {n}"
+           for path in _modules("platoon_env") for line, name, n in _parameter_counts(path) if n > MAX_PARAMETERS]
+    assert not bad, f"functions with more than {MAX_PARAMETERS} parameters (bundle them):\n" + "\n".join(bad)
+
+
+def test_the_parameter_count_sees_every_kind_of_parameter(tmp_path):
+    mod = tmp_path / "m.py"
+    mod.write_text("def f(a, /, b, *c, d, **e):\n    def g(self, x): pass\n"
+                   "class K:\n    def m(self, y, z=1): pass\n    @classmethod\n    def c(cls): pass\n"
+                   "async def h(*, k): pass\n")
+    assert sorted(_parameter_counts(mod)) == [(1, "f", 5), (2, "g", 1), (4, "m", 2), (6, "c", 0), (7, "h", 1)]
