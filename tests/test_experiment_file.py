@@ -52,8 +52,8 @@ policies = ["paper", "learned"]
 [evaluation.conditions.env.comms]
 p_good_to_bad = 0.05
 
-[evaluation.conditions.env.slam]
-refine_iterations = 3
+[evaluation.conditions.env.slam.refine]
+iterations = 3
 
 [[evaluation.conditions]]
 name = "paper_slam"
@@ -154,7 +154,7 @@ def test_conditions_inherit_and_override(full):
     assert bursty.seeds == (2000100, 2000101, 2000102) and bursty.episodes == 3
     assert bursty.policies == ("paper", "learned")
     assert bursty.env.comms.p_good_to_bad == 0.05 and bursty.env.comms.loss_probability == 0.3  # merged on [env]
-    assert bursty.env.slam.refine_iterations == 3 and bursty.env.slam.cell_size_m == SlamConfig.improved().cell_size_m
+    assert bursty.env.slam.refine.iterations == 3 and bursty.env.slam.cell_size_m == SlamConfig.improved().cell_size_m
     assert slam.env.slam == SlamConfig.paper() and slam.episodes == 2
     assert full.condition("paper_slam") is slam
 
@@ -168,8 +168,8 @@ def test_defaults_without_tables():
 
 
 def test_preset_table_with_changes():
-    exp = loads('[env.slam]\npreset = "improved"\nrefine_iterations = 2\n')
-    assert exp.env.slam.refine_iterations == 2 and exp.env.slam.rounds == SlamConfig.improved().rounds
+    exp = loads('[env.slam]\npreset = "improved"\n[env.slam.refine]\niterations = 2\n')
+    assert exp.env.slam.refine.iterations == 2 and exp.env.slam.search.rounds == SlamConfig.improved().search.rounds
 
 
 def test_round_trip(full):
@@ -184,11 +184,11 @@ def test_load_from_file_with_overrides(tmp_path):
     path.write_text(FULL)
     exp = load(path, ["train.timesteps=40000", "env.comms.loss_probability=0.5", "env.scenario=paper",
                       "evaluation.conditions.bursty_loss.env.comms.p_good_to_bad=0.1",
-                      "evaluation.conditions.1.policies=['zero']", "env.slam.refine_iterations=4",
+                      "evaluation.conditions.1.policies=['zero']", "env.slam.refine.iterations=4",
                       "train.seeds=7-8", "env.kidnappings.0.dx_m=-1"])
     assert exp.train.timesteps == 40000 and exp.train.seeds == (7, 8)
     assert exp.env.comms.loss_probability == 0.5 and exp.env.scenario == "paper"
-    assert exp.env.slam.refine_iterations == 4 and exp.env.slam.rounds == SlamConfig.improved().rounds
+    assert exp.env.slam.refine.iterations == 4 and exp.env.slam.search.rounds == SlamConfig.improved().search.rounds
     assert exp.env.kidnappings[0].dx_m == -1.0
     bursty = exp.condition("bursty_loss")
     assert bursty.env.comms.p_good_to_bad == 0.1 and bursty.env.comms.loss_probability == 0.5
@@ -210,7 +210,7 @@ def test_load_from_file_with_overrides(tmp_path):
     ("[env]\nkidnappings = [{time_s = 1.0, dtheta_rad = 4.0}]\n",
      r"^exp.toml: env.kidnappings\[0\].dtheta_rad must be in"),
     ("[env]\nkidnappings = {time_s = 1.0}\n", r"^exp.toml: env.kidnappings must be an array of tables"),
-    ("[env.slam]\nrefine_iterations = -1\n", r"^exp.toml: env.slam.refine_iterations must be an integer >= 0, got -1$"),
+    ("[env.slam.refine]\niterations = -1\n", r"^exp.toml: env.slam.refine.iterations must be an integer >= 0, got -1$"),
     ("[train]\ntimesteps = 'lots'\n", r"^exp.toml: train.timesteps must be an integer >= 1 and <= .*, got 'lots'$"),
     ("[train]\nalgorithm = 'dqn'\n", r"^exp.toml: train.algorithm must be one of \('ppo', 'sac'\), got 'dqn'$"),
     ("[train]\nresidual_scale = 5.0\n", r"^exp.toml: train.residual_scale must be in \(0, 2\], got 5.0$"),

@@ -400,7 +400,7 @@ def _build(cls: type, table: Any, path: str, base: Any = None) -> Any:
                and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     if missing:
         raise _KeyError(f"{path}.{missing[0]} is required")
-    prefixes = {cls.__name__: path}
+    prefixes = {getattr(cls, "PATH", cls.__name__): path}  # a SLAM stage names itself by its path
     for name, hint in hints.items():
         if name in names and dataclasses.is_dataclass(hint):
             prefixes.setdefault(hint.__name__, f"{path}.{name}")
