@@ -21,7 +21,7 @@ module                 what it holds
 =====================  ======================================================================
 
 The Gymnasium single-agent view is :class:`platoon_env.envs.single.PlatoonFollowerEnv`
-(``gymnasium.make("platoon_env/PlatoonFollower-v1")`` after ``import platoon_env.envs``).
+(``gymnasium.make("platoon_env/PlatoonFollower-v2")`` after ``import platoon_env.envs``).
 The shipped policies live in ``training/policies/`` (package data; :func:`training.policy.shipped_policy`,
 see ``training/RESULTS.md``).
 """
