@@ -73,6 +73,7 @@ nav:
   - Getting started: index.md
   - Concepts: concepts.md
   - Environment: environment.md
+  - Tasks, scenarios and robots: tasks.md
   - Faults and safety: faults.md
   - SLAM on real logs: slam-logs.md
   - CLI reference: cli.md
