@@ -164,7 +164,7 @@ def test_generated_cli_reference_has_every_command():
     text = _hook("cli").reference()
     parser = build_parser()
     names = next(a.choices for a in parser._actions if hasattr(a, "choices") and isinstance(a.choices, dict))
-    assert set(names) == {"demo", "slam-log", "train", "evaluate", "rllib"}
+    assert set(names) == {"demo", "slam-log", "train", "evaluate", "rllib", "benchmark"}
     for name in names:
         assert f"## platoon {name}\n" in text and f"usage: platoon {name}" in text
 
