@@ -148,3 +148,26 @@ def test_the_leader_does_not_drive_into_a_follower_standing_on_its_route():
     w = env.world
     gap = math.hypot(*(w.poses[0, :2] - w.poses[1, :2])) - w.radii_m[0] - w.radii_m[1]
     assert 0.0 < gap < 1.0 and abs(w.velocities[0, 0]) < 0.01  # it drove up and stopped short
+
+
+def test_the_shield_hands_a_residual_back_to_the_paper_controller_off_path_or_when_it_must_brake():
+    from platoon_env.envs.wrappers import ActionShield
+
+    env = platoon_env.parallel_env(max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    shield = ActionShield(env.config, env.layout)
+    i = env.layout.index
+    o = obs["follower_1"].copy()
+    o[i["path_remaining"]], o[i["forward_clearance"]], o[i["lateral_error"]] = 20.0, 20.0, 0.0
+    paper = np.array([0.3, 0.1], np.float32)
+    np.testing.assert_allclose(shield.apply(o, [0.4, -0.2], 0, paper), [0.4, -0.2], rtol=1e-6)  # on the path, free
+    o[i["lateral_error"]] = env.config.safety.shield_max_lateral_m + 0.01
+    np.testing.assert_array_equal(shield.apply(o, [0.4, -0.2], 0, paper), paper)  # off the path
+    o[i["lateral_error"]], o[i["forward_clearance"]] = 0.0, 0.25
+    limit = shield.limit(o)
+    assert 0.0 <= limit < 0.4
+    np.testing.assert_array_equal(shield.apply(o, [0.4, -0.2], 0, paper), paper)  # the governor must cap it
+    np.testing.assert_allclose(shield.apply(o, [0.4, -0.2], 0), [limit, -0.2], rtol=1e-6)  # direct: capped
+    batch = shield.apply_batch(np.stack([o, o]), np.array([[0.4, -0.2], [0.0, 0.5]]), np.array([0, 1]),
+                               np.stack([paper, paper]))
+    np.testing.assert_allclose(batch, [paper, [0.0, 0.5]], rtol=1e-6)

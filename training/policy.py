@@ -231,11 +231,12 @@ class LearnedPolicy:
             batch = self.loaded.normalizer.normalize_obs(batch)
         actions, _ = self.loaded.model.predict(batch, deterministic=self.deterministic)
         out = {a: np.asarray(actions[k], dtype=np.float32) for k, a in enumerate(agents)}
+        base = None
         if self.controller is not None:
             base = self.controller.act(observations)
             scale = float(self.loaded.residual_scale)
             out = {a: combine_residual(base[a], out[a], scale) for a in agents}
         if self.shield is not None:
-            out = {a: self.shield.apply(observations[a], np.clip(out[a], -1.0, 1.0), follower_index(a) or 0)
-                   for a in agents}
+            out = {a: self.shield.apply(observations[a], np.clip(out[a], -1.0, 1.0), follower_index(a) or 0,
+                                        None if base is None else base[a]) for a in agents}
         return out

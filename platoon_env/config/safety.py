@@ -50,6 +50,9 @@ class SafetySpec:
     peer_sigmas: float = spec_field(3.0, Real(0.0, 10.0))
     # [m] blind, the robot ahead bounds the gap only while the follower is this close to its path
     trail_tolerance_m: float = spec_field(0.25, Real(0.0, 10.0))
+    # [m] the shield hands a residual policy's follower back to the paper's controller when it is
+    # farther than this from its target path (and whenever the governor must cap its speed)
+    shield_max_lateral_m: float = spec_field(0.5, Real(0.0, 10.0, lo_open=True))
 
     def __post_init__(self) -> None:
         v.check_fields(self)

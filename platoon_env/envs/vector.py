@@ -137,7 +137,9 @@ class FollowerBatch:
             base = self.law.act_slots(self.obs.reshape(-1, self.obs.shape[2]), slots).reshape(acts.shape)
             acts[scripted] = base[scripted]
         learn = self.learns
-        if self.residual_scale > 0:
+        residual = self.residual_scale > 0
+        paper = acts.copy() if residual and self.shield is not None else None  # the shield's fallback
+        if residual:
             acts[:, learn] = combine_residual(acts[:, learn], learner_actions, self.residual_scale)
         else:
             acts[:, learn] = learner_actions
@@ -147,7 +149,8 @@ class FollowerBatch:
             flat = acts.reshape(-1, 2)
             sel = np.flatnonzero(live_learners.reshape(-1))
             flat[sel] = self.shield.apply_batch(self.obs.reshape(-1, self.obs.shape[2])[sel], flat[sel],
-                                                sel % self.n_followers)
+                                                sel % self.n_followers,
+                                                None if paper is None else paper.reshape(-1, 2)[sel])
         out = core.step(acts)
         stepped = out.stepped
         self.obs[stepped] = out.obs[stepped]

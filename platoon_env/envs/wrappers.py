@@ -30,7 +30,15 @@ __all__ = ["ActionShield", "SafetyShield", "SafetyShieldWrapper"]
 
 
 class ActionShield:
-    """The governor's cap on normalised actions, from observations of one env configuration."""
+    """The governor's cap on normalised actions, from observations of one env configuration.
+
+    Direct control: the speed part of an action is capped at the governor's limit, the yaw rate
+    left alone. Residual control (a ``fallback`` given: the paper controller's own, governed
+    action the residual was added to): the shield is a simplex switch — whenever the governor
+    would have to cap the speed, or the follower is farther than
+    ``SafetySpec.shield_max_lateral_m`` from its target path, the residual is dropped and the
+    paper's action drives, steering included (a learned residual that has steered the follower
+    off its path cannot steer it back past another robot)."""
 
     def __init__(self, config: EnvConfig, layout: ObservationLayout) -> None:
         idx = layout.index
@@ -38,8 +46,10 @@ class ActionShield:
             raise ValueError("the safety shield needs the governor's inputs in the observation: "
                              "ObservationConfig(safety=True)")
         self._i_rem, self._i_clear = idx["path_remaining"], idx["forward_clearance"]
+        self._i_lat = idx.get("lateral_error")
         s = config.safety
         self._params = (s.brake_decel_mps2, s.standoff_m, s.ttc_s, s.track_end_margin_m)
+        self._max_lateral = s.shield_max_lateral_m
         followers = config.robots[1:] if config.robots else (config.robot,)
         self._max_speed = np.array([r.max_speed_mps for r in followers])  # per follower (cycled)
 
@@ -49,19 +59,33 @@ class ActionShield:
         v = governed_speed(float(obs[self._i_rem]), float(obs[self._i_clear]), *self._params)
         return min(v / self._max_speed[follower % self._max_speed.size], 1.0)
 
-    def apply(self, obs: np.ndarray, action, follower: int = 0) -> np.ndarray:
-        """``action`` with its speed part capped (float32 copy)."""
+    def hands_back(self, obs: np.ndarray, action, follower: int = 0) -> bool:
+        """Whether a residual policy's ``action`` goes back to the paper's controller (see the class)."""
+        if action[0] > self.limit(obs, follower):
+            return True
+        return self._i_lat is not None and abs(float(obs[self._i_lat])) > self._max_lateral
+
+    def apply(self, obs: np.ndarray, action, follower: int = 0, fallback=None) -> np.ndarray:
+        """``action`` with its speed part capped, or ``fallback`` where the shield hands back
+        (float32 copy)."""
         a = np.array(action, dtype=np.float32).reshape(-1)
         if a.shape == (2,) and np.all(np.isfinite(a)):
+            if fallback is not None and self.hands_back(obs, a, follower):
+                return np.array(fallback, dtype=np.float32).reshape(-1)
             a[0] = min(a[0], np.float32(self.limit(obs, follower)))
         return a
 
-    def apply_batch(self, obs: np.ndarray, actions: np.ndarray, followers: np.ndarray | None = None) -> np.ndarray:
+    def apply_batch(self, obs: np.ndarray, actions: np.ndarray, followers: np.ndarray | None = None,
+                    fallback: np.ndarray | None = None) -> np.ndarray:
         """Actions ``(N, 2)`` for observations ``(N, D)`` of ``followers (N,)`` (0-based; default
-        all 0), speed parts capped."""
+        all 0): :meth:`apply` row by row (``fallback (N, 2)`` for residual control)."""
         out = np.array(actions, dtype=np.float64, copy=True)
         for i in range(out.shape[0]):
-            out[i, 0] = min(out[i, 0], self.limit(obs[i], 0 if followers is None else int(followers[i])))
+            f = 0 if followers is None else int(followers[i])
+            if fallback is not None and self.hands_back(obs[i], out[i], f):
+                out[i] = fallback[i]
+            else:
+                out[i, 0] = min(out[i, 0], self.limit(obs[i], f))
         return out
 
 
