@@ -90,3 +90,17 @@ def test_a_homogeneous_tuple_equals_the_single_spec():
     ib, _ = _run(b, 60)
     np.testing.assert_array_equal(a.world.poses, b.world.poses)
     assert ia == ib
+
+
+def test_followers_with_their_own_lasers_localise_with_slam():
+    """SLAM matches the leader's scans with the leader's laser geometry and the follower's own scans
+    with its own (here 721 beams and 20 m against the leader's 1081 and 30 m)."""
+    cfg = EnvConfig(scenario="paper", localization="slam", n_followers=2, lasers=(LaserSpec(), SHORT, LaserSpec()),
+                    max_cycles=90)
+    env = platoon_env.parallel_env(config=cfg)
+    obs, _ = env.reset(seed=0)
+    policy = PaperController.for_env(env)
+    assert env.localizers["follower_1"].slam.own_geometry.n_beams == SHORT.n_beams
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy.act(obs))
+    assert all(info["pose_error_m"] < 0.1 and not info["collided"] for info in infos.values())

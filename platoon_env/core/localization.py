@@ -203,12 +203,6 @@ class LocalizationBatch:
         if self.mode == 2:
             leader = slam_geometry(lasers[0])
             own = [slam_geometry(las) for las in lasers[1:]]
-            if any(las != lasers[0] for las in lasers[1:]):
-                from platoon_env.config import ConfigError
-
-                raise ConfigError("EnvConfig.lasers: SLAM matches the leader's scans with the follower's own laser "
-                                  "geometry; followers with lasers unlike the leader's need SLAM with separate scan "
-                                  "geometries")
             self._geometries = [(leader, g) for g in own]
 
     def ensure_capacity(self, needed: int) -> None:
@@ -301,10 +295,11 @@ class LocalizationBatch:
         def update(job):
             e, f = job
             slam, r = self.slam[e][f], f + 1
+            own = own_ranges[e, r, :slam.own_geometry.n_beams]  # rows are padded to the most beams of any laser
             if delivered[e, f]:
                 k = slot[e, f]
-                return slam.update(ch.ranges[e, k], ch.odom[e, k], own_ranges[e, r], odom[e, r])
-            slam.update_own(own_ranges[e, r], odom[e, r])
+                return slam.update(ch.ranges[e, k], ch.odom[e, k], own, odom[e, r])
+            slam.update_own(own, odom[e, r])
             return slam.last_update
 
         results = run_chunked(update, jobs, THREADED_MIN_UPDATES)  # each update releases the GIL
