@@ -83,13 +83,10 @@ def run_demo(localization: str = "slam", seed: int = 0, out_dir: str | Path = "r
 
 def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: bool, scenario: str,
               figures: bool) -> dict[str, Any]:
-    import platoon_env
     from baselines import PaperController
     from platoon_env.analysis.episodes import follower_summary, platoon_summary, run_episode
 
-    env = platoon_env.parallel_env(scenario=scenario, localization=localization,
-                                   render_mode="rgb_array" if figures else None)
-    _compile_kernels(env.config, seed, progress)
+    env = _compiled_env(scenario, localization, "rgb_array" if figures else None, seed, progress)
     policy = PaperController.for_env(env)
     frame_every = max(int(round(env.scenario.duration_s / env.config.control_period_s / GIF_FRAMES)), 1)
     log = run_episode(env, policy, seed=seed, progress=progress, frame_every=frame_every if figures else None)
@@ -118,12 +115,34 @@ def _run_demo(localization: str, seed: int, out: Path, folder: Path, progress: b
     return summary
 
 
-def _compile_kernels(config, seed: int, progress: bool = False) -> None:
-    """On a fresh install, compile the SLAM kernel in a second process while this one compiles the
-    rest by stepping a ground-truth copy of the env (:mod:`platoon_env.core.precompile`: the first run
-    waits for the larger of the two instead of their sum). A no-op once the kernels are cached.
-    With ``progress`` it says so on stderr (the wait has no progress to show)."""
-    import time
+def _compiled_env(scenario: str, localization: str, render_mode: str | None, seed: int, progress: bool):
+    """The demo's env, with every kernel its episode calls compiled (:func:`_compile_kernels`); with
+    ``progress`` the compiling of a first run is reported on stderr
+    (:class:`~platoon_env.util.kernels.CompileMonitor`: nothing is printed when all is cached)."""
+    from platoon_env.util.kernels import CompileMonitor
+
+    # started before the simulator is imported: importing it compiles the smoothing fit on a first run
+    monitor = CompileMonitor() if progress else None
+    if monitor is not None:
+        monitor.start()
+    try:
+        import platoon_env
+
+        env = platoon_env.parallel_env(scenario=scenario, localization=localization, render_mode=render_mode)
+        _compile_kernels(env.config, seed, monitor)
+    finally:
+        if monitor is not None:
+            monitor.stop()
+    return env
+
+
+def _compile_kernels(config, seed: int, monitor=None) -> None:
+    """Compile what an episode of ``config`` calls by stepping copies of its env over two scans. On
+    a fresh install with SLAM, the SLAM kernel compiles in a second process meanwhile
+    (:mod:`platoon_env.core.precompile`) while this one steps a ground-truth copy: the first run waits
+    for the larger of the two instead of their sum. ``monitor`` (a
+    :class:`~platoon_env.util.kernels.CompileMonitor`) is told about the child, to report it. Takes
+    a fraction of a second once everything is cached."""
     from dataclasses import replace
 
     import platoon_env
@@ -131,20 +150,22 @@ def _compile_kernels(config, seed: int, progress: bool = False) -> None:
     from platoon_env.core.precompile import start_slam_compile
 
     job = start_slam_compile(config)
-    if job is None:
-        return
-    t0 = time.perf_counter()
-    if progress:
-        print("compiling the simulation kernels (first run only, 20-30 s on two free cores; cached afterwards) ...",
-              file=sys.stderr, flush=True)
-    gt = platoon_env.parallel_env(config=replace(config, localization="ground_truth"))
-    policy = PaperController.for_env(gt)
-    obs, _ = gt.reset(seed=seed)
-    for _ in range(2 * config.steps_per_scan + 1):
-        obs, *_ = gt.step(policy.act(obs))
-    job.wait()
-    if progress:
-        print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    if job is not None:
+        if monitor is not None:
+            monitor.slam = job
+        _step_copy(platoon_env.parallel_env(config=replace(config, localization="ground_truth")), PaperController,
+                   seed)
+        job.wait()
+    _step_copy(platoon_env.parallel_env(config=config), PaperController, seed)
+
+
+def _step_copy(env, controller, seed: int) -> None:
+    """Two scan periods of ``env`` with the paper's controller (compiles what they call)."""
+    policy = controller.for_env(env)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(2 * env.config.steps_per_scan + 1):
+        obs, *_ = env.step(policy.act(obs))
+    env.close()
 
 
 def _figures(env, log, out: Path) -> tuple[dict[str, str], float]:

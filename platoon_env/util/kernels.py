@@ -28,13 +28,17 @@ called while another Python thread is inside a parallel region runs its serial b
 from __future__ import annotations
 
 import os
+import shutil
+import sys
 import threading
+import time
 import types
+from typing import Protocol, TextIO
 
 import numba
 from numba import njit
 
-__all__ = ["world_kernel", "use_parallel", "PARALLEL_MIN_WORLDS"]
+__all__ = ["world_kernel", "use_parallel", "PARALLEL_MIN_WORLDS", "CompileMonitor"]
 
 PARALLEL_MIN_WORLDS = 4  # fewer active worlds than this are stepped serially
 
@@ -89,3 +93,121 @@ def world_kernel(fn) -> WorldKernel:
 def use_parallel(n_active: int) -> bool:
     """Whether ``n_active`` worlds are worth a parallel region (and there is more than one thread)."""
     return n_active >= PARALLEL_MIN_WORLDS and not _FORKED_AFTER_OMP and numba.get_num_threads() > 1
+
+
+class _Child(Protocol):
+    def running(self) -> bool: ...
+
+
+class CompileMonitor:
+    """Progress of numba's compiles in this process, printed on ``stream`` while they run.
+
+    Counts the functions numba compiles (its ``numba:compile`` events; loads from the cache are not
+    compiles) and remembers the outermost one being compiled. A thread prints a status line every
+    ``interval_s`` once compiling has gone on for ``delay_s`` (rewritten in place on a terminal, one
+    line per report otherwise); with :attr:`slam` set to a
+    :class:`~platoon_env.core.precompile.SlamCompile` it reports that child's state too. Use as a
+    context manager or :meth:`start` / :meth:`stop`; :meth:`stop` prints the totals if anything was
+    reported, nothing when every kernel came from the cache."""
+
+    def __init__(self, stream: TextIO | None = None, interval_s: float | None = None, delay_s: float = 1.0) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.interval_s = interval_s if interval_s is not None else (0.5 if self._tty else 10.0)
+        self.delay_s = delay_s
+        self.compiled = 0  # functions compiled (not loaded from the cache) since start()
+        self.current = ""  # the outermost function being compiled
+        self.slam: _Child | None = None
+        self._depth = 0
+        self._t0 = 0.0
+        self._first_s: float | None = None  # when the first compile started
+        self._reported = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._listener = None
+
+    # numba's event listener interface (numba.core.event.Listener)
+    def _on_start(self, ev) -> None:
+        if self._depth == 0:
+            fn = ev.data["dispatcher"].py_func
+            self.current = f"{fn.__module__}.{fn.__qualname__}"
+        if self._first_s is None:
+            self._first_s = time.perf_counter()
+        self._depth += 1
+
+    def _on_end(self, ev) -> None:
+        self._depth -= 1
+        self.compiled += 1
+
+    def start(self) -> CompileMonitor:
+        from numba.core import event
+
+        monitor = self
+
+        class _Listener(event.Listener):
+            def on_start(self, ev):
+                monitor._on_start(ev)
+
+            def on_end(self, ev):
+                monitor._on_end(ev)
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        self._t0 = time.perf_counter()
+        self._thread = threading.Thread(target=self._run, name="platoon-compile-monitor", daemon=True)
+        self._thread.start()
+        return self
+
+    def status(self) -> str:
+        """The status line: elapsed time, functions compiled, what is compiling."""
+        t = time.perf_counter() - self._t0
+        parts = [f"compiling kernels (first run only, cached afterwards): {t:.0f} s, {self.compiled} functions"]
+        if self.current and self._depth:
+            parts.append(f"now {self.current.removeprefix('platoon_env.')}")
+        if self.slam is not None:
+            parts.append("SLAM kernel in a second process: " + ("compiling" if self.slam.running() else "done"))
+        return "; ".join(parts)
+
+    def _busy(self) -> bool:
+        return self._depth > 0 or (self.slam is not None and self.slam.running())
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s if self._reported else min(self.interval_s, self.delay_s)):
+            if self._first_s is None and self.slam is None:
+                continue
+            if not self._reported and time.perf_counter() - self._t0 < self.delay_s:
+                continue
+            if self._busy() or self._reported:
+                self._write(self.status())
+
+    def _write(self, line: str) -> None:
+        self._reported = True
+        if self._tty:
+            width = shutil.get_terminal_size().columns
+            self.stream.write("\r\033[K" + line[:max(width - 1, 20)])
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def stop(self) -> None:
+        """Stop reporting; print the totals when a status was printed."""
+        from numba.core import event
+
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self._listener is not None:
+            event.unregister("numba:compile", self._listener)
+            self._listener = None
+        if self._reported:
+            end = "\r\033[K" if self._tty else ""
+            self.stream.write(f"{end}compiled {self.compiled} functions in {time.perf_counter() - self._t0:.0f} s "
+                              "(cached: the next runs start at once)\n")
+            self.stream.flush()
+
+    def __enter__(self) -> CompileMonitor:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
