@@ -7,12 +7,16 @@ Measured in the same run, modes and implementations interleaved per repeat (medi
   paper's controller through the residual mode with a zero residual);
 - ``parallel_env``: the PettingZoo env stepped one world at a time with the baseline
   (``PaperController`` on the observation dicts), the way a user without the vector env would;
+- ``vector user task``: the vector env with random actions and a task of the user's own
+  (``examples/custom_reward.py``: a numpy reward term, an observation entry and a termination
+  evaluated in Python on every step) against the default (compiled) task;
 - ``v0``: the same loop on the per-world simulator the batched core replaced (git revision
   ``--v0-ref``, run in a subprocess from an extracted copy; skipped if git or the revision is not
   available).
 
 Targets (exit status 1 if missed): ground truth >= 20 000 follower-steps/s and >= 10x the v0
-``parallel_env``; SLAM (paper preset) >= 5 000 follower-steps/s.
+``parallel_env``; SLAM (paper preset) >= 5 000 follower-steps/s; the user task >= 0.8 x the
+default task.
 
     python benchmarks/bench_vec.py [--worlds 64] [--steps 300] [--repeats 5] [--modes ground_truth slam]
     python benchmarks/bench_vec.py --scaling      # the cost table of the README (n_followers x worlds)
@@ -36,9 +40,13 @@ import platoon_env
 from platoon_env.config import EnvConfig
 
 ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # examples/ (the user task)
 TARGET_GT = 20_000.0
 TARGET_SLAM = 5_000.0
 TARGET_RATIO_V0 = 10.0
+TARGET_TASK_RATIO = 0.8
+USER_TASK = "examples.custom_reward:task"  # numpy reward and observation terms and a termination
 V0_REF = "8a1f2fc"  # the last revision with the per-world simulator (tests/golden were recorded there)
 
 _V0_SCRIPT = """
@@ -63,9 +71,10 @@ print(json.dumps(rates))
 
 
 def vector_rate(loc: str, worlds: int, steps: int, policy: str, seed: int, n_followers: int = 2,
-                scenario: str = "paper") -> float:
-    """Follower-steps per second of the SB3 VecEnv over ``steps`` steps (after a short warm-up)."""
-    cfg = EnvConfig(scenario=scenario, localization=loc, n_followers=n_followers)
+                scenario: str = "paper", task: str | None = None) -> float:
+    """Follower-steps per second of the SB3 VecEnv over ``steps`` steps (after a short warm-up);
+    ``task``: an import path of a :class:`platoon_env.task.Task` (None: the default task)."""
+    cfg = EnvConfig(scenario=scenario, localization=loc, n_followers=n_followers, task=task)
     venv = platoon_env.vector_env(worlds, config=cfg, residual_scale=0.3 if policy == "baseline" else None)
     venv.seed(seed)
     venv.reset()
@@ -131,10 +140,13 @@ def main_throughput(args) -> int:
     ok = True
     for loc in args.modes:
         steps = args.steps if loc != "slam" else max(args.steps // 3, 60)
-        res: dict[str, list[float]] = {"vector random": [], "vector baseline": [], "parallel_env": [], "v0": []}
+        res: dict[str, list[float]] = {"vector random": [], "vector baseline": [], "vector user task": [],
+                                       "parallel_env": [], "v0": []}
         vector_rate(loc, args.worlds, 12, "baseline", 0)  # JIT warm-up
+        vector_rate(loc, args.worlds, 12, "random", 0, task=USER_TASK)
         for r in range(args.repeats):
             res["vector random"].append(vector_rate(loc, args.worlds, steps, "random", r))
+            res["vector user task"].append(vector_rate(loc, args.worlds, steps, "random", r, task=USER_TASK))
             res["vector baseline"].append(vector_rate(loc, args.worlds, steps, "baseline", r))
             res["parallel_env"].append(parallel_rate(loc, 4 * steps, r))
             if src is not None:
@@ -159,34 +171,131 @@ def main_throughput(args) -> int:
                 ok &= ratio >= TARGET_RATIO_V0
         line += f";  vector / parallel_env = {worst / med['parallel_env']:.1f}x"
         print(line)
+        task_ratio = statistics.median(a / b for a, b in zip(res["vector user task"], res["vector random"]))
+        task_ok = task_ratio >= TARGET_TASK_RATIO
+        print(f"  user task ({USER_TASK}) / default task, random actions: {task_ratio:.2f} "
+              f"(median of per-repeat ratios; >= {TARGET_TASK_RATIO}: {'PASS' if task_ok else 'FAIL'})")
+        ok &= task_ok
     return 0 if ok else 1
 
 
-def main_scaling(args) -> int:
-    """Cost per follower-step [us] for n_followers x worlds, and memory per world."""
-    worlds = (1, 16, 64, 256)
-    followers = (1, 2, 4, 8)
-    for loc in args.modes:
-        print(f"{loc}: cost per follower-step [us], paper scenario, random actions (median of {args.repeats})")
-        print("  n_followers \\ worlds " + "".join(f"{w:>9d}" for w in worlds))
-        vector_rate(loc, 4, 6, "random", 0, 2)
-        for nf in followers:
-            row = []
-            for w in worlds:
-                steps = max(30, min(args.steps, int(40000 / (w * nf))))
-                if loc == "slam":
-                    steps = max(9, steps // 4)
-                rates = [vector_rate(loc, w, steps, "random", r, nf) for r in range(args.repeats)]
-                row.append(1e6 / statistics.median(rates))
-            print(f"  {nf:>11d}          " + "".join(f"{c:9.1f}" for c in row))
-        from platoon_env.core import BatchSim
+SCALE_WORLDS = (1, 4, 16, 64, 256, 1024)
+SCALE_FOLLOWERS = (1, 2, 4, 8, 16)
+SCALE_FIELDS = ("mode", "n_followers", "worlds", "us_per_follower_step", "follower_steps_per_s", "mib_per_world",
+                "steps", "note")
 
-        core = BatchSim(EnvConfig(scenario="paper", localization=loc), 4)
-        core.reset(seeds=[0, 1, 2, 3])
-        for _ in range(60):
-            core.step(np.zeros((4, 2, 2)))
-        print(f"  memory per world ({loc}, 2 followers, after 6 s): {core.memory_bytes() / 4 / 2**20:.1f} MiB")
+
+def scaling_cell(loc: str, worlds: int, nf: int, steps: int, repeats: int) -> dict:
+    """One cell of the scaling table: median cost per follower-step over ``repeats`` runs of
+    ``steps`` random-action steps on one vector env, and the batch's memory per world."""
+    cfg = EnvConfig(scenario="paper", localization=loc, n_followers=nf)
+    venv = platoon_env.vector_env(worlds, config=cfg)
+    venv.seed(0)
+    venv.reset()
+    n = venv.num_envs
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        venv.step(np.zeros((n, 2), np.float32))
+    rates = []
+    for _ in range(repeats):
+        actions = rng.uniform(-1, 1, (steps, n, 2)).astype(np.float32)
+        t0 = time.perf_counter()
+        for t in range(steps):
+            venv.step(actions[t])
+        rates.append(n * steps / (time.perf_counter() - t0))
+    rate = statistics.median(rates)
+    mib = venv.batch.core.memory_bytes() / worlds / 2**20
+    venv.close()
+    return {"mode": loc, "n_followers": nf, "worlds": worlds, "us_per_follower_step": 1e6 / rate,
+            "follower_steps_per_s": rate, "mib_per_world": mib, "steps": steps, "note": ""}
+
+
+def scaling_steps(loc: str, worlds: int, nf: int, budget: int) -> int:
+    """Steps per run: about ``budget`` follower-steps (SLAM: a quarter), at least two scan periods."""
+    fs = budget // 4 if loc == "slam" else budget
+    return int(min(300, max(8, fs // (worlds * nf))))
+
+
+def main_scaling(args) -> int:
+    """Cost per follower-step [us] and memory per world for worlds x n_followers, every mode asked
+    for; writes ``scaling.csv``, ``scaling.md`` and ``scaling.png`` into ``--out``. A cell whose
+    batch would hold more than ``--max-gib`` (from the memory per world measured at 4 worlds) is
+    skipped and marked so."""
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for loc in args.modes:
+        scaling_cell(loc, 4, 2, 8, 1)  # JIT warm-up
+        for nf in args.scale_followers:
+            per_world = scaling_cell(loc, 4, nf, 8, 1)["mib_per_world"]
+            for w in args.scale_worlds:
+                if per_world * w > args.max_gib * 1024:
+                    rows.append({"mode": loc, "n_followers": nf, "worlds": w, "us_per_follower_step": "",
+                                 "follower_steps_per_s": "", "mib_per_world": per_world, "steps": 0,
+                                 "note": f"skipped: ~{per_world * w / 1024:.0f} GiB > --max-gib {args.max_gib:g}"})
+                    continue
+                rows.append(scaling_cell(loc, w, nf, scaling_steps(loc, w, nf, args.budget), args.repeats))
+                r = rows[-1]
+                print(f"  {loc:12s} {nf:3d} followers x {w:5d} worlds: {r['us_per_follower_step']:8.1f} us "
+                      f"per follower-step, {r['mib_per_world']:7.2f} MiB per world", flush=True)
+    write_scaling(rows, out, args.repeats)
     return 0
+
+
+def write_scaling(rows: list[dict], out: Path, repeats: int) -> None:
+    """The table as CSV and Markdown (one table per mode: n_followers x worlds) and a plot."""
+    import csv
+
+    with open(out / "scaling.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=SCALE_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()})
+    modes = list(dict.fromkeys(r["mode"] for r in rows))
+    lines = []
+    for loc in modes:
+        sub = [r for r in rows if r["mode"] == loc]
+        worlds = sorted({r["worlds"] for r in sub})
+        nfs = sorted({r["n_followers"] for r in sub})
+        cell = {(r["n_followers"], r["worlds"]): r for r in sub}
+        lines += [f"**{loc}**: us per follower-step (median of {repeats}), random actions, paper scenario", "",
+                  "| followers \\ worlds | " + " | ".join(str(x) for x in worlds) + " | MiB per world |",
+                  "|---:|" + "---:|" * (len(worlds) + 1)]
+        for nf in nfs:
+            vals = [cell[(nf, x)]["us_per_follower_step"] for x in worlds]
+            mib = statistics.median(cell[(nf, x)]["mib_per_world"] for x in worlds)
+            lines.append(f"| {nf} | " + " | ".join(f"{v:.1f}" if v != "" else "-" for v in vals) + f" | {mib:.1f} |")
+        lines.append("")
+    skipped = [r for r in rows if r["note"]]
+    if skipped:
+        lines.append("-: not run, the batch would need more memory than the run allowed (scaling.csv says how much)")
+    (out / "scaling.md").write_text("\n".join(lines) + "\n")
+    plot_scaling(rows, out / "scaling.png")
+
+
+def plot_scaling(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    modes = list(dict.fromkeys(r["mode"] for r in rows))
+    fig, axes = plt.subplots(1, len(modes), figsize=(5.2 * len(modes), 3.8), squeeze=False)
+    for ax, loc in zip(axes[0], modes):
+        sub = [r for r in rows if r["mode"] == loc and r["us_per_follower_step"] != ""]
+        for nf in sorted({r["n_followers"] for r in sub}):
+            pts = sorted((r["worlds"], r["us_per_follower_step"]) for r in sub if r["n_followers"] == nf)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"{nf} followers")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("worlds")
+        ax.set_ylabel("us per follower-step")
+        ax.set_title(loc)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main() -> int:
@@ -198,7 +307,12 @@ def main() -> int:
                     choices=["ground_truth", "odometry", "slam"])
     ap.add_argument("--v0-ref", default=V0_REF, help="git revision of the per-world simulator (default %(default)s)")
     ap.add_argument("--no-v0", action="store_true", help="skip the v0 reference")
-    ap.add_argument("--scaling", action="store_true", help="print the cost table instead")
+    ap.add_argument("--scaling", action="store_true", help="the cost table (worlds x followers) instead")
+    ap.add_argument("--scale-worlds", type=int, nargs="+", default=list(SCALE_WORLDS))
+    ap.add_argument("--scale-followers", type=int, nargs="+", default=list(SCALE_FOLLOWERS))
+    ap.add_argument("--budget", type=int, default=40_000, help="follower-steps per scaling run (SLAM: a quarter)")
+    ap.add_argument("--max-gib", type=float, default=6.0, help="skip scaling cells whose batch needs more memory")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "assets"), help="folder of the scaling table and plot")
     args = ap.parse_args()
     return main_scaling(args) if args.scaling else main_throughput(args)
 
