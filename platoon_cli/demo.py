@@ -145,25 +145,29 @@ def _compile_kernels(config, seed: int, monitor=None) -> None:
     a fraction of a second once everything is cached."""
     from dataclasses import replace
 
-    import platoon_env
-    from baselines import PaperController
     from platoon_env.core.precompile import start_slam_compile
 
     job = start_slam_compile(config)
     if job is not None:
         if monitor is not None:
             monitor.slam = job
-        _step_copy(platoon_env.parallel_env(config=replace(config, localization="ground_truth")), PaperController,
-                   seed)
+        _step_copy(replace(config, localization="ground_truth"), seed)
         job.wait()
-    _step_copy(platoon_env.parallel_env(config=config), PaperController, seed)
+    _step_copy(config, seed)
 
 
-def _step_copy(env, controller, seed: int) -> None:
-    """Two scan periods of ``env`` with the paper's controller (compiles what they call)."""
-    policy = controller.for_env(env)
+def _step_copy(config, seed: int) -> None:
+    """Two scan periods (at most the episode) of an env of ``config`` with the paper's controller:
+    compiles what they call."""
+    from baselines import PaperController
+    from platoon_env.envs import PlatoonParallelEnv
+
+    env = PlatoonParallelEnv(config=config)
+    policy = PaperController.for_env(env)
     obs, _ = env.reset(seed=seed)
-    for _ in range(2 * env.config.steps_per_scan + 1):
+    for _ in range(2 * config.steps_per_scan + 1):
+        if not env.agents:
+            break
         obs, *_ = env.step(policy.act(obs))
     env.close()
 
