@@ -86,18 +86,28 @@ def _step_ground_truth() -> None:
 
 
 def _compile_slam() -> None:
-    """As ``platoon demo``'s second process does it: the precompile module loaded on its own, so
-    that the simulator (and the smoothing fit) is not imported."""
+    """What ``platoon demo``'s second process runs: the precompile module loaded on its own (so
+    that the simulator and the smoothing fit are not imported) reading the pickled config the
+    parent sends on stdin (:func:`slam_config_bytes`; unpickling does not import the scenarios)."""
     import importlib.util
 
     import platoon_env
-    from platoon_env.config import EnvConfig
 
     path = Path(platoon_env.__file__).parent / "core" / "precompile.py"
     spec = importlib.util.spec_from_file_location("_precompile", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    module.compile_slam_kernel(EnvConfig(scenario="paper", localization="slam"))
+    module._child()
+
+
+def slam_config_bytes() -> bytes:
+    """The SLAM case's config, pickled as :func:`platoon_env.core.precompile.start_slam_compile`
+    sends it."""
+    import pickle
+
+    from platoon_env.config import EnvConfig
+
+    return pickle.dumps(EnvConfig(scenario="paper", localization="slam"))
 
 
 def _step_vector() -> None:
@@ -143,15 +153,16 @@ def child(case: str, out: str) -> None:  # pragma: no cover (runs in the child p
 def run_case(case: str, cache_dir: str, out: str) -> dict:
     """One child: its JSON line plus the CPU time (child and grandchildren) and wall time seen here."""
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
+    stdin = slam_config_bytes() if case == "slam" else b""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, __file__, "--child", case, "--out", out], env=env, cwd=str(ROOT),
-                          capture_output=True, text=True)
+                          input=stdin, capture_output=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
-        raise RuntimeError(f"case {case} failed:\n{proc.stderr.strip()[-3000:]}")
-    res = json.loads(proc.stdout.strip().splitlines()[-1])
+        raise RuntimeError(f"case {case} failed:\n{proc.stderr.decode(errors='replace').strip()[-3000:]}")
+    res = json.loads(proc.stdout.decode().strip().splitlines()[-1])
     res["process_wall_s"] = wall
     res["cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return res
