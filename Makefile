@@ -47,8 +47,13 @@ $(STAMP)-test: pyproject.toml $(STAMP)-torch | $(PY)
 install-core: $(STAMP)-core
 install-test: $(STAMP)-test
 
+# TEST_JOBS pytest workers (pytest-xdist; each compiles the kernels it needs and holds ~1.5 GB),
+# a test module's tests on one worker so that its module-scoped fixtures (the demo's 722-s run)
+# run once, modules handed out in collection order (tests/conftest.py puts the longest first);
+# TEST_JOBS=0 runs the suite in this process
+TEST_JOBS ?= 2
 test: $(STAMP)-test
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadscope --no-loadscope-reorder
 
 demo: $(STAMP)-core
 	$(VENV)/bin/platoon demo
