@@ -24,6 +24,7 @@ about PettingZoo.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -34,8 +35,8 @@ from platoon_env.util.kernels import world_kernel
 from platoon_env.util.threads import run_chunked
 
 __all__ = ["LeaderTrack", "Localizer", "LocalizationBatch", "PREHISTORY_SPACING_M", "MODES", "own_pose_estimate",
-           "own_positions",
-           "leader_track_append", "leader_track_seed", "leader_track_seed_points"]
+           "own_positions", "leader_track_append", "leader_track_seed", "leader_track_seed_points", "Received",
+           "ScanEstimates", "LeaderTracks"]
 
 PREHISTORY_SPACING_M = 0.05  # [m] spacing of the assumed track behind the leader's start pose
 MODES = {"ground_truth": 0, "odometry": 1, "slam": 2}
@@ -105,36 +106,53 @@ def own_positions(process, mode, poses, odom, pose_at_scan, odom_at_scan, out_xy
                 out_xy[e, f, 1] = y
 
 
+#: the leader messages of one scan period: ``delivered (E, F)`` whether follower ``f`` got one,
+#: ``slot (E, F)`` where it is in the channel's ring buffer of broadcasts ``odom (E, S, 3)``,
+#: ``speed``, ``stamp`` [s], ``seq (E, S)`` (:class:`platoon_env.sim.channel.ChannelBatch`)
+Received = namedtuple("Received", ["delivered", "slot", "odom", "speed", "stamp", "seq"])
+#: what a scan updates of each follower's estimates: ``pose_at_scan``, ``odom_at_scan``,
+#: ``leader_est (E, F, 3)``, ``leader_speed (E, F)`` [m/s]
+ScanEstimates = namedtuple("ScanEstimates", ["pose_at_scan", "odom_at_scan", "leader_est", "leader_speed"])
+#: the followers' leader tracks: ``track (E, F, 3, cap)`` rows x, y, heading; ``time_s``, arc length
+#: ``s_m`` and broadcast number ``seq (E, F, cap)``; pose count ``n (E, F)``
+LeaderTracks = namedtuple("LeaderTracks", ["track", "time_s", "s_m", "seq", "n"])
+
+
+@njit(cache=True)
+def _dead_reckoning_world(e, process, mode, poses, odom, time_s, scan_seq, rx, est, tracks):
+    """:func:`_dead_reckoning_scan` of world ``e``."""
+    for f in range(process.shape[1]):
+        if not process[e, f]:
+            continue
+        r = f + 1
+        for q in range(3):
+            est.pose_at_scan[e, f, q] = poses[e, r, q] if mode == 0 else odom[e, r, q]
+            est.odom_at_scan[e, f, q] = odom[e, r, q]
+        if not rx.delivered[e, f]:
+            continue
+        k = rx.slot[e, f]
+        if mode == 0:  # the true leader now (the message only brings the speed)
+            lx, ly, lth, stamp, seq = poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], time_s[e], scan_seq[e]
+        else:
+            lx, ly, lth = rx.odom[e, k, 0], rx.odom[e, k, 1], rx.odom[e, k, 2]
+            stamp, seq = rx.stamp[e, k], rx.seq[e, k]
+        est.leader_est[e, f, 0] = lx
+        est.leader_est[e, f, 1] = ly
+        est.leader_est[e, f, 2] = lth
+        tracks.n[e, f] = leader_track_append(tracks.track[e, f], tracks.time_s[e, f], tracks.s_m[e, f],
+                                             tracks.seq[e, f], tracks.n[e, f], lx, ly, lth, stamp, seq)
+        est.leader_speed[e, f] = rx.speed[e, k]
+
+
 @world_kernel
-def _dead_reckoning_scan(worlds, process, delivered, slot, mode, poses, odom, ring_odom, ring_speed, ring_stamp,
-                         ring_seq, time_s, scan_seq, pose_at_scan, odom_at_scan, leader_est, leader_speed, track, times,
-                         ss, seqs, counts):
-    """Scan update of the ground-truth and odometry modes for followers ``process[e, f]`` of the
-    worlds ``worlds``; ``delivered[e, f]`` says whether a leader message arrived, ``slot[e, f]``
-    where it is in the channel's ring buffer ``ring_*[e]``."""
+def _dead_reckoning_scan(worlds, process, mode, poses, odom, time_s, scan_seq, rx, est, tracks):
+    """Scan update of the ground-truth (``mode`` 0) and odometry modes for followers ``process[e,
+    f]`` of the worlds ``worlds``, from the true ``poses`` and the ``odom`` readings ``(E, R, 3)``,
+    the worlds' clocks ``time_s`` and scan numbers ``scan_seq (E,)`` and the leader messages ``rx``
+    (:data:`Received`); writes ``est`` (:data:`ScanEstimates`) and appends to ``tracks``
+    (:data:`LeaderTracks`)."""
     for w in prange(worlds.shape[0]):
-        e = worlds[w]
-        for f in range(process.shape[1]):
-            if not process[e, f]:
-                continue
-            r = f + 1
-            for q in range(3):
-                pose_at_scan[e, f, q] = poses[e, r, q] if mode == 0 else odom[e, r, q]
-                odom_at_scan[e, f, q] = odom[e, r, q]
-            if not delivered[e, f]:
-                continue
-            k = slot[e, f]
-            if mode == 0:  # the true leader now (the message only brings the speed)
-                lx, ly, lth, stamp, seq = poses[e, 0, 0], poses[e, 0, 1], poses[e, 0, 2], time_s[e], scan_seq[e]
-            else:
-                lx, ly, lth = ring_odom[e, k, 0], ring_odom[e, k, 1], ring_odom[e, k, 2]
-                stamp, seq = ring_stamp[e, k], ring_seq[e, k]
-            leader_est[e, f, 0] = lx
-            leader_est[e, f, 1] = ly
-            leader_est[e, f, 2] = lth
-            counts[e, f] = leader_track_append(track[e, f], times[e, f], ss[e, f], seqs[e, f], counts[e, f], lx, ly,
-                                               lth, stamp, seq)
-            leader_speed[e, f] = ring_speed[e, k]
+        _dead_reckoning_world(worlds[w], process, mode, poses, odom, time_s, scan_seq, rx, est, tracks)
 
 
 class LocalizationBatch:
@@ -166,12 +184,21 @@ class LocalizationBatch:
         # distance then [m] (the observation subtracts what it drove since)
         self.clearance_at_scan = np.zeros((e, f))
         self.travelled_at_scan = np.zeros((e, f))
+        self.seeing = np.ones((e, f), dtype=bool)  # the latest scan saw ahead
+        # the last scan that saw ahead and the odometry pose it was taken at (the blind governor
+        # re-reads it from where odometry says the follower is now)
         # [m] position uncertainty (1 sigma) of the own-pose and the newest leader-pose estimate
         self.sigma = np.zeros((e, f, 2))
         self.slam: list[list] = [[None] * f for _ in range(e)]
         self.last_result: list[list] = [[None] * f for _ in range(e)]
         # each follower's scan geometry and the leader's (whose broadcast scans it matches)
         lasers = tuple(lasers) if lasers is not None else config.laser_specs(1 + n_followers)
+        # the last scan that saw ahead and the odometry pose it was taken at (the blind governor
+        # re-reads it from where odometry says the follower is now)
+        self.seen_ranges = np.zeros((e, f, max(las.n_beams for las in lasers)))
+        self.odom_at_seen = np.zeros((e, f, 3))
+        self.travelled_at_seen = np.zeros((e, f))
+        self.travelled_at_match = np.zeros((e, f))  # [m] ... at the last scan SLAM matched (accepted)
         self._geometries: list = []
         if self.mode == 2:
             leader = slam_geometry(lasers[0])
@@ -213,29 +240,48 @@ class LocalizationBatch:
             self.sigma[e, f] = 0.0
             self.clearance_at_scan[e, f] = 0.0
             self.travelled_at_scan[e, f] = 0.0
+            self.seeing[e, f] = True
+            self.seen_ranges[e, f] = -1.0  # nothing seen yet: no clearance to vouch for
+            self.odom_at_seen[e, f] = own_poses0[f]
+            self.travelled_at_seen[e, f] = 0.0
+            self.travelled_at_match[e, f] = 0.0
             if self.mode == 2:
                 from platoon_env.slam import FollowerSLAM
 
                 slam = self.slam[e][f]
                 if slam is None:
-                    slam = FollowerSLAM(self.config.slam, self._geometries[f][1], rng=slam_rngs[f])
+                    lead_geometry, own_geometry = self._geometries[f]
+                    slam = FollowerSLAM(self.config.slam, lead_geometry, rng=slam_rngs[f], own_geometry=own_geometry)
                     self.slam[e][f] = slam
-                slam.reset(np.asarray(own_poses0[f], dtype=float), np.asarray(leader_pose0, dtype=float),
-                           rng=slam_rngs[f])
+                # odometry reads the true poses at the reset: the leader's reading then is its pose
+                lead0 = np.asarray(leader_pose0, dtype=float)
+                slam.reset(np.asarray(own_poses0[f], dtype=float), lead0, rng=slam_rngs[f],
+                           leader_odom0=lead0 if self.config.slam.leader_start_by_odometry else None)
 
-    def on_scan(self, parallel: bool, worlds: np.ndarray, process: np.ndarray, delivered: np.ndarray,
-                slot: np.ndarray, channel, poses: np.ndarray, odom: np.ndarray, own_ranges: np.ndarray,
-                time_s: np.ndarray, scan_seq: np.ndarray, travelled: np.ndarray, clearance: np.ndarray) -> None:
-        """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``own_ranges``
-        ``(E, R, B)`` are the latest scans; the leader message delivered to follower ``(e, f)`` (if
-        ``delivered[e, f]``) is in ``channel``'s ring buffer at ``slot[e, f]``; ``travelled`` and
-        ``clearance`` ``(E, R)`` are every robot's odometry distance and its scan's forward clearance.
-        ``parallel``: run the dead-reckoning kernel parallel over worlds."""
+    def on_scan(self, parallel: bool, worlds: np.ndarray, process: np.ndarray, channel, poses: np.ndarray,
+                odom: np.ndarray, scans, time_s: np.ndarray, scan_seq: np.ndarray, travelled: np.ndarray) -> None:
+        """One scan period of followers ``process[e, f]`` of the worlds ``worlds``. ``scans`` holds the
+        latest scans (:data:`platoon_env.sim.scanning.ScanOut`: ``ranges (E, R, B)``, each robot's
+        forward ``clearance`` and the ``valid`` fraction of its forward beams ``(E, R)``); the leader message delivered to follower
+        ``(e, f)`` (if ``channel.delivered[e, f]``) is in ``channel``'s ring buffer at
+        ``channel.slot[e, f]``; ``travelled (E, R)`` is every robot's odometry distance. The last scan
+        that saw ahead (``seeing``) is kept with the odometry pose and distance it was taken at. ``parallel``: run
+        the dead-reckoning kernel parallel over worlds."""
         self.ensure_capacity(int(self.track_n.max()) + 1)
         ch = channel
+        delivered, slot, own_ranges = ch.delivered, ch.slot, scans.ranges
         sel = process[worlds]
-        self.clearance_at_scan[worlds] = np.where(sel, clearance[worlds, 1:], self.clearance_at_scan[worlds])
+        sees = scans.valid[worlds, 1:] >= self.config.safety.min_forward_valid
+        self.seeing[worlds] = np.where(sel, sees, self.seeing[worlds])
+        seen = sel & sees
+        self.clearance_at_scan[worlds] = np.where(sel, scans.clearance[worlds, 1:], self.clearance_at_scan[worlds])
         self.travelled_at_scan[worlds] = np.where(sel, travelled[worlds, 1:], self.travelled_at_scan[worlds])
+        e_i, f_i = np.nonzero(seen)
+        if e_i.size:
+            e_i = worlds[e_i]
+            self.seen_ranges[e_i, f_i] = own_ranges[e_i, f_i + 1, :self.seen_ranges.shape[2]]
+            self.odom_at_seen[e_i, f_i] = odom[e_i, f_i + 1]
+            self.travelled_at_seen[e_i, f_i] = travelled[e_i, f_i + 1]
         if self.mode == 1:  # dead reckoning: a first-order bound from the encoder model
             od = self.config.odometry
             scale = 0.5 * (abs(od.left_scale_error) + abs(od.right_scale_error))
@@ -245,9 +291,10 @@ class LocalizationBatch:
             self.sigma[worlds, :, 1] = np.sqrt(od.wheel_noise_var_per_m * s_lead) + scale * s_lead
         if self.mode != 2:
             _dead_reckoning_scan(
-                parallel, worlds, process, delivered, slot, self.mode, poses, odom, ch.odom, ch.speed, ch.stamp, ch.seq,
-                time_s, scan_seq, self.pose_at_scan, self.odom_at_scan, self.leader_estimate, self.leader_speed_mps,
-                self.track, self.track_time_s, self.track_s_m, self.track_seq, self.track_n)
+                parallel, worlds, process, self.mode, poses, odom, time_s, scan_seq,
+                Received(delivered, slot, ch.odom, ch.speed, ch.stamp, ch.seq),
+                ScanEstimates(self.pose_at_scan, self.odom_at_scan, self.leader_estimate, self.leader_speed_mps),
+                LeaderTracks(self.track, self.track_time_s, self.track_s_m, self.track_seq, self.track_n))
             return
         jobs = [(int(e), f) for e in worlds for f in range(self.n_followers) if process[e, f]]
 
@@ -267,6 +314,9 @@ class LocalizationBatch:
             self.last_result[e][f] = res
             self.sigma[e, f, 0] = getattr(res, "own_uncertainty_m", np.nan)
             self.sigma[e, f, 1] = getattr(res, "leader_uncertainty_m", np.nan)
+            match = getattr(res, "own_match", None)
+            if match is None or match.accepted:
+                self.travelled_at_match[e, f] = travelled[e, r]
             self.pose_at_scan[e, f] = res.own_pose
             self.odom_at_scan[e, f] = odom[e, r]
             if leader is None:

@@ -4,27 +4,25 @@ Neither knows about the simulator: they take range arrays and cumulative dead-re
 
 An update runs as one compiled call with the GIL released (:mod:`platoon_env.slam.fused`), so the
 updates of different estimators can run in threads (each with its own generator; an estimator's
-generator is locked during its update). With ``SlamConfig.sampling == "gaussian"`` the update runs
-on the Python reference path (:class:`PoseTracker`, :func:`match_scan`, :class:`EnvironmentalMap`)
-that the compiled call reproduces bit for bit.
+generator is locked during its update). ``ScanMatcherSLAM`` with ``SlamConfig.front_end ==
+"correlative"`` runs the correlative front end (:class:`~platoon_env.slam.submaps.SubmapSLAM`).
 """
 
 from __future__ import annotations
 
 import math
-import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from platoon_env.slam import fused
+from platoon_env.slam._se2 import compose3, relative3
 from platoon_env.slam.alignment import GridFrame
 from platoon_env.slam.config import SlamConfig
 from platoon_env.slam.envmap import EnvironmentalMap
-from platoon_env.slam.matching import MatchResult, halton_points
-from platoon_env.slam.measurement import build_measurement_map, effective_p_add
-from platoon_env.slam.scan import ScanGeometry, scan_hits, scan_points
-from platoon_env.slam.tracker import PoseTracker, as_pose
+from platoon_env.slam.matching import MatchResult
+from platoon_env.slam.measurement import effective_p_add
+from platoon_env.slam.scan import ScanGeometry, scan_points
 
 __all__ = ["ScanMatcherSLAM", "SlamStep", "FollowerSLAM", "FollowerUpdate"]
 
@@ -35,10 +33,13 @@ def _initial_frame(pose_world: np.ndarray, hits_xy_m: np.ndarray, config: SlamCo
     return GridFrame.from_scan(pose_world, hits_xy_m, 1.5 * config.cell_size_m, config.grid_offset_m)
 
 
-def _to_world(match: MatchResult | None, frame: GridFrame) -> MatchResult | None:
-    if match is None or (frame.yaw_rad == 0.0 and frame.offset_m == 0.0):
-        return match
-    return replace(match, pose=frame.to_world(match.pose), prediction=frame.to_world(match.prediction))
+def as_pose(value, what: str) -> np.ndarray:
+    """``value`` as a finite float64 ``(3,)`` pose (a copy); raises ValueError naming ``what``
+    otherwise."""
+    p = np.array(value, dtype=np.float64)
+    if p.shape != (3,) or not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+        raise ValueError(f"{what} must be a finite (x, y, theta) pose, got {value!r}")
+    return p
 
 
 def _check_rng(rng) -> np.random.Generator:
@@ -77,107 +78,18 @@ def _ranges(geometry: ScanGeometry, ranges_m) -> np.ndarray:
     return r if r.flags.writeable else r.copy()
 
 
-def _match_result(v: list, guard: bool) -> MatchResult:
-    """The :class:`MatchResult` of one output row of :func:`fused.slam_update` (as a list; world
-    frame)."""
+def _match_result(core, t: int, row, guard: bool) -> MatchResult:
+    """The :class:`MatchResult` of tracker ``t``'s output ``row`` (:class:`~platoon_env.slam.fused.OutRow`,
+    world frame)."""
     nan = math.nan
-    return MatchResult._of(np.array(v[fused.O_POSE:fused.O_POSE + 3]), np.array(v[fused.O_PRED:fused.O_PRED + 3]),
-                           v[fused.O_LAM], v[fused.O_LAM_PRED], v[fused.O_ACCEPTED] != 0.0, int(v[fused.O_N_POINTS]),
-                           int(v[fused.O_N_SCORED]), v[fused.O_RECOVERED] != 0.0, v[fused.O_REFINED] != 0.0,
-                           v[fused.O_SIGMA] if guard else nan, v[fused.O_QUALITY] if guard else nan,
-                           v[fused.O_REJECTED] != 0.0)
+    return MatchResult._of(core.pose_of(t, fused.POSE), core.pose_of(t, fused.PREDICTION), row.lam,
+                           row.lam_prediction, row.accepted != 0.0, int(row.n_points), int(row.n_scored),
+                           row.recovered != 0.0, row.refined != 0.0, row.sigma if guard else nan,
+                           row.quality if guard else nan, row.rejected != 0.0)
 
 
-class _FusedCore:
-    """What :func:`fused.slam_update` needs besides the scans, preallocated per estimator: packed
-    parameters, Halton points, the two trackers' state and output rows, scratch, the generator's C
-    interface (and its lock, held during the call). See :mod:`platoon_env.slam.fused`.
-
-    Used when :func:`fused_supported` (Halton candidates, the default)."""
-
-    def __init__(self, config: SlamConfig, rng: np.random.Generator) -> None:
-        self.fp, self.ip = fused.pack_params(config)
-        halton = [halton_points(config.n_candidates - 1)]
-        if config.recovery_lambda_ratio > 0.0 or config.guard:
-            halton.append(halton_points(config.recovery_search.n_candidates - 1))
-        self.halton = np.ascontiguousarray(np.concatenate(halton))
-        self.tstate = np.zeros((2, fused.T_REC + config.recovery_history))
-        self.trk = self.tstate[:, :fused.T_OUT]  # views
-        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
-        self.istate = np.zeros(fused.N_ISTATE, dtype=np.int64)
-        self.addr = np.zeros(3, dtype=np.int64)
-        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
-        self.no_sums = np.zeros((0, 0, 3))
-        self.work = np.zeros(fused.work_size(config.window_cells), dtype=np.int32)
-        self.bits = np.zeros((0, 0), dtype=np.uint64)
-        self.cent = np.zeros((0, 0, 2))
-        self.em: EnvironmentalMap | None = None
-        self.init = [False, False]  # trackers initialised (mirrors tstate[:, 6])
-        self.set_rng(rng)
-
-    def set_rng(self, rng: np.random.Generator) -> None:
-        self.rng = rng  # keeps the bit generator (whose state the addresses point into) alive
-        self.addr[fused.A_RNG_FN], self.addr[fused.A_RNG_STATE] = fused.rng_addresses(rng)
-        lock = getattr(rng.bit_generator, "lock", None)
-        self.lock = lock if lock is not None else threading.Lock()
-
-    def __getstate__(self) -> dict:
-        # a copy (deepcopy, pickle) must draw from its own generator: the C addresses are
-        # re-taken from the copied generator, never copied
-        # (and the views into tstate are made anew)
-        state = self.__dict__.copy()
-        for key in ("lock", "trk", "out"):
-            del state[key]
-        state["addr"] = np.zeros_like(self.addr)
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.trk = self.tstate[:, :fused.T_OUT]
-        self.out = self.tstate[:, fused.T_OUT:fused.T_REC]
-        self.addr[fused.A_NDTRI] = fused.NDTRI_ADDRESS
-        self.set_rng(self.rng)
-
-    def set_frame(self, frame: GridFrame) -> None:
-        self.fp[fused.F_FRAME_OFFSET] = frame.offset_m
-        self.fp[fused.F_FRAME_YAW] = frame.yaw_rad
-        self.fp[fused.F_FRAME_COS] = frame._c
-        self.fp[fused.F_FRAME_SIN] = frame._s
-
-    def clear(self, frame: GridFrame) -> None:
-        self.tstate[:] = 0.0
-        self.istate[fused.R_COUNT:] = 0  # the scratch tags and stamps keep counting up (never reused)
-        self.istate[fused.K_VERSION] = -1  # a new EM: the bitmap is rebuilt
-        self.init = [False, False]
-        self.set_frame(frame)
-
-    def run(self, em: EnvironmentalMap, merge_scan: bool, m_scan, m_ranges, m_odom, match_only: bool, o_scan,
-            o_ranges, o_odom) -> list:
-        """One :func:`fused.slam_update` (GIL released inside), adopting a grown EM; returns the
-        two output rows as lists."""
-        sums = em._sums if em._sums is not None else self.no_sums
-        if em is not self.em:  # not the map the bitmap was built for
-            self.em = em
-            self.istate[fused.K_VERSION] = -1
-        with self.lock:
-            lo, sums, self.bits, self.cent, grew = fused.slam_update(
-                em._logodds, sums, self.bits, self.cent, em._origin, em._version, self.tstate, self.istate,
-                self.fp, self.ip, self.halton, self.work, self.addr, merge_scan, m_scan, m_ranges, m_odom,
-                match_only, o_scan, o_ranges, o_odom)
-        if grew:
-            em._adopt(lo, sums)
-        if merge_scan:
-            self.init[0] = True
-        if match_only:
-            self.init[1] = True
-        return self.out.tolist()
-
-
-def fused_supported(config: SlamConfig) -> bool:
-    """Whether the estimators run an update as one compiled call (:mod:`platoon_env.slam.fused`):
-    every configuration with Halton candidates; ``sampling="gaussian"`` (numpy's ziggurat normals)
-    stays on the Python reference path."""
-    return config.sampling == "halton" or config.n_candidates == 1
+def _scanner(config: SlamConfig, geometry: ScanGeometry):
+    return fused.scanner_of(geometry, effective_p_add(config, geometry), config.maps.p_hit_max)
 
 
 _NO_ODOM = np.zeros(3)
@@ -224,10 +136,10 @@ class ScanMatcherSLAM:
             from platoon_env.slam.submaps import SubmapSLAM
 
             self.submap_slam = SubmapSLAM(self.config, self.geometry)
-        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) \
-            and self.submap_slam is None else None
-        if self._core is not None:
-            self._scan = fused.scanner_params(self.geometry, self._p_add, self.config.p_hit_max)
+        self._core = None
+        if self.submap_slam is None:
+            scanner = _scanner(self.config, self.geometry)
+            self._core = fused.FusedCore(self.config, scanner, scanner, self._rng)
         self._initial = np.zeros(3)
         self.reset(np.zeros(3))
 
@@ -240,7 +152,6 @@ class ScanMatcherSLAM:
                 self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
-        self._tracker: PoseTracker | None = None
         if self._core is not None:
             self._core.clear(self.grid_frame)
         if self.submap_slam is not None:
@@ -264,9 +175,7 @@ class ScanMatcherSLAM:
         if self.submap_slam is not None:
             return self.submap_slam.pose
         core = self._core
-        if core is not None:
-            return self.grid_frame.to_world(core.trk[0, :3]) if core.init[0] else self._initial.copy()
-        return self._initial.copy() if self._tracker is None else self.grid_frame.to_world(self._tracker.pose)
+        return self.grid_frame.to_world(core.pose(0)) if core.init[0] else self._initial.copy()
 
     def update(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
         """Process one scan with the cumulative dead-reckoning pose ``odom_pose`` at that scan.
@@ -274,12 +183,10 @@ class ScanMatcherSLAM:
         ``odometry_known=False``: the odometry step since the previous scan is unknown (an
         implausible jump of a logged odometry): the prediction is the previous pose, searched with
         the recovery search's spread (``SlamConfig.recovery_search``; the correlative front end:
-        its ``csm_recover_*`` window), the uncertainty grown by that spread."""
+        its ``csm.recover_*`` window), the uncertainty grown by that spread."""
         if self.submap_slam is not None:
             return self._update_submaps(ranges_m, odom_pose, odometry_known)
         core = self._core
-        if core is None:
-            return self._update_reference(ranges_m, odom_pose, odometry_known)
         r = _ranges(self.geometry, ranges_m)
         odom = _odometry(odom_pose)
         first = not core.init[0]
@@ -288,27 +195,14 @@ class ScanMatcherSLAM:
                 self.grid_frame = _initial_frame(self._initial, scan_points(r, self.geometry, self.config).hits_xy_m,
                                                  self.config)
                 core.set_frame(self.grid_frame)
-            core.trk[0, :3] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
+            core.pose(0)[:] = as_pose(self.grid_frame.to_grid(self._initial), "initial pose")
         if odometry_known or first:
-            row = core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
+            row = core.run(self.env_map, True, r, odom, False, r, _NO_ODOM)[0]
         else:
-            row = self._run_without_odometry(core, r, odom)
-        guard = self.config.guard
-        sigma = (0.0 if first else row[fused.O_SIGMA]) if guard else math.nan
-        return SlamStep(np.array(row[fused.O_TRACK:fused.O_TRACK + 3]), None if first else _match_result(row, guard),
-                        sigma)
-
-    def _run_without_odometry(self, core: _FusedCore, r: np.ndarray, odom: np.ndarray) -> list:
-        """One fused update with a zero increment (the stored odometry set to ``odom``) and the
-        recovery search's base spreads in place of the search's."""
-        fp = core.fp
-        saved = fp[fused.F_XY_BASE], fp[fused.F_TH_BASE]
-        core.trk[0, 3:6] = odom
-        fp[fused.F_XY_BASE], fp[fused.F_TH_BASE] = fp[fused.F_REC_XY_BASE], fp[fused.F_REC_TH_BASE]
-        try:
-            return core.run(self.env_map, True, self._scan, r, odom, False, self._scan, r, _NO_ODOM)[0]
-        finally:
-            fp[fused.F_XY_BASE], fp[fused.F_TH_BASE] = saved
+            row = core.run_without_odometry(self.env_map, r, odom)
+        guard = self.config.guard.enabled
+        sigma = (0.0 if first else row.sigma) if guard else math.nan
+        return SlamStep(core.pose_of(0, fused.TRACK), None if first else _match_result(core, 0, row, guard), sigma)
 
     def _update_submaps(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
         """:meth:`update` with the correlative front end (:class:`SubmapSLAM`); the match's ``lam`` is
@@ -320,23 +214,6 @@ class ScanMatcherSLAM:
         m = MatchResult._of(st.pose.copy(), st.prediction, st.quality, math.nan, st.accepted, 0, 0, st.recovered,
                             False, st.uncertainty_m, st.quality, st.rejected)
         return SlamStep(st.pose, m, st.uncertainty_m)
-
-    def _update_reference(self, ranges_m, odom_pose, odometry_known: bool = True) -> SlamStep:
-        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
-        pts = scan_points(ranges_m, self.geometry, self.config)
-        match = None
-        if self._tracker is None:
-            self.grid_frame = _initial_frame(self._initial, pts.hits_xy_m, self.config)
-            self._tracker = PoseTracker(self.grid_frame.to_grid(self._initial), odom_pose)
-        else:
-            cfg = self.config
-            if not odometry_known:
-                self._tracker.odom = as_pose(odom_pose, "odometry pose")
-                cfg = cfg.recovery_search
-            match = self._tracker.step(odom_pose, pts.hits_xy_m, self.env_map, cfg, self._rng)
-        self.env_map.merge(build_measurement_map(pts, self._tracker.pose, self.config, self._p_add))
-        self.env_map.add_hits(pts.hits_xy_m, self._tracker.pose)
-        return SlamStep(self.pose, _to_world(match, self.grid_frame))
 
 
 @dataclass(frozen=True, eq=False)
@@ -398,10 +275,12 @@ class FollowerSLAM:
 
     Args:
         config: SLAM parameters (None: the paper's, ``SlamConfig()``).
-        leader_geometry: the leader's scanner.
+        leader_geometry: the scanner of the scans the leader broadcasts.
         rng: the generator candidate poses are drawn from (the update draws from its bit
             generator directly, exactly what ``rng.random()`` would return).
-        own_geometry: the follower's scanner (default: same as the leader's).
+        own_geometry: the follower's own scanner (default: the leader's). The two may differ in
+            everything (beam count, field of view, range limits, mount): each scan is read with its
+            own laser, and the p_add of eq. (1) follows each laser's beam spacing.
     """
 
     def __init__(self, config: SlamConfig | None, leader_geometry: ScanGeometry, *, rng: np.random.Generator,
@@ -411,52 +290,53 @@ class FollowerSLAM:
             else _check_geometry(own_geometry, "own_geometry")
         self.config = _check_config(config)
         self._rng = _check_rng(rng)
-        self._leader_p_add = effective_p_add(self.config, self.leader_geometry)
-        self._core = _FusedCore(self.config, self._rng) if fused_supported(self.config) else None
-        if self._core is not None:
-            self._leader_scan = fused.scanner_params(self.leader_geometry, self._leader_p_add, self.config.p_hit_max)
-            # the own scan's p_add matters only for seed_own_scan (matching uses its returns alone)
-            self._own_scan = fused.scanner_params(self.own_geometry, effective_p_add(self.config, self.own_geometry),
-                                                  self.config.p_hit_max)
+        # the own scan's p_add matters only for seed_own_scan (matching uses its returns alone)
+        self._core = fused.FusedCore(self.config, _scanner(self.config, self.leader_geometry),
+                                     _scanner(self.config, self.own_geometry), self._rng)
         self.reset(np.zeros(3), np.zeros(3))
 
-    def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None) -> None:
+    def reset(self, own_pose0, leader_pose0, rng: np.random.Generator | None = None, *,
+              leader_odom0=None) -> None:
         """Forget the map. ``own_pose0`` and ``leader_pose0`` are the known poses, in the common
-        frame, at the first update (whose leader scan initialises the EM)."""
+        frame, at the first update (whose leader scan initialises the EM). ``leader_odom0``: the
+        leader's odometry reading when it was at ``leader_pose0``; given, the first leader message to
+        arrive is placed where the leader's odometry since says (with the first messages lost, the
+        leader may have set off; :attr:`platoon_env.config.CommsSpec.reliable_start` avoids that)."""
         self._own0 = as_pose(own_pose0, "own_pose0")
         self._leader0 = as_pose(leader_pose0, "leader_pose0")
+        self._leader_odom0 = None if leader_odom0 is None else as_pose(leader_odom0, "leader_odom0")
         if rng is not None:
             self._rng = _check_rng(rng)
-            if self._core is not None:
-                self._core.set_rng(self._rng)
+            self._core.set_rng(self._rng)
         self.env_map = EnvironmentalMap(self.config, offset_m=self.config.grid_offset_m)
         self.grid_frame = GridFrame(0.0, self.config.grid_offset_m)
-        self._leader: PoseTracker | None = None
-        self._own: PoseTracker | None = None
         self._track: list[np.ndarray] = []
         self.last_update: FollowerUpdate | None = None
         self._leader_sigma = 0.0  # [m] of the newest leader estimate, when it was made
         self._leader_step_m = 0.0  # [m] the leader's odometry increment of its newest message
         self._leader_odom: np.ndarray | None = None
         self._missed = 0  # leader messages lost since the newest
-        if self._core is not None:
-            self._core.clear(self.grid_frame)
+        self._core.clear(self.grid_frame)
 
-    def _pose_of(self, t: int, tracker: PoseTracker | None, pose0: np.ndarray) -> np.ndarray:
+    def _leader_start(self, leader_odom) -> np.ndarray:
+        """The leader's pose when it sent the first message to arrive (odometry ``leader_odom``)."""
+        if self._leader_odom0 is None:
+            return self._leader0
+        return compose3(self._leader0, relative3(self._leader_odom0, _odometry(leader_odom)))
+
+    def _pose_of(self, t: int, pose0: np.ndarray) -> np.ndarray:
         core = self._core
-        if core is not None:
-            return self.grid_frame.to_world(core.trk[t, :3]) if core.init[t] else pose0.copy()
-        return pose0.copy() if tracker is None else self.grid_frame.to_world(tracker.pose)
+        return self.grid_frame.to_world(core.pose(t)) if core.init[t] else pose0.copy()
 
     @property
     def leader_pose(self) -> np.ndarray:
         """Leader pose estimate in the common frame."""
-        return self._pose_of(0, self._leader, self._leader0)
+        return self._pose_of(0, self._leader0)
 
     @property
     def own_pose(self) -> np.ndarray:
         """Own pose estimate in the common frame."""
-        return self._pose_of(1, self._own, self._own0)
+        return self._pose_of(1, self._own0)
 
     @property
     def leader_track(self) -> np.ndarray:
@@ -470,8 +350,6 @@ class FollowerSLAM:
         if have_leader != (leader_odom_pose is not None):
             raise ValueError("leader_ranges and leader_odom_pose must be given together (or both None)")
         core = self._core
-        if core is None:
-            return self._update_reference(leader_ranges, leader_odom_pose, own_ranges, own_odom_pose)
         own_r = _ranges(self.own_geometry, own_ranges)
         leader_first = own_first = False
         if have_leader:
@@ -479,35 +357,34 @@ class FollowerSLAM:
             lead_odom = _odometry(leader_odom_pose)
             if not core.init[0]:
                 leader_first = True
+                start = self._leader_start(lead_odom)
                 if not core.init[1] and self.config.align_grid:  # the very first update
                     hits = scan_points(lead_r, self.leader_geometry, self.config).hits_xy_m
-                    self.grid_frame = _initial_frame(self._leader0, hits, self.config)
+                    self.grid_frame = _initial_frame(start, hits, self.config)
                     core.set_frame(self.grid_frame)
-                core.trk[0, :3] = self.grid_frame.to_grid(self._leader0)
+                core.pose(0)[:] = self.grid_frame.to_grid(start)
         else:
             lead_r, lead_odom = own_r, _NO_ODOM
         own_odom = _odometry(own_odom_pose)
         if not core.init[1]:
             own_first = True
-            core.trk[1, :3] = self.grid_frame.to_grid(self._own0)
-        lead, own = core.run(self.env_map, have_leader, self._leader_scan, lead_r, lead_odom, True, self._own_scan,
-                             own_r, own_odom)
-        t0, t1 = fused.O_TRACK, fused.O_TRACK + 3
+            core.pose(1)[:] = self.grid_frame.to_grid(self._own0)
+        lead, own = core.run(self.env_map, have_leader, lead_r, lead_odom, True, own_r, own_odom)
         if have_leader:
-            self._track.append(np.array(lead[t0:t1]))
-        leader_pose = np.array(lead[t0:t1]) if core.init[0] else self._leader0.copy()
-        guard = self.config.guard
+            self._track.append(core.pose_of(0, fused.TRACK))
+        leader_pose = core.pose_of(0, fused.TRACK) if core.init[0] else self._leader0.copy()
+        guard = self.config.guard.enabled
         own_sigma = lead_sigma = math.nan
         if guard:
-            own_sigma = 0.0 if own_first else own[fused.O_SIGMA]
+            own_sigma = 0.0 if own_first else own.sigma
             lead_sigma = self._leader_uncertainty(have_leader, leader_first, lead, lead_odom)
         self.last_update = FollowerUpdate(
-            leader_pose, np.array(own[t0:t1]),
-            None if not have_leader or leader_first else _match_result(lead, guard),
-            None if own_first else _match_result(own, guard), own_sigma, lead_sigma)
+            leader_pose, core.pose_of(1, fused.TRACK),
+            None if not have_leader or leader_first else _match_result(core, 0, lead, guard),
+            None if own_first else _match_result(core, 1, own, guard), own_sigma, lead_sigma)
         return self.last_update
 
-    def _leader_uncertainty(self, have_leader: bool, leader_first: bool, lead: list, lead_odom) -> float:
+    def _leader_uncertainty(self, have_leader: bool, leader_first: bool, lead, lead_odom) -> float:
         """1-sigma [m] of the newest leader estimate: the match's; with messages lost, grown by the
         distance the leader drove per scan in its last message, once per lost message."""
         if have_leader:
@@ -515,7 +392,7 @@ class FollowerSLAM:
                 self._leader_step_m = math.hypot(lead_odom[0] - self._leader_odom[0],
                                                  lead_odom[1] - self._leader_odom[1])
             self._leader_odom = np.array(lead_odom, dtype=np.float64)
-            self._leader_sigma = 0.0 if leader_first else lead[fused.O_SIGMA]
+            self._leader_sigma = 0.0 if leader_first else lead.sigma
             self._missed = 0
             return self._leader_sigma
         if self._leader_odom is None:  # no message yet: the known initial pose, and the leader may move
@@ -523,33 +400,6 @@ class FollowerSLAM:
             return 0.0
         self._missed += 1
         return math.hypot(self._leader_sigma, self._missed * self._leader_step_m)
-
-    def _update_reference(self, leader_ranges, leader_odom_pose, own_ranges, own_odom_pose) -> FollowerUpdate:
-        """:meth:`update` on the Python reference path (``sampling="gaussian"``)."""
-        cfg = self.config
-        have_leader = leader_ranges is not None
-        leader_match = own_match = None
-        own_hits = scan_hits(own_ranges, self.own_geometry)  # FMM returns (b_M of eq. 3 only)
-        if have_leader:
-            lmm_pts = scan_points(leader_ranges, self.leader_geometry, cfg)
-            if self._leader is None:
-                if self._own is None:  # the very first update: orient the EM grid
-                    self.grid_frame = _initial_frame(self._leader0, lmm_pts.hits_xy_m, cfg)
-                self._leader = PoseTracker(self.grid_frame.to_grid(self._leader0), leader_odom_pose)
-            else:
-                leader_match = self._leader.step(leader_odom_pose, lmm_pts.hits_xy_m, self.env_map, cfg,
-                                                 self._rng)
-            self.env_map.merge(build_measurement_map(lmm_pts, self._leader.pose, cfg, self._leader_p_add))
-            self.env_map.add_hits(lmm_pts.hits_xy_m, self._leader.pose)
-            self._track.append(self.leader_pose)
-        if self._own is None:
-            self._own = PoseTracker(self.grid_frame.to_grid(self._own0), own_odom_pose)
-        else:
-            own_match = self._own.step(own_odom_pose, own_hits, self.env_map, cfg, self._rng)
-        self.last_update = FollowerUpdate(self.leader_pose, self.own_pose,
-                                          _to_world(leader_match, self.grid_frame),
-                                          _to_world(own_match, self.grid_frame))
-        return self.last_update
 
     def update_own(self, own_ranges, own_odom_pose) -> np.ndarray:
         """Step 5 only, for a scan period whose leader message was lost: returns the own pose

@@ -5,13 +5,14 @@ anchored at the world origin; the *global* cell of a point ``(x, y)`` is
 ``(row, col) = (floor(y / res), floor(x / res))``. Maps store a rectangle of global cells by the
 global index of their cell ``(0, 0)`` (``row0``, ``col0``), so the EM and every measurement map are
 aligned cell for cell. Points are scaled to cell units *before* rotation, with the same arithmetic
-in every kernel, so a point falls in the same cell whichever kernel maps it (the fast λ of
-:func:`score_candidates_kernel` and the measurement map of :func:`measurement_window` agree).
+in every kernel, so a point falls in the same cell whichever kernel maps it (the λ of the compiled
+update, :mod:`platoon_env.slam.fused`, and the measurement map of :func:`measurement_window` agree).
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -19,15 +20,17 @@ from numba import njit
 __all__ = [
     "scan_to_points",
     "window_origin",
+    "WindowPose",
+    "window_pose",
+    "cell_units",
+    "free_cells",
+    "hit_cells",
+    "stride_shift",
     "measurement_window",
     "merge_window",
     "lambda_from_sums",
-    "occupied_region",
-    "score_in_region",
     "candidates_region",
-    "score_candidates_kernel",
     "known_points_mask",
-    "top_k_centroid",
     "scan_hits",
 ]
 
@@ -133,89 +136,150 @@ def _clip_segment(u0, v0, u1, v1, size):
     return True, t0, t1
 
 
-@njit(cache=True)
-def measurement_window(x, y, theta, rays, is_hit, free_frac, sensor_x, sensor_y, res, size):
-    """Eq. (1) counts of one scan at pose ``(x, y, theta)`` on a ``size x size`` window.
+#: a pose in a window's continuous cell coordinates: cos and sin of its heading, its position and
+#: its sensor's (the window's cell (0, 0) spans [0, 1)²)
+WindowPose = namedtuple("WindowPose", ["c", "s", "xs", "ys", "su", "sv"])
 
-    The window is centred on the pose's cell (global origin from :func:`window_origin` with
-    ``half = size // 2``). Returns ``(row0, col0, hits, free)``: ``hits[i, j]`` = number n of returns
-    in the cell, ``free[i, j]`` = some beam passed through the cell (Amanatides-Woo traversal of
-    the continuous segment sensor → end point, clipped to the window; a return's own cell is not
-    marked). Only the first ``free_frac[k]`` of each segment is traversed (see
-    :func:`scan_to_points`). Eq. (1) then reads p = 0.5 + p_add·n where n > 0, p_min where free, 0.5 elsewhere.
-    """
-    half = size // 2
-    row0, col0 = window_origin(x, y, res, half)
-    hits = np.zeros((size, size), dtype=np.int32)
-    free = np.zeros((size, size), dtype=np.bool_)
+
+@njit(cache=True)
+def window_pose(x, y, theta, sensor_x, sensor_y, res, row0, col0):
+    """The pose ``(x, y, theta)`` [m] with its sensor at ``(sensor_x, sensor_y)`` (robot frame) in the
+    cell coordinates of the window whose cell (0, 0) is global cell ``(row0, col0)``."""
     c = math.cos(theta)
     s = math.sin(theta)
     xs = x / res - col0
     ys = y / res - row0
-    su = xs + (c * sensor_x - s * sensor_y) / res
-    sv = ys + (s * sensor_x + c * sensor_y) / res
-    for k in range(rays.shape[0]):
-        px = rays[k, 0] / res
-        py = rays[k, 1] / res
-        eu = xs + c * px - s * py
-        ev = ys + s * px + c * py
+    return WindowPose(c, s, xs, ys, xs + (c * sensor_x - s * sensor_y) / res, ys + (s * sensor_x + c * sensor_y) / res)
+
+
+@njit(cache=True)
+def cell_units(points, res):
+    """``(xs, ys)``: the points ``(n, 2)`` [m] in cell units, scaled before any rotation."""
+    n = points.shape[0]
+    px = np.empty(n)
+    py = np.empty(n)
+    for k in range(n):
+        px[k] = points[k, 0] / res
+        py[k] = points[k, 1] / res
+    return px, py
+
+
+@njit(cache=True)
+def _mark(stamps, free_list, n_free, idx, stamp):
+    if stamps[idx] != stamp:
+        stamps[idx] = stamp
+        free_list[n_free] = idx
+        return n_free + 1
+    return n_free
+
+
+@njit(cache=True)
+def free_cells(wp, pxs, pys, is_hit, free_frac, size, shift, stamps, stamp, free_list):
+    """The window cells (index ``(i << shift) | j``) a beam passed through, each listed once in
+    ``free_list`` (``stamps[idx] == stamp`` marks a listed cell); returns their number. The ray of
+    return k runs from the sensor to its end point ``(pxs[k], pys[k])`` (robot frame, cell units),
+    of which only the first ``free_frac[k]`` is traversed (see :func:`scan_to_points`), clipped to the
+    window (Amanatides-Woo traversal); a return's own cell is not free."""
+    hi_edge = size - 1e-9  # _clip_segment's window edge
+    c, s, xs, ys, su, sv = wp
+    n_free = 0
+    for k in range(pxs.shape[0]):
+        eu = xs + c * pxs[k] - s * pys[k]
+        ev = ys + s * pxs[k] + c * pys[k]
         f = free_frac[k]
         if f <= 0.0:
             continue
         if f < 1.0:
             eu = su + f * (eu - su)
             ev = sv + f * (ev - sv)
-        ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
-        if not ok:
-            continue
+        if 0.0 <= su <= hi_edge and 0.0 <= eu <= hi_edge and 0.0 <= sv <= hi_edge and 0.0 <= ev <= hi_edge:
+            t0 = 0.0  # the segment lies inside the window: what _clip_segment returns, without its divisions
+            t1 = 1.0
+        else:
+            ok, t0, t1 = _clip_segment(su, sv, eu, ev, float(size))
+            if not ok:
+                continue
         du = eu - su
         dv = ev - sv
-        au = su + t0 * du
-        av = sv + t0 * dv
-        bu = su + t1 * du
-        bv = sv + t1 * dv
-        end_inside = t1 >= 1.0
-        ends_in_return = is_hit[k] and f >= 1.0
-        j = _floor_int(au)
-        i = _floor_int(av)
-        je = _floor_int(bu)
-        ie = _floor_int(bv)
-        n_steps = abs(je - j) + abs(ie - i)
+        j = _floor_int(su + t0 * du)
+        i = _floor_int(sv + t0 * dv)
+        n_steps = abs(_floor_int(su + t1 * du) - j) + abs(_floor_int(sv + t1 * dv) - i)
         step_j = 1 if du > 0.0 else -1
         step_i = 1 if dv > 0.0 else -1
-        if du != 0.0:
-            t_delta_u = abs(1.0 / du)
-            t_max_u = ((j + 1 - su) / du) if du > 0.0 else ((j - su) / du)
-        else:
-            t_delta_u = np.inf
-            t_max_u = np.inf
-        if dv != 0.0:
-            t_delta_v = abs(1.0 / dv)
-            t_max_v = ((i + 1 - sv) / dv) if dv > 0.0 else ((i - sv) / dv)
-        else:
-            t_delta_v = np.inf
-            t_max_v = np.inf
+        t_delta_u = abs(1.0 / du) if du != 0.0 else np.inf
+        t_max_u = (((j + 1 - su) / du) if du > 0.0 else ((j - su) / du)) if du != 0.0 else np.inf
+        t_delta_v = abs(1.0 / dv) if dv != 0.0 else np.inf
+        t_max_v = (((i + 1 - sv) / dv) if dv > 0.0 else ((i - sv) / dv)) if dv != 0.0 else np.inf
         for _ in range(n_steps):
             if 0 <= i < size and 0 <= j < size:
-                free[i, j] = True
+                n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
             if t_max_u < t_max_v:
                 j += step_j
                 t_max_u += t_delta_u
             else:
                 i += step_i
                 t_max_v += t_delta_v
-        # last cell: free unless the ray ends there in a return
-        if not (end_inside and ends_in_return) and 0 <= i < size and 0 <= j < size:
-            free[i, j] = True
-    for k in range(rays.shape[0]):
+        # the last cell: free unless the ray ends there in a return
+        if not (t1 >= 1.0 and is_hit[k] and f >= 1.0) and 0 <= i < size and 0 <= j < size:
+            n_free = _mark(stamps, free_list, n_free, (i << shift) | j, stamp)
+    return n_free
+
+
+@njit(cache=True)
+def hit_cells(wp, pxs, pys, is_hit, size, shift, counts, hit_list):
+    """The window cells (index ``(i << shift) | j``) holding returns: their counts added to
+    ``counts`` (all 0 on entry), each listed once in ``hit_list``; returns their number."""
+    n_hit = 0
+    for k in range(pxs.shape[0]):
         if not is_hit[k]:
             continue
-        px = rays[k, 0] / res
-        py = rays[k, 1] / res
-        j = _floor_int(xs + c * px - s * py)
-        i = _floor_int(ys + s * px + c * py)
+        j = _floor_int(wp.xs + wp.c * pxs[k] - wp.s * pys[k])
+        i = _floor_int(wp.ys + wp.s * pxs[k] + wp.c * pys[k])
         if 0 <= i < size and 0 <= j < size:
-            hits[i, j] += 1
+            idx = (i << shift) | j
+            if counts[idx] == 0:
+                hit_list[n_hit] = idx
+                n_hit += 1
+            counts[idx] += 1
+    return n_hit
+
+
+@njit(cache=True)
+def stride_shift(size):
+    """Smallest ``s`` with ``2**s >= size``: the row stride of window cell indices."""
+    s = 0
+    while (1 << s) < size:
+        s += 1
+    return s
+
+
+@njit(cache=True)
+def measurement_window(x, y, theta, rays, is_hit, free_frac, sensor_x, sensor_y, res, size):
+    """Eq. (1) counts of one scan at pose ``(x, y, theta)`` on a ``size x size`` window.
+
+    The window is centred on the pose's cell (global origin from :func:`window_origin` with
+    ``half = size // 2``). Returns ``(row0, col0, hits, free)``: ``hits[i, j]`` = number n of returns
+    in the cell, ``free[i, j]`` = some beam passed through the cell (:func:`free_cells`: the
+    Amanatides-Woo traversal of the continuous segment sensor → end point, clipped to the window; a
+    return's own cell is not marked). Eq. (1) then reads p = 0.5 + p_add·n where n > 0, p_min where
+    free, 0.5 elsewhere.
+    """
+    row0, col0 = window_origin(x, y, res, size // 2)
+    wp = window_pose(x, y, theta, sensor_x, sensor_y, res, row0, col0)
+    pxs, pys = cell_units(rays, res)
+    shift = stride_shift(size)
+    mask = (1 << shift) - 1
+    cells = np.empty(size * size, dtype=np.int32)
+    n_free = free_cells(wp, pxs, pys, is_hit, free_frac, size, shift, np.zeros(size << shift, dtype=np.int32), 1,
+                        cells)
+    free = np.zeros((size, size), dtype=np.bool_)
+    for t in range(n_free):
+        free[cells[t] >> shift, cells[t] & mask] = True
+    counts = np.zeros(size << shift, dtype=np.int32)
+    n_hit = hit_cells(wp, pxs, pys, is_hit, size, shift, counts, cells)
+    hits = np.zeros((size, size), dtype=np.int32)
+    for t in range(n_hit):
+        hits[cells[t] >> shift, cells[t] & mask] = counts[cells[t]]
     return row0, col0, hits, free
 
 
@@ -272,114 +336,6 @@ def lambda_from_sums(s_m, s_e, s_me, n):
 
 
 @njit(cache=True)
-def occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr):
-    """b_E (eq. 4: ``logodds > l_occ``; 0 outside the EM) over the global cells
-    ``[rmin, rmin + hr) x [cmin, cmin + wr)`` and its ``(hr + 1, wr + 1)`` summed-area table, in one
-    pass.
-
-    Returns ``(cells, sat)``: ``cells`` is flattened int32 with b_E in bit 0; the other bits are the
-    scratch "last seen" tags :func:`score_in_region` uses to count distinct cells (0 here)."""
-    h_em, w_em = logodds.shape
-    cells = np.zeros(hr * wr, dtype=np.int32)
-    sat = np.zeros((hr + 1, wr + 1), dtype=np.int32)
-    i_lo = max(0, em_row0 - rmin)
-    i_hi = min(hr, em_row0 + h_em - rmin)
-    j_lo = max(0, em_col0 - cmin)
-    j_hi = min(wr, em_col0 + w_em - cmin)
-    ej = cmin - em_col0
-    for i in range(hr):
-        acc = 0
-        if i_lo <= i < i_hi:
-            ei = rmin + i - em_row0
-            row = i * wr
-            for j in range(j_lo, j_hi):
-                if logodds[ei, ej + j] > l_occ:
-                    cells[row + j] = 1
-                    acc += 1
-                sat[i + 1, j + 1] = sat[i, j + 1] + acc
-            for j in range(j_hi, wr):
-                sat[i + 1, j + 1] = sat[i, j + 1] + acc
-        else:
-            for j in range(wr):
-                sat[i + 1, j + 1] = sat[i, j + 1]
-    return cells, sat
-
-
-@njit(cache=True)
-def score_in_region(cells, sat, rmin, cmin, hr, wr, points, candidates, res, size, tag0=0):
-    """λ of eq. (2) for every candidate whose ``size x size`` window lies inside the region of
-    :func:`occupied_region`; the others get ``-inf`` (and sums -1).
-
-    For candidate k the measurement map is the window centred on its cell; b_M is 1 on the
-    distinct window cells holding a transformed return (eq. 3). ``S_E`` comes from the summed-area
-    table, ``S_M`` and ``S_ME`` from the distinct hit cells, and λ from :func:`lambda_from_sums`.
-    Duplicates are removed by tagging each visited cell of ``cells`` (bits 1.. of the int32) with
-    ``tag0 + k + 1``; pass a ``tag0`` above every tag used before on the same ``cells`` (e.g. the
-    number of candidates scored so far). Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
-    """
-    n_cand = candidates.shape[0]
-    half = size // 2
-    lam = np.full(n_cand, -np.inf, dtype=np.float64)
-    s_m_out = np.full(n_cand, -1, dtype=np.int64)
-    s_e_out = np.full(n_cand, -1, dtype=np.int64)
-    s_me_out = np.full(n_cand, -1, dtype=np.int64)
-    # points in cell units; a point farther than the window's half-diagonal (+1 cell) from the
-    # robot can never fall inside any candidate's window
-    r_max = (half + 1.0) * 1.4142135623730951
-    n_in = points.shape[0]
-    px = np.empty(n_in, dtype=np.float64)
-    py = np.empty(n_in, dtype=np.float64)
-    n_pts = 0
-    for p in range(n_in):
-        ux = points[p, 0] / res
-        uy = points[p, 1] / res
-        if ux * ux + uy * uy <= r_max * r_max:
-            px[n_pts] = ux
-            py[n_pts] = uy
-            n_pts += 1
-    n_cells = size * size
-    qbuf = np.empty(n_pts, dtype=np.int64)
-    fsize = float(size)
-    for k in range(n_cand):
-        wr0, wc0 = window_origin(candidates[k, 0], candidates[k, 1], res, half)
-        oi = wr0 - rmin
-        oj = wc0 - cmin
-        if oi < 0 or oj < 0 or oi + size > hr or oj + size > wr:
-            continue
-        c = math.cos(candidates[k, 2])
-        s = math.sin(candidates[k, 2])
-        # window-local continuous coordinates of the pose (same arithmetic as measurement_window)
-        xs = candidates[k, 0] / res - wc0
-        ys = candidates[k, 1] / res - wr0
-        base = oi * wr + oj
-        # pass 1 (branch-free, vectorisable): region index of each point, -1 outside the window
-        for p in range(n_pts):
-            u = math.floor(xs + c * px[p] - s * py[p])
-            v = math.floor(ys + s * px[p] + c * py[p])
-            inside = (u >= 0.0) & (u < fsize) & (v >= 0.0) & (v < fsize)
-            qbuf[p] = base + int(v) * wr + int(u) if inside else -1
-        # pass 2: distinct cells (tag in bits 1..) and overlap with b_E (bit 0)
-        tag = (tag0 + k + 1) << 1
-        s_m = 0
-        s_me = 0
-        for p in range(n_pts):
-            q = qbuf[p]
-            if q >= 0:
-                cq = cells[q]
-                if (cq & -2) != tag:
-                    b = cq & 1
-                    cells[q] = tag | b
-                    s_m += 1
-                    s_me += b
-        s_e = sat[oi + size, oj + size] - sat[oi, oj + size] - sat[oi + size, oj] + sat[oi, oj]
-        s_m_out[k] = s_m
-        s_e_out[k] = s_e
-        s_me_out[k] = s_me
-        lam[k] = lambda_from_sums(float(s_m), float(s_e), float(s_me), n_cells)
-    return lam, s_m_out, s_e_out, s_me_out
-
-
-@njit(cache=True)
 def candidates_region(candidates, res, size, margin):
     """``(rmin, cmin, hr, wr)``: bounding box of the candidates' windows grown by ``margin`` cells."""
     half = size // 2
@@ -394,19 +350,6 @@ def candidates_region(candidates, res, size, margin):
         rmax = max(rmax, r0)
         cmax = max(cmax, c0)
     return rmin - margin, cmin - margin, rmax - rmin + size + 2 * margin, cmax - cmin + size + 2 * margin
-
-
-@njit(cache=True)
-def score_candidates_kernel(logodds, em_row0, em_col0, l_occ, points, candidates, res, size):
-    """λ of eq. (2) for every candidate pose, the fast way: b_E and its summed-area table over the
-    bounding box of all candidate windows (:func:`occupied_region`), then :func:`score_in_region`.
-
-    ``points`` are the scan's returns ``(n, 2)`` in the robot frame [m]; ``candidates`` is ``(K, 3)``.
-    Returns ``(lam, s_m, s_e, s_me)``, each ``(K,)``.
-    """
-    rmin, cmin, hr, wr = candidates_region(candidates, res, size, 0)
-    cells, sat = occupied_region(logodds, em_row0, em_col0, l_occ, rmin, cmin, hr, wr)
-    return score_in_region(cells, sat, rmin, cmin, hr, wr, points, candidates, res, size, 0)
 
 
 @njit(cache=True)
@@ -428,54 +371,6 @@ def known_points_mask(logodds, em_row0, em_col0, points, x, y, theta, res, l_fre
         if 0 <= i < h and 0 <= j < w and (logodds[i, j] > l_occ or logodds[i, j] < l_free):
             out[p] = True
     return out
-
-
-@njit(cache=True)
-def top_k_centroid(candidates, lam, k):
-    """λ-weighted mean pose of the ``k`` best candidates (``(K, 3)``, scores ``(K,)``, ``-inf`` =
-    not scored), weights ``λ_i - λ_(k+1)`` where ``λ_(k+1)`` is the best score left out (the lowest
-    finite one if fewer than ``k + 1`` were scored). Offsets are taken from the best candidate (the
-    first maximum), headings wrapped. Returns ``(pose, ok)``; ``ok`` is False (pose = the best
-    candidate) when all weights are zero, i.e. the ``k + 1`` best scores are equal: a flat top
-    carries no information about where its centre is, so the caller keeps the best candidate (the
-    prediction when it ties)."""
-    n = lam.shape[0]
-    order = np.argsort(-lam, kind="mergesort")  # stable: the first maximum comes first
-    best = order[0]
-    out = candidates[best].copy()
-    if not np.isfinite(lam[best]):
-        return out, False
-    m = 0
-    for i in range(n):
-        if np.isfinite(lam[i]):
-            m += 1
-    kk = min(k, m)
-    if kk < 2:
-        return out, False
-    floor = lam[order[kk]] if kk < m else lam[order[m - 1]]
-    sw = 0.0
-    sx = 0.0
-    sy = 0.0
-    st = 0.0
-    bth = candidates[best, 2]
-    for i in range(kk):
-        j = order[i]
-        w = lam[j] - floor
-        if w <= 0.0:
-            break  # sorted: the rest are at the floor too
-        sw += w
-        sx += w * (candidates[j, 0] - out[0])
-        sy += w * (candidates[j, 1] - out[1])
-        dth = candidates[j, 2] - bth
-        dth -= 2.0 * math.pi * math.floor((dth + math.pi) / (2.0 * math.pi))
-        st += w * dth
-    if not sw > 0.0:
-        return out, False
-    out[0] += sx / sw
-    out[1] += sy / sw
-    out[2] = bth + st / sw
-    return out, True
-
 
 
 @njit(cache=True)
