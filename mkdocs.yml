@@ -75,6 +75,7 @@ nav:
   - Environment: environment.md
   - Tasks, scenarios and robots: tasks.md
   - Faults and safety: faults.md
+  - Benchmark: benchmark.md
   - SLAM on real logs: slam-logs.md
   - CLI reference: cli.md
   - API reference:
