@@ -77,6 +77,7 @@ nav:
   - Faults and safety: faults.md
   - Benchmark: benchmark.md
   - SLAM on real logs: slam-logs.md
+  - Performance: performance.md
   - CLI reference: cli.md
   - API reference:
       - Overview: api/index.md
