@@ -179,8 +179,8 @@ class _Model:
         if base is not None:
             a = combine_residual(base[rows], a, float(self.loaded.residual_scale))
         a = np.clip(a, -1.0, 1.0)
-        if self.shield is not None:
-            a = self.shield.apply_batch(obs[rows], a, rows % self.f_n)
+        if self.shield is not None:  # residual mode: the paper's action is the shield's fallback
+            a = self.shield.apply_batch(obs[rows], a, rows % self.f_n, None if base is None else base[rows])
         out[rows] = a
         return out
 
