@@ -77,6 +77,34 @@ def instance(owner: str, name: str, value: Any, cls: type) -> Any:
         raise ConfigError(f"{owner}.{name} must be a {cls.__name__}, got {value!r}")
     return value
 
+def import_object(field_name: str, path: str) -> Any:
+    """The object an import path ``"module:attr"`` (``attr`` may be dotted) names; a malformed path
+    or a failed import is one :class:`ConfigError` naming ``field_name`` and the path."""
+    import importlib
+
+    module, sep, attr = path.partition(":")
+    if not sep or not module or not attr:
+        raise ConfigError(f"{field_name} must be an import path 'module:attr', got {path!r}")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"{field_name}: cannot import {path!r} ({exc})") from None
+    return obj
+
+
+def imported_instance(field_name: str, path: str, cls: type) -> Any:
+    """:func:`import_object`, made a ``cls``: a subclass is instantiated, any other callable that is
+    not one already is called; anything else than a ``cls`` then is a :class:`ConfigError`."""
+    obj = import_object(field_name, path)
+    if (isinstance(obj, type) and issubclass(obj, cls)) or (callable(obj) and not isinstance(obj, cls)):
+        obj = obj()
+    if not isinstance(obj, cls):
+        raise ConfigError(f"{field_name}: {path!r} is not a {cls.__name__} (got {type(obj).__name__})")
+    return obj
+
+
 
 # ---------------------------------------------------------------------- declared field domains
 # A spec declares each field's domain next to its default (``radius_m: float = spec_field(0.25,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -199,13 +198,5 @@ def _check_task(task: Any) -> None:
     if not isinstance(task, str):
         raise ConfigError(f"EnvConfig.task must be None, a platoon_env.task.Task or an import path 'module:attr', "
                           f"got {task!r}")
-    module, sep, attr = task.partition(":")
-    if not sep or not module or not attr:
-        raise ConfigError(f"EnvConfig.task must be an import path 'module:attr', got {task!r}")
-    try:
-        obj: Any = importlib.import_module(module)
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"EnvConfig.task: cannot import {task!r} ({exc})") from None
+    v.import_object("EnvConfig.task", task)
 

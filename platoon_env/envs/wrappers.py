@@ -59,20 +59,22 @@ class ActionShield:
         v = governed_speed(float(obs[self._i_rem]), float(obs[self._i_clear]), *self._params)
         return min(v / self._max_speed[follower % self._max_speed.size], 1.0)
 
-    def hands_back(self, obs: np.ndarray, action, follower: int = 0) -> bool:
-        """Whether a residual policy's ``action`` goes back to the paper's controller (see the class)."""
-        if action[0] > self.limit(obs, follower):
-            return True
-        return self._i_lat is not None and abs(float(obs[self._i_lat])) > self._max_lateral
+    def _row(self, obs: np.ndarray, a: np.ndarray, follower: int, fallback) -> np.ndarray:
+        """One shielded action (``a`` is changed in place unless ``fallback`` is returned)."""
+        lim = self.limit(obs, follower)
+        if fallback is not None and (a[0] > lim or (self._i_lat is not None
+                                                    and abs(float(obs[self._i_lat])) > self._max_lateral)):
+            return fallback  # residual control handed back to the paper's controller (see the class)
+        a[0] = min(a[0], lim)
+        return a
 
     def apply(self, obs: np.ndarray, action, follower: int = 0, fallback=None) -> np.ndarray:
         """``action`` with its speed part capped, or ``fallback`` where the shield hands back
         (float32 copy)."""
         a = np.array(action, dtype=np.float32).reshape(-1)
         if a.shape == (2,) and np.all(np.isfinite(a)):
-            if fallback is not None and self.hands_back(obs, a, follower):
-                return np.array(fallback, dtype=np.float32).reshape(-1)
-            a[0] = min(a[0], np.float32(self.limit(obs, follower)))
+            fb = None if fallback is None else np.array(fallback, dtype=np.float32).reshape(-1)
+            a = self._row(obs, a, follower, fb)
         return a
 
     def apply_batch(self, obs: np.ndarray, actions: np.ndarray, followers: np.ndarray | None = None,
@@ -82,10 +84,7 @@ class ActionShield:
         out = np.array(actions, dtype=np.float64, copy=True)
         for i in range(out.shape[0]):
             f = 0 if followers is None else int(followers[i])
-            if fallback is not None and self.hands_back(obs[i], out[i], f):
-                out[i] = fallback[i]
-            else:
-                out[i, 0] = min(out[i, 0], self.limit(obs[i], f))
+            out[i] = self._row(obs[i], out[i], f, None if fallback is None else fallback[i])
         return out
 
 

@@ -22,13 +22,13 @@ importable (module level) for the task to pickle (RLlib, subprocesses).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from platoon_env.config import ConfigError, EnvConfig
+from platoon_env.config._validate import imported_instance
 from platoon_env.task.observation import BoundContext, ObservationLayout, ObservationTerm, default_observation
 from platoon_env.task.record import INDEX
 from platoon_env.task.reward import BUILTIN_REWARDS, DEFAULT_REWARD_TERMS, RewardTerm
@@ -212,20 +212,5 @@ def resolve_task(spec: Task | str | None) -> Task:
     if isinstance(spec, Task):
         return spec
     if isinstance(spec, str):
-        module, sep, attr = spec.partition(":")
-        if not sep or not module or not attr:
-            raise ConfigError(f"EnvConfig.task must be a Task or an import path 'module:attr', got {spec!r}")
-        try:
-            obj: Any = importlib.import_module(module)
-            for part in attr.split("."):
-                obj = getattr(obj, part)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"EnvConfig.task: cannot import {spec!r} ({exc})") from None
-        if isinstance(obj, type) and issubclass(obj, Task):
-            obj = obj()
-        elif callable(obj) and not isinstance(obj, Task):
-            obj = obj()
-        if not isinstance(obj, Task):
-            raise ConfigError(f"EnvConfig.task: {spec!r} is not a Task (got {type(obj).__name__})")
-        return obj
+        return imported_instance("EnvConfig.task", spec, Task)
     raise ConfigError(f"EnvConfig.task must be None, a Task or an import path 'module:attr', got {spec!r}")

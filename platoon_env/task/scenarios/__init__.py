@@ -27,13 +27,13 @@ MODULE`` importing the module that registers it.
 
 from __future__ import annotations
 
-import importlib
 from importlib import metadata
 from typing import Any
 
 import numpy as np
 
 from platoon_env.config import ConfigError
+from platoon_env.config._validate import imported_instance
 from platoon_env.task.scenarios.base import (
     ROUTE_FILLET_RADIUS_M,
     RouteScenario,
@@ -105,20 +105,7 @@ def _from_entry_points(name: str) -> Scenario | None:
 
 
 def _from_import_path(path: str) -> Scenario:
-    module, _, attr = path.partition(":")
-    try:
-        obj: Any = importlib.import_module(module)
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"EnvConfig.scenario: cannot import {path!r} ({exc})") from None
-    if isinstance(obj, type) and issubclass(obj, Scenario):
-        obj = obj()
-    elif callable(obj) and not isinstance(obj, Scenario):
-        obj = obj()
-    if not isinstance(obj, Scenario):
-        raise ConfigError(f"EnvConfig.scenario: {path!r} is not a Scenario (got {type(obj).__name__})")
-    return obj
+    return imported_instance("EnvConfig.scenario", path, Scenario)
 
 
 def get_scenario(spec: Scenario | str) -> Scenario:
